@@ -1,0 +1,17 @@
+"""fts-mj: a MuJoCo testbed for finite-time synchronization of multi-manipulator systems
+under aperiodically intermittent communication."""
+import os as _os
+
+# Off-screen rendering must be chosen before mujoco or dm_control is imported; EGL works on
+# CPU-only machines through Mesa. A user's own choice is kept.
+_os.environ.setdefault("MUJOCO_GL", "egl")
+
+from .errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError  # noqa: E402
+from .scenario import Scenario, load_scenario, parse_override  # noqa: E402
+from .simulation import Result, simulate  # noqa: E402
+from .trajectory import Trajectory  # noqa: E402
+
+__all__ = ["Scenario", "load_scenario", "parse_override", "simulate", "Result", "Trajectory",
+           "FtsMjError", "ScenarioError", "GraphError", "ScheduleError", "ModelError", "OutputError",
+           "DivergenceError"]
+__version__ = "0.1.0"

@@ -1,0 +1,57 @@
+"""The ``fts-mj`` command line. Each subcommand lives in a module with ``add_parser`` and
+``main``; errors of the FtsMjError family become one line on stderr and exit status 2."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand name -> module holding add_parser(subparsers) and main(args)
+COMMANDS = {
+    "run": "fts_mj.cmd_run",
+    "export-model": "fts_mj.cmd_export",
+}
+
+
+def add_scenario_args(p: argparse.ArgumentParser) -> None:
+    """--config and --set, shared by every command that builds a scenario."""
+    p.add_argument("--config", metavar="TOML", help="scenario file (default: the paper's Section 4)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. --set gains.k1=10 (repeatable)")
+
+
+def scenario_from_args(args):
+    from .scenario import load_scenario, parse_override
+
+    overrides = dict(parse_override(s) for s in args.overrides)
+    return load_scenario(args.config, overrides)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fts-mj", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, module in COMMANDS.items():
+        importlib.import_module(module).add_parser(sub, name)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .errors import FtsMjError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FtsMjError as exc:
+        if args.debug:
+            raise
+        print(f"fts-mj {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fts-mj {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

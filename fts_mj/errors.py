@@ -1,0 +1,35 @@
+"""One exception family: the CLI turns any of these into a one-line message, exit status 2."""
+
+
+class FtsMjError(Exception):
+    """Base class of every error fts-mj raises on purpose."""
+
+
+class ScenarioError(FtsMjError, ValueError):
+    """A scenario value is missing, misspelt, of the wrong type or out of range."""
+
+
+class GraphError(ScenarioError):
+    """The communication graph is malformed or violates Assumption 2.1."""
+
+
+class ScheduleError(ScenarioError):
+    """The rest intervals are malformed (overlapping, unsorted, empty, past the end)."""
+
+
+class ModelError(FtsMjError):
+    """An MJCF file is missing or MuJoCo refused it."""
+
+
+class OutputError(FtsMjError):
+    """An output location cannot be used (e.g. it holds a different run)."""
+
+
+class DivergenceError(FtsMjError):
+    """The simulation produced a non-finite or out-of-bounds quantity."""
+
+    def __init__(self, message: str, *, time: float, agent: int | None, quantity: str):
+        super().__init__(message)
+        self.time = time
+        self.agent = agent
+        self.quantity = quantity

@@ -1,0 +1,247 @@
+"""The simulation loop: plant, gate and controllers, one control tick per physics step.
+
+Only arrays flow through here; plotting, rendering and theory live downstream.
+"""
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .agent import FollowerAgent, leader_s_message, leader_state_message
+from .batch import BatchFollowers
+from .errors import DivergenceError, ScenarioError
+from .gate import IntermittentGate, route
+from .graph import build_graph, estimator_graph
+from .law import Law
+from .schedule import build_schedule
+from .scenario import Scenario
+from .trajectory import Trajectory
+
+WARNING_CHECK_EVERY = 50  # steps between reads of MuJoCo's warning counters
+
+
+@dataclass
+class Result:
+    scenario: Scenario
+    trajectory: Trajectory
+    metrics: dict
+    complete: bool = True
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Setup:
+    """Everything a run is made of, built and validated before the first step."""
+
+    scenario: Scenario
+    graph: object
+    estimator_graph: object
+    schedule: object
+    gate: object
+    plant: object
+    model: object  # where the controller's M, h come from (the plant, or an analytic model)
+    x_init: np.ndarray
+    xd_init: np.ndarray
+    vhat_init: np.ndarray
+
+
+def initial_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x(0), x'(0), vhat(0), each (N, 2); unlisted states are drawn from ``sim.seed``."""
+    n, ini = scenario.network.n_agents, scenario.initial
+    rng = np.random.default_rng(scenario.sim.seed)
+    x = np.array(ini.x, dtype=float) if ini.x is not None else rng.uniform(*ini.x_range, size=(n, 2))
+    xd = np.array(ini.xd, dtype=float) if ini.xd is not None else rng.uniform(*ini.xd_range, size=(n, 2))
+    vhat = np.array(ini.vhat, dtype=float) if ini.vhat is not None else np.zeros((n, 2))
+    return x, xd, vhat
+
+
+def make_plant(scenario: Scenario, scene=None):
+    from .scene import compile_scene
+
+    kind = scenario.plant.kind
+    if kind == "mujoco":
+        from .plant import MujocoPlant
+
+        return MujocoPlant(scene or compile_scene(scenario), gravity=scenario.plant.gravity, paper=scenario.paper_model)
+    from .analytic import make_analytic_plant
+
+    return make_analytic_plant(scenario, scene or compile_scene(scenario))
+
+
+def make_controller_model(scenario: Scenario, plant, scene=None):
+    """None when the controller uses the plant's own M, h; otherwise an analytic model."""
+    if scenario.controller.model == "plant":
+        return None
+    from .analytic import make_dynamics_model
+
+    return make_dynamics_model(scenario.controller.model, scenario, scene)
+
+
+def setup(scenario: Scenario) -> Setup:
+    from .scene import compile_scene
+
+    graph = build_graph(scenario.network, seed=scenario.sim.seed)
+    gb = estimator_graph(scenario.network, graph, seed=scenario.sim.seed)
+    schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed)
+    scene = compile_scene(scenario)
+    plant = make_plant(scenario, scene)
+    model = make_controller_model(scenario, plant, scene)
+    x, xd, vhat = initial_state(scenario)
+    return Setup(scenario, graph, gb, schedule, IntermittentGate(schedule), plant, model, x, xd, vhat)
+
+
+class _AgentsAdapter:
+    """Runs one FollowerAgent per follower, passing every message through the gate."""
+
+    def __init__(self, law: Law, graph, gb, gate, vhat0: np.ndarray):
+        self.gate = gate
+        self.agents = []
+        for i in range(1, graph.n + 1):
+            w = {j: graph.weight(i, j) for j in [0, *graph.neighbours(i)] if graph.weight(i, j) > 0}
+            wb = {j: gb.weight(i, j) for j in [0, *gb.neighbours(i)] if gb.weight(i, j) > 0}
+            self.agents.append(FollowerAgent(i, law, weights=w, estimator_weights=wb, vhat0=vhat0[i - 1]))
+        self.last_inbox: dict[int, list] = {}
+
+    @property
+    def vhat(self):
+        return np.array([a.vhat for a in self.agents])
+
+    def _stack(self, name):
+        return np.array([getattr(a, name) for a in self.agents])
+
+    phi = property(lambda self: self._stack("phi"))
+    phi_dot = property(lambda self: self._stack("phi_dot"))
+    psi = property(lambda self: self._stack("psi"))
+    s = property(lambda self: self._stack("s"))
+
+    def torque_at(self, t, x, xd, M, h, x0, xd0):
+        agents = self.agents
+        msgs = []
+        for ag in agents:
+            for j in ag.contacts:
+                if j == 0:
+                    msgs.append(leader_state_message(ag.id, t, x0, xd0))
+                else:
+                    src = agents[j - 1]
+                    msgs.append(src.state_message(ag.id, t, x[j - 1], xd[j - 1]))
+        inbox = route(self.gate, msgs)
+        self.last_inbox = inbox
+        for ag in agents:
+            ag.virtual_error(x[ag.id - 1], xd[ag.id - 1], inbox.get(ag.id, []))
+        msgs = []
+        for ag in agents:
+            for j in ag.weights:
+                msgs.append(leader_s_message(ag.id, t) if j == 0 else agents[j - 1].s_message(ag.id, t))
+        inbox_s = route(self.gate, msgs)
+        return np.array([ag.torque(xd[ag.id - 1], M[ag.id - 1], h[ag.id - 1], inbox_s.get(ag.id, []))
+                         for ag in agents])
+
+
+def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None) -> Result:
+    """Run a scenario to ``sim.t_final``; raise :class:`DivergenceError` (with the partial
+    result in ``.result``) if the state or torque stops being finite or bounded."""
+    if not isinstance(scenario, Scenario):
+        raise ScenarioError(f"simulate() takes a Scenario (see fts_mj.load_scenario), got {type(scenario).__name__}")
+    st = setup(scenario)
+    sim, leader = scenario.sim, scenario.leader
+    dt = sim.dt
+    steps = int(round(sim.t_final / dt))
+    every = sim.log_every
+    traj = Trajectory.allocate((steps + every - 1) // every, scenario.network.n_agents)
+    law = Law.from_scenario(scenario)
+    plant, gate, model = st.plant, st.gate, st.model
+    plant.reset(st.x_init, st.xd_init)
+    Q = np.array(leader.velocity)
+    p0 = np.array(leader.position)
+    if scenario.controller.implementation == "batch":
+        ctrl = BatchFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init)
+        e, eb = st.graph.edges, st.estimator_graph.edges
+
+        def control(t, x, xd, M, h, x0):
+            return ctrl.torque(x, xd, M, h, x0, Q, gate.link_mask(e.send, e.recv, t),
+                               gate.link_mask(eb.send, eb.recv, t))
+    else:
+        ctrl = _AgentsAdapter(law, st.graph, st.estimator_graph, gate, st.vhat_init)
+
+        def control(t, x, xd, M, h, x0):
+            return ctrl.torque_at(t, x, xd, M, h, x0, Q)
+
+    limit = sim.max_torque
+    warnings: list[str] = []
+    row = 0
+    wall0 = _time.perf_counter()
+    error: DivergenceError | None = None
+    k = 0
+    for k in range(steps):
+        t = k * dt
+        plant.prepare()
+        x, xd = plant.state()
+        if model is None:
+            M, h = plant.dynamics()
+        else:
+            M, h = model.dynamics(x, xd)
+        x0 = p0 + Q * t
+        vhat = ctrl.vhat  # the estimate in force during this tick
+        tau = control(t, x, xd, M, h, x0)
+        if k % every == 0:
+            traj.t[row] = t
+            traj.x[row] = x
+            traj.xd[row] = xd
+            traj.x0[row] = x0
+            traj.xd0[row] = Q
+            traj.vhat[row] = vhat
+            traj.tau[row] = tau
+            traj.phi[row] = ctrl.phi
+            traj.psi[row] = ctrl.psi
+            traj.s[row] = ctrl.s
+            traj.communicating[row] = gate.delivers(0, 1, t)
+            row += 1
+        peak = np.abs(tau).max()
+        if not peak <= limit:
+            error = _divergence(t, tau, x, xd, limit)
+            break
+        plant.apply(tau)
+        if k % WARNING_CHECK_EVERY == 0 and hasattr(plant, "warnings"):
+            warnings = plant.warnings()
+            if warnings:
+                error = DivergenceError(f"MuJoCo warned at t = {t:.4f} s: {', '.join(warnings)}",
+                                        time=t, agent=None, quantity="mujoco_warning")
+                break
+        if progress is not None and k % 1000 == 0:
+            progress(k, steps)
+    else:
+        if hasattr(plant, "warnings") and plant.warnings():
+            warnings = plant.warnings()
+            error = DivergenceError(f"MuJoCo warned during the run: {', '.join(warnings)}",
+                                    time=sim.t_final, agent=None, quantity="mujoco_warning")
+    wall = _time.perf_counter() - wall0
+    if progress is not None:
+        progress(steps if error is None else k, steps)
+    from .metrics import compute_metrics
+
+    traj = traj.truncated(row)
+    metrics = compute_metrics(scenario, traj, st, wall_time_s=wall, steps_done=(k + 1) if error is None else k)
+    metrics["complete"] = error is None
+    if error is not None:
+        metrics["error"] = str(error)
+    result = Result(scenario, traj, metrics, complete=error is None, warnings=warnings)
+    if error is not None:
+        error.result = result
+        raise error
+    return result
+
+
+def _divergence(t, tau, x, xd, limit) -> DivergenceError:
+    for name, arr in (("x", x), ("xd", xd), ("tau", tau)):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            agent = int(np.argwhere(bad)[0][0]) + 1
+            return DivergenceError(f"simulation diverged at t = {t:.4f} s: {name} of agent {agent} is not finite "
+                                   f"({np.asarray(arr)[agent - 1].tolist()})", time=t, agent=agent, quantity=name)
+    i, j = np.unravel_index(np.argmax(np.abs(tau)), tau.shape)
+    return DivergenceError(f"simulation diverged at t = {t:.4f} s: |tau| of agent {i + 1}, joint {j + 1} is "
+                           f"{abs(tau[i, j]):.3g} N m, above sim.max_torque = {limit:g}",
+                           time=t, agent=int(i) + 1, quantity="tau")
