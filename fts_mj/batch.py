@@ -60,11 +60,17 @@ class BatchFollowers:
         S[1:] = s  # S[0] stays 0: the leader's s_0
         ds = S[e.recv] - S[e.send]
         psi = -self._sum(e, w2 * (law.k3 * ds + law.k4 * sig(ds, law.alpha, law.sig_delta)))
-        VH[0], VH[1:] = xd0, self.vhat
-        wb = (eb.weight * est_mask)[:, None]
-        z = self._sum(eb, wb * (VH[eb.recv] - VH[eb.send]))
+        rate = self.estimator_rate(self.vhat, xd0, est_mask)
         v = psi + phi_dot + law.y * phi - law.a * s - law.y * (xd - self.vhat)
         tau = np.einsum("nij,nj->ni", M, v) + h
-        self.vhat = self.vhat - law.dt * law.y1 * sig(z, law.u, law.estimator_sig_delta)
+        self.vhat = self.vhat + law.dt * rate
         self.phi, self.phi_dot, self.s, self.psi = phi, phi_dot, s, psi
         return tau
+
+    def estimator_rate(self, vhat, xd0, est_mask) -> np.ndarray:
+        """d vhat / dt of (19), (N, 2), from the delivered estimates of G_B's links."""
+        law, eb, VH = self.law, self.est_edges, self._VH
+        VH[0], VH[1:] = xd0, vhat
+        wb = (eb.weight * est_mask)[:, None]
+        z = self._sum(eb, wb * (VH[eb.recv] - VH[eb.send]))
+        return -law.y1 * sig(z, law.u, law.estimator_sig_delta)

@@ -58,4 +58,14 @@ def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, st
         "final_velocity_error": last(vel),
         "final_estimator_error": last(est),
         "max_abs_torque": _finite(np.abs(traj.tau).max()) if len(traj) else None,
+        "peak_memory_mb": peak_memory_mb(),
     }
+
+
+def peak_memory_mb() -> float:
+    """Peak resident memory of this process so far [MiB] (Linux reports KiB)."""
+    import resource
+    import sys
+
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024 * 1024) if sys.platform == "darwin" else rss / 1024

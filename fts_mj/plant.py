@@ -57,6 +57,8 @@ class MujocoPlant:
         self._gravity = gravity
         self._paper = paper
         self._applied = np.zeros((self.n_agents, 2))
+        # h = qfrc_bias, or qfrc_bias - qfrc_applied with the paper's gravity (filled in prepare)
+        self._h = self.data.qfrc_bias if gravity != "paper" else np.zeros(self.model.nv)
 
     @property
     def time(self) -> float:
@@ -73,16 +75,20 @@ class MujocoPlant:
             p = self._paper
             self._applied = -paper_gravity(self.data.qpos[self._qpos], p.a4, p.a5, p.g)
             self.data.qfrc_applied[self._dof] = self._applied
+            self._h[:] = self.data.qfrc_bias
+            self._h[self._dof] -= self._applied
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.data.qpos[self._qpos], self.data.qvel[self._dof]
 
     def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
-        M = self.data.M[self._Midx]
-        h = self.data.qfrc_bias[self._dof]
-        if self._gravity == "paper":
-            h = h - self._applied
-        return M, h
+        return self.data.M[self._Midx], self._h[self._dof]
+
+    def buffers(self):
+        """Flat views (qpos, qvel, sparse M, h) and where each arm sits in them, for the
+        compiled controller to gather from without a copy per step."""
+        d = self.data
+        return d.qpos, d.qvel, d.M, self._h, self._qpos, self._dof, self._Midx
 
     def apply(self, tau: np.ndarray) -> None:
         self.data.ctrl[self._act] = tau.ravel()

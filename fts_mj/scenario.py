@@ -103,9 +103,10 @@ class GainsConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    # batch: one vectorised object for all followers (fast path);
-    # agents: one FollowerAgent object per follower (plain reference)
-    implementation: Literal["batch", "agents"] = "batch"
+    # compiled: all followers in one numba kernel (fast path); batch: the same as numpy
+    # arrays; agents: one FollowerAgent object per follower, messages routed one by one
+    # (the plain reference). All three compute the same torques.
+    implementation: Literal["compiled", "batch", "agents"] = "compiled"
     # where the controller's M, C x', G come from: the plant it runs on, or an analytic model
     model: Literal["plant", "consistent", "paper"] = "plant"
     # boundary layer on sig(z)^alpha of (16), (17): |z| < sig_delta is replaced by its

@@ -128,7 +128,8 @@ def compile_scene(scenario) -> CompiledScene:
     if (jid < 0).any() or (aid < 0).any():
         raise ModelError("the arm model must name its joints and motors 'shoulder' and 'elbow'")
     dof = model.jnt_dofadr[jid]
-    return CompiledScene(model, n, model.jnt_qposadr[jid], dof, aid, _block_index(model, dof), root)
+    return CompiledScene(model, n, model.jnt_qposadr[jid].astype(np.intp), dof.astype(np.intp), aid.astype(np.intp),
+                         _block_index(model, dof), root)
 
 
 def _block_index(model, dof: np.ndarray) -> np.ndarray:

@@ -13,14 +13,16 @@ import numpy as np
 from .agent import FollowerAgent, leader_s_message, leader_state_message
 from .batch import BatchFollowers
 from .errors import DivergenceError, ScenarioError
-from .gate import IntermittentGate, route
+from .gate import LEADER, IntermittentGate, route
 from .graph import build_graph, estimator_graph
 from .law import Law
 from .schedule import build_schedule
 from .scenario import Scenario
 from .trajectory import Trajectory
 
-WARNING_CHECK_EVERY = 50  # steps between reads of MuJoCo's warning counters
+from .kernel import LOG_FIELDS  # columns of the log buffer
+
+WARNING_CHECK_EVERY = 250  # steps between reads of MuJoCo's warning counters (a read costs ~90 us)
 
 
 @dataclass
@@ -140,6 +142,45 @@ class _AgentsAdapter:
                          for ag in agents])
 
 
+class _TorqueTick:
+    """Gives a controller with ``torque(...)`` (numpy batch, per-agent reference) the
+    compiled controller's ``tick`` interface, so the loop is the same for all three."""
+
+    def __init__(self, ctrl, *, with_time: bool = False):
+        self.ctrl = ctrl
+        self.with_time = with_time
+        self.tau = None
+
+    vhat = property(lambda self: self.ctrl.vhat)
+
+    def tick(self, t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row):
+        x, xd, M, h = xs[qidx], vs[didx], Ms[Midx], hs[didx]
+        vhat = self.ctrl.vhat
+        if self.with_time:
+            tau = self.ctrl.torque_at(t, x, xd, M, h, x0, xd0)
+        else:
+            tau = self.ctrl.torque(x, xd, M, h, x0, xd0, mask, bmask)
+        self.tau = tau
+        if row >= 0:
+            log[row] = (x, xd, vhat, tau, self.ctrl.phi, self.ctrl.psi, self.ctrl.s)
+        return np.abs(tau).max() if np.isfinite(tau).all() else np.nan
+
+
+def make_controller(scenario: Scenario, st: Setup, law: Law):
+    impl = scenario.controller.implementation
+    if impl == "compiled":
+        from .kernel import TAU, CompiledFollowers
+
+        ctrl = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init)
+        tau_view = ctrl.work[TAU]
+        return (lambda t, *a: ctrl.tick(*a)), (lambda: tau_view)
+    if impl == "batch":
+        wrapped = _TorqueTick(BatchFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init))
+    else:
+        wrapped = _TorqueTick(_AgentsAdapter(law, st.graph, st.estimator_graph, st.gate, st.vhat_init), with_time=True)
+    return wrapped.tick, (lambda: wrapped.tau)
+
+
 def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None) -> Result:
     """Run a scenario to ``sim.t_final``; raise :class:`DivergenceError` (with the partial
     result in ``.result``) if the state or torque stops being finite or bounded."""
@@ -147,64 +188,50 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
         raise ScenarioError(f"simulate() takes a Scenario (see fts_mj.load_scenario), got {type(scenario).__name__}")
     st = setup(scenario)
     sim, leader = scenario.sim, scenario.leader
-    dt = sim.dt
+    dt, n = sim.dt, scenario.network.n_agents
     steps = int(round(sim.t_final / dt))
     every = sim.log_every
-    traj = Trajectory.allocate((steps + every - 1) // every, scenario.network.n_agents)
+    rows = (steps + every - 1) // every
+    log = np.zeros((rows, 7, n, 2))  # x, xd, vhat, tau, phi, psi, s (kernel.LOG_FIELDS)
     law = Law.from_scenario(scenario)
     plant, gate, model = st.plant, st.gate, st.model
     plant.reset(st.x_init, st.xd_init)
     Q = np.array(leader.velocity)
     p0 = np.array(leader.position)
-    if scenario.controller.implementation == "batch":
-        ctrl = BatchFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init)
-        e, eb = st.graph.edges, st.estimator_graph.edges
-
-        def control(t, x, xd, M, h, x0):
-            return ctrl.torque(x, xd, M, h, x0, Q, gate.link_mask(e.send, e.recv, t),
-                               gate.link_mask(eb.send, eb.recv, t))
+    control, last_tau = make_controller(scenario, st, law)
+    e, eb = st.graph.edges, st.estimator_graph.edges
+    # the compiled tick gathers straight from the plant's buffers when it has them
+    direct = model is None and hasattr(plant, "buffers")
+    if direct:
+        xs, vs, Ms, hs, qidx, didx, Midx = plant.buffers()
     else:
-        ctrl = _AgentsAdapter(law, st.graph, st.estimator_graph, gate, st.vhat_init)
-
-        def control(t, x, xd, M, h, x0):
-            return ctrl.torque_at(t, x, xd, M, h, x0, Q)
-
+        qidx = didx = np.arange(2 * n, dtype=np.intp).reshape(n, 2)
+        Midx = np.arange(4 * n, dtype=np.intp).reshape(n, 2, 2)
     limit = sim.max_torque
+    check_warnings = hasattr(plant, "warnings")
     warnings: list[str] = []
-    row = 0
-    wall0 = _time.perf_counter()
+    x0 = np.zeros(2)
     error: DivergenceError | None = None
+    wall0 = _time.perf_counter()
     k = 0
     for k in range(steps):
         t = k * dt
         plant.prepare()
-        x, xd = plant.state()
-        if model is None:
-            M, h = plant.dynamics()
-        else:
-            M, h = model.dynamics(x, xd)
-        x0 = p0 + Q * t
-        vhat = ctrl.vhat  # the estimate in force during this tick
-        tau = control(t, x, xd, M, h, x0)
-        if k % every == 0:
-            traj.t[row] = t
-            traj.x[row] = x
-            traj.xd[row] = xd
-            traj.x0[row] = x0
-            traj.xd0[row] = Q
-            traj.vhat[row] = vhat
-            traj.tau[row] = tau
-            traj.phi[row] = ctrl.phi
-            traj.psi[row] = ctrl.psi
-            traj.s[row] = ctrl.s
-            traj.communicating[row] = gate.delivers(0, 1, t)
-            row += 1
-        peak = np.abs(tau).max()
+        if not direct:
+            x, xd = plant.state()
+            M, h = plant.dynamics() if model is None else model.dynamics(x, xd)
+            xs, vs = np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(xd).reshape(-1)
+            Ms, hs = np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1)
+        x0[:] = p0 + Q * t
+        row = k // every if k % every == 0 else -1
+        peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, Q,
+                       gate.link_mask(e.send, e.recv, t), gate.link_mask(eb.send, eb.recv, t), log, row)
         if not peak <= limit:
-            error = _divergence(t, tau, x, xd, limit)
+            x, xd = plant.state()
+            error = _divergence(t, last_tau(), x, xd, limit)
             break
-        plant.apply(tau)
-        if k % WARNING_CHECK_EVERY == 0 and hasattr(plant, "warnings"):
+        plant.apply(last_tau())
+        if check_warnings and k % WARNING_CHECK_EVERY == 0:
             warnings = plant.warnings()
             if warnings:
                 error = DivergenceError(f"MuJoCo warned at t = {t:.4f} s: {', '.join(warnings)}",
@@ -213,7 +240,7 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
         if progress is not None and k % 1000 == 0:
             progress(k, steps)
     else:
-        if hasattr(plant, "warnings") and plant.warnings():
+        if check_warnings and plant.warnings():
             warnings = plant.warnings()
             error = DivergenceError(f"MuJoCo warned during the run: {', '.join(warnings)}",
                                     time=sim.t_final, agent=None, quantity="mujoco_warning")
@@ -222,8 +249,10 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
         progress(steps if error is None else k, steps)
     from .metrics import compute_metrics
 
-    traj = traj.truncated(row)
-    metrics = compute_metrics(scenario, traj, st, wall_time_s=wall, steps_done=(k + 1) if error is None else k)
+    done = k + 1 if error is None else k  # steps whose torque was applied
+    logged = (k // every + 1) if error is not None else rows  # the failing tick's row is logged too
+    traj = _trajectory(log[:logged], dt, every, p0, Q, gate)
+    metrics = compute_metrics(scenario, traj, st, wall_time_s=wall, steps_done=done)
     metrics["complete"] = error is None
     if error is not None:
         metrics["error"] = str(error)
@@ -232,6 +261,15 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
         error.result = result
         raise error
     return result
+
+
+def _trajectory(log: np.ndarray, dt: float, every: int, p0, Q, gate) -> Trajectory:
+    rows = len(log)
+    t = np.arange(rows) * every * dt
+    comm = np.array([gate.delivers(LEADER, 1, ti) for ti in t], dtype=bool) if not hasattr(gate, "schedule") \
+        else gate.schedule.communicating_at(t)
+    f = {name: log[:, c] for c, name in enumerate(LOG_FIELDS)}  # views: no second copy of the log
+    return Trajectory(t=t, x0=p0 + np.outer(t, Q), xd0=np.tile(Q, (rows, 1)), communicating=comm, **f)
 
 
 def _divergence(t, tau, x, xd, limit) -> DivergenceError:
