@@ -10,6 +10,7 @@ import sys
 COMMANDS = {
     "run": "fts_mj.cmd_run",
     "export-model": "fts_mj.cmd_export",
+    "bench": "fts_mj.bench",
 }
 
 
