@@ -27,6 +27,16 @@ def atomic_path(path):
         raise
 
 
+def remove_stale_parts(folder) -> list[Path]:
+    """Delete temporary files a killed writer left in ``folder`` (never complete outputs)."""
+    folder = Path(folder)
+    stale = list(folder.glob(".*.part")) if folder.is_dir() else []
+    for p in stale:
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+    return stale
+
+
 def write_text(path, text: str) -> None:
     with atomic_path(path) as tmp:
         Path(tmp).write_text(text)

@@ -45,7 +45,7 @@ def closed_us_per_step(scenario) -> float:
 
 def ring_scenario(base, n: int, t_final: float):
     return _short(base, t_final, **{"network.n_agents": n, "network.topology": "ring",
-                                    "initial.x": None, "initial.xd": None})
+                                    "initial.x": "random", "initial.xd": "random"})
 
 
 def scipy_rk45_seconds(scenario, t_final: float, timeout_s: float) -> tuple[float, bool, int]:
@@ -98,7 +98,7 @@ def scipy_rk45_seconds(scenario, t_final: float, timeout_s: float) -> tuple[floa
 def peak_memory_subprocess(n: int, t_final: float) -> dict:
     """Run N arms in a fresh process (so its peak RSS is its own) and return its metrics."""
     code = ("import json, fts_mj; s = fts_mj.load_scenario().replace({'network.n_agents': %d, "
-            "'initial.x': None, 'initial.xd': None, 'sim.t_final': %r, 'schedule.clip_to_run': True}); "
+            "'initial.x': 'random', 'initial.xd': 'random', 'sim.t_final': %r, 'schedule.clip_to_run': True}); "
             "m = fts_mj.simulate(s).metrics; print(json.dumps({k: m[k] for k in "
             "('peak_memory_mb', 'wall_time_s', 'steps', 'logged_steps')}))") % (n, t_final)
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)

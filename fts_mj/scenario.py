@@ -130,9 +130,9 @@ class TheoryConfig:
 
 @dataclass(frozen=True)
 class InitialConfig:
-    x: tuple[Pair, ...] | None = None  # (n_agents, 2) [rad]; None: drawn from sim.seed
-    xd: tuple[Pair, ...] | None = None  # (n_agents, 2) [rad/s]
-    vhat: tuple[Pair, ...] | None = None  # estimator state; None: zeros
+    x: tuple[Pair, ...] | Literal["random"] = "random"  # (n_agents, 2) [rad]; "random": drawn from sim.seed
+    xd: tuple[Pair, ...] | Literal["random"] = "random"  # (n_agents, 2) [rad/s]
+    vhat: tuple[Pair, ...] | Literal["zeros"] = "zeros"  # estimator state vhat(0)
     x_range: Pair = (0.0, 2.5)  # uniform range of drawn positions [rad]
     xd_range: Pair = (0.0, 1.0)  # uniform range of drawn velocities [rad/s]
 
@@ -352,7 +352,10 @@ def _type_name(tp: Any) -> str:
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
-            return f"a list of {_type_name(args[0])}"
+            if typing.get_origin(args[0]) is tuple:
+                return "a list of [" + ", ".join(_type_name(a).removeprefix("a ").removeprefix("an ")
+                                                for a in typing.get_args(args[0])) + "] pairs"
+            return f"a list of {_type_name(args[0]).removeprefix('a ').removeprefix('an ')}s"
         return f"a list of {len(args)} numbers" if all(a is float for a in args) else "a list"
     if tp is type(None):
         return "absent"
@@ -443,12 +446,13 @@ def _check_ranges(s: Scenario) -> None:
             raise ScenarioError(f"scenario key '{key}' must be finite, got {list(s.get(key))}")
     for key in ("initial.x", "initial.xd", "initial.vhat"):
         value = s.get(key)
-        if value is None:
+        if isinstance(value, str):
             continue
         if len(value) != s.network.n_agents:
+            default = "zeros" if key == "initial.vhat" else "random"
             raise ScenarioError(
                 f"scenario key '{key}' must have one [q1, q2] pair per agent "
-                f"(network.n_agents = {s.network.n_agents}), got {len(value)}")
+                f"(network.n_agents = {s.network.n_agents}), got {len(value)}; or set it to \"{default}\"")
         if not all(math.isfinite(v) for pair in value for v in pair):
             raise ScenarioError(f"scenario key '{key}' must be finite, got {[list(p) for p in value]}")
     for key in ("paper_model.a1", "paper_model.a2", "paper_model.a3", "paper_model.a4",

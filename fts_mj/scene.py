@@ -22,11 +22,14 @@ PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.50, 0.05), (0.17, 0.63, 0.17), (0.84, 0.1
 
 
 def model_path(name: str) -> Path:
-    """A model file: absolute, relative to the working directory, or in the models folder."""
+    """A model file: absolute, else looked up in the models folder, then the working directory."""
     p = Path(name)
-    if p.is_absolute() or p.exists():
+    if p.is_absolute():
         return p
-    return Path(os.environ.get("FTS_MJ_MODELS", MODELS_DIR)) / p
+    in_models = Path(os.environ.get("FTS_MJ_MODELS", MODELS_DIR)) / p
+    if in_models.exists() or not p.exists():
+        return in_models
+    return p
 
 
 def arm_color(i: int) -> tuple[float, float, float]:
@@ -48,7 +51,8 @@ def _load(path: Path):
     from dm_control import mjcf
 
     if not path.exists():
-        raise ModelError(f"MJCF file {str(path)!r} does not exist")
+        raise ModelError(f"MJCF file {str(path)!r} does not exist (relative names are looked up in "
+                         f"{str(MODELS_DIR)!r}, then in the working directory)")
     try:
         return mjcf.from_path(str(path))
     except Exception as exc:  # dm_control raises several types; keep MuJoCo's message
@@ -61,8 +65,7 @@ def compose(scenario):
     n = scenario.network.n_agents
     scene = _load(model_path(cfg.scene))
     arm_file = model_path(cfg.arm)
-    if not arm_file.exists():
-        raise ModelError(f"MJCF file {str(arm_file)!r} does not exist")
+    _load(arm_file)  # fail before composing anything
     bases = base_positions(n, cfg.spacing, cfg.base_height)
     for i in range(n):
         arm = _load(arm_file)

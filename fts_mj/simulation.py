@@ -51,12 +51,12 @@ class Setup:
 
 
 def initial_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """x(0), x'(0), vhat(0), each (N, 2); unlisted states are drawn from ``sim.seed``."""
+    """x(0), x'(0), vhat(0), each (N, 2); "random" ones are drawn from ``sim.seed``."""
     n, ini = scenario.network.n_agents, scenario.initial
     rng = np.random.default_rng(scenario.sim.seed)
-    x = np.array(ini.x, dtype=float) if ini.x is not None else rng.uniform(*ini.x_range, size=(n, 2))
-    xd = np.array(ini.xd, dtype=float) if ini.xd is not None else rng.uniform(*ini.xd_range, size=(n, 2))
-    vhat = np.array(ini.vhat, dtype=float) if ini.vhat is not None else np.zeros((n, 2))
+    x = rng.uniform(*ini.x_range, size=(n, 2)) if ini.x == "random" else np.array(ini.x, dtype=float)
+    xd = rng.uniform(*ini.xd_range, size=(n, 2)) if ini.xd == "random" else np.array(ini.xd, dtype=float)
+    vhat = np.zeros((n, 2)) if ini.vhat == "zeros" else np.array(ini.vhat, dtype=float)
     return x, xd, vhat
 
 

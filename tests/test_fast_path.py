@@ -36,8 +36,8 @@ def reference_torques(law, graph, vhat, x, xd, M, h, x0, xd0, up):
 @pytest.mark.parametrize("variant", [{}, {"controller.sig_delta": 1e-2, "controller.estimator_sig_delta": 1e-3}])
 def test_fast_paths_equal_reference_on_random_states(paper, topology, n, variant):
     rng = np.random.default_rng(n)
-    s = paper.replace({"network.n_agents": n, "network.topology": topology, "initial.x": None,
-                       "initial.xd": None, "network.pins": "first 2", **variant})
+    s = paper.replace({"network.n_agents": n, "network.topology": topology, "initial.x": "random",
+                       "initial.xd": "random", "network.pins": "first 2", **variant})
     law, g = Law.from_scenario(s), build_graph(s.network, seed=s.sim.seed)
     for trial in range(5):
         x, xd, vhat = rng.normal(size=(n, 2)), rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
@@ -71,7 +71,7 @@ def test_sixteen_arm_random_graph_synchronizes_without_dense_M(paper, monkeypatc
     real = mujoco.mj_fullM
     monkeypatch.setattr(mujoco, "mj_fullM", lambda *a: (calls.append(1), real(*a))[1])
     s = paper.replace({"network.n_agents": 16, "network.topology": "random", "network.pins": "first 2",
-                       "initial.x": None, "initial.xd": None, "sim.seed": 3, "sim.log_every": 10})
+                       "initial.x": "random", "initial.xd": "random", "sim.seed": 3, "sim.log_every": 10})
     r = fts_mj.simulate(s)
     assert r.metrics["final_position_error"] < 1e-2
     assert r.trajectory.x.shape == (1500, 16, 2)  # decimated log
@@ -81,7 +81,7 @@ def test_sixteen_arm_random_graph_synchronizes_without_dense_M(paper, monkeypatc
 def test_scene_places_arms_on_a_grid(paper):
     from fts_mj.scene import compile_scene
 
-    sc = compile_scene(paper.replace({"network.n_agents": 9, "initial.x": None, "initial.xd": None}))
+    sc = compile_scene(paper.replace({"network.n_agents": 9, "initial.x": "random", "initial.xd": "random"}))
     d = mujoco.MjData(sc.model)
     mujoco.mj_forward(sc.model, d)
     bases = d.xpos[sc.body_ids("base")]
