@@ -172,13 +172,19 @@ def make_controller(scenario: Scenario, st: Setup, law: Law):
         from .kernel import TAU, CompiledFollowers
 
         ctrl = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init)
+        scratch = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init)
         tau_view = ctrl.work[TAU]
-        return (lambda t, *a: ctrl.tick(*a)), (lambda: tau_view)
+
+        def warm_up(*a):
+            """Compile (or load) the kernel for these argument types outside the timed loop."""
+            scratch.tick(*a[:-2], np.zeros_like(a[-2][:1]), -1)
+
+        return (lambda t, *a: ctrl.tick(*a)), (lambda: tau_view), warm_up
     if impl == "batch":
         wrapped = _TorqueTick(BatchFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init))
     else:
         wrapped = _TorqueTick(_AgentsAdapter(law, st.graph, st.estimator_graph, st.gate, st.vhat_init), with_time=True)
-    return wrapped.tick, (lambda: wrapped.tau)
+    return wrapped.tick, (lambda: wrapped.tau), None
 
 
 def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None) -> Result:
@@ -198,7 +204,7 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     plant.reset(st.x_init, st.xd_init)
     Q = np.array(leader.velocity)
     p0 = np.array(leader.position)
-    control, last_tau = make_controller(scenario, st, law)
+    control, last_tau, warm_up = make_controller(scenario, st, law)
     e, eb = st.graph.edges, st.estimator_graph.edges
     # the compiled tick gathers straight from the plant's buffers when it has them
     direct = model is None and hasattr(plant, "buffers")
@@ -212,6 +218,9 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     warnings: list[str] = []
     x0 = np.zeros(2)
     error: DivergenceError | None = None
+    if warm_up is not None and direct:
+        warm_up(xs, vs, Ms, hs, qidx, didx, Midx, x0, Q, gate.link_mask(e.send, e.recv, 0.0),
+                gate.link_mask(eb.send, eb.recv, 0.0), log, -1)
     wall0 = _time.perf_counter()
     k = 0
     for k in range(steps):
