@@ -11,6 +11,7 @@ COMMANDS = {
     "run": "fts_mj.cmd_run",
     "export-model": "fts_mj.cmd_export",
     "bench": "fts_mj.bench",
+    "theory": "fts_mj.cmd_theory",
 }
 
 

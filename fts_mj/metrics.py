@@ -59,7 +59,19 @@ def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, st
         "final_estimator_error": last(est),
         "max_abs_torque": _finite(np.abs(traj.tau).max()) if len(traj) else None,
         "peak_memory_mb": peak_memory_mb(),
+        **theory_metrics(scenario, setup),
     }
+
+
+def theory_metrics(scenario, setup) -> dict:
+    """The paper's bounds and conditions for this run (fts_mj.theory; nothing simulated)."""
+    from .theory import analyse
+
+    th = analyse(scenario, graph=setup.graph, estimator_graph=setup.estimator_graph, schedule=setup.schedule,
+                 initial=(setup.x_init, setup.xd_init, setup.vhat_init))
+    return {"bound_T1": _finite(th.bound_T1), "bound_T": _finite(th.bound_T),
+            "epsilon_max_feasible": th.epsilon_max_feasible,
+            "theorem2_conditions_hold": th.theorem2_conditions_hold}
 
 
 def peak_memory_mb() -> float:
