@@ -12,6 +12,7 @@ COMMANDS = {
     "export-model": "fts_mj.cmd_export",
     "bench": "fts_mj.bench",
     "theory": "fts_mj.cmd_theory",
+    "sweep": "fts_mj.cmd_sweep",
 }
 
 

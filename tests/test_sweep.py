@@ -1,0 +1,98 @@
+"""Sweeps: planning, the local pool against Dask, and resuming an interrupted sweep."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from fts_mj.errors import ScenarioError
+from fts_mj.sweep import parse_vary, plan, run_sweep, write_results
+
+# 1 s runs: cycles of at most 0.4 s so that a generated schedule fits
+SHORT = {"sim.t_final": 1.0, "schedule.clip_to_run": True, "schedule.rest_ratio": 0.3, "schedule.mu": 0.4}
+
+
+@pytest.fixture(scope="module")
+def short(paper):
+    return paper.replace(SHORT)
+
+
+def test_parse_vary_range_and_list():
+    v = parse_vary("schedule.rest_ratio=0.1:0.8:15")
+    assert v.key == "schedule.rest_ratio" and len(v.values) == 15
+    assert v.values[0] == 0.1 and v.values[1] == 0.15 and v.values[-1] == 0.8  # 12 digits, no 0.15000000000000002
+    assert parse_vary("sim.dt=1e-4,2e-4,5e-4,1e-3").values == (1e-4, 2e-4, 5e-4, 1e-3)
+    assert parse_vary("controller.phi_dot=analytic,backward").values == ("analytic", "backward")
+    for bad in ("gains.k1", "gains.k1=1:2", "gains.k1=1,1", "gains.k1=1:2:0"):
+        with pytest.raises(ScenarioError):
+            parse_vary(bad)
+
+
+def test_plan_is_the_product_times_seeds_and_validated(short):
+    specs = plan(short, [parse_vary("gains.k1=6,8"), parse_vary("schedule.rest_ratio=0.2,0.4")], seeds=3)
+    assert len(specs) == 12 and len({s.key for s in specs}) == 12
+    assert [(s.values, s.seed) for s in specs[:4]] == [((6, 0.2), 0), ((6, 0.2), 1), ((6, 0.2), 2), ((6, 0.4), 0)]
+    with pytest.raises(ScenarioError, match="rest_ratio"):  # every scenario is validated before any run
+        plan(short, [parse_vary("schedule.rest_ratio=0.5,1.5")])
+
+
+def _sweep_specs(short):
+    return plan(short, [parse_vary("schedule.rest_ratio=0.2,0.6")], seeds=2)
+
+
+def test_local_pool_and_dask_give_the_same_results_csv(short, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    varies = [parse_vary("schedule.rest_ratio=0.2,0.6")]
+    specs = _sweep_specs(short)
+    local = run_sweep(specs, tmp_path / "local", workers=2, progress=False)
+    write_results(local, varies, plots=True)
+    assert local.computed == 4 and local.reused == 0
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        remote = run_sweep(specs, tmp_path / "dask", dask=client, progress=False)
+    write_results(remote, varies, plots=False)
+    a = (tmp_path / "local" / "results.csv").read_text()
+    b = (tmp_path / "dask" / "results.csv").read_text()
+    assert a == b  # byte for byte: same runs, same numbers, same order
+    rows = a.splitlines()
+    assert len(rows) == 5 and rows[0].startswith("schedule.rest_ratio,seed,run,complete,")
+    # the generated schedules meet their target (to a few ulps) and feed the bounds
+    for spec in specs:
+        m = local.records[spec.key]["metrics"]
+        assert m["rest_ratio_max"] == pytest.approx(spec.values[0], rel=1e-12)
+        assert (m["bound_T"] is not None) == (spec.values[0] < 2.1 / 3.7)
+    assert (tmp_path / "local" / "settling_time.png").stat().st_size > 1000
+
+
+def test_killed_sweep_resumes_and_computes_only_the_missing_runs(paper, tmp_path):
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "fts_mj", "sweep", "--vary", "schedule.rest_ratio=0.1:0.8:8",
+           "--set", "sim.t_final=3", "--set", "schedule.clip_to_run=true", "--workers", "1",
+           "--out", str(out), "--no-plots"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    runs = out / "runs"
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None:
+            if runs.is_dir() and len(list(runs.glob("*.json"))) >= 2:
+                break
+            time.sleep(0.01)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its pool worker: the session we started
+        proc.wait()
+    done = {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json")}
+    assert 2 <= len(done) < 8, f"the sweep was not interrupted part-way ({len(done)} of 8 runs on disk)"
+    for p in runs.glob("*.json"):
+        json.loads(p.read_text())  # every file on disk is whole (atomic writes)
+
+    specs = plan(paper.replace({"sim.t_final": 3.0, "schedule.clip_to_run": True}),
+                 [parse_vary("schedule.rest_ratio=0.1:0.8:8")])
+    again = run_sweep(specs, out, workers=1, progress=False)
+    assert again.reused == len(done) and again.computed == 8 - len(done)
+    assert {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json") if p.name in done} == done  # untouched
+    third = run_sweep(specs, out, workers=1, progress=False)
+    assert third.computed == 0 and third.reused == 8
