@@ -10,6 +10,7 @@ import sys
 COMMANDS = {
     "run": "fts_mj.cmd_run",
     "export-model": "fts_mj.cmd_export",
+    "dynamics": "fts_mj.cmd_dynamics",
     "bench": "fts_mj.bench",
     "theory": "fts_mj.cmd_theory",
     "sweep": "fts_mj.cmd_sweep",
