@@ -410,7 +410,7 @@ def markdown(rep: dict) -> str:
     L += ["", "## Property 2.2 constants (over the state set)", "",
           "| model | k_m | k_M | k_c | k_g |", "|---|---|---|---|---|"]
     for name, p in rep["property_2_2"].items():
-        L.append(f"| {name} | {_fmt(p['k_m'])} | {_fmt(p['k_M'])} | {_fmt(p.get('k_c'))} | {_fmt(p['k_g'])} |")
+        L.append(f"| {name} | {_fmt(p['k_m'])} | {_fmt(p['k_M'])} | {_fmt(p['k_c']) if 'k_c' in p else 'n/a'} | {_fmt(p['k_g'])} |")
     L += ["", "k_m is the smallest, k_M the largest eigenvalue of M seen; k_c = max ||C||_2 / ||q'||; "
           "k_g = max ||G||. MuJoCo gives C q', not C, so it has no k_c."]
     g = rep["gravity"]
@@ -457,6 +457,9 @@ def write_report(rep: dict, scenario, out) -> list[Path]:
     if "_trajectory" in rep:
         written.append(plot_trajectory_difference(rep["_trajectory"], rest, out / "trajectory_difference.png"))
         written.append(plot_mismatch(rep["_mismatch"], rest, out / "mismatch.png"))
+    else:  # a report without closed loop must not sit beside an older run's closed-loop figures
+        for stale in ("trajectory_difference.png", "mismatch.png"):
+            (out / stale).unlink(missing_ok=True)
     with atomic_path(out / "states.npz") as tmp:
         with open(tmp, "wb") as fh:
             arrays = {"x": rep["_x"], "xd": rep["_xd"]}

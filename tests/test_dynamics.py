@@ -240,3 +240,13 @@ def test_arm_parameters_are_the_mjcf_numbers(scene):
     assert p.m1[0] == m.body_mass[b1] and p.m2[0] == m.body_mass[b2]
     assert p.L[0] == pytest.approx(np.linalg.norm(m.body_pos[b2]), abs=1e-15)
     assert p.I2[0] == pytest.approx(m.body_inertia[b2][1], abs=1e-15)
+
+
+def test_report_numbers_are_deterministic_for_a_seed(paper):
+    from fts_mj.dynamics_report import compute_report
+
+    a, b = (compute_report(paper, n_states=40, seed=7, closed_loop=False) for _ in range(2))
+    c = compute_report(paper, n_states=40, seed=8, closed_loop=False)
+    public = lambda r: json.dumps({k: v for k, v in r.items() if not k.startswith("_")})  # noqa: E731
+    assert public(a) == public(b)  # bitwise: the same seed gives the same report
+    assert public(a) != public(c)
