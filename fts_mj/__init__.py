@@ -3,8 +3,10 @@ under aperiodically intermittent communication."""
 import os as _os
 
 # Off-screen rendering must be chosen before mujoco or dm_control is imported; EGL works on
-# CPU-only machines through Mesa. A user's own choice is kept.
-_os.environ.setdefault("MUJOCO_GL", "egl")
+# CPU-only machines through Mesa, OSMesa where libEGL is missing. A user's own choice is kept.
+from . import glbackend as _glbackend  # noqa: E402
+
+_glbackend.choose()
 
 from .errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError  # noqa: E402
 from .scenario import Scenario, load_scenario, parse_override  # noqa: E402

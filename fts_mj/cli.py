@@ -14,6 +14,8 @@ COMMANDS = {
     "bench": "fts_mj.bench",
     "theory": "fts_mj.cmd_theory",
     "sweep": "fts_mj.cmd_sweep",
+    "video": "fts_mj.cmd_video",
+    "snapshot": "fts_mj.cmd_video",
 }
 
 

@@ -16,6 +16,7 @@ def add_parser(sub, name):
     p.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
     p.add_argument("--force", action="store_true", help="overwrite a folder that holds a different run")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-video", action="store_true", help="skip the video <out>/sync.mp4")
     p.set_defaults(func=main)
 
 
@@ -109,5 +110,9 @@ def main(args) -> int:
     bar.close()
     write_outputs(out, result, figures=not args.no_figures)
     print(summary(result.metrics))
+    if not args.no_video:  # after the run: rendering replays the logged trajectory
+        from .cmd_video import video_of_run
+
+        print(video_of_run(result, out / "sync.mp4"))
     print(f"outputs in {out}/")
     return 0

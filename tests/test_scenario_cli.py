@@ -34,7 +34,7 @@ def test_round_trip_through_toml(tmp_path, paper):
 
 def test_cli_run_writes_every_output(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = main(["run", "--out", str(out), "--set", "sim.t_final=1.0", "--set", "schedule.rest_intervals=[[0.5, 0.8]]",
+    rc = main(["run", "--out", str(out), "--no-video", "--set", "sim.t_final=1.0", "--set", "schedule.rest_intervals=[[0.5, 0.8]]",
                "--set", "gains.k1=10", "--set", "sim.dt=5e-4"])
     assert rc == 0
     for name in ["metrics.json", "trajectory.npz", "scenario.toml", "fig3_estimator.png",

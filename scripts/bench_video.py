@@ -1,0 +1,95 @@
+#!/usr/bin/env python
+"""Frames per second of video making (render + H.264 encode) at 640x480, side by side.
+
+    python scripts/bench_video.py [--frames 150] [--width 640] [--height 480] [--repeat 2]
+
+Each variant renders the same frames of the paper's scenario (first seconds, simulated once)
+with ``fts_mj.video.write_video`` into a temporary MP4; the figure is frames / wall time of
+the whole call (renderer set-up included, so it is what a user waits for). The renderer and
+the encoder are reused across a video's frames in every variant; what changes is the
+anti-aliasing (multisamples per pixel), the process pool, and for reference a variant that
+renders without encoding and one that also rebuilds the renderer for every frame.
+Timings on a shared machine are noisy: the best of ``--repeat`` runs is printed.
+"""
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import fts_mj  # noqa: F401  (chooses MUJOCO_GL before mujoco is imported)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--fps", type=float, default=30.0)
+    args = ap.parse_args()
+
+    from fts_mj.render import SceneRenderer
+    from fts_mj.video import frame_states, frame_times, graph_links, run_span, write_video
+
+    duration = args.frames / args.fps
+    scenario = fts_mj.load_scenario().replace({"sim.t_final": max(duration, 1.0), "schedule.clip_to_run": True})
+    traj = fts_mj.simulate(scenario).trajectory
+    w, h = args.width, args.height
+    tmp = Path(tempfile.mkdtemp(prefix="bench_video."))
+
+    def video(samples, workers):
+        def run():
+            t = time.perf_counter()
+            info = write_video(scenario, traj, tmp / "b.mp4", fps=args.fps, width=w, height=h, samples=samples,
+                               workers=workers, t_end=duration, progress=False)
+            return info.frames, time.perf_counter() - t
+        return run
+
+    def render_only(samples):
+        def run():
+            t = time.perf_counter()
+            with SceneRenderer(scenario, width=w, height=h, samples=samples) as r:
+                states = frame_states(scenario, traj, frame_times(0.0, duration, fps=args.fps, speed=1.0),
+                                      links=r.links)
+                for s in states:
+                    r.render(s)
+            return len(states), time.perf_counter() - t
+        return run
+
+    def fresh_renderer_per_frame():
+        # the untuned way: a new Renderer (model compile, GL context) for each frame
+        def run():
+            t = time.perf_counter()
+            states = frame_states(scenario, traj, frame_times(0.0, duration, fps=args.fps, speed=1.0)[:20],
+                                  links=graph_links(scenario))
+            for s in states:
+                with SceneRenderer(scenario, width=w, height=h) as r:
+                    r.render(s)
+            return len(states), time.perf_counter() - t
+        return run
+
+    variants = [
+        ("render only, 4x MSAA (MuJoCo's default)", render_only(None)),
+        ("render only, no MSAA", render_only(0)),
+        ("new renderer per frame (20 frames), 4x MSAA", fresh_renderer_per_frame()),
+        ("render + encode, 4x MSAA, 1 process", video(None, 1)),
+        ("render + encode, 2x MSAA, 1 process", video(2, 1)),
+        ("render + encode, no MSAA, 1 process", video(0, 1)),
+        ("render + encode, 4x MSAA, 2 render processes", video(None, 2)),
+        ("render + encode, 2x MSAA, 2 render processes", video(2, 2)),
+    ]
+    print(f"{w}x{h}, {args.frames} frames at {args.fps:g} fps, best of {args.repeat} (frames/s, wall incl. set-up)")
+    for name, run in variants:
+        best = 0.0
+        for _ in range(args.repeat):
+            n, wall = run()
+            best = max(best, n / wall)
+        print(f"  {name:<48s} {best:7.1f} frames/s")
+    size = (tmp / "b.mp4").stat().st_size if (tmp / "b.mp4").exists() else 0
+    print(f"last MP4: {size / 1024:.0f} KiB for {duration:.1f} s of video")
+
+
+if __name__ == "__main__":
+    main()
