@@ -8,12 +8,12 @@ from . import glbackend as _glbackend  # noqa: E402
 
 _glbackend.choose()
 
-from .errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError  # noqa: E402
+from .errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError, TheoryWarning  # noqa: E402
 from .scenario import Scenario, load_scenario, parse_override  # noqa: E402
 from .simulation import Result, simulate  # noqa: E402
 from .trajectory import Trajectory  # noqa: E402
 
 __all__ = ["Scenario", "load_scenario", "parse_override", "simulate", "Result", "Trajectory",
            "FtsMjError", "ScenarioError", "GraphError", "ScheduleError", "ModelError", "OutputError",
-           "DivergenceError"]
+           "DivergenceError", "TheoryWarning"]
 __version__ = "0.1.0"

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 
 from .cli import add_scenario_args, scenario_from_args
@@ -26,7 +27,12 @@ def check_output_dir(out: Path, scenario_toml: str, force: bool) -> None:
 
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {str(out)!r} exists and is not a folder")
-    if force or not out.is_dir():
+    if not out.is_dir():
+        return
+    from .atomic import remove_stale_parts
+
+    remove_stale_parts(out)  # a killed writer's temp files: never a complete output
+    if force:
         return
     present = [f for f in OUTPUTS if (out / f).exists()]
     if not present:
@@ -90,24 +96,35 @@ def summary(metrics: dict) -> str:
     return "\n".join(lines)
 
 
+def _print_warnings(caught) -> None:
+    """Each warning once, as one line (theory warnings are also in metrics.json)."""
+    for w in caught:
+        print(f"fts-mj run: warning: {w.message}", file=sys.stderr)
+
+
 def main(args) -> int:
-    from .errors import DivergenceError
+    from .errors import DivergenceError, TheoryWarning
     from .simulation import simulate
 
     scenario = scenario_from_args(args)
     out = Path(args.out)
     check_output_dir(out, scenario.to_toml(), args.force)
     bar = _Progress(scenario.sim.t_final)
+    caught: list = []
     try:
-        result = simulate(scenario, progress=bar)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", TheoryWarning)
+            result = simulate(scenario, progress=bar)
     except DivergenceError as exc:
         bar.close()
+        _print_warnings(caught)
         partial = getattr(exc, "result", None)
         if partial is not None:
             write_outputs(out, partial, figures=not args.no_figures)
             print(f"partial trajectory saved in {out} (marked incomplete in metrics.json)", file=sys.stderr)
         raise
     bar.close()
+    _print_warnings(caught)
     write_outputs(out, result, figures=not args.no_figures)
     print(summary(result.metrics))
     if not args.no_video:  # after the run: rendering replays the logged trajectory

@@ -33,3 +33,7 @@ class DivergenceError(FtsMjError):
         self.time = time
         self.agent = agent
         self.quantity = quantity
+
+
+class TheoryWarning(UserWarning):
+    """The run is legal but outside what the paper's theorems cover."""

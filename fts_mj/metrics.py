@@ -26,7 +26,7 @@ def _finite(v: float) -> float | None:
     return float(v) if v is not None and math.isfinite(v) else None
 
 
-def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, steps_done: int) -> dict:
+def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, steps_done: int, theory=None) -> dict:
     m = scenario.metrics
     sched = setup.schedule
     l1, l2 = scenario.theory.l1, scenario.theory.l2
@@ -59,19 +59,37 @@ def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, st
         "final_estimator_error": last(est),
         "max_abs_torque": _finite(np.abs(traj.tau).max()) if len(traj) else None,
         "peak_memory_mb": peak_memory_mb(),
-        **theory_metrics(scenario, setup),
+        **theory_metrics(scenario, setup, theory),
     }
 
 
-def theory_metrics(scenario, setup) -> dict:
+def theory_report(scenario, setup):
     """The paper's bounds and conditions for this run (fts_mj.theory; nothing simulated)."""
     from .theory import analyse
 
-    th = analyse(scenario, graph=setup.graph, estimator_graph=setup.estimator_graph, schedule=setup.schedule,
-                 initial=(setup.x_init, setup.xd_init, setup.vhat_init))
+    return analyse(scenario, graph=setup.graph, estimator_graph=setup.estimator_graph, schedule=setup.schedule,
+                   initial=(setup.x_init, setup.xd_init, setup.vhat_init))
+
+
+def theory_warnings(th) -> list[str]:
+    """Legal runs the paper's theory does not cover: worth a warning, not an error."""
+    out = []
+    if not th.conditions_c1_c4_hold:
+        out.append(f"Theorem 2's conditions fail for these gains with l1 = {th.l1:g}, l2 = {th.l2:g} "
+                   f"(no constant Gamma meets them; lambda_min(H) = {th.lambda_min_H:.5f}): "
+                   "the paper guarantees nothing for this run")
+    if th.epsilon >= th.epsilon_tolerable:
+        out.append(f"the schedule's maximum rest ratio {th.epsilon:.4f} exceeds the tolerable "
+                   f"l1/(l1+l2) = {th.epsilon_tolerable:.4f} of Theorem 2")
+    return out
+
+
+def theory_metrics(scenario, setup, th=None) -> dict:
+    th = th if th is not None else theory_report(scenario, setup)
     return {"bound_T1": _finite(th.bound_T1), "bound_T": _finite(th.bound_T),
             "epsilon_max_feasible": th.epsilon_max_feasible,
-            "theorem2_conditions_hold": th.theorem2_conditions_hold}
+            "theorem2_conditions_hold": th.theorem2_conditions_hold,
+            "warnings": theory_warnings(th)}
 
 
 def peak_memory_mb() -> float:

@@ -5,6 +5,7 @@ Only arrays flow through here; plotting, rendering and theory live downstream.
 from __future__ import annotations
 
 import time as _time
+import warnings as _warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -12,7 +13,7 @@ import numpy as np
 
 from .agent import FollowerAgent, leader_s_message, leader_state_message
 from .batch import BatchFollowers
-from .errors import DivergenceError, ScenarioError
+from .errors import DivergenceError, ScenarioError, TheoryWarning
 from .gate import LEADER, IntermittentGate, route
 from .graph import build_graph, estimator_graph
 from .law import Law
@@ -193,6 +194,11 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     if not isinstance(scenario, Scenario):
         raise ScenarioError(f"simulate() takes a Scenario (see fts_mj.load_scenario), got {type(scenario).__name__}")
     st = setup(scenario)
+    from .metrics import compute_metrics, theory_report, theory_warnings
+
+    theory = theory_report(scenario, st)
+    for note in theory_warnings(theory):  # legal, but outside what the paper proves
+        _warnings.warn(TheoryWarning(note), stacklevel=2)
     sim, leader = scenario.sim, scenario.leader
     dt, n = sim.dt, scenario.network.n_agents
     steps = int(round(sim.t_final / dt))
@@ -256,12 +262,10 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     wall = _time.perf_counter() - wall0
     if progress is not None:
         progress(steps if error is None else k, steps)
-    from .metrics import compute_metrics
-
     done = k + 1 if error is None else k  # steps whose torque was applied
     logged = (k // every + 1) if error is not None else rows  # the failing tick's row is logged too
     traj = _trajectory(log[:logged], dt, every, p0, Q, gate)
-    metrics = compute_metrics(scenario, traj, st, wall_time_s=wall, steps_done=done)
+    metrics = compute_metrics(scenario, traj, st, wall_time_s=wall, steps_done=done, theory=theory)
     metrics["complete"] = error is None
     if error is not None:
         metrics["error"] = str(error)

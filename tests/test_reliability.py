@@ -47,6 +47,24 @@ def test_validation_names_the_problem(paper, override, words):
     assert "\n" not in str(info.value)
 
 
+def test_theory_warnings_are_warned_and_recorded(paper):
+    # the paper's own schedule: max rest ratio 0.833 > l1/(l1+l2) = 0.5676
+    with pytest.warns(fts_mj.TheoryWarning, match="maximum rest ratio 0.8333 exceeds") as rec:
+        r = fts_mj.simulate(paper.replace({"sim.t_final": 7.0}))
+    assert len(rec) == 1 and r.metrics["warnings"] == [str(rec[0].message)]
+    # a path graph: Theorem 2's conditions fail for the paper's gains; no rest at all
+    with pytest.warns(fts_mj.TheoryWarning, match="Theorem 2's conditions fail") as rec:
+        r = fts_mj.simulate(paper.replace({"sim.t_final": 0.5, "network.topology": "path", "schedule.rest_intervals": []}))
+    assert len(rec) == 1 and r.metrics["theorem2_conditions_hold"] is False
+    # inside the theory: no warning at all
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", fts_mj.TheoryWarning)
+        r = fts_mj.simulate(paper.replace({"sim.t_final": 0.5, "schedule.rest_intervals": []}))
+    assert r.metrics["warnings"] == [] and r.metrics["theorem2_conditions_hold"] is True
+
+
 def test_missing_mjcf_names_the_file(paper):
     with pytest.raises(ModelError, match="nope.xml' does not exist"):
         fts_mj.simulate(short(paper, **{"model.arm": "nope.xml"}))
