@@ -279,8 +279,8 @@ class SceneRenderer:
                     u, v = self.project(self.leader_pos + [0, 0, LEADER_RADIUS])[0]
                     v -= h + 6
                 else:
-                    u, v = self.project(self.bases[node - 1] + [0, 0, -0.1])[0]
-                draw_label(frame, label, int(u - w / 2) - 2, int(v), s, opacity=0.45, pad=2)
+                    u, v = self.project(self.bases[node - 1] + [0, 0, -0.12])[0]
+                draw_label(frame, label, int(round(u - w / 2)) - 2, int(round(v)), s, opacity=0.45, pad=2)
         g, pad = self.glyphs, max(3, self.height // 160)
         x = y = max(6, self.height // 60)
         boxes = {}

@@ -81,12 +81,13 @@ def main() -> None:
         ("render + encode, 2x MSAA, 2 render processes", video(2, 2)),
     ]
     print(f"{w}x{h}, {args.frames} frames at {args.fps:g} fps, best of {args.repeat} (frames/s, wall incl. set-up)")
-    for name, run in variants:
-        best = 0.0
-        for _ in range(args.repeat):
+    best = {name: 0.0 for name, _ in variants}
+    for _ in range(args.repeat):  # interleaved, so a burst of load elsewhere hits every variant
+        for name, run in variants:
             n, wall = run()
-            best = max(best, n / wall)
-        print(f"  {name:<48s} {best:7.1f} frames/s")
+            best[name] = max(best[name], n / wall)
+    for name, _ in variants:
+        print(f"  {name:<48s} {best[name]:7.1f} frames/s")
     size = (tmp / "b.mp4").stat().st_size if (tmp / "b.mp4").exists() else 0
     print(f"last MP4: {size / 1024:.0f} KiB for {duration:.1f} s of video")
 
