@@ -1,9 +1,8 @@
 """fts-mj: a MuJoCo testbed for finite-time synchronization of multi-manipulator systems
 under aperiodically intermittent communication."""
-import os as _os
 
 # Off-screen rendering must be chosen before mujoco or dm_control is imported; EGL works on
-# CPU-only machines through Mesa, OSMesa where libEGL is missing. A user's own choice is kept.
+# CPU-only machines through Mesa, OSMesa where libEGL is missing (see glbackend.py).
 from . import glbackend as _glbackend  # noqa: E402
 
 _glbackend.choose()

@@ -57,8 +57,20 @@ def load_run(args):
     return load_scenario(run / "scenario.toml"), Trajectory.load(run / "trajectory.npz")
 
 
+def _exit_on_sigterm() -> None:
+    """Turn SIGTERM (kill, a CI timeout) into SystemExit, so the temporary file of the video
+    being written is removed as on Ctrl-C (Python's default SIGTERM exits without cleanup)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+
+
 def main(args) -> int:
     from .video import check_request, snapshot, write_video
+
+    _exit_on_sigterm()
 
     if args.command == "snapshot":
         check_request(args.out, suffix=".png", width=args.width, height=args.height, samples=args.msaa)

@@ -171,6 +171,30 @@ def test_failed_encode_leaves_no_file(tmp_path, exc):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_interrupted_video_leaves_nothing(tmp_path, sig):
+    """Ctrl-C or kill while frames are being encoded: no video, no temporary file."""
+    import signal
+    import time
+
+    out = tmp_path / "v.mp4"
+    p = subprocess.Popen([sys.executable, "-m", "fts_mj", "video", "--out", str(out)],  # the paper's 15 s at 720p
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob(".v.mp4.*.part")):
+            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read() if p.poll() is not None else ""
+            time.sleep(0.05)
+        time.sleep(0.5)  # some frames in
+        p.send_signal(getattr(signal, sig))
+        p.wait(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode in (130, 128 + signal.SIGTERM), p.stderr.read()
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_bad_sizes_and_names_are_one_line_errors(tmp_path, capsys):
     with pytest.raises(RenderError, match="even"):
         check_size(321, 240)
