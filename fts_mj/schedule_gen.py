@@ -2,7 +2,7 @@
 longest cycle μ (Definition 2.2, Assumption 2.3), drawn from a seed.
 
 A schedule is a run of cycles [t_m, t_{m+1}), each communication c_m then rest r_m, filling
-[0, t_final] (what is left after the last cycle is communication, not a cycle). Every cycle
+[0, t_final] (what is left after the last cycle, shorter than ρ, is communication). Every cycle
 obeys c_m ≥ ρ, c_m + r_m ≤ μ and r_m / (c_m + r_m) ≤ ε, and two cycles attain the targets:
 one of length μ with rest ratio ε, one with communication ρ. Their positions among the
 cycles, and every other cycle, are random.
@@ -88,6 +88,10 @@ def generate_schedule(*, rest_ratio: float, rho: float | None = None, mu: float 
             continue
         cycles.append((c, length, "random"))
         left -= length
+    if left > rho:
+        # the time left becomes one more (shorter) cycle, so that the run does not end in a long
+        # stretch of free communication that would flatter every high rest ratio
+        cycles.append((float(rng.uniform(max(rho, (1.0 - eps) * left), left)), left, "random"))
     order = rng.permutation(len(cycles))
     cycles = [cycles[k] for k in order]
 

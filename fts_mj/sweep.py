@@ -5,6 +5,7 @@ then its runs go to a local process pool (spawn context) or a Dask distributed c
 Each finished run is written atomically to ``OUT/runs/<key>.json`` where ``key`` hashes the
 resolved scenario TOML, so an interrupted sweep resumes and recomputes nothing already on
 disk; runs whose scenario is the same (a seed that changes nothing, say) are computed once.
+The key is the scenario only: after changing the code, delete ``OUT/runs`` to recompute.
 ``results.csv`` (one row per planned run, sorted by varied values then seed) and the plots
 are made from those files only, so they do not depend on where or in which order runs
 finished.
@@ -30,7 +31,7 @@ METRIC_COLUMNS = (
     "complete", "settling_time_position", "settling_time_velocity", "settling_time_estimator",
     "final_position_error", "final_velocity_error", "final_estimator_error",
     "tail_position_error", "tail_velocity_error", "tail_max_abs_torque", "max_abs_torque",
-    "rest_ratio_max", "rho", "mu", "bound_T1", "bound_T", "bound_T_best", "epsilon_max_feasible",
+    "rest_ratio_max", "rest_fraction", "rho", "mu", "bound_T1", "bound_T", "bound_T_best", "epsilon_max_feasible",
     "theorem2_conditions_hold", "error",
 )
 
@@ -127,6 +128,7 @@ def run_one(toml: str, tail: float) -> dict:
 
     from .errors import DivergenceError, FtsMjError
     from .scenario import scenario_from_dict, tomllib
+    from .schedule import build_schedule
     from .simulation import simulate
     from .theory import analyse
 
@@ -151,12 +153,15 @@ def run_one(toml: str, tail: float) -> dict:
         metrics["tail_position_error"] = float(traj.position_error[win].max())
         metrics["tail_velocity_error"] = float(traj.velocity_error[win].max())
         metrics["tail_max_abs_torque"] = float(np.abs(traj.tau[win]).max())
-    th = analyse(scenario)
+    schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed)
+    th = analyse(scenario, schedule=schedule)
     metrics["bound_T_best"] = th.bound_T_best
     metrics.setdefault("bound_T1", th.bound_T1)
     metrics.setdefault("bound_T", th.bound_T)
     metrics.setdefault("epsilon_max_feasible", th.epsilon_max_feasible)
     metrics.setdefault("theorem2_conditions_hold", th.theorem2_conditions_hold)
+    # the share of the run spent in rest: a schedule's max cycle ratio says little about it
+    metrics["rest_fraction"] = sum(e - s for s, e in schedule.rest) / scenario.sim.t_final
     metrics.pop("rest_intervals", None)
     record["metrics"] = {k: _json_safe(v) for k, v in metrics.items()}
     return record
@@ -199,7 +204,10 @@ class DaskBackend:
     cluster / Client object (tests pass a LocalCluster)."""
 
     def __init__(self, address, workers: int | None):
-        from distributed import Client
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ScenarioError("--dask needs dask.distributed: pip install 'fts-mj[dask]'") from None
 
         if hasattr(address, "submit"):
             self.client, self.own = address, False
@@ -294,11 +302,18 @@ def results_rows(result: SweepResult, varies: list[Vary]) -> list[dict]:
         m = result.records[spec.key]["metrics"]
         row = {v.key: val for v, val in zip(varies, spec.values)}
         row["seed"] = spec.seed
+        row["t_final"] = _scenario_value(spec.toml, "sim", "t_final")
         row["run"] = spec.key
         for col in METRIC_COLUMNS:
             row[col] = result.records[spec.key].get("error") if col == "error" else m.get(col)
         rows.append(row)
     return rows
+
+
+def _scenario_value(toml: str, section: str, key: str):
+    from .scenario import tomllib
+
+    return tomllib.loads(toml)[section][key]
 
 
 def results_csv(rows: list[dict]) -> str:
@@ -394,6 +409,8 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]
             b = np.where(np.isfinite(b), b, np.nan)
             if np.isfinite(b).any():
                 ax.plot(xs, b, style, color=col, lw=1.5, label=what + (f", {name}" if name else ""))
+    t_end = max(float(r["t_final"]) for r in rows)
+    ax.axhline(t_end, color="0.5", lw=1, label=f"end of the run ({t_end:g} s)")
     ax.set_yscale("log")
     lo, hi = ax.get_ylim()
     for n, (label, points) in enumerate(series):  # runs whose median never settled: marks at the top

@@ -233,10 +233,10 @@ def best_bound_t(*, t1: float | None, V0: float, lam: float, gains, eps: float,
             hi = m2
         else:
             lo = m1
-    l1 = (lo + hi) / 2.0
+    l1 = float((lo + hi) / 2.0)
     if T(l1) > vals[k]:
         l1 = float(xs[k])
-    return T(l1), l1, _l2_min(l1, A, B, c)[0]
+    return float(T(l1)), l1, float(_l2_min(l1, A, B, c)[0])
 
 
 def k_bar_of(gains) -> float:

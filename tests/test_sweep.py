@@ -58,7 +58,7 @@ def test_local_pool_and_dask_give_the_same_results_csv(short, tmp_path):
     b = (tmp_path / "dask" / "results.csv").read_text()
     assert a == b  # byte for byte: same runs, same numbers, same order
     rows = a.splitlines()
-    assert len(rows) == 5 and rows[0].startswith("schedule.rest_ratio,seed,run,complete,")
+    assert len(rows) == 5 and rows[0].startswith("schedule.rest_ratio,seed,t_final,run,complete,")
     # the generated schedules meet their target (to a few ulps) and feed the bounds
     for spec in specs:
         m = local.records[spec.key]["metrics"]

@@ -116,6 +116,8 @@ def test_bounds_by_hand_on_two_arms(paper):
     assert r.bound_T == pytest.approx(T, rel=1e-12)
     # the best bound over feasible (Gamma, l1, l2) is no worse than the scenario's
     assert r.bound_T_best <= r.bound_T * (1 + 1e-12)
+    # plain Python numbers only (no numpy scalars leaking into JSON and CSV)
+    assert all(type(v) in (float, int, bool, str, list, dict, type(None)) for v in r.as_dict().values())
 
 
 def test_initial_lyapunov_value_matches_the_simulated_s(paper, paper_run):

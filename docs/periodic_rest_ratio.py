@@ -1,0 +1,66 @@
+"""The worst case of a maximum rest ratio: every cycle rests for the fraction eps.
+
+A generated schedule (``schedule.rest_ratio``) has one cycle at eps and the others below it,
+so its share of rest is much lower than eps. This sweep gives every cycle the same ratio:
+period P, communication (1 - eps) P then rest eps P, from t = 0 to the end of the run (the
+last rest is cut there). Runs go through fts_mj.sweep (resumable, the same records and
+plots as ``fts-mj sweep``), with the rest intervals as the varied scenario value.
+
+    python docs/periodic_rest_ratio.py --out runs/periodic [--period 2] [--seeds 1]
+        [--set initial.x=\\"random\\" ...]
+
+Seeds change the initial state only when the scenario draws it (initial.x = "random").
+"""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from fts_mj import load_scenario
+from fts_mj.scenario import parse_override
+from fts_mj.sweep import Vary, plan, results_csv, results_rows, run_sweep, sweep_figures
+
+KEY = "max rest ratio (periodic schedule)"
+
+
+def periodic(eps: float, period: float, t_final: float) -> list[list[float]]:
+    out, t = [], 0.0
+    while t + (1 - eps) * period < t_final:
+        s = t + (1 - eps) * period
+        out.append([round(s, 12), round(min(t + period, t_final), 12)])
+        t += period
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", required=True)
+    p.add_argument("--period", type=float, default=2.0, help="cycle length P [s] (default: the paper's mu, 2 s)")
+    p.add_argument("--eps", default="0.05:0.95:19", help="start:stop:count of rest ratios")
+    p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--set", dest="overrides", action="append", default=[])
+    a = p.parse_args()
+    base = load_scenario(None, dict(parse_override(s) for s in a.overrides))
+    lo, hi, n = a.eps.split(":")
+    eps = [float(f"{v:.12g}") for v in np.linspace(float(lo), float(hi), int(n))]
+    intervals = [periodic(e, a.period, base.sim.t_final) for e in eps]
+    vary = Vary("schedule.rest_intervals", tuple(intervals))
+    specs = plan(base, [vary], a.seeds)
+    result = run_sweep(specs, a.out, workers=a.workers)
+    rows = results_rows(result, [vary])
+    by_intervals = {repr(iv): e for iv, e in zip(intervals, eps)}
+    for row in rows:  # the x axis: eps instead of the interval list
+        row[KEY] = by_intervals[repr(row.pop("schedule.rest_intervals"))]
+    rows = sorted(({KEY: r[KEY], **{k: v for k, v in r.items() if k != KEY}} for r in rows),
+                  key=lambda r: (r[KEY], r["seed"]))
+    from fts_mj.atomic import write_text
+
+    write_text(f"{a.out}/results.csv", results_csv(rows))
+    sweep_figures(rows, [Vary(KEY, tuple(eps))], __import__("pathlib").Path(a.out))
+    print(f"{len(specs)} runs: {result.reused} reused, {result.computed} computed; outputs in {a.out}/")
+
+
+if __name__ == "__main__":
+    main()
