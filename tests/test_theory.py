@@ -156,6 +156,7 @@ def test_generated_schedule_meets_its_targets(eps, mu, frac, extra, seed):
     assert eps - ratios.max() <= 2 * tol / mu
     assert s.rho - rho <= tol and mu - s.mu <= tol
     assert s.rest[-1][1] <= t_final and s.rest[0][0] > 0
+    assert t_final - s.rest[-1][1] <= rho + tol  # no long stretch of free communication at the end
     again = generate_schedule(rest_ratio=eps, rho=rho, mu=mu, t_final=t_final, seed=seed)
     assert again.rest == s.rest  # same seed, same schedule, bit for bit
 
