@@ -192,3 +192,16 @@ def test_scenario_uses_the_generated_schedule(paper):
     assert s.rest_ratio_max == pytest.approx(0.4, rel=1e-12) and s.mu == pytest.approx(1.5, rel=1e-12)
     assert s.rest == generate_schedule(rest_ratio=0.4, mu=1.5, t_final=15.0, seed=7).rest
     assert s.rest != schedule_from_intervals(paper.schedule.rest_intervals, 15.0).rest
+
+
+def test_theory_command_table_and_json(capsys):
+    import json
+
+    from fts_mj.cli import main
+
+    assert main(["theory", "--json", "--set", "network.topology=path"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["lambda_min_H"] == pytest.approx(0.12061, abs=1e-5) and out["conditions_c1_c4_hold"] is False
+    assert main(["theory"]) == 0
+    table = capsys.readouterr().out
+    assert "[0.4135, 0.8823]" in table and "0.83617" in table and "66.95 s" in table
