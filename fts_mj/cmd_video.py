@@ -24,6 +24,8 @@ def add_parser(sub, name):
         p.add_argument("--fps", type=float, default=DEFAULTS["fps"], help="frames per second of video (default 30)")
         p.add_argument("--speed", type=float, default=DEFAULTS["speed"],
                        help="simulated seconds per second of video (default 1; 0.5 = slow motion)")
+        p.add_argument("--start", type=float, default=None, help="first simulated second to show (default: the run's start)")
+        p.add_argument("--end", type=float, default=None, help="last simulated second to show (default: the run's end)")
         p.add_argument("--workers", type=int, default=1,
                        help="processes rendering frames in parallel (default 1: Mesa already uses every core)")
     add_scenario_args(p)
@@ -38,7 +40,7 @@ def add_parser(sub, name):
 
 def load_run(args):
     """(scenario, trajectory): from --from RUN_DIR, or simulated from --config / --set."""
-    from .errors import OutputError, ScenarioError
+    from .errors import DivergenceError, OutputError, ScenarioError
     from .scenario import load_scenario
     from .trajectory import Trajectory
 
@@ -47,7 +49,14 @@ def load_run(args):
 
         scenario = scenario_from_args(args)
         print(f"simulating {scenario.sim.t_final:g} s ...", file=sys.stderr)
-        return scenario, simulate(scenario).trajectory
+        try:
+            return scenario, simulate(scenario).trajectory
+        except DivergenceError as exc:  # a diverging run is worth watching: film what was simulated
+            partial = getattr(exc, "result", None)
+            if partial is None or len(partial.trajectory) < 2:
+                raise
+            print(f"warning: {exc}; rendering the {partial.trajectory.t[-1]:.3f} s before it", file=sys.stderr)
+            return scenario, partial.trajectory
     if args.config or args.overrides:
         raise ScenarioError("--from takes the run's own scenario.toml; leave out --config and --set")
     run = Path(args.run_dir)
@@ -87,7 +96,8 @@ def main(args) -> int:
         print(f"wrote {path}")
         return 0
     info = write_video(scenario, traj, args.out, fps=args.fps, width=args.width, height=args.height,
-                       speed=args.speed, samples=args.msaa, workers=args.workers)
+                       speed=args.speed, samples=args.msaa, t_start=args.start, t_end=args.end,
+                       workers=args.workers)
     print(describe(info))
     return 0
 

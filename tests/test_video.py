@@ -262,3 +262,22 @@ def test_cli_run_writes_the_video(tmp_path, capsys):
     frames, meta = read_frames(out / "sync.mp4")
     assert len(frames) == 15 and meta["codec"] == "h264"  # 0.5 s of simulation, real time, 30 fps
     assert "sync.mp4: 15 frames" in capsys.readouterr().out
+
+
+def test_diverging_run_is_filmed_up_to_the_divergence(tmp_path, capsys):
+    out = tmp_path / "d.mp4"
+    assert main(["video", "--out", str(out), "--width", "64", "--height", "48", "--fps", "100",
+                 "--set", "gains.k1=1e4", "--set", "sim.dt=0.01"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: simulation diverged" in err
+    n = len(read_frames(out)[0])
+    assert 1 <= n <= 10  # 100 fps of the < 0.1 s simulated before |tau| ran away
+
+
+def test_clip_window(tmp_path, short_run):
+    s, traj = short_run
+    info = write_video(s, traj, tmp_path / "w.mp4", fps=10, width=64, height=48, t_start=0.5, t_end=1.5,
+                       progress=False)
+    assert info.frames == 10
+    with pytest.raises(RenderError, match="within the run"):
+        write_video(s, traj, tmp_path / "x.mp4", fps=10, width=64, height=48, t_start=1.5, t_end=3.0)
