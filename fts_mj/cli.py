@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 # subcommand name -> module holding add_parser(subparsers) and main(args)
 COMMANDS = {
@@ -51,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.debug = debug
+    if not debug:  # warnings as one line each, like errors (TheoryWarning: legal, unproven runs)
+        warnings.showwarning = lambda message, category, *_a, **_k: print(
+            f"fts-mj {args.command}: warning: {message}", file=sys.stderr)
     try:
         return int(args.func(args) or 0)
     except FtsMjError as exc:

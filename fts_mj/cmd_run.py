@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import sys
-import warnings
 from pathlib import Path
 
 from .cli import add_scenario_args, scenario_from_args
@@ -96,35 +95,24 @@ def summary(metrics: dict) -> str:
     return "\n".join(lines)
 
 
-def _print_warnings(caught) -> None:
-    """Each warning once, as one line (theory warnings are also in metrics.json)."""
-    for w in caught:
-        print(f"fts-mj run: warning: {w.message}", file=sys.stderr)
-
-
 def main(args) -> int:
-    from .errors import DivergenceError, TheoryWarning
+    from .errors import DivergenceError
     from .simulation import simulate
 
     scenario = scenario_from_args(args)
     out = Path(args.out)
     check_output_dir(out, scenario.to_toml(), args.force)
     bar = _Progress(scenario.sim.t_final)
-    caught: list = []
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", TheoryWarning)
-            result = simulate(scenario, progress=bar)
+        result = simulate(scenario, progress=bar)
     except DivergenceError as exc:
         bar.close()
-        _print_warnings(caught)
         partial = getattr(exc, "result", None)
         if partial is not None:
             write_outputs(out, partial, figures=not args.no_figures)
             print(f"partial trajectory saved in {out} (marked incomplete in metrics.json)", file=sys.stderr)
         raise
     bar.close()
-    _print_warnings(caught)
     write_outputs(out, result, figures=not args.no_figures)
     print(summary(result.metrics))
     if not args.no_video:  # after the run: rendering replays the logged trajectory
