@@ -37,7 +37,10 @@ STATUS_OFF = (120, 120, 120)
 HUD_TEXT = (255, 255, 255)
 SKY = ((0.97, 0.98, 1.0), (0.78, 0.82, 0.9))  # gradient, top to horizon
 MARGIN = 0.25  # [m] free space around what the camera frames
-LEGEND = "ghost: leader's pose x0(t) on every arm   gold link: delivering   grey link: rest"
+# the first legend that fits the frame's width is drawn
+LEGENDS = ("ghost: leader's pose x0(t) on every arm   gold link: delivering   grey link: rest",
+           "ghost: leader's pose x0(t)   gold: delivering   grey: rest",
+           "ghost = x0(t)  gold = on  grey = rest")
 MSAA_CHOICES = (0, 1, 2, 4, 8)  # multisamples per pixel the off-screen buffer may take
 
 
@@ -154,6 +157,12 @@ class SceneRenderer:
         self.reach = float(np.linalg.norm(self.data.site_xpos[tip_ids[0]] - self.bases[0])) if tip_ids[0] >= 0 else 1.0
         self.links = graph_links(scenario)
         self.leader_pos = self._leader_position()
+        size = max(10, round(height / 30))
+        self.glyphs = atlas(size)
+        self.glyphs_bold = atlas(size, bold=True)
+        self.small = atlas(max(9, round(size * 0.8)))
+        self.hud_margin = max(6, height // 60)  # [px] from the frame's edges
+        self.hud_pad = max(3, height // 160)  # [px] inside a label box and between boxes
         self._frame_camera()
         mujoco.mj_forward(m, self.data)
         self.renderer = open_renderer(m, width, height)
@@ -161,10 +170,6 @@ class SceneRenderer:
         self.ghost_option = mujoco.MjvOption()
         self.ghost_option.geomgroup[:] = 1
         self.pert = mujoco.MjvPerturb()
-        size = max(10, round(height / 30))
-        self.glyphs = atlas(size)
-        self.glyphs_bold = atlas(size, bold=True)
-        self.small = atlas(max(9, round(size * 0.8)))
         self.last_boxes: dict[str, tuple[int, int, int, int]] = {}
 
     # ---- layout -------------------------------------------------------------------------
@@ -174,16 +179,30 @@ class SceneRenderer:
         top = self.bases[:, 2].max()
         return np.array([lo[0] - self.reach - 0.6, EDGE_DEPTH, top])
 
+    def _hud_bands(self) -> tuple[int, int]:
+        """Pixel rows the HUD takes at the top (three label boxes) and the legend at the bottom."""
+        m, pad = self.hud_margin, self.hud_pad
+        top = m + 2 * (self.glyphs.height + 2 * pad) + (self.glyphs_bold.height + 2 * pad) + 3 * pad
+        bottom = m + self.small.height + 3 * pad
+        return top, bottom
+
     def _frame_camera(self) -> None:
-        """Move the camera (its orientation kept: facing the x-z plane) to frame the arms'
-        workspaces and the leader marker at this frame's aspect ratio."""
+        """Move the camera (its orientation kept: facing the x-z plane) so that the arms'
+        workspaces and the leader marker fill the rows between the HUD and the legend."""
         m = self.model
         lo = np.minimum(self.bases.min(axis=0) - self.reach, self.leader_pos - LEADER_RADIUS) - MARGIN
         hi = np.maximum(self.bases.max(axis=0) + self.reach, self.leader_pos + LEADER_RADIUS) + MARGIN
-        aspect = self.width / self.height
-        half_h = max((hi[2] - lo[2]) / 2, (hi[0] - lo[0]) / 2 / aspect)
-        dist = half_h / math.tan(math.radians(m.cam_fovy[self.cam_id]) / 2)
-        m.cam_pos[self.cam_id] = ((lo[0] + hi[0]) / 2, -dist, (lo[2] + hi[2]) / 2)
+        top, bottom = self._hud_bands()
+        rows = self.height - top - bottom
+        if rows < self.height / 2:  # a tiny frame: let the HUD overlap the scene instead
+            top = bottom = 0
+            rows = self.height
+        f = (self.height / 2) / math.tan(math.radians(m.cam_fovy[self.cam_id]) / 2)  # focal length [px]
+        # distance at which the content's height fits the rows and its width the frame
+        dist = max(f * (hi[2] - lo[2]) / rows, f * (hi[0] - lo[0]) / self.width)
+        # raise the camera so the content's centre lands in the middle of the free rows
+        shift = (top + rows / 2 - self.height / 2) * dist / f
+        m.cam_pos[self.cam_id] = ((lo[0] + hi[0]) / 2, -dist, (lo[2] + hi[2]) / 2 + shift)
 
     def node_position(self, node: int) -> np.ndarray:
         """Where a graph node is drawn: 0 the leader marker, i the base of arm i (behind it)."""
@@ -281,8 +300,8 @@ class SceneRenderer:
                 else:
                     u, v = self.project(self.bases[node - 1] + [0, 0, -0.12])[0]
                 draw_label(frame, label, int(round(u - w / 2)) - 2, int(round(v)), s, opacity=0.45, pad=2)
-        g, pad = self.glyphs, max(3, self.height // 160)
-        x = y = max(6, self.height // 60)
+        g, pad = self.glyphs, self.hud_pad
+        x = y = self.hud_margin
         boxes = {}
         boxes["time"] = draw_label(frame, f"t = {state.t:6.2f} s", x, y, g, pad=pad)
         y += boxes["time"][3] + pad
@@ -292,7 +311,8 @@ class SceneRenderer:
                                      pad=pad)
         y += boxes["status"][3] + pad
         boxes["error"] = draw_label(frame, f"max |x_i - x0| = {state.error:.2e} rad", x, y, g, pad=pad)
-        legend = LEGEND[: max(0, (self.width - 2 * x) // self.small.advance - 2)]
+        fits = [t for t in LEGENDS if text_size(t, self.small)[0] + 2 * pad <= self.width - 2 * x]
+        legend = fits[0] if fits else ""
         h = self.small.height
         boxes["legend"] = draw_label(frame, legend, x, self.height - h - x - 2 * pad, self.small, pad=pad,
                                      opacity=0.45)
