@@ -6,7 +6,7 @@ period P, communication (1 - eps) P then rest eps P, from t = 0 to the end of th
 last rest is cut there). Runs go through fts_mj.sweep (resumable, the same records and
 plots as ``fts-mj sweep``), with the rest intervals as the varied scenario value.
 
-    python docs/periodic_rest_ratio.py --out runs/periodic [--period 2] [--seeds 1]
+    python docs/periodic_rest_ratio.py --out runs/periodic [--period 2 | --period 1,2,4] [--seeds 1]
         [--set initial.x=\\"random\\" ...]
 
 Seeds change the initial state only when the scenario draws it (initial.x = "random").
@@ -14,6 +14,7 @@ Seeds change the initial state only when the scenario draws it (initial.x = "ran
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
@@ -22,6 +23,7 @@ from fts_mj.scenario import parse_override
 from fts_mj.sweep import Vary, plan, results_csv, results_rows, run_sweep, sweep_figures
 
 KEY = "max rest ratio (periodic schedule)"
+PERIOD = "P [s]"
 
 
 def periodic(eps: float, period: float, t_final: float) -> list[list[float]]:
@@ -36,7 +38,8 @@ def periodic(eps: float, period: float, t_final: float) -> list[list[float]]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True)
-    p.add_argument("--period", type=float, default=2.0, help="cycle length P [s] (default: the paper's mu, 2 s)")
+    p.add_argument("--period", default="2", help="cycle length P [s], or a list 1,2,4 (one curve each; "
+                                                 "default: the paper's mu, 2 s)")
     p.add_argument("--eps", default="0.05:0.95:19", help="start:stop:count of rest ratios")
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--workers", type=int, default=1)
@@ -45,20 +48,23 @@ def main() -> None:
     base = load_scenario(None, dict(parse_override(s) for s in a.overrides))
     lo, hi, n = a.eps.split(":")
     eps = [float(f"{v:.12g}") for v in np.linspace(float(lo), float(hi), int(n))]
-    intervals = [periodic(e, a.period, base.sim.t_final) for e in eps]
-    vary = Vary("schedule.rest_intervals", tuple(intervals))
+    periods = [float(v) for v in a.period.split(",")]
+    cases = [(e, P, periodic(e, P, base.sim.t_final)) for P in periods for e in eps]
+    vary = Vary("schedule.rest_intervals", tuple(iv for _, _, iv in cases))
     specs = plan(base, [vary], a.seeds)
     result = run_sweep(specs, a.out, workers=a.workers)
     rows = results_rows(result, [vary])
-    by_intervals = {repr(iv): e for iv, e in zip(intervals, eps)}
-    for row in rows:  # the x axis: eps instead of the interval list
-        row[KEY] = by_intervals[repr(row.pop("schedule.rest_intervals"))]
-    rows = sorted(({KEY: r[KEY], **{k: v for k, v in r.items() if k != KEY}} for r in rows),
-                  key=lambda r: (r[KEY], r["seed"]))
+    by_intervals = {repr(iv): (e, P) for e, P, iv in cases}
+    for row in rows:  # the x axis: eps instead of the interval list; one curve per period
+        row[KEY], row[PERIOD] = by_intervals[repr(row.pop("schedule.rest_intervals"))]
+    lead = [KEY, PERIOD] if len(periods) > 1 else [KEY]
+    rows = sorted(({**{k: r[k] for k in lead}, **{k: v for k, v in r.items() if k not in (KEY, PERIOD)}}
+                   for r in rows), key=lambda r: (r.get(PERIOD, 0), r[KEY], r["seed"]))
     from fts_mj.atomic import write_text
 
     write_text(f"{a.out}/results.csv", results_csv(rows))
-    sweep_figures(rows, [Vary(KEY, tuple(eps))], __import__("pathlib").Path(a.out))
+    varies = [Vary(KEY, tuple(eps))] + ([Vary(PERIOD, tuple(periods))] if len(periods) > 1 else [])
+    sweep_figures(rows, varies, Path(a.out))
     print(f"{len(specs)} runs: {result.reused} reused, {result.computed} computed; outputs in {a.out}/")
 
 

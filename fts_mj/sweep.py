@@ -31,7 +31,7 @@ METRIC_COLUMNS = (
     "complete", "settling_time_position", "settling_time_velocity", "settling_time_estimator",
     "final_position_error", "final_velocity_error", "final_estimator_error",
     "tail_position_error", "tail_velocity_error", "tail_max_abs_torque", "max_abs_torque",
-    "rest_ratio_max", "rest_fraction", "rho", "mu", "bound_T1", "bound_T", "bound_T_best", "epsilon_max_feasible",
+    "rest_ratio_max", "rest_fraction", "rho", "mu", "epsilon_tolerable", "bound_T1", "bound_T", "bound_T_best", "epsilon_max_feasible",
     "theorem2_conditions_hold", "error",
 )
 
@@ -371,6 +371,19 @@ def _stats(values):
     return float(np.median(arr)), lo, hi, len(finite) / len(arr)
 
 
+def _theory_lines(ax, rows, key, numeric) -> None:
+    """When the x axis is the runs' own maximum rest ratio, mark the theory's limits on it."""
+    if not numeric or any(r["rest_ratio_max"] is None or abs(float(r[key]) - r["rest_ratio_max"]) > 1e-6
+                          for r in rows):
+        return
+    for col, style, what in (("epsilon_tolerable", ":", "l1/(l1+l2)"),
+                             ("epsilon_max_feasible", "-.", "largest eps of Theorem 2")):
+        vals = {r[col] for r in rows if r.get(col) is not None}
+        if len(vals) == 1:
+            v = vals.pop()
+            ax.axvline(v, color="0.3", ls=style, lw=1, label=f"{what} = {v:.4f}")
+
+
 def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]:
     """settling_time.png (measured median and min-max over seeds, bounds on the same axes)
     and residual.png (largest velocity error over the run's tail)."""
@@ -412,6 +425,7 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]
     t_end = max(float(r["t_final"]) for r in rows)
     ax.axhline(t_end, color="0.5", lw=1, label=f"end of the run ({t_end:g} s)")
     ax.set_yscale("log")
+    _theory_lines(ax, rows, key, numeric)
     lo, hi = ax.get_ylim()
     for n, (label, points) in enumerate(series):  # runs whose median never settled: marks at the top
         xs = np.array([xpos(p[0]) for p in points])
@@ -419,7 +433,7 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]
         bad = ~np.isfinite(med)
         if bad.any():
             ax.plot(xs[bad], np.full(bad.sum(), hi), "x", color=colours[n % len(colours)], ms=8, mew=2,
-                    clip_on=False, label="median run never settles")
+                    clip_on=False, label=None if n else "median run never settles")
     ax.set_xlabel(key)
     ax.set_ylabel("settling time [s]")
     if not numeric:
@@ -444,8 +458,18 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]
         ax.plot(xs, med, "-o", color=col, ms=4, label=name)
         ax.fill_between(xs, st[:, 1], st[:, 2], color=col, alpha=0.15, lw=0)
     ax.set_yscale("log")
-    if numeric and all(xpos(r[key]) > 0 for r in rows):
+    xs_all = [xpos(r[key]) for r in rows]
+    if numeric and min(xs_all) > 0 and max(xs_all) >= 10 * min(xs_all):  # dt-like axes
         ax.set_xscale("log")
+    _theory_lines(ax, rows, key, numeric)
+    lo, hi = ax.get_ylim()
+    labelled = False
+    for n, (label, points) in enumerate(series):  # runs that diverged: marks at the top
+        bad = [xpos(p[0]) for p in points if any(r["complete"] is False for r in p[1])]
+        if bad:
+            ax.plot(bad, [hi] * len(bad), "x", color=colours[n % len(colours)], ms=8, mew=2, clip_on=False,
+                    label=None if labelled else "a run diverged")
+            labelled = True
     ax.set_xlabel(key)
     ax.set_ylabel("max velocity error over the tail [rad/s]")
     if not numeric:
