@@ -97,3 +97,16 @@ def test_killed_sweep_resumes_and_computes_only_the_missing_runs(paper, tmp_path
     assert {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json") if p.name in done} == done  # untouched
     third = run_sweep(specs, out, workers=1, progress=False)
     assert third.computed == 0 and third.reused == 8
+
+
+def test_a_diverging_run_is_a_record_not_a_crash(short):
+    """A sweep maps where synchronization fails: a run stopped by sim.max_torque is recorded."""
+    from fts_mj.sweep import run_one
+
+    toml = short.replace({"sim.max_torque": 1.0}).to_toml()  # the first tick needs ~665 N m
+    rec = run_one(toml, 3.0)
+    m = rec["metrics"]
+    assert m["complete"] is False and "diverged" in rec["error"] and "sim.max_torque" in rec["error"]
+    assert m["settling_time_position"] is None and "tail_velocity_error" not in m
+    json_ok = __import__("json").dumps(rec, allow_nan=False)  # a record is always valid JSON
+    assert json_ok
