@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .cli import add_scenario_args, scenario_from_args
+from .cli import add_scenario_args
 
 
 def add_parser(sub, name):
@@ -24,14 +24,19 @@ def add_parser(sub, name):
 
 def main(args) -> int:
     from .errors import ScenarioError
+    from .scenario import load_scenario, parse_override
     from .sweep import parse_vary, plan, run_sweep, write_results
 
     if args.workers is not None and args.workers < 1:
         raise ScenarioError(f"--workers must be >= 1, got {args.workers}")
     if not args.tail > 0:
         raise ScenarioError(f"--tail must be a positive number of seconds, got {args.tail}")
-    base = scenario_from_args(args)
     varies = [parse_vary(v) for v in args.vary]
+    # the base scenario takes each varied key's first value, so that --set schedule.rho=...
+    # with --vary schedule.rest_ratio=... is valid on its own (plan() then sets every value)
+    overrides = dict(parse_override(s) for s in args.overrides)
+    overrides.update({v.key: v.values[0] for v in varies})
+    base = load_scenario(args.config, overrides)
     specs = plan(base, varies, args.seeds)
     out = Path(args.out)
     result = run_sweep(specs, out, dask=args.dask, workers=args.workers, tail=args.tail)

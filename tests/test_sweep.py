@@ -110,3 +110,14 @@ def test_a_diverging_run_is_a_record_not_a_crash(short):
     assert m["settling_time_position"] is None and "tail_velocity_error" not in m
     json_ok = __import__("json").dumps(rec, allow_nan=False)  # a record is always valid JSON
     assert json_ok
+
+
+def test_sweep_command_takes_generator_targets_with_the_varied_rest_ratio(tmp_path, capsys):
+    """--set schedule.mu needs schedule.rest_ratio set: the varied value provides it."""
+    from fts_mj.cli import main
+
+    rc = main(["sweep", "--vary", "schedule.rest_ratio=0.5", "--set", "schedule.mu=0.4", "--set", "sim.t_final=1",
+               "--out", str(tmp_path), "--workers", "1", "--no-plots"])
+    assert rc == 0, capsys.readouterr().err
+    row = (tmp_path / "results.csv").read_text().splitlines()[1].split(",")
+    assert row[0] == "0.5" and "1 computed" in capsys.readouterr().out
