@@ -165,6 +165,11 @@ def add_parser(sub, name):
 
 
 def main(args) -> int:
+    import warnings
+
+    from .errors import TheoryWarning
+
+    warnings.simplefilter("ignore", TheoryWarning)  # the scaling rings are outside Theorem 2; not news here
     print(json.dumps(run_benchmark(repeats=args.repeats, quick=args.quick,
                                    scipy_timeout_s=args.scipy_timeout), indent=2))
     return 0

@@ -6,7 +6,7 @@ period P, communication (1 - eps) P then rest eps P, from t = 0 to the end of th
 last rest is cut there). Runs go through fts_mj.sweep (resumable, the same records and
 plots as ``fts-mj sweep``), with the rest intervals as the varied scenario value.
 
-    python docs/periodic_rest_ratio.py --out runs/periodic [--period 2 | --period 1,2,4] [--seeds 1]
+    python scripts/periodic_rest_ratio.py --out runs/periodic [--period 2 | --period 1,2,4] [--seeds 1]
         [--set initial.x=\\"random\\" ...]
 
 Seeds change the initial state only when the scenario draws it (initial.x = "random").
