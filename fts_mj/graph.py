@@ -164,15 +164,14 @@ def topology_edges(name: str, n: int, *, custom=(), p: float = 0.3, seed: int = 
     if name == "complete":
         return [(i, j) for i in range(1, n + 1) for j in range(i + 1, n + 1)]
     if name == "grid":
-        cols = grid_columns(n)
+        # 4-neighbour lattice of the scene layout (grid_cell), not of the numbering
+        where = {grid_cell(k, n): k + 1 for k in range(n)}
         out = []
-        for k in range(n):
-            r, c = divmod(k, cols)
-            if c + 1 < cols and k + 1 < n:
-                out.append((k + 1, k + 2))
-            if k + cols < n:
-                out.append((k + 1, k + cols + 1))
-        return out
+        for (r, c), a in sorted(where.items()):
+            for nb in ((r, c + 1), (r + 1, c)):
+                if nb in where:
+                    out.append(tuple(sorted((a, where[nb]))))
+        return sorted(out)
     if name == "random":
         # a random spanning tree (connected by construction) plus each other pair with prob. p
         rng = np.random.default_rng(seed)
@@ -184,6 +183,15 @@ def topology_edges(name: str, n: int, *, custom=(), p: float = 0.3, seed: int = 
                     edges.add((i, j))
         return sorted(edges)
     raise GraphError(f"unknown topology {name!r}")  # pragma: no cover - Literal-checked
+
+
+def grid_cell(k: int, n: int) -> tuple[int, int]:
+    """(row, column) of arm k (0-based) on the near-square grid, filled row by row in a snake
+    (odd rows right to left): consecutive arms are neighbours, so a ring or a path of the
+    numbering is drawn without crossing links."""
+    cols = grid_columns(n)
+    r, c = divmod(k, cols)
+    return r, (cols - 1 - c) if r % 2 else c
 
 
 def grid_columns(n: int) -> int:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ModelError
-from .graph import grid_columns
+from .graph import grid_cell, grid_columns
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 REACH = 1.0  # [m] l1 + l2 of models/arm.xml: only used to frame the camera
@@ -37,12 +37,13 @@ def arm_color(i: int) -> tuple[float, float, float]:
 
 
 def base_positions(n: int, spacing: float, base_height: float) -> np.ndarray:
-    """(n, 3) arm base positions: a near-square grid in the x-z plane, centred on x = 0."""
+    """(n, 3) arm base positions: a near-square grid in the x-z plane, centred on x = 0, filled
+    row by row in a snake (see graph.grid_cell), so that a ring's edges join neighbours."""
     cols = grid_columns(n)
     rows = math.ceil(n / cols)
     out = np.zeros((n, 3))
     for k in range(n):
-        r, c = divmod(k, cols)
+        r, c = grid_cell(k, n)
         out[k] = ((c - (cols - 1) / 2) * spacing, 0.0, base_height + (rows - 1 - r) * spacing)
     return out
 
