@@ -434,19 +434,9 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]
         if bad.any():
             ax.plot(xs[bad], np.full(bad.sum(), hi), "x", color=colours[n % len(colours)], ms=8, mew=2,
                     clip_on=False, label=None if n else "median run never settles")
-    ax.set_xlabel(key)
-    ax.set_ylabel("settling time [s]")
-    if not numeric:
-        ax.set_xticks(range(len(cats)), cats)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
-    ax.set_title("settling time: measured (median, min-max over seeds) and bound", fontsize=9)
-    fig.tight_layout()
-    path = out / "settling_time.png"
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    written.append(path)
+    written.append(_finish(plt, fig, ax, key, None if numeric else cats, "settling time [s]",
+                           "settling time: measured (median, min-max over seeds) and bound",
+                           out / "settling_time.png", legend_size=7))
 
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
     for n, (label, points) in enumerate(series):
@@ -470,17 +460,23 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]
             ax.plot(bad, [hi] * len(bad), "x", color=colours[n % len(colours)], ms=8, mew=2, clip_on=False,
                     label=None if labelled else "a run diverged")
             labelled = True
+    written.append(_finish(plt, fig, ax, key, None if numeric else cats,
+                           "max velocity error over the tail [rad/s]",
+                           "residual chattering (median, min-max over seeds)", out / "residual.png", legend_size=8))
+    return written
+
+
+def _finish(plt, fig, ax, key, cats, ylabel, title, path, *, legend_size):
+    """Labels, grid, legend, and an atomic PNG write: the end of every sweep figure."""
     ax.set_xlabel(key)
-    ax.set_ylabel("max velocity error over the tail [rad/s]")
-    if not numeric:
+    ax.set_ylabel(ylabel)
+    if cats is not None:
         ax.set_xticks(range(len(cats)), cats)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("residual chattering (median, min-max over seeds)", fontsize=9)
+    ax.legend(fontsize=legend_size, loc="best")
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    path = out / "residual.png"
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)
-    written.append(path)
-    return written
+    return path
