@@ -468,6 +468,8 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]
 
 def _finish(plt, fig, ax, key, cats, ylabel, title, path, *, legend_size):
     """Labels, grid, legend, and an atomic PNG write: the end of every sweep figure."""
+    from .atomic import atomic_path
+
     ax.set_xlabel(key)
     ax.set_ylabel(ylabel)
     if cats is not None:
