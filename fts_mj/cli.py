@@ -1,5 +1,7 @@
-"""The ``fts-mj`` command line. Each subcommand lives in a module with ``add_parser`` and
-``main``; errors of the FtsMjError family become one line on stderr and exit status 2."""
+"""fts-mj: a MuJoCo testbed for finite-time synchronization of robot arms under intermittent communication.
+
+Each subcommand lives in a module with ``add_parser`` and ``main``; errors of the FtsMjError
+family become one line on stderr and exit status 2."""
 from __future__ import annotations
 
 import argparse
@@ -52,15 +54,27 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.debug = debug
-    if not debug:  # warnings as one line each, like errors (TheoryWarning: legal, unproven runs)
-        warnings.showwarning = lambda message, category, *_a, **_k: print(
-            f"fts-mj {args.command}: warning: {message}", file=sys.stderr)
+    if not debug:  # warnings as one line each, like errors, and each text once
+        shown: set[str] = set()
+
+        def show(message, *_a, **_k):
+            if str(message) not in shown:
+                shown.add(str(message))
+                print(f"fts-mj {args.command}: warning: {message}", file=sys.stderr)
+
+        warnings.showwarning = show
     try:
         return int(args.func(args) or 0)
     except FtsMjError as exc:
         if args.debug:
             raise
         print(f"fts-mj {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output path that cannot be written, a full disk...
+        if args.debug:
+            raise
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"fts-mj {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"fts-mj {args.command}: interrupted", file=sys.stderr)

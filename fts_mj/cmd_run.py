@@ -7,7 +7,7 @@ from pathlib import Path
 from .cli import add_scenario_args, scenario_from_args
 
 OUTPUTS = ("metrics.json", "trajectory.npz", "scenario.toml", "fig3_estimator.png",
-           "fig4_position.png", "fig5_velocity.png")
+           "fig4_position.png", "fig5_velocity.png", "sync.mp4")
 
 
 def add_parser(sub, name):
@@ -26,15 +26,21 @@ def check_output_dir(out: Path, scenario_toml: str, force: bool) -> None:
 
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {str(out)!r} exists and is not a folder")
+    try:  # fail before simulating, not after
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--out {str(out)!r} cannot be created: {exc.strerror}") from None
     if not out.is_dir():
         return
     from .atomic import remove_stale_parts
 
     remove_stale_parts(out)  # a killed writer's temp files: never a complete output
-    if force:
-        return
     present = [f for f in OUTPUTS if (out / f).exists()]
     if not present:
+        return
+    if force:  # no file of the old run may stay beside the new one's
+        for f in present:
+            (out / f).unlink()
         return
     old = out / "scenario.toml"
     if not old.exists() or old.read_text() != scenario_toml:

@@ -25,6 +25,10 @@ class OutputError(FtsMjError):
     """An output location cannot be used (e.g. it holds a different run)."""
 
 
+class ExecutorError(FtsMjError):
+    """A process pool or a Dask scheduler cannot be used."""
+
+
 class DivergenceError(FtsMjError):
     """The simulation produced a non-finite or out-of-bounds quantity."""
 

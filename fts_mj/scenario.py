@@ -305,6 +305,8 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ScenarioError(f"scenario file {str(path)!r} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
+    except OSError as exc:  # a folder, no permission...
+        raise ScenarioError(f"scenario file {str(path)!r} cannot be read: {exc.strerror}") from None
 
 
 def _unknown(name: str, valid: list[str], what: str, where: str = "") -> str:

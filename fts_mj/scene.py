@@ -12,7 +12,16 @@ import numpy as np
 from .errors import ModelError
 from .graph import grid_cell, grid_columns
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+def _models_dir() -> Path:
+    """models/ of the repository (editable install, checkout), else the copy a wheel carries."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here.parent / "models", here / "models"):
+        if (candidate / "arm.xml").exists():
+            return candidate
+    return here.parent / "models"
+
+
+MODELS_DIR = _models_dir()
 REACH = 1.0  # [m] l1 + l2 of models/arm.xml: only used to frame the camera
 
 # distinct colours, one per arm (tab10); cycled for more arms

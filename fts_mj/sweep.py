@@ -13,17 +13,19 @@ finished.
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import io
 import itertools
 import json
 import math
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import ScenarioError
+from .errors import ExecutorError, ScenarioError, TheoryWarning
 
 RUNS_DIR = "runs"
 RESULTS = "results.csv"
@@ -133,10 +135,13 @@ def run_one(toml: str, tail: float) -> dict:
     from .theory import analyse
 
     scenario = scenario_from_dict(tomllib.loads(toml), source="<sweep>")
-    record: dict[str, Any] = {"key": scenario_key(toml), "tail_s": tail, "error": None}
+    record: dict[str, Any] = {"key": scenario_key(toml), "tail_s": tail, "error": None,
+                              "code": code_fingerprint()}
     traj = None
     try:
-        result = simulate(scenario)
+        with warnings.catch_warnings():  # recorded in the metrics; the sweep reports them once
+            warnings.simplefilter("ignore", TheoryWarning)
+            result = simulate(scenario)
         metrics, traj = result.metrics, result.trajectory
     except DivergenceError as exc:
         partial = getattr(exc, "result", None)
@@ -212,7 +217,12 @@ class DaskBackend:
         if hasattr(address, "submit"):
             self.client, self.own = address, False
         else:
-            self.client, self.own = Client(address), True
+            try:
+                self.client, self.own = Client(address, timeout="15s"), True
+            except (OSError, ValueError, TypeError) as exc:  # unreachable, malformed address
+                raise ExecutorError(f"--dask {address!r}: cannot reach a Dask scheduler there "
+                                    f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); "
+                                    "give tcp://HOST:PORT of a running scheduler") from None
         self.workers = workers or max(1, sum(self.client.nthreads().values()))
 
     def submit(self, fn, *args):
@@ -236,9 +246,22 @@ def load_record(path: Path, tail: float) -> dict | None:
         rec = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    if rec.get("key") != path.stem or rec.get("tail_s") != tail:
-        return None
+    if rec.get("key") != path.stem or rec.get("tail_s") != tail or rec.get("code") != code_fingerprint():
+        return None  # another run, another tail window, or made by other code: recompute
     return rec
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """Hash of the package's source and models: a record made by other code is stale."""
+    from .scene import MODELS_DIR
+
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for f in sorted([*here.glob("*.py"), *here.glob("scenarios/*.toml"), *Path(MODELS_DIR).glob("*.xml")]):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = None, tail: float = 3.0,
@@ -247,8 +270,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
     from .atomic import write_json
 
     out = Path(out)
-    runs = out / RUNS_DIR
-    runs.mkdir(parents=True, exist_ok=True)
+    runs = out / RUNS_DIR  # created by the first record written
     records: dict[str, dict] = {}
     todo: dict[str, RunSpec] = {}
     for spec in specs:
@@ -283,6 +305,9 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
         finally:
             bar.close()
             backend.close()
+    notes = sorted({w for rec in records.values() for w in rec.get("metrics", {}).get("warnings") or []})
+    for note in notes:  # once per sweep, not once per run
+        warnings.warn(TheoryWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
     result = SweepResult(specs, records, computed, reused, out)
     return result
 
