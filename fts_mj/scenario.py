@@ -194,7 +194,7 @@ class Scenario:
         from .schedule import build_schedule
 
         build_graph(self.network, seed=self.sim.seed)
-        build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed)
+        _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed), self.sim.dt)
 
     # -- conversions -------------------------------------------------------------------
     def to_dict(self) -> dict[str, dict[str, Any]]:
@@ -415,6 +415,17 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
 
 # -- range checks (types are already right here) -----------------------------------------
 
+def _check_against_dt(schedule, dt: float) -> None:
+    """An interval shorter than a control step could be skipped by the sampled gate."""
+    from .errors import ScheduleError
+
+    for t_m, s_m, e_m in schedule.cycles:
+        for what, length in (("communication interval", s_m - t_m), ("rest interval", e_m - s_m)):
+            if length < dt * (1 - 1e-9):
+                raise ScheduleError(f"the {what} [{t_m if what[0] == 'c' else s_m:g}, {s_m if what[0] == 'c' else e_m:g}] s "
+                                    f"is shorter than sim.dt = {dt:g} s: the gate, sampled once a step, could miss it")
+
+
 def _check_ranges(s: Scenario) -> None:
     def positive(key: str) -> None:
         value = s.get(key)
@@ -435,6 +446,10 @@ def _check_ranges(s: Scenario) -> None:
             raise ScenarioError(f"scenario key '{key}' must be >= 0 (0 = exact sig), got {s.get(key)!r}")
     if s.sim.dt > s.sim.t_final:
         raise ScenarioError(f"scenario key 'sim.dt' ({s.sim.dt}) must not exceed sim.t_final ({s.sim.t_final})")
+    steps = s.sim.t_final / s.sim.dt
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        raise ScenarioError(f"sim.t_final = {s.sim.t_final:g} s is not a whole number of steps of sim.dt = {s.sim.dt:g} s "
+                            f"({steps:.6g} steps)")
     if s.sim.log_every < 1:
         raise ScenarioError(f"scenario key 'sim.log_every' must be an integer >= 1, got {s.sim.log_every}")
     if s.sim.seed < 0:
@@ -446,6 +461,12 @@ def _check_ranges(s: Scenario) -> None:
     for key in ("leader.velocity", "leader.position", "initial.x_range", "initial.xd_range"):
         if not all(math.isfinite(v) for v in s.get(key)):
             raise ScenarioError(f"scenario key '{key}' must be finite, got {list(s.get(key))}")
+    for key in ("initial.x_range", "initial.xd_range"):
+        lo, hi = s.get(key)
+        if lo > hi:
+            raise ScenarioError(f"scenario key '{key}' must be [low, high] with low <= high, got {[lo, hi]}")
+    if not s.model.base_height > 1.0:  # the arm reaches l1 + l2 = 1 m below its base
+        raise ScenarioError(f"scenario key 'model.base_height' must exceed 1 m (the arm's reach), got {s.model.base_height!r}")
     for key in ("initial.x", "initial.xd", "initial.vhat"):
         value = s.get(key)
         if isinstance(value, str):

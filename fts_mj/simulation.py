@@ -203,7 +203,10 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     dt, n = sim.dt, scenario.network.n_agents
     steps = int(round(sim.t_final / dt))
     every = sim.log_every
-    rows = (steps + every - 1) // every
+    logged_k = np.arange(0, steps, every)
+    if logged_k[-1] != steps - 1:  # the last step is always logged: final errors are final
+        logged_k = np.append(logged_k, steps - 1)
+    rows = len(logged_k)
     log = np.zeros((rows, 7, n, 2))  # x, xd, vhat, tau, phi, psi, s (kernel.LOG_FIELDS)
     law = Law.from_scenario(scenario)
     plant, gate, model = st.plant, st.gate, st.model
@@ -228,6 +231,7 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
         warm_up(xs, vs, Ms, hs, qidx, didx, Midx, x0, Q, gate.link_mask(e.send, e.recv, 0.0),
                 gate.link_mask(eb.send, eb.recv, 0.0), log, -1)
     wall0 = _time.perf_counter()
+    peak_max = 0.0
     k = 0
     for k in range(steps):
         t = k * dt
@@ -238,9 +242,11 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
             xs, vs = np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(xd).reshape(-1)
             Ms, hs = np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1)
         x0[:] = p0 + Q * t
-        row = k // every if k % every == 0 else -1
+        row = k // every if k % every == 0 else (rows - 1 if k == steps - 1 else -1)
         peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, Q,
                        gate.link_mask(e.send, e.recv, t), gate.link_mask(eb.send, eb.recv, t), log, row)
+        if peak > peak_max:  # over every step, logged or not
+            peak_max = peak
         if not peak <= limit:
             x, xd = plant.state()
             error = _divergence(t, last_tau(), x, xd, limit)
@@ -264,8 +270,10 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
         progress(steps if error is None else k, steps)
     done = k + 1 if error is None else k  # steps whose torque was applied
     logged = (k // every + 1) if error is not None else rows  # the failing tick's row is logged too
-    traj = _trajectory(log[:logged], dt, every, p0, Q, gate)
+    traj = _trajectory(log[:logged], logged_k[:logged] * dt, p0, Q, gate)
     metrics = compute_metrics(scenario, traj, st, wall_time_s=wall, steps_done=done, theory=theory)
+    if error is None:
+        metrics["max_abs_torque"] = float(peak_max)
     metrics["complete"] = error is None
     if error is not None:
         metrics["error"] = str(error)
@@ -276,9 +284,8 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     return result
 
 
-def _trajectory(log: np.ndarray, dt: float, every: int, p0, Q, gate) -> Trajectory:
+def _trajectory(log: np.ndarray, t: np.ndarray, p0, Q, gate) -> Trajectory:
     rows = len(log)
-    t = np.arange(rows) * every * dt
     comm = np.array([gate.delivers(LEADER, 1, ti) for ti in t], dtype=bool) if not hasattr(gate, "schedule") \
         else gate.schedule.communicating_at(t)
     f = {name: log[:, c] for c, name in enumerate(LOG_FIELDS)}  # views: no second copy of the log

@@ -74,7 +74,8 @@ def test_sixteen_arm_random_graph_synchronizes_without_dense_M(paper, monkeypatc
                        "initial.x": "random", "initial.xd": "random", "sim.seed": 3, "sim.log_every": 10})
     r = fts_mj.simulate(s)
     assert r.metrics["final_position_error"] < 1e-2
-    assert r.trajectory.x.shape == (1500, 16, 2)  # decimated log
+    assert r.trajectory.x.shape == (1501, 16, 2)  # decimated log, plus the last step
+    assert r.trajectory.t[-2] == 14.99 and r.trajectory.t[-1] == 14.999
     assert calls == []  # per-arm blocks of the sparse M, never the dense nv x nv matrix
 
 

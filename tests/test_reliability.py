@@ -39,6 +39,10 @@ def short(paper, **over):
     ({"network.pins": [5]}, "names follower 5, but followers are 1..4"),
     ({"network.topology": "custom", "network.edges": [[1, 2], [2, 7]]}, "names follower 7"),
     ({"network.topology": "ringg"}, "'network.topology' must be one of 'ring'"),
+    ({"sim.dt": 0.3, "sim.t_final": 1.0, "schedule.rest_intervals": []}, "not a whole number of steps"),
+    ({"schedule.rest_intervals": [[1.0, 1.0005]]}, "shorter than sim.dt"),
+    ({"initial.x_range": [2.0, 1.0]}, "low <= high"),
+    ({"model.base_height": 0.5}, "must exceed 1 m"),
 ])
 def test_validation_names_the_problem(paper, override, words):
     with pytest.raises(ScenarioError) as info:
@@ -63,6 +67,16 @@ def test_theory_warnings_are_warned_and_recorded(paper):
         warnings.simplefilter("error", fts_mj.TheoryWarning)
         r = fts_mj.simulate(paper.replace({"sim.t_final": 0.5, "schedule.rest_intervals": []}))
     assert r.metrics["warnings"] == [] and r.metrics["theorem2_conditions_hold"] is True
+
+
+def test_final_step_is_logged_and_torque_peak_counts_every_step(paper):
+    full = fts_mj.simulate(paper.replace({"sim.t_final": 1.0, "schedule.rest_intervals": [[0.2, 0.4]]}))
+    sparse = fts_mj.simulate(paper.replace({"sim.t_final": 1.0, "schedule.rest_intervals": [[0.2, 0.4]],
+                                            "sim.log_every": 7}))
+    assert sparse.trajectory.t[-1] == full.trajectory.t[-1] == 0.999
+    np.testing.assert_array_equal(sparse.trajectory.x[-1], full.trajectory.x[-1])
+    assert sparse.metrics["final_position_error"] == full.metrics["final_position_error"]
+    assert sparse.metrics["max_abs_torque"] == full.metrics["max_abs_torque"] == np.abs(full.trajectory.tau).max()
 
 
 def test_missing_mjcf_names_the_file(paper):
