@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 
 from .cli import add_scenario_args, scenario_from_args
@@ -123,7 +124,11 @@ def main(args) -> int:
     print(summary(result.metrics))
     if not args.no_video:  # after the run: rendering replays the logged trajectory
         from .cmd_video import video_of_run
+        from .render import RenderError
 
-        print(video_of_run(result, out / "sync.mp4"))
+        try:
+            print(video_of_run(result, out / "sync.mp4"))
+        except RenderError as exc:  # no GL on this machine: the run itself is complete
+            warnings.warn(f"no video: {exc}", stacklevel=1)
     print(f"outputs in {out}/")
     return 0

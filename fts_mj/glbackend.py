@@ -21,6 +21,7 @@ LIBRARIES = {"egl": "EGL", "osmesa": "OSMesa"}
 INSTALL_HINT = ("install Mesa's EGL (apt-get install libegl1 libgl1-mesa-dri) or OSMesa "
                 "(apt-get install libosmesa6)")
 DISABLED = ("disable", "disabled", "off", "false", "0")
+KNOWN = {"glfw", *DISABLED}  # the other values mujoco accepts
 
 # why rendering is unavailable, when choose() had to disable it (None: nothing known)
 problem: str | None = None
@@ -43,6 +44,11 @@ def choose(environ: MutableMapping[str, str] | None = None,
             env["MUJOCO_GL"] = "disable"
         elif chosen in DISABLED:
             problem = f"MUJOCO_GL={chosen} disables OpenGL"
+        elif lib is None and chosen not in KNOWN:
+            # mujoco itself raises a RuntimeError at import for a value it does not know,
+            # which would take simulation down too: disable rendering and say why
+            problem = f"MUJOCO_GL={chosen} is not one of {', '.join(sorted(KNOWN | set(LIBRARIES)))}"
+            env["MUJOCO_GL"] = "disable"
         return env["MUJOCO_GL"]
     for backend, lib in LIBRARIES.items():
         if find_library(lib):
