@@ -30,7 +30,8 @@ def _colors(n: int):
     return [arm_color(i) for i in range(n)]
 
 
-def _figure(traj, rest, values, leader, ylabel: str, title: str, path: Path, *, log: bool = False) -> None:
+def _figure(traj, rest, values, leader, ylabel: str, title: str, path: Path, *, log: bool = False,
+            leader_label: str = "leader $x_0$") -> None:
     plt = _pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True, constrained_layout=True)
     colors = _colors(traj.n_agents)
@@ -40,7 +41,7 @@ def _figure(traj, rest, values, leader, ylabel: str, title: str, path: Path, *, 
             y = values[:, i, j]
             ax.plot(traj.t, np.abs(y) if log else y, color=colors[i], lw=1.2, label=f"arm {i + 1}")
         if leader is not None:
-            ax.plot(traj.t, leader[:, j], "k--", lw=1.4, label="leader $x_0$")
+            ax.plot(traj.t, leader[:, j], "k--", lw=1.4, label=leader_label)
         if log:
             ax.set_yscale("log")
         ax.set_ylabel(f"{ylabel}\n{JOINTS[j]}")
@@ -61,5 +62,6 @@ def paper_figures(traj, rest_intervals, out_dir) -> list[Path]:
     _figure(traj, rest_intervals, est, None, r"$|\hat v_i - \dot x_0|$ [rad/s]",
             "Fig. 3: velocity-estimator error (log scale)", paths[0], log=True)
     _figure(traj, rest_intervals, traj.x, traj.x0, r"$x_i$ [rad]", "Fig. 4: positions and the leader", paths[1])
-    _figure(traj, rest_intervals, traj.xd, traj.xd0, r"$\dot x_i$ [rad/s]", "Fig. 5: velocities and the leader", paths[2])
+    _figure(traj, rest_intervals, traj.xd, traj.xd0, r"$\dot x_i$ [rad/s]", "Fig. 5: velocities and the leader", paths[2],
+            leader_label=r"leader $\dot x_0$")
     return paths

@@ -105,6 +105,9 @@ def plan(base, varies: list[Vary], seeds: int = 1) -> list[RunSpec]:
         raise ScenarioError(f"--vary names a key twice: {keys}")
     if "sim.seed" in keys:
         raise ScenarioError("vary seeds with --seeds, not --vary sim.seed")
+    if seeds > 1 and not _uses_seed(base, keys):
+        warnings.warn(f"--seeds {seeds}: this scenario draws nothing from sim.seed (listed initial states and "
+                      "rest intervals, a fixed topology), so every seed gives the same run", stacklevel=2)
     specs = []
     for values in itertools.product(*(v.values for v in varies)):
         for k in range(seeds):
@@ -113,6 +116,13 @@ def plan(base, varies: list[Vary], seeds: int = 1) -> list[RunSpec]:
             toml = scenario.to_toml()
             specs.append(RunSpec(tuple(values), seed, toml, scenario_key(toml)))
     return sorted(specs, key=lambda s: (tuple(_sort_key(v) for v in s.values), s.seed))
+
+
+def _uses_seed(base, keys) -> bool:
+    """Whether sim.seed changes anything: drawn states, a generated schedule, a random graph."""
+    return (base.initial.x == "random" or base.initial.xd == "random" or base.network.topology == "random"
+            or base.schedule.rest_ratio is not None or "schedule.rest_ratio" in keys
+            or "network.topology" in keys or "initial.x" in keys or "initial.xd" in keys)
 
 
 def _sort_key(v: Any):

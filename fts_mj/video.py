@@ -180,6 +180,8 @@ def write_video(scenario, traj, out, *, fps: float = 30, width: int = 1280, heig
     lo, hi = run_span(traj)
     t_start = lo if t_start is None else t_start
     t_end = hi if t_end is None else t_end
+    if not t_start < t_end:
+        raise RenderError(f"the clip's end {t_end:g} s must come after its start {t_start:g} s")
     if not lo <= t_start < t_end <= hi + 1e-9:
         raise RenderError(f"the clip [{t_start:g}, {t_end:g}] s must lie within the run [{lo:g}, {hi:g}] s")
     times = frame_times(t_start, t_end, fps=fps, speed=speed)
