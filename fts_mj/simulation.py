@@ -16,12 +16,11 @@ from .batch import BatchFollowers
 from .errors import DivergenceError, ScenarioError, TheoryWarning
 from .gate import LEADER, IntermittentGate, route
 from .graph import build_graph, estimator_graph
+from .kernel import LOG_FIELDS  # columns of the log buffer
 from .law import Law
 from .schedule import build_schedule
 from .scenario import Scenario
 from .trajectory import Trajectory
-
-from .kernel import LOG_FIELDS  # columns of the log buffer
 
 WARNING_CHECK_EVERY = 250  # steps between reads of MuJoCo's warning counters (a read costs ~90 us)
 
