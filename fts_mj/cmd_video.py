@@ -48,6 +48,7 @@ def load_run(args):
         from .simulation import simulate
 
         scenario = scenario_from_args(args)
+        _check_times(args, scenario.sim.t_final)  # before a simulation that would be wasted
         print(f"simulating {scenario.sim.t_final:g} s ...", file=sys.stderr)
         try:
             return scenario, simulate(scenario).trajectory
@@ -64,6 +65,21 @@ def load_run(args):
     if missing:
         raise OutputError(f"--from {str(run)!r} lacks {', '.join(missing)}: give a folder written by 'fts-mj run'")
     return load_scenario(run / "scenario.toml"), Trajectory.load(run / "trajectory.npz")
+
+
+def _check_times(args, t_final: float) -> None:
+    from .render import RenderError
+
+    if args.command == "snapshot":
+        if not 0.0 <= args.t <= t_final:
+            raise RenderError(f"--t {args.t:g} is outside the run [0, {t_final:g}] s")
+        return
+    start = 0.0 if args.start is None else args.start
+    end = t_final if args.end is None else args.end
+    if not start < end:
+        raise RenderError(f"the clip's end {end:g} s must come after its start {start:g} s")
+    if not (0.0 <= start and end <= t_final):
+        raise RenderError(f"the clip [{start:g}, {end:g}] s must lie within the run [0, {t_final:g}] s")
 
 
 def _exit_on_sigterm() -> None:

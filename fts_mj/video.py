@@ -206,8 +206,8 @@ def snapshot(scenario, traj, t: float, out, *, width: int = 1280, height: int = 
 
     out = check_request(out, suffix=".png", width=width, height=height, samples=samples)
     lo, hi = run_span(traj)
-    if not lo <= t < hi:
-        raise RenderError(f"--t {t:g} is outside the run [{lo:g}, {hi:g}) s")
+    if not lo <= t <= hi:  # t = hi shows the last logged state, as a video's last frame does
+        raise RenderError(f"--t {t:g} is outside the run [{lo:g}, {hi:g}] s")
     with SceneRenderer(scenario, width=width, height=height, samples=samples) as r:
         state = frame_states(scenario, traj, [t], links=r.links)[0]
         frame = r.render(state)
