@@ -251,8 +251,14 @@ def test_pool_renders_the_same_frames(short_run):
     serial = list(_frames(s, states, 96, 64, None, 1))
     pooled = list(_frames(s, states, 96, 64, None, 2))
     assert len(pooled) == len(serial) == 6
-    for a, b in zip(serial, pooled):
-        np.testing.assert_array_equal(a, b)
+    # llvmpipe's multithreaded rasteriser may flip a few anti-aliased edge pixels between
+    # processes (seen: 18 of 18432 values, by <= 7 levels); the frames must otherwise be the
+    # same and in order, which consecutive frames (differing far more) would expose
+    for k, (a, b) in enumerate(zip(serial, pooled)):
+        diff = np.abs(a.astype(int) - b.astype(int))
+        assert (diff > 0).mean() < 0.005 and diff.max() <= 32, k
+    for a, b in zip(serial, serial[1:]):
+        assert (np.abs(a.astype(int) - b.astype(int)) > 0).mean() > 0.01
 
 
 def test_cli_run_writes_the_video(tmp_path, capsys):
