@@ -40,5 +40,5 @@ def test_process_pool_gives_the_same_bits(local_digest):
 def test_dask_gives_the_same_bits(local_digest):
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+                                  dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
         assert client.submit(trajectory_digest, OVERRIDES, pure=False).result(timeout=300) == local_digest
