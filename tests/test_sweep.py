@@ -51,7 +51,7 @@ def test_local_pool_and_dask_give_the_same_results_csv(short, tmp_path):
     write_results(local, varies, plots=True)
     assert local.computed == 4 and local.reused == 0
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                                  dashboard_address=None) as cluster:
+                                  dashboard_address=":0") as cluster:
         # the scheduler's address, as `fts-mj sweep --dask ADDRESS` passes it
         remote = run_sweep(specs, tmp_path / "dask", dask=cluster.scheduler_address, progress=False)
     write_results(remote, varies, plots=False)
