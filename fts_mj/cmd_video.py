@@ -28,6 +28,8 @@ def add_parser(sub, name):
         p.add_argument("--end", type=float, default=None, help="last simulated second to show (default: the run's end)")
         p.add_argument("--workers", type=int, default=1,
                        help="processes rendering frames in parallel (default 1: Mesa already uses every core)")
+        p.add_argument("--force", action="store_true",
+                       help="write into a run folder even if it holds a different scenario")
     add_scenario_args(p)
     p.add_argument("--from", dest="run_dir", metavar="RUN_DIR",
                    help="use the trajectory.npz and scenario.toml of a folder written by 'fts-mj run'")
@@ -49,6 +51,7 @@ def load_run(args):
 
         scenario = scenario_from_args(args)
         _check_times(args, scenario.sim.t_final)  # before a simulation that would be wasted
+        _check_run_folder(args, scenario)
         print(f"simulating {scenario.sim.t_final:g} s ...", file=sys.stderr)
         try:
             return scenario, simulate(scenario).trajectory
@@ -65,6 +68,18 @@ def load_run(args):
     if missing:
         raise OutputError(f"--from {str(run)!r} lacks {', '.join(missing)}: give a folder written by 'fts-mj run'")
     return load_scenario(run / "scenario.toml"), Trajectory.load(run / "trajectory.npz")
+
+
+def _check_run_folder(args, scenario) -> None:
+    """A video written into a folder of 'fts-mj run' must be of that run's scenario."""
+    from .errors import OutputError
+
+    if args.command != "video" or args.force:
+        return
+    sibling = Path(args.out).parent / "scenario.toml"
+    if sibling.is_file() and sibling.read_text() != scenario.to_toml():
+        raise OutputError(f"{str(Path(args.out).parent)!r} holds a run of a different scenario: film it with "
+                          f"--from {str(Path(args.out).parent)!r}, choose another --out, or pass --force")
 
 
 def _check_times(args, t_final: float) -> None:

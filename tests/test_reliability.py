@@ -204,3 +204,16 @@ def test_any_scenario_completes_finite_or_raises_ftsmj_error(over):
     assert r.complete
     for name, arr in r.trajectory.arrays().items():
         assert np.isfinite(arr).all() if arr.dtype != bool else True, name
+
+
+def test_video_refuses_a_run_folder_of_another_scenario(tmp_path):
+    from fts_mj.cli import main
+
+    run = tmp_path / "run"
+    sets = ["--set", "sim.t_final=0.3", "--set", "schedule.rest_intervals=[]"]
+    assert main(["run", "--out", str(run), "--no-video", "--no-figures", *sets]) == 0
+    small = ["--width", "64", "--height", "48", "--fps", "10"]
+    assert main(["video", "--out", str(run / "sync.mp4"), *small, *sets, "--set", "gains.k1=9"]) == 2
+    assert not (run / "sync.mp4").exists()
+    assert main(["video", "--out", str(run / "sync.mp4"), *small, *sets]) == 0  # the same scenario
+    assert (run / "sync.mp4").stat().st_size > 0
