@@ -87,6 +87,7 @@ def theory_warnings(th) -> list[str]:
 def theory_metrics(scenario, setup, th=None) -> dict:
     th = th if th is not None else theory_report(scenario, setup)
     return {"bound_T1": _finite(th.bound_T1), "bound_T": _finite(th.bound_T),
+            "bound_T_best": _finite(th.bound_T_best),
             "epsilon_max_feasible": th.epsilon_max_feasible,
             "theorem2_conditions_hold": th.theorem2_conditions_hold,
             "warnings": theory_warnings(th)}

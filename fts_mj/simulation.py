@@ -214,6 +214,7 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     p0 = np.array(leader.position)
     control, last_tau, warm_up = make_controller(scenario, st, law)
     e, eb = st.graph.edges, st.estimator_graph.edges
+    same_links = eb is e  # G_B = G (the paper's reading): one gate query per tick serves both
     # the compiled tick gathers straight from the plant's buffers when it has them
     direct = model is None and hasattr(plant, "buffers")
     if direct:
@@ -242,8 +243,9 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
             Ms, hs = np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1)
         x0[:] = p0 + Q * t
         row = k // every if k % every == 0 else (rows - 1 if k == steps - 1 else -1)
-        peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, Q,
-                       gate.link_mask(e.send, e.recv, t), gate.link_mask(eb.send, eb.recv, t), log, row)
+        mask = gate.link_mask(e.send, e.recv, t)
+        bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
+        peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, Q, mask, bmask, log, row)
         if peak > peak_max:  # over every step, logged or not
             peak_max = peak
         if not peak <= limit:

@@ -169,12 +169,11 @@ def run_one(toml: str, tail: float) -> dict:
         metrics["tail_velocity_error"] = float(traj.velocity_error[win].max())
         metrics["tail_max_abs_torque"] = float(np.abs(traj.tau[win]).max())
     schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed)
-    th = analyse(scenario, schedule=schedule)
-    metrics["bound_T_best"] = th.bound_T_best
-    metrics.setdefault("bound_T1", th.bound_T1)
-    metrics.setdefault("bound_T", th.bound_T)
-    metrics.setdefault("epsilon_max_feasible", th.epsilon_max_feasible)
-    metrics.setdefault("theorem2_conditions_hold", th.theorem2_conditions_hold)
+    if "bound_T_best" not in metrics:  # simulate() computed the theory unless it refused the run
+        th = analyse(scenario, schedule=schedule)
+        metrics.update(bound_T_best=th.bound_T_best, bound_T1=th.bound_T1, bound_T=th.bound_T,
+                       epsilon_max_feasible=th.epsilon_max_feasible,
+                       theorem2_conditions_hold=th.theorem2_conditions_hold)
     # the share of the run spent in rest: a schedule's max cycle ratio says little about it
     metrics["rest_fraction"] = sum(e - s for s, e in schedule.rest) / scenario.sim.t_final
     metrics.pop("rest_intervals", None)
