@@ -11,7 +11,7 @@ from pathlib import Path
 @contextlib.contextmanager
 def atomic_path(path):
     """Yield a temporary path beside ``path``; on success rename it to ``path``, else delete it."""
-    from .errors import OutputError
+    from fts_mj.errors import OutputError
 
     path = Path(path)
     try:

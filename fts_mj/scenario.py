@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
-from .errors import ScenarioError
+from fts_mj.errors import ScenarioError
 
 try:  # Python >= 3.11
     import tomllib
@@ -190,8 +190,8 @@ class Scenario:
     def __post_init__(self) -> None:
         _check_ranges(self)
         # the graph and the schedule validate themselves (Assumption 2.1, interval order)
-        from .graph import build_graph
-        from .schedule import build_schedule
+        from fts_mj.network.graph import build_graph
+        from fts_mj.network.schedule import build_schedule
 
         build_graph(self.network, seed=self.sim.seed)
         _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed), self.sim.dt)
@@ -417,7 +417,7 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
 
 def _check_against_dt(schedule, dt: float) -> None:
     """An interval shorter than a control step could be skipped by the sampled gate."""
-    from .errors import ScheduleError
+    from fts_mj.errors import ScheduleError
 
     for t_m, s_m, e_m in schedule.cycles:
         for what, length in (("communication interval", s_m - t_m), ("rest interval", e_m - s_m)):

@@ -11,16 +11,16 @@ from typing import Callable
 
 import numpy as np
 
-from .agent import FollowerAgent, leader_s_message, leader_state_message
-from .batch import BatchFollowers
-from .errors import DivergenceError, ScenarioError, TheoryWarning
-from .gate import LEADER, IntermittentGate, route
-from .graph import build_graph, estimator_graph
-from .kernel import LOG_FIELDS  # columns of the log buffer
-from .law import Law
-from .schedule import build_schedule
-from .scenario import Scenario
-from .trajectory import Trajectory
+from fts_mj.control.reference import FollowerAgent, leader_s_message, leader_state_message
+from fts_mj.control.batch import BatchFollowers
+from fts_mj.errors import DivergenceError, ScenarioError, TheoryWarning
+from fts_mj.network.gate import LEADER, IntermittentGate, route
+from fts_mj.network.graph import build_graph, estimator_graph
+from fts_mj.control.compiled import LOG_FIELDS  # columns of the log buffer
+from fts_mj.control.params import Law
+from fts_mj.network.schedule import build_schedule
+from fts_mj.scenario import Scenario
+from fts_mj.trajectory import Trajectory
 
 WARNING_CHECK_EVERY = 250  # steps between reads of MuJoCo's warning counters (a read costs ~90 us)
 
@@ -61,14 +61,14 @@ def initial_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def make_plant(scenario: Scenario, scene=None):
-    from .scene import compile_scene
+    from fts_mj.model.scene import compile_scene
 
     kind = scenario.plant.kind
     if kind == "mujoco":
-        from .plant import MujocoPlant
+        from fts_mj.model.plant import MujocoPlant
 
         return MujocoPlant(scene or compile_scene(scenario), gravity=scenario.plant.gravity, paper=scenario.paper_model)
-    from .analytic import make_analytic_plant
+    from fts_mj.model.analytic import make_analytic_plant
 
     return make_analytic_plant(scenario, scene or compile_scene(scenario))
 
@@ -77,13 +77,13 @@ def make_controller_model(scenario: Scenario, plant, scene=None):
     """None when the controller uses the plant's own M, h; otherwise an analytic model."""
     if scenario.controller.model == "plant":
         return None
-    from .analytic import make_dynamics_model
+    from fts_mj.model.analytic import make_dynamics_model
 
     return make_dynamics_model(scenario.controller.model, scenario, scene)
 
 
 def setup(scenario: Scenario) -> Setup:
-    from .scene import compile_scene
+    from fts_mj.model.scene import compile_scene
 
     graph = build_graph(scenario.network, seed=scenario.sim.seed)
     gb = estimator_graph(scenario.network, graph, seed=scenario.sim.seed)
@@ -169,7 +169,7 @@ class _TorqueTick:
 def make_controller(scenario: Scenario, st: Setup, law: Law):
     impl = scenario.controller.implementation
     if impl == "compiled":
-        from .kernel import TAU, CompiledFollowers
+        from fts_mj.control.compiled import TAU, CompiledFollowers
 
         ctrl = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init)
         scratch = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init)
@@ -193,7 +193,7 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     if not isinstance(scenario, Scenario):
         raise ScenarioError(f"simulate() takes a Scenario (see fts_mj.load_scenario), got {type(scenario).__name__}")
     st = setup(scenario)
-    from .metrics import compute_metrics, theory_report, theory_warnings
+    from fts_mj.analysis.metrics import compute_metrics, theory_report, theory_warnings
 
     theory = theory_report(scenario, st)
     for note in theory_warnings(theory):  # legal, but outside what the paper proves

@@ -5,7 +5,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .atomic import atomic_path
+from fts_mj.atomic import atomic_path
 
 
 @dataclass

@@ -4,7 +4,7 @@
     python scripts/bench_video.py [--frames 150] [--width 640] [--height 480] [--repeat 2]
 
 Each variant renders the same frames of the paper's scenario (first seconds, simulated once)
-with ``fts_mj.video.write_video`` into a temporary MP4; the figure is frames / wall time of
+with ``fts_mj.media.video.write_video`` into a temporary MP4; the figure is frames / wall time of
 the whole call (renderer set-up included, so it is what a user waits for). The renderer and
 the encoder are reused across a video's frames in every variant; what changes is the
 anti-aliasing (multisamples per pixel), the process pool, and for reference a variant that
@@ -30,8 +30,8 @@ def main() -> None:
     ap.add_argument("--fps", type=float, default=30.0)
     args = ap.parse_args()
 
-    from fts_mj.render import SceneRenderer
-    from fts_mj.video import frame_states, frame_times, graph_links, run_span, write_video
+    from fts_mj.media.render import SceneRenderer
+    from fts_mj.media.video import frame_states, frame_times, graph_links, run_span, write_video
 
     duration = args.frames / args.fps
     scenario = fts_mj.load_scenario().replace({"sim.t_final": max(duration, 1.0), "schedule.clip_to_run": True})

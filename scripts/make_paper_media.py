@@ -20,9 +20,9 @@ import fts_mj  # noqa: F401  (chooses MUJOCO_GL before mujoco is imported)
 
 def main(argv=None) -> int:
     from fts_mj.cli import add_scenario_args, scenario_from_args
-    from fts_mj.cmd_run import summary, write_outputs
-    from fts_mj.cmd_video import describe
-    from fts_mj.video import SceneRenderer, frame_states, write_video
+    from fts_mj.cli.run import summary, write_outputs
+    from fts_mj.cli.video import describe
+    from fts_mj.media.video import SceneRenderer, frame_states, write_video
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_scenario_args(ap)

@@ -3,7 +3,7 @@
 A generated schedule (``schedule.rest_ratio``) has one cycle at eps and the others below it,
 so its share of rest is much lower than eps. This sweep gives every cycle the same ratio:
 period P, communication (1 - eps) P then rest eps P, from t = 0 to the end of the run (the
-last rest is cut there). Runs go through fts_mj.sweep (resumable, the same records and
+last rest is cut there). Runs go through fts_mj.studies.sweep (resumable, the same records and
 plots as ``fts-mj sweep``), with the rest intervals as the varied scenario value.
 
     python scripts/periodic_rest_ratio.py --out runs/periodic [--period 2 | --period 1,2,4] [--seeds 1]
@@ -20,7 +20,7 @@ import numpy as np
 
 from fts_mj import load_scenario
 from fts_mj.scenario import parse_override
-from fts_mj.sweep import Vary, plan, results_csv, results_rows, run_sweep, sweep_figures
+from fts_mj.studies.sweep import Vary, plan, results_csv, results_rows, run_sweep, sweep_figures
 
 KEY = "max rest ratio (periodic schedule)"
 PERIOD = "P [s]"

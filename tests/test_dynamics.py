@@ -6,12 +6,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from fts_mj.analytic import arm_parameters, make_analytic_plant, make_dynamics_model
-from fts_mj.dynamics_report import mujoco_terms, pinocchio_terms, property_2_1, sample_states
+from fts_mj.model.analytic import arm_parameters, make_analytic_plant, make_dynamics_model
+from fts_mj.studies.dynamics import mujoco_terms, pinocchio_terms, property_2_1, sample_states
 from fts_mj.errors import ModelError, ScenarioError
-from fts_mj.oracle import oracle_for_arm, oracle_for_scenario
-from fts_mj.plant import MujocoPlant
-from fts_mj.scene import MODELS_DIR, compile_scene
+from fts_mj.model.oracle import oracle_for_arm, oracle_for_scenario
+from fts_mj.model.plant import MujocoPlant
+from fts_mj.model.scene import MODELS_DIR, compile_scene
 from fts_mj.simulation import simulate
 
 TOL = 1e-9  # [kg m^2], [N m]: rounding-level agreement of independent rigid-body codes
@@ -243,7 +243,7 @@ def test_arm_parameters_are_the_mjcf_numbers(scene):
 
 
 def test_report_numbers_are_deterministic_for_a_seed(paper):
-    from fts_mj.dynamics_report import compute_report
+    from fts_mj.studies.dynamics import compute_report
 
     a, b = (compute_report(paper, n_states=40, seed=7, closed_loop=False) for _ in range(2))
     c = compute_report(paper, n_states=40, seed=8, closed_loop=False)

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 import fts_mj
-from fts_mj.agent import FollowerAgent, leader_s_message, leader_state_message
-from fts_mj.batch import BatchFollowers
-from fts_mj.gate import Message
-from fts_mj.graph import build_graph
-from fts_mj.kernel import CompiledFollowers
-from fts_mj.law import Law
+from fts_mj.control.reference import FollowerAgent, leader_s_message, leader_state_message
+from fts_mj.control.batch import BatchFollowers
+from fts_mj.network.gate import Message
+from fts_mj.network.graph import build_graph
+from fts_mj.control.compiled import CompiledFollowers
+from fts_mj.control.params import Law
 
 
 def reference_torques(law, graph, vhat, x, xd, M, h, x0, xd0, up):
@@ -80,7 +80,7 @@ def test_sixteen_arm_random_graph_synchronizes_without_dense_M(paper, monkeypatc
 
 
 def test_scene_places_arms_on_a_grid(paper):
-    from fts_mj.scene import compile_scene
+    from fts_mj.model.scene import compile_scene
 
     sc = compile_scene(paper.replace({"network.n_agents": 9, "initial.x": "random", "initial.xd": "random"}))
     d = mujoco.MjData(sc.model)

@@ -3,7 +3,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from fts_mj.scene import MODELS_DIR, compile_scene
+from fts_mj.model.scene import MODELS_DIR, compile_scene
 
 A1, A2, A3 = 2.25, 0.1, 0.04  # the paper's (34)
 
@@ -66,7 +66,7 @@ def test_every_element_is_named(paper):
 
 
 def test_scene_blocks_equal_dense_mass_matrix(paper):
-    from fts_mj.plant import MujocoPlant
+    from fts_mj.model.plant import MujocoPlant
 
     scene = compile_scene(paper)
     plant = MujocoPlant(scene)
@@ -85,7 +85,7 @@ def test_scene_blocks_equal_dense_mass_matrix(paper):
 
 def test_paper_gravity_mode_applies_printed_G(paper):
     """gravity='paper': MuJoCo's gravity is off and the printed G (36) is in h."""
-    from fts_mj.plant import MujocoPlant
+    from fts_mj.model.plant import MujocoPlant
 
     s = paper.replace({"plant.gravity": "paper"})
     plant = MujocoPlant(compile_scene(s), gravity="paper", paper=s.paper_model)

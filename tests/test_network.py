@@ -3,9 +3,9 @@ import pytest
 
 import fts_mj
 from fts_mj.errors import GraphError, ScheduleError
-from fts_mj.gate import IntermittentGate, Message, route
-from fts_mj.graph import build_graph
-from fts_mj.schedule import schedule_from_intervals
+from fts_mj.network.gate import IntermittentGate, Message, route
+from fts_mj.network.graph import build_graph
+from fts_mj.network.schedule import schedule_from_intervals
 
 
 def test_ring_H_and_lambda_min(paper):
@@ -57,7 +57,7 @@ def test_gate_delivers_nothing_during_rest(paper):
 def test_agents_receive_exactly_their_neighbours(paper):
     """Through the reference agents: during rest no inbox at all, else exactly G's neighbours."""
     from fts_mj.simulation import _AgentsAdapter, setup
-    from fts_mj.law import Law
+    from fts_mj.control.params import Law
 
     st = setup(paper)
     ad = _AgentsAdapter(Law.from_scenario(paper), st.graph, st.estimator_graph, st.gate, st.vhat_init)

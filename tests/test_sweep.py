@@ -9,7 +9,7 @@ import time
 import pytest
 
 from fts_mj.errors import ScenarioError
-from fts_mj.sweep import parse_vary, plan, run_sweep, write_results
+from fts_mj.studies.sweep import parse_vary, plan, run_sweep, write_results
 
 # 1 s runs: cycles of at most 0.4 s so that a generated schedule fits
 SHORT = {"sim.t_final": 1.0, "schedule.clip_to_run": True, "schedule.rest_ratio": 0.3, "schedule.mu": 0.4}
@@ -101,7 +101,7 @@ def test_killed_sweep_resumes_and_computes_only_the_missing_runs(paper, tmp_path
 
 def test_a_diverging_run_is_a_record_not_a_crash(short):
     """A sweep maps where synchronization fails: a run stopped by sim.max_torque is recorded."""
-    from fts_mj.sweep import run_one
+    from fts_mj.studies.sweep import run_one
 
     toml = short.replace({"sim.max_torque": 1.0}).to_toml()  # the first tick needs ~665 N m
     rec = run_one(toml, 3.0)

@@ -1,4 +1,4 @@
-"""The paper's theory as numbers (fts_mj.theory) and the schedule generator (fts_mj.schedule_gen)."""
+"""The paper's theory as numbers (fts_mj.analysis.theory) and the schedule generator (fts_mj.network.generator)."""
 import math
 
 import numpy as np
@@ -7,10 +7,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fts_mj.errors import ScheduleError
-from fts_mj.graph import build_graph
-from fts_mj.schedule import schedule_from_intervals
-from fts_mj.schedule_gen import generate_schedule
-from fts_mj.theory import analyse, epsilon_max, gamma_range
+from fts_mj.network.graph import build_graph
+from fts_mj.network.schedule import schedule_from_intervals
+from fts_mj.network.generator import generate_schedule
+from fts_mj.analysis.theory import analyse, epsilon_max, gamma_range
 
 
 def test_ring_lambda_min_and_lemma22(paper):
@@ -185,7 +185,7 @@ def test_incompatible_targets_are_one_line_errors(kw, words):
 
 
 def test_scenario_uses_the_generated_schedule(paper):
-    from fts_mj.schedule import build_schedule
+    from fts_mj.network.schedule import build_schedule
 
     sc = paper.replace({"schedule.rest_ratio": 0.4, "schedule.mu": 1.5, "sim.seed": 7})
     s = build_schedule(sc.schedule, t_final=sc.sim.t_final, seed=sc.sim.seed)

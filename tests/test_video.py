@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 import fts_mj
-from fts_mj import glbackend
+from fts_mj.media import glbackend
 from fts_mj.cli import main
-from fts_mj.overlay import draw_label
-from fts_mj.render import (EDGE_ON, GHOST_DEPTH, STATUS_OFF, STATUS_ON, RenderError, SceneRenderer,
+from fts_mj.media.overlay import draw_label
+from fts_mj.media.render import (EDGE_ON, GHOST_DEPTH, STATUS_OFF, STATUS_ON, RenderError, SceneRenderer,
                            check_size, graph_links)
-from fts_mj.scene import base_positions
-from fts_mj.video import encode, frame_states, frame_times, write_video, _frames
+from fts_mj.model.scene import base_positions
+from fts_mj.media.video import encode, frame_states, frame_times, write_video, _frames
 
 W, H = 320, 240
 SHORT = {"sim.t_final": 2.0, "schedule.clip_to_run": True}  # communication [0, 0.5), rest [0.5, 2)

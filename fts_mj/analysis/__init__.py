@@ -1,0 +1,2 @@
+"""What a finished trajectory says: metrics, the paper's theory (conditions, bounds), figures.
+Reads a Trajectory; never steps the physics."""

@@ -1,0 +1,102 @@
+"""Metrics of a run: settling times, final errors, the network's figures."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fts_mj.trajectory import Trajectory
+
+
+def settling_time(t: np.ndarray, err: np.ndarray, tol: float) -> float | None:
+    """First time after which ``err`` stays within ``tol`` to the end; None when never.
+
+    ``err`` is judged on the logged steps: a run whose last logged error exceeds ``tol``
+    has not settled."""
+    if len(err) == 0:
+        return None
+    above = np.flatnonzero(~(err <= tol))  # NaN counts as outside
+    if len(above) == 0:
+        return float(t[0])
+    last = above[-1]
+    return None if last + 1 >= len(t) else float(t[last + 1])
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if v is not None and math.isfinite(v) else None
+
+
+def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, steps_done: int, theory=None) -> dict:
+    m = scenario.metrics
+    sched = setup.schedule
+    l1, l2 = scenario.theory.l1, scenario.theory.l2
+    pos, vel, est = traj.position_error, traj.velocity_error, traj.estimator_error
+    last = lambda a: _finite(a[-1]) if len(a) else None  # noqa: E731
+    return {
+        "n_agents": scenario.network.n_agents,
+        "dt": scenario.sim.dt,
+        "t_final": scenario.sim.t_final,
+        "steps": int(steps_done),
+        "logged_steps": len(traj),
+        "wall_time_s": wall_time_s,
+        "steps_per_second": steps_done / wall_time_s if wall_time_s > 0 else None,
+        "lambda_min_H": setup.graph.lambda_min_H,
+        "lambda_min_H_B": setup.estimator_graph.lambda_min_H,
+        "rest_intervals": [list(r) for r in sched.rest],
+        "rest_ratios": sched.rest_ratios,
+        "rest_ratio_max": sched.rest_ratio_max,
+        "rho": sched.rho,
+        "mu": sched.mu,
+        "epsilon_tolerable": l1 / (l1 + l2),
+        "tolerance_position": m.tol_position,
+        "tolerance_velocity": m.tol_velocity,
+        "tolerance_estimator": m.tol_estimator,
+        "settling_time_position": settling_time(traj.t, pos, m.tol_position),
+        "settling_time_velocity": settling_time(traj.t, vel, m.tol_velocity),
+        "settling_time_estimator": settling_time(traj.t, est, m.tol_estimator),
+        "final_position_error": last(pos),
+        "final_velocity_error": last(vel),
+        "final_estimator_error": last(est),
+        "max_abs_torque": _finite(np.abs(traj.tau).max()) if len(traj) else None,
+        "peak_memory_mb": peak_memory_mb(),
+        **theory_metrics(scenario, setup, theory),
+    }
+
+
+def theory_report(scenario, setup):
+    """The paper's bounds and conditions for this run (fts_mj.analysis.theory; nothing simulated)."""
+    from fts_mj.analysis.theory import analyse
+
+    return analyse(scenario, graph=setup.graph, estimator_graph=setup.estimator_graph, schedule=setup.schedule,
+                   initial=(setup.x_init, setup.xd_init, setup.vhat_init))
+
+
+def theory_warnings(th) -> list[str]:
+    """Legal runs the paper's theory does not cover: worth a warning, not an error."""
+    out = []
+    if not th.conditions_c1_c4_hold:
+        out.append(f"Theorem 2's conditions fail for these gains with l1 = {th.l1:g}, l2 = {th.l2:g} "
+                   f"(no constant Gamma meets them; lambda_min(H) = {th.lambda_min_H:.5f}): "
+                   "the paper guarantees nothing for this run")
+    if th.epsilon >= th.epsilon_tolerable:
+        out.append(f"the schedule's maximum rest ratio {th.epsilon:.4f} exceeds the tolerable "
+                   f"l1/(l1+l2) = {th.epsilon_tolerable:.4f} of Theorem 2")
+    return out
+
+
+def theory_metrics(scenario, setup, th=None) -> dict:
+    th = th if th is not None else theory_report(scenario, setup)
+    return {"bound_T1": _finite(th.bound_T1), "bound_T": _finite(th.bound_T),
+            "bound_T_best": _finite(th.bound_T_best),
+            "epsilon_max_feasible": th.epsilon_max_feasible,
+            "theorem2_conditions_hold": th.theorem2_conditions_hold,
+            "warnings": theory_warnings(th)}
+
+
+def peak_memory_mb() -> float:
+    """Peak resident memory of this process so far [MiB] (Linux reports KiB)."""
+    import resource
+    import sys
+
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024 * 1024) if sys.platform == "darwin" else rss / 1024

@@ -1,0 +1,85 @@
+"""fts-mj: a MuJoCo testbed for finite-time synchronization of robot arms under intermittent communication.
+
+Each subcommand lives in a module with ``add_parser`` and ``main``; errors of the FtsMjError
+family become one line on stderr and exit status 2."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import warnings
+
+# subcommand name -> module holding add_parser(subparsers) and main(args)
+COMMANDS = {
+    "run": "fts_mj.cli.run",
+    "export-model": "fts_mj.cli.export",
+    "dynamics": "fts_mj.cli.dynamics",
+    "bench": "fts_mj.studies.bench",
+    "theory": "fts_mj.cli.theory",
+    "sweep": "fts_mj.cli.sweep",
+    "video": "fts_mj.cli.video",
+    "snapshot": "fts_mj.cli.video",
+}
+
+
+def add_scenario_args(p: argparse.ArgumentParser) -> None:
+    """--config and --set, shared by every command that builds a scenario."""
+    p.add_argument("--config", metavar="TOML", help="scenario file (default: the paper's Section 4)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. --set gains.k1=10 (repeatable)")
+
+
+def scenario_from_args(args):
+    from fts_mj.scenario import load_scenario, parse_override
+
+    overrides = dict(parse_override(s) for s in args.overrides)
+    return load_scenario(args.config, overrides)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fts-mj", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, module in COMMANDS.items():
+        importlib.import_module(module).add_parser(sub, name)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from fts_mj.errors import FtsMjError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv  # accepted anywhere on the line, not only before the command
+    argv = [a for a in argv if a != "--debug"]
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.debug = debug
+    if not debug:  # warnings as one line each, like errors, and each text once
+        shown: set[str] = set()
+
+        def show(message, *_a, **_k):
+            if str(message) not in shown:
+                shown.add(str(message))
+                print(f"fts-mj {args.command}: warning: {message}", file=sys.stderr)
+
+        warnings.showwarning = show
+    try:
+        return int(args.func(args) or 0)
+    except FtsMjError as exc:
+        if args.debug:
+            raise
+        print(f"fts-mj {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output path that cannot be written, a full disk...
+        if args.debug:
+            raise
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"fts-mj {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fts-mj {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,48 @@
+"""fts-mj sweep: a scenario varied over values and seeds, on a local pool or a Dask cluster."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from fts_mj.cli import add_scenario_args
+
+
+def add_parser(sub, name):
+    p = sub.add_parser(name, help="run a scenario over varied values and seeds; results.csv and plots")
+    add_scenario_args(p)
+    p.add_argument("--vary", action="append", required=True, metavar="KEY=a:b:n|KEY=v1,v2,...",
+                   help="a scenario key over count values from a to b, or over listed values (repeatable: "
+                        "the sweep is their product; the first is the plots' x axis)")
+    p.add_argument("--seeds", type=int, default=1, help="seeds per point: sim.seed + 0 .. K-1 (default 1)")
+    p.add_argument("--out", required=True, help="output folder; its runs/ holds finished runs, so a rerun resumes")
+    p.add_argument("--dask", metavar="ADDRESS", help="run on this Dask scheduler (e.g. tcp://host:8786)")
+    p.add_argument("--workers", type=int, help="runs at once (default: all cores, or the cluster's threads)")
+    p.add_argument("--tail", type=float, default=3.0,
+                   help="seconds at the end of each run over which the residual errors are taken (default 3)")
+    p.add_argument("--no-plots", action="store_true", help="skip settling_time.png and residual.png")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    from fts_mj.errors import ScenarioError
+    from fts_mj.scenario import load_scenario, parse_override
+    from fts_mj.studies.sweep import parse_vary, plan, run_sweep, write_results
+
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError(f"--workers must be >= 1, got {args.workers}")
+    if not args.tail > 0:
+        raise ScenarioError(f"--tail must be a positive number of seconds, got {args.tail}")
+    varies = [parse_vary(v) for v in args.vary]
+    # the base scenario takes each varied key's first value, so that --set schedule.rho=...
+    # with --vary schedule.rest_ratio=... is valid on its own (plan() then sets every value)
+    overrides = dict(parse_override(s) for s in args.overrides)
+    overrides.update({v.key: v.values[0] for v in varies})
+    base = load_scenario(args.config, overrides)
+    specs = plan(base, varies, args.seeds)
+    out = Path(args.out)
+    result = run_sweep(specs, out, dask=args.dask, workers=args.workers, tail=args.tail)
+    written = write_results(result, varies, plots=not args.no_plots)
+    unique = len({s.key for s in specs})
+    print(f"{len(specs)} runs ({unique} distinct scenarios): {result.reused} found in {out / 'runs'}, "
+          f"{result.computed} computed")
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0

@@ -1,0 +1,147 @@
+"""fts-mj video / fts-mj snapshot: an MP4 or a PNG of a run, rendered off-screen.
+
+Both simulate the scenario (``--config`` / ``--set``, default the paper's) unless ``--from``
+names a folder written by ``fts-mj run``, whose trajectory.npz and scenario.toml are used.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from fts_mj.cli import add_scenario_args, scenario_from_args
+
+DEFAULTS = {"fps": 30.0, "width": 1280, "height": 720, "speed": 1.0}
+
+
+def add_parser(sub, name):
+    if name == "snapshot":
+        p = sub.add_parser(name, help="render one frame of a run to a PNG")
+        p.add_argument("--t", type=float, required=True, help="simulated time of the frame [s]")
+        p.add_argument("--out", default="frame.png", help="PNG file (default: frame.png)")
+    else:
+        p = sub.add_parser(name, help="render a run to an MP4 video (H.264), off-screen")
+        p.add_argument("--out", default="runs/paper/sync.mp4", help="MP4 file (default: runs/paper/sync.mp4)")
+        p.add_argument("--fps", type=float, default=DEFAULTS["fps"], help="frames per second of video (default 30)")
+        p.add_argument("--speed", type=float, default=DEFAULTS["speed"],
+                       help="simulated seconds per second of video (default 1; 0.5 = slow motion)")
+        p.add_argument("--start", type=float, default=None, help="first simulated second to show (default: the run's start)")
+        p.add_argument("--end", type=float, default=None, help="last simulated second to show (default: the run's end)")
+        p.add_argument("--workers", type=int, default=1,
+                       help="processes rendering frames in parallel (default 1: Mesa already uses every core)")
+        p.add_argument("--force", action="store_true",
+                       help="write into a run folder even if it holds a different scenario")
+    add_scenario_args(p)
+    p.add_argument("--from", dest="run_dir", metavar="RUN_DIR",
+                   help="use the trajectory.npz and scenario.toml of a folder written by 'fts-mj run'")
+    p.add_argument("--width", type=int, default=DEFAULTS["width"], help="pixels (even; default 1280)")
+    p.add_argument("--height", type=int, default=DEFAULTS["height"], help="pixels (even; default 720)")
+    p.add_argument("--msaa", type=int, default=None, choices=(0, 1, 2, 4, 8),
+                   help="anti-aliasing samples per pixel (default: the scene's, 4; 0 renders about twice as fast)")
+    p.set_defaults(func=main)
+
+
+def load_run(args):
+    """(scenario, trajectory): from --from RUN_DIR, or simulated from --config / --set."""
+    from fts_mj.errors import DivergenceError, OutputError, ScenarioError
+    from fts_mj.scenario import load_scenario
+    from fts_mj.trajectory import Trajectory
+
+    if args.run_dir is None:
+        from fts_mj.simulation import simulate
+
+        scenario = scenario_from_args(args)
+        _check_times(args, scenario.sim.t_final)  # before a simulation that would be wasted
+        _check_run_folder(args, scenario)
+        print(f"simulating {scenario.sim.t_final:g} s ...", file=sys.stderr)
+        try:
+            return scenario, simulate(scenario).trajectory
+        except DivergenceError as exc:  # a diverging run is worth watching: film what was simulated
+            partial = getattr(exc, "result", None)
+            if partial is None or len(partial.trajectory) < 2:
+                raise
+            print(f"warning: {exc}; rendering the {partial.trajectory.t[-1]:.3f} s before it", file=sys.stderr)
+            return scenario, partial.trajectory
+    if args.config or args.overrides:
+        raise ScenarioError("--from takes the run's own scenario.toml; leave out --config and --set")
+    run = Path(args.run_dir)
+    missing = [f for f in ("trajectory.npz", "scenario.toml") if not (run / f).is_file()]
+    if missing:
+        raise OutputError(f"--from {str(run)!r} lacks {', '.join(missing)}: give a folder written by 'fts-mj run'")
+    return load_scenario(run / "scenario.toml"), Trajectory.load(run / "trajectory.npz")
+
+
+def _check_run_folder(args, scenario) -> None:
+    """A video written into a folder of 'fts-mj run' must be of that run's scenario."""
+    from fts_mj.errors import OutputError
+
+    if args.command != "video" or args.force:
+        return
+    sibling = Path(args.out).parent / "scenario.toml"
+    if sibling.is_file() and sibling.read_text() != scenario.to_toml():
+        raise OutputError(f"{str(Path(args.out).parent)!r} holds a run of a different scenario: film it with "
+                          f"--from {str(Path(args.out).parent)!r}, choose another --out, or pass --force")
+
+
+def _check_times(args, t_final: float) -> None:
+    from fts_mj.media.render import RenderError
+
+    if args.command == "snapshot":
+        if not 0.0 <= args.t <= t_final:
+            raise RenderError(f"--t {args.t:g} is outside the run [0, {t_final:g}] s")
+        return
+    start = 0.0 if args.start is None else args.start
+    end = t_final if args.end is None else args.end
+    if not start < end:
+        raise RenderError(f"the clip's end {end:g} s must come after its start {start:g} s")
+    if not (0.0 <= start and end <= t_final):
+        raise RenderError(f"the clip [{start:g}, {end:g}] s must lie within the run [0, {t_final:g}] s")
+
+
+def _exit_on_sigterm() -> None:
+    """Turn SIGTERM (kill, a CI timeout) into SystemExit, so the temporary file of the video
+    being written is removed as on Ctrl-C (Python's default SIGTERM exits without cleanup)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+
+
+def main(args) -> int:
+    from fts_mj.media.video import check_request, snapshot, write_video
+
+    _exit_on_sigterm()
+
+    if args.command == "snapshot":
+        check_request(args.out, suffix=".png", width=args.width, height=args.height, samples=args.msaa)
+    else:
+        check_request(args.out, suffix=".mp4", width=args.width, height=args.height, fps=args.fps,
+                      speed=args.speed, samples=args.msaa)
+    if getattr(args, "workers", 1) < 1:
+        from fts_mj.media.render import RenderError
+
+        raise RenderError(f"--workers {args.workers} must be at least 1")
+    scenario, traj = load_run(args)
+    if args.command == "snapshot":
+        path = snapshot(scenario, traj, args.t, args.out, width=args.width, height=args.height, samples=args.msaa)
+        print(f"wrote {path}")
+        return 0
+    info = write_video(scenario, traj, args.out, fps=args.fps, width=args.width, height=args.height,
+                       speed=args.speed, samples=args.msaa, t_start=args.start, t_end=args.end,
+                       workers=args.workers)
+    print(describe(info))
+    return 0
+
+
+def describe(info) -> str:
+    return (f"wrote {info.path}: {info.frames} frames, {info.duration_s:.2f} s at {info.fps:g} fps, "
+            f"{info.size_bytes / 1e6:.2f} MB, {info.frames_per_second:.1f} frames/s")
+
+
+def video_of_run(result, path) -> str:
+    """The video ``fts-mj run`` writes beside its outputs, with the video command's defaults."""
+    from fts_mj.media.video import write_video
+
+    info = write_video(result.scenario, result.trajectory, path, fps=DEFAULTS["fps"], width=DEFAULTS["width"],
+                       height=DEFAULTS["height"], speed=DEFAULTS["speed"])
+    return describe(info)

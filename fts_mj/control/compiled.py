@@ -1,0 +1,189 @@
+"""The followers' control law compiled with numba: the default fast path.
+
+Same arithmetic as :mod:`fts_mj.control.batch` (and so as the per-agent reference
+:mod:`fts_mj.control.reference`), written as loops over agents and their links: agent i reads its own
+state, and of its neighbours only what the gate delivered (``mask``). One call per tick
+gathers the state from the plant's buffers, computes every torque, advances the
+estimators and writes the log row, so the Python interpreter is touched once per step.
+
+Why numba: the paper's scenario has 4 arms; at that size numpy's per-call overhead (~1 us
+a call, ~60 calls a tick) costs 15x MuJoCo's own step. Compiled, a tick costs about as much
+as the physics.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# rows of the work array (8, N, 2)
+VHAT, PREV_PHI, PHI, PHI_DOT, S, PSI, TAU, VHAT_NEXT = range(8)
+# columns of the log array (rows, 7, N, 2)
+LOG_FIELDS = ("x", "xd", "vhat", "tau", "phi", "psi", "s")
+# entries of the parameter vector
+P_NAMES = ("k1", "k2", "k3", "k4", "a", "y", "y1", "u", "alpha", "sig_delta",
+           "estimator_sig_delta", "phi_dot_floor", "dt", "backward")
+
+
+def law_params(law) -> np.ndarray:
+    return np.array([law.k1, law.k2, law.k3, law.k4, law.a, law.y, law.y1, law.u, law.alpha,
+                     law.sig_delta, law.estimator_sig_delta, law.phi_dot_floor, law.dt,
+                     1.0 if law.phi_dot == "backward" else 0.0])
+
+
+@njit(cache=True, inline="always")
+def _sig(z, p, delta):
+    a = abs(z)
+    if delta > 0.0 and a < delta:
+        return z * delta ** (p - 1.0)
+    return np.sign(z) * a ** p
+
+
+@njit(cache=True, inline="always")
+def _dsig(z, p, delta, floor):
+    a = abs(z)
+    if delta > 0.0 and a < delta:
+        return delta ** (p - 1.0)
+    return p * max(a, floor) ** (p - 1.0)
+
+
+@njit(cache=True)
+def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_start,
+         mask, bmask, x0, xd0, P, work, heard_prev, log, row):
+    """One control tick for all followers; returns max |tau| (NaN if any is not finite).
+
+    xs, vs, Ms, hs: flat plant buffers (qpos, qvel, sparse M, C x' + G) and qidx, didx (N, 2),
+    Midx (N, 2, 2) where each arm's entries sit in them. g_*/b_*: links of G and G_B grouped
+    by receiver (g_start has N + 1 entries), sender 0 the leader. work: (8, N, 2) state and
+    outputs; log: (rows, 7, N, 2), written at ``row`` when row >= 0."""
+    n = qidx.shape[0]
+    k1, k2, k3, k4 = P[0], P[1], P[2], P[3]
+    a_, y, y1, u, alpha = P[4], P[5], P[6], P[7], P[8]
+    dl, dle, floor, dt, backward = P[9], P[10], P[11], P[12], P[13] > 0.5
+    X = np.empty((n + 1, 2))
+    V = np.empty((n + 1, 2))
+    S_ = np.zeros((n + 1, 2))
+    X[0, 0], X[0, 1], V[0, 0], V[0, 1] = x0[0], x0[1], xd0[0], xd0[1]
+    for i in range(n):
+        for c in range(2):
+            X[i + 1, c] = xs[qidx[i, c]]
+            V[i + 1, c] = vs[didx[i, c]]
+    # exchange 1: phi (16), phi' and s (18)
+    for i in range(n):
+        heard = False
+        for c in range(2):
+            phi = 0.0
+            phid = 0.0
+            for e in range(g_start[i], g_start[i + 1]):
+                w = g_w[e] * mask[e]
+                j = g_send[e]
+                dx = X[i + 1, c] - X[j, c]
+                dv = V[i + 1, c] - V[j, c]
+                phi += w * (k1 * dx + k2 * _sig(dx, alpha, dl))
+                phid += w * (k1 * dv + k2 * _dsig(dx, alpha, dl, floor) * dv)
+                if w > 0.0:
+                    heard = True
+            phi = -phi
+            phid = -phid
+            work[PHI, i, c] = phi
+            if backward:
+                phid = (phi - work[PREV_PHI, i, c]) / dt
+            work[PHI_DOT, i, c] = phid
+            s = V[i + 1, c] - work[VHAT, i, c] - phi
+            work[S, i, c] = s
+            S_[i + 1, c] = s
+        if backward:
+            if not (heard and heard_prev[i]):
+                work[PHI_DOT, i, 0] = 0.0
+                work[PHI_DOT, i, 1] = 0.0
+            for c in range(2):
+                work[PREV_PHI, i, c] = work[PHI, i, c]
+            heard_prev[i] = heard
+    # exchange 2: psi (17), tau (25), estimator (19)
+    peak = 0.0
+    finite = True
+    for i in range(n):
+        v0 = 0.0
+        v1 = 0.0
+        for c in range(2):
+            psi = 0.0
+            for e in range(g_start[i], g_start[i + 1]):
+                w = g_w[e] * mask[e]
+                ds = S_[i + 1, c] - S_[g_send[e], c]
+                psi += w * (k3 * ds + k4 * _sig(ds, alpha, dl))
+            psi = -psi
+            work[PSI, i, c] = psi
+            z = 0.0
+            for e in range(b_start[i], b_start[i + 1]):
+                j = b_send[e]
+                vj = xd0[c] if j == 0 else work[VHAT, j - 1, c]
+                z += (b_w[e] * bmask[e]) * (work[VHAT, i, c] - vj)
+            work[VHAT_NEXT, i, c] = work[VHAT, i, c] - dt * y1 * _sig(z, u, dle)
+            vh = work[VHAT, i, c]
+            v = psi + work[PHI_DOT, i, c] + y * work[PHI, i, c] - a_ * work[S, i, c] - y * (V[i + 1, c] - vh)
+            if c == 0:
+                v0 = v
+            else:
+                v1 = v
+        for r in range(2):
+            t = Ms[Midx[i, r, 0]] * v0 + Ms[Midx[i, r, 1]] * v1 + hs[didx[i, r]]
+            work[TAU, i, r] = t
+            if not np.isfinite(t):
+                finite = False
+            elif abs(t) > peak:
+                peak = abs(t)
+    if row >= 0:
+        for i in range(n):
+            for c in range(2):
+                log[row, 0, i, c] = X[i + 1, c]
+                log[row, 1, i, c] = V[i + 1, c]
+                log[row, 2, i, c] = work[VHAT, i, c]
+                log[row, 3, i, c] = work[TAU, i, c]
+                log[row, 4, i, c] = work[PHI, i, c]
+                log[row, 5, i, c] = work[PSI, i, c]
+                log[row, 6, i, c] = work[S, i, c]
+    for i in range(n):
+        for c in range(2):
+            work[VHAT, i, c] = work[VHAT_NEXT, i, c]
+    return peak if finite else np.nan
+
+
+class CompiledFollowers:
+    """All followers' controllers through :func:`tick`; attributes mirror BatchFollowers."""
+
+    def __init__(self, law, edges, estimator_edges, vhat0: np.ndarray):
+        n = edges.n
+        self.n = n
+        self.P = law_params(law)
+        self.g = (edges.send.astype(np.int64), edges.weight.astype(float), _starts(edges))
+        self.b = (estimator_edges.send.astype(np.int64), estimator_edges.weight.astype(float), _starts(estimator_edges))
+        self.work = np.zeros((8, n, 2))
+        self.work[VHAT] = vhat0
+        self.heard_prev = np.zeros(n, dtype=np.bool_)
+        self._eye_q = np.arange(2 * n, dtype=np.int64).reshape(n, 2)
+        self._eye_M = np.arange(4 * n, dtype=np.int64).reshape(n, 2, 2)
+        self._nolog = np.zeros((1, 7, n, 2))
+
+    vhat = property(lambda self: self.work[VHAT].copy())
+    phi = property(lambda self: self.work[PHI].copy())
+    phi_dot = property(lambda self: self.work[PHI_DOT].copy())
+    s = property(lambda self: self.work[S].copy())
+    psi = property(lambda self: self.work[PSI].copy())
+    tau = property(lambda self: self.work[TAU].copy())
+
+    def tick(self, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row) -> float:
+        return tick(xs, vs, Ms, hs, qidx, didx, Midx, *self.g, *self.b, mask, bmask, x0, xd0,
+                    self.P, self.work, self.heard_prev, log, row)
+
+    def torque(self, x, xd, M, h, x0, xd0, mask, est_mask) -> np.ndarray:
+        """BatchFollowers.torque's signature, for any plant and for the equality tests."""
+        x, xd, h = (np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (x, xd, h))
+        M = np.ascontiguousarray(M, dtype=float).reshape(-1)
+        self.tick(x, xd, M, h, self._eye_q, self._eye_q, self._eye_M, np.asarray(x0, float),
+                  np.asarray(xd0, float), np.asarray(mask, np.bool_), np.asarray(est_mask, np.bool_),
+                  self._nolog, -1)
+        return self.work[TAU].copy()
+
+
+def _starts(edges) -> np.ndarray:
+    """Start of each receiver's links (N + 1 entries; links are sorted by receiver)."""
+    return np.searchsorted(edges.recv, np.arange(1, edges.n + 2)).astype(np.int64)

@@ -1,0 +1,328 @@
+"""Off-screen frames of a logged run: the arms, the leader's ghost pose, the network, a HUD.
+
+A frame is a replay, never a simulation step: the logged joint angles are written into an
+``MjData`` of a render-only copy of the scene (same bodies and joints, plus a sky and a camera
+framed for the picture's aspect ratio), ``mj_forward`` places the geoms, and MuJoCo's
+``Renderer`` draws them. The leader's pose ``x0(t)`` is a second ``MjData`` whose link geoms
+are added to the scene as translucent ghosts, so the ghost is where MuJoCo's own kinematics
+puts an arm at ``x0``; the communication graph is drawn as connector geoms between the arm
+bases (and from a leader marker to the pinned arms), bright while the gate delivers on that
+link and grey and thin while it does not.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from fts_mj.errors import FtsMjError
+from fts_mj.media.overlay import atlas, draw_label, text_size
+
+# colours (RGBA 0..1 for geoms, RGB 0..255 for the HUD); why each: the picture must read
+# without a legend, so "on" is saturated and thick, "off" is grey and thin
+EDGE_ON = (1.0, 0.72, 0.0, 1.0)
+EDGE_OFF = (0.55, 0.55, 0.58, 0.9)
+EDGE_WIDTH_ON = 0.03  # [m] connector radius while the link delivers
+EDGE_WIDTH_OFF = 0.008  # [m] while it does not
+EDGE_DEPTH = 0.25  # [m] edges and the leader marker sit behind the arms (+y, away from the camera)
+LEADER_RGBA = (0.12, 0.12, 0.14, 1.0)
+LEADER_RADIUS = 0.12  # [m]
+GHOST_RGBA = (0.15, 0.15, 0.2, 0.3)
+GHOST_SCALE = 1.9  # ghost capsules are fatter than the links, so a synchronized arm shows a halo
+GHOST_DEPTH = 0.1  # [m] ghosts sit just behind the arms (+y), so an arm on its ghost keeps its colour
+STATUS_ON = (25, 140, 60)
+STATUS_OFF = (120, 120, 120)
+HUD_TEXT = (255, 255, 255)
+SKY = ((0.97, 0.98, 1.0), (0.78, 0.82, 0.9))  # gradient, top to horizon
+MARGIN = 0.25  # [m] free space around what the camera frames
+# the first legend that fits the frame's width is drawn
+LEGENDS = ("ghost: leader's pose x0(t) on every arm   gold link: delivering   grey link: rest",
+           "ghost: leader's pose x0(t)   gold: delivering   grey: rest",
+           "ghost = x0(t)  gold = on  grey = rest")
+MSAA_CHOICES = (0, 1, 2, 4, 8)  # multisamples per pixel the off-screen buffer may take
+
+
+class RenderError(FtsMjError):
+    """Off-screen rendering is not available (no working OpenGL backend) or was misused."""
+
+
+@dataclass(frozen=True)
+class FrameState:
+    """Everything one frame shows, taken from one logged row of a trajectory."""
+
+    t: float  # [s] simulated time of the row
+    x: np.ndarray  # (N, 2) joint angles [rad]
+    x0: np.ndarray  # (2,) leader pose [rad]
+    links: np.ndarray  # (E,) bool: the gate delivers on link e at t (order of SceneRenderer.links)
+    communicating: bool  # the run's logged gate state (leader -> follower 1)
+    error: float  # max over arms and joints of |x_i - x0| [rad]
+
+
+def check_size(width: int, height: int) -> None:
+    if not (isinstance(width, int) and isinstance(height, int)) or width < 32 or height < 32 \
+            or width % 2 or height % 2:
+        raise RenderError(f"frame size {width}x{height} is not allowed: width and height must be even "
+                          "numbers of pixels, at least 32 (H.264 with 4:2:0 chroma needs even sizes)")
+
+
+def open_renderer(model, width: int, height: int):
+    """``mujoco.Renderer`` or a one-line :class:`RenderError` saying what to install."""
+    import mujoco
+
+    from fts_mj.media import glbackend
+
+    backend = _backend_in_use()
+    wanted = os.environ.get("MUJOCO_GL", "").lower().strip()
+    if backend != wanted:
+        raise RenderError(f"mujoco was imported with MUJOCO_GL={backend!r} before fts_mj set MUJOCO_GL={wanted!r}: "
+                          "import fts_mj before mujoco or dm_control, or set MUJOCO_GL=egl in the environment")
+    if backend in glbackend.DISABLED:
+        raise RenderError(f"off-screen rendering is unavailable ({glbackend.problem or 'MUJOCO_GL=' + backend}); "
+                          f"{glbackend.INSTALL_HINT}")
+    try:
+        return mujoco.Renderer(model, height=height, width=width)
+    except Exception as exc:  # ImportError, RuntimeError, OpenGL errors: all mean "no GL here"
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise RenderError(f"off-screen rendering failed with MUJOCO_GL={backend!r} ({reason[:200]}); "
+                          f"{glbackend.INSTALL_HINT}, and leave MUJOCO_GL unset (or egl / osmesa)") from None
+
+
+def graph_links(scenario) -> list[tuple[int, int]]:
+    """Undirected links to draw, (a, b) with 0 the leader: the pins, then the follower edges
+    of the graph G of (16); the gate still decides per direction."""
+    from fts_mj.network.graph import build_graph
+
+    g = build_graph(scenario.network, seed=scenario.sim.seed)
+    return [(0, int(i) + 1) for i in np.flatnonzero(g.pins > 0)] + \
+        [(int(i) + 1, int(j) + 1) for i, j in zip(*np.nonzero(np.triu(g.adjacency)))]
+
+
+def _backend_in_use() -> str:
+    """The backend mujoco chose when it was imported (it reads MUJOCO_GL only then)."""
+    try:
+        from mujoco.rendering.classic import gl_context
+    except ImportError:  # older layout
+        from mujoco import gl_context
+    return getattr(gl_context, "_MUJOCO_GL", os.environ.get("MUJOCO_GL", "").lower().strip())
+
+
+def render_model(scenario, width: int, height: int, samples: int | None = None):
+    """The render-only model: the scenario's scene plus a sky, framebuffer >= the frame, and
+    ``samples`` multisamples per pixel (anti-aliasing; None keeps the scene's, MuJoCo's 4)."""
+    import mujoco
+
+    from fts_mj.model.scene import compose
+
+    root = compose(scenario)
+    root.asset.add("texture", name="fts_sky", type="skybox", builtin="gradient", rgb1=SKY[0], rgb2=SKY[1],
+                   width=64, height=64)
+    glob = root.visual.get_children("global")
+    glob.offwidth = max(glob.offwidth or 640, width)
+    glob.offheight = max(glob.offheight or 480, height)
+    if samples is not None:
+        if samples not in MSAA_CHOICES:
+            raise RenderError(f"anti-aliasing samples = {samples!r} is not allowed; choose one of {MSAA_CHOICES}")
+        root.visual.get_children("quality").offsamples = samples
+    return mujoco.MjModel.from_xml_string(root.to_xml_string(), assets=root.get_assets())
+
+
+class SceneRenderer:
+    """Renders :class:`FrameState` s of one scenario at one size; reuse it for every frame."""
+
+    def __init__(self, scenario, *, width: int = 640, height: int = 480, samples: int | None = None,
+                 camera: str = "front"):
+        import mujoco
+
+        check_size(width, height)
+        self.scenario = scenario
+        self.width, self.height = width, height
+        self.model = m = render_model(scenario, width, height, samples)
+        n = scenario.network.n_agents
+        self.n_agents = n
+        jid = np.array([[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"arm{i + 1}/{j}")
+                         for j in ("shoulder", "elbow")] for i in range(n)])
+        self.qpos_adr = m.jnt_qposadr[jid]
+        self.cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if self.cam_id < 0:
+            raise RenderError(f"the scene has no camera named {camera!r}")
+        self.data = mujoco.MjData(m)
+        self.ghost = mujoco.MjData(m)
+        mujoco.mj_forward(m, self.data)
+        base_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"arm{i + 1}/base") for i in range(n)]
+        tip_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"arm{i + 1}/tip") for i in range(n)]
+        self.bases = self.data.xpos[base_ids].copy()  # (N, 3) [m]
+        # the arm's reach, from the model: base to tip with the arm stretched out (q = 0)
+        self.reach = float(np.linalg.norm(self.data.site_xpos[tip_ids[0]] - self.bases[0])) if tip_ids[0] >= 0 else 1.0
+        self.links = graph_links(scenario)
+        self.leader_pos = self._leader_position()
+        size = max(10, round(height / 30))
+        self.glyphs = atlas(size)
+        self.glyphs_bold = atlas(size, bold=True)
+        self.small = atlas(max(9, round(size * 0.8)))
+        self.hud_margin = max(6, height // 60)  # [px] from the frame's edges
+        self.hud_pad = max(3, height // 160)  # [px] inside a label box and between boxes
+        self._frame_camera()
+        mujoco.mj_forward(m, self.data)
+        self.renderer = open_renderer(m, width, height)
+        self.option = mujoco.MjvOption()
+        self.ghost_option = mujoco.MjvOption()
+        self.ghost_option.geomgroup[:] = 1
+        self.pert = mujoco.MjvPerturb()
+        self.last_boxes: dict[str, tuple[int, int, int, int]] = {}
+
+    # ---- layout -------------------------------------------------------------------------
+    def _leader_position(self) -> np.ndarray:
+        """Left of the grid, level with the top row: clear of every arm's workspace."""
+        lo = self.bases.min(axis=0)
+        top = self.bases[:, 2].max()
+        return np.array([lo[0] - self.reach - 0.6, EDGE_DEPTH, top])
+
+    def _hud_bands(self) -> tuple[int, int]:
+        """Pixel rows the HUD takes at the top (three label boxes) and the legend at the bottom."""
+        m, pad = self.hud_margin, self.hud_pad
+        top = m + 2 * (self.glyphs.height + 2 * pad) + (self.glyphs_bold.height + 2 * pad) + 3 * pad
+        bottom = m + self.small.height + 3 * pad
+        return top, bottom
+
+    def _frame_camera(self) -> None:
+        """Move the camera (its orientation kept: facing the x-z plane) so that the arms'
+        workspaces and the leader marker fill the rows between the HUD and the legend."""
+        m = self.model
+        lo = np.minimum(self.bases.min(axis=0) - self.reach, self.leader_pos - LEADER_RADIUS) - MARGIN
+        hi = np.maximum(self.bases.max(axis=0) + self.reach, self.leader_pos + LEADER_RADIUS) + MARGIN
+        top, bottom = self._hud_bands()
+        rows = self.height - top - bottom
+        if rows < self.height / 2:  # a tiny frame: let the HUD overlap the scene instead
+            top = bottom = 0
+            rows = self.height
+        f = (self.height / 2) / math.tan(math.radians(m.cam_fovy[self.cam_id]) / 2)  # focal length [px]
+        # distance at which the content's height fits the rows and its width the frame
+        dist = max(f * (hi[2] - lo[2]) / rows, f * (hi[0] - lo[0]) / self.width)
+        # raise the camera so the content's centre lands in the middle of the free rows
+        shift = (top + rows / 2 - self.height / 2) * dist / f
+        m.cam_pos[self.cam_id] = ((lo[0] + hi[0]) / 2, -dist, (lo[2] + hi[2]) / 2 + shift)
+
+    def node_position(self, node: int) -> np.ndarray:
+        """Where a graph node is drawn: 0 the leader marker, i the base of arm i (behind it)."""
+        if node == 0:
+            return self.leader_pos
+        return self.bases[node - 1] + np.array([0.0, EDGE_DEPTH, 0.0])
+
+    # ---- camera projection (for labels and for tests) ---------------------------------------
+    def project(self, points) -> np.ndarray:
+        """(k, 2) pixel coordinates (column, row; row 0 at the top) of world points (k, 3)."""
+        p = np.atleast_2d(np.asarray(points, dtype=float))
+        c = self.data.cam_xpos[self.cam_id]
+        R = self.data.cam_xmat[self.cam_id].reshape(3, 3)  # columns: camera x (right), y (up), z (back)
+        pc = (p - c) @ R
+        f = (self.height / 2) / math.tan(math.radians(self.model.cam_fovy[self.cam_id]) / 2)
+        depth = -pc[:, 2]
+        return np.stack([self.width / 2 + f * pc[:, 0] / depth, self.height / 2 - f * pc[:, 1] / depth], axis=1)
+
+    # ---- drawing ------------------------------------------------------------------------------
+    def _add_geom(self, gtype, rgba, *, size=(0, 0, 0), pos=(0, 0, 0), connect=None, width=0.0):
+        import mujoco
+
+        scn = self.renderer.scene
+        if scn.ngeom >= scn.maxgeom:
+            raise RenderError(f"the render scene is full ({scn.maxgeom} geoms)")
+        g = scn.geoms[scn.ngeom]
+        mujoco.mjv_initGeom(g, gtype, np.asarray(size, float), np.asarray(pos, float),
+                            np.eye(3).ravel(), np.asarray(rgba, np.float32))
+        if connect is not None:
+            mujoco.mjv_connector(g, gtype, width, np.asarray(connect[0], float), np.asarray(connect[1], float))
+        scn.ngeom += 1
+        return g
+
+    def _add_ghost(self, x0: np.ndarray, rgba) -> None:
+        import mujoco
+
+        for i in range(self.n_agents):
+            self.ghost.qpos[self.qpos_adr[i]] = x0
+        mujoco.mj_forward(self.model, self.ghost)
+        scn = self.renderer.scene
+        first = scn.ngeom
+        mujoco.mjv_addGeoms(self.model, self.ghost, self.ghost_option, self.pert,
+                            mujoco.mjtCatBit.mjCAT_DYNAMIC, scn)
+        for k in range(first, scn.ngeom):
+            g = scn.geoms[k]
+            g.rgba[:] = rgba
+            g.size[0] *= GHOST_SCALE  # capsule radius; the half-length is kept
+            g.pos[1] += GHOST_DEPTH
+            g.transparent = rgba[3] < 1
+            g.emission = 0.2
+
+    def _add_network(self, links: np.ndarray) -> None:
+        import mujoco
+
+        cap = mujoco.mjtGeom.mjGEOM_CAPSULE
+        for (a, b), on in zip(self.links, links):
+            self._add_geom(cap, EDGE_ON if on else EDGE_OFF, connect=(self.node_position(a), self.node_position(b)),
+                           width=EDGE_WIDTH_ON if on else EDGE_WIDTH_OFF)
+        self._add_geom(mujoco.mjtGeom.mjGEOM_SPHERE, LEADER_RGBA, size=(LEADER_RADIUS, 0, 0), pos=self.leader_pos)
+
+    def render(self, state: FrameState, *, arms: bool = True, ghost: bool = True, network: bool = True,
+               hud: bool = True, ghost_rgba=GHOST_RGBA) -> np.ndarray:
+        """(height, width, 3) uint8 frame of ``state``; the flags leave layers out (for tests)."""
+        import mujoco
+
+        x = np.asarray(state.x, dtype=float)
+        if x.shape != (self.n_agents, 2):
+            raise RenderError(f"a frame needs joint angles of shape ({self.n_agents}, 2), got {x.shape}")
+        for i in range(self.n_agents):
+            self.data.qpos[self.qpos_adr[i]] = x[i]
+        mujoco.mj_forward(self.model, self.data)
+        self.option.geomgroup[1] = 1 if arms else 0  # group 1: the arms' links and mounts
+        self.renderer.update_scene(self.data, camera=self.cam_id, scene_option=self.option)
+        if ghost:
+            self._add_ghost(np.asarray(state.x0, dtype=float), ghost_rgba)
+        if network:
+            self._add_network(np.asarray(state.links, dtype=bool))
+        frame = self.renderer.render()
+        if hud:
+            self.draw_hud(frame, state, network=network)
+        return frame
+
+    def draw_hud(self, frame: np.ndarray, state: FrameState, *, network: bool = True) -> None:
+        """Node labels, then (on top of them) time, COMMUNICATING / REST, the max position
+        error (top left) and a one-line legend (bottom left)."""
+        if network:
+            s = self.small
+            for node in range(self.n_agents + 1):
+                # the leader's label sits above its marker, an arm's below its base (clear of the links)
+                label = "leader x0(t)" if node == 0 else f"arm {node}"
+                w, h = text_size(label, s)
+                if node == 0:
+                    u, v = self.project(self.leader_pos + [0, 0, LEADER_RADIUS])[0]
+                    v -= h + 6
+                else:
+                    u, v = self.project(self.bases[node - 1] + [0, 0, -0.12])[0]
+                draw_label(frame, label, int(round(u - w / 2)) - 2, int(round(v)), s, opacity=0.45, pad=2)
+        g, pad = self.glyphs, self.hud_pad
+        x = y = self.hud_margin
+        boxes = {}
+        boxes["time"] = draw_label(frame, f"t = {state.t:6.2f} s", x, y, g, pad=pad)
+        y += boxes["time"][3] + pad
+        status = "COMMUNICATING" if state.communicating else "REST"
+        boxes["status"] = draw_label(frame, status, x, y, self.glyphs_bold, color=HUD_TEXT,
+                                     background=STATUS_ON if state.communicating else STATUS_OFF, opacity=1.0,
+                                     pad=pad)
+        y += boxes["status"][3] + pad
+        boxes["error"] = draw_label(frame, f"max |x_i - x0| = {state.error:.2e} rad", x, y, g, pad=pad)
+        fits = [t for t in LEGENDS if text_size(t, self.small)[0] + 2 * pad <= self.width - 2 * x]
+        legend = fits[0] if fits else ""
+        h = self.small.height
+        boxes["legend"] = draw_label(frame, legend, x, self.height - h - x - 2 * pad, self.small, pad=pad,
+                                     opacity=0.45)
+        self.last_boxes = boxes
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,216 @@
+"""Videos and stills of a logged run: frames sampled on the video's clock, encoded to H.264.
+
+The video clock follows simulated time: frame k shows the logged row at or just before
+``t_start + k * speed / fps``, so a clip lasts ``(t_end - t_start) / speed`` seconds and has
+that many times ``fps`` frames. Frames are replays of logged rows (see :mod:`fts_mj.media.render`);
+the physics is never touched. Every file is written under a temporary name and renamed, so a
+failure or Ctrl-C leaves no half-written video behind.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fts_mj.atomic import atomic_path
+from fts_mj.media.render import FrameState, RenderError, SceneRenderer, check_size, graph_links
+
+CRF = 23  # x264 constant rate factor: its default quality; flat shaded scenes compress well
+PRESET = "veryfast"  # x264 speed/size trade-off: encoding must not be the bottleneck on 2 cores
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    path: Path
+    frames: int
+    fps: float
+    duration_s: float  # of the video
+    size_bytes: int
+    wall_s: float  # rendering + encoding
+
+    @property
+    def frames_per_second(self) -> float:
+        return self.frames / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+def run_span(traj) -> tuple[float, float]:
+    """[t_start, t_end) that the trajectory covers: the last row lasts one logging interval."""
+    if len(traj) == 0:
+        raise RenderError("the trajectory is empty: nothing to render")
+    step = float(traj.t[1] - traj.t[0]) if len(traj) > 1 else 0.0
+    return float(traj.t[0]), float(traj.t[-1]) + step
+
+
+def frame_times(t_start: float, t_end: float, *, fps: float, speed: float) -> np.ndarray:
+    """Simulated times of the frames: ``floor((t_end - t_start) / speed * fps)`` of them."""
+    if not (fps > 0 and math.isfinite(fps)):
+        raise RenderError(f"fps = {fps!r} must be a positive number")
+    if not (speed > 0 and math.isfinite(speed)):
+        raise RenderError(f"speed = {speed!r} must be a positive number (1 = real time, 0.5 = half speed)")
+    n = int(math.floor((t_end - t_start) / speed * fps + 1e-6))
+    return t_start + np.arange(max(n, 1)) * (speed / fps)
+
+
+def _gate(scenario):
+    from fts_mj.network.gate import IntermittentGate
+    from fts_mj.network.schedule import build_schedule
+
+    return IntermittentGate(build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed))
+
+
+def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
+    """One :class:`FrameState` per time, from the logged row at or before it; ``links`` are the
+    (a, b) node pairs to colour, each on when the gate delivers both ways at the row's time."""
+    if traj.n_agents != scenario.network.n_agents:
+        raise RenderError(f"the trajectory has {traj.n_agents} arms but the scenario has "
+                          f"network.n_agents = {scenario.network.n_agents}")
+    gate = _gate(scenario)
+    rows = np.clip(np.searchsorted(traj.t, np.asarray(times) + 1e-9, side="right") - 1, 0, len(traj) - 1)
+    err = traj.position_error
+    out = []
+    for r in rows:
+        t = float(traj.t[r])
+        on = np.array([gate.delivers(a, b, t) and gate.delivers(b, a, t) for a, b in links], dtype=bool)
+        out.append(FrameState(t, traj.x[r], traj.x0[r], on, bool(traj.communicating[r]), float(err[r])))
+    return out
+
+
+# ---- parallel rendering: one SceneRenderer per worker process -----------------------------------
+_worker: SceneRenderer | None = None
+
+
+def _init_worker(scenario, width, height, samples):
+    global _worker
+    # one rasteriser thread per process: the processes are the parallelism (Mesa's llvmpipe
+    # would otherwise start one thread per core in each of them)
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    _worker = SceneRenderer(scenario, width=width, height=height, samples=samples)
+
+
+def _render_in_worker(state):
+    return _worker.render(state)
+
+
+def _frames(scenario, states, width, height, samples, workers, renderer=None):
+    """Rendered frames in order; ``workers`` > 1 renders them in a pool of processes."""
+    if workers <= 1:
+        own = renderer is None
+        r = renderer or SceneRenderer(scenario, width=width, height=height, samples=samples)
+        try:
+            for s in states:
+                yield r.render(s)
+        finally:
+            if own:
+                r.close()
+        return
+    import multiprocessing as mp
+
+    # spawn: a forked child would inherit the parent's GL context, which is not fork-safe
+    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(scenario, width, height, samples)) as pool:
+        yield from pool.imap(_render_in_worker, states, chunksize=4)
+
+
+def _progress(total: int, desc: str, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="frame", desc=desc, disable=None if enabled else True, file=sys.stderr)
+
+
+def encode(frames, path, *, width: int, height: int, fps: float, total: int | None = None,
+           progress: bool = True) -> int:
+    """Encode (height, width, 3) uint8 frames to an H.264 MP4 at ``path``, atomically; return the count."""
+    import imageio_ffmpeg
+
+    path = Path(path)
+    count = 0
+    bar = _progress(total, f"rendering {path.name}", progress)
+    try:
+        with atomic_path(path) as tmp:
+            # the temporary name ends in .part: name the container, ffmpeg cannot guess it
+            writer = imageio_ffmpeg.write_frames(
+                str(tmp), (width, height), fps=fps, codec="libx264", quality=None, macro_block_size=2,
+                ffmpeg_log_level="error",
+                output_params=["-crf", str(CRF), "-preset", PRESET, "-movflags", "+faststart", "-f", "mp4"])
+            writer.send(None)
+            try:
+                for frame in frames:
+                    writer.send(np.ascontiguousarray(frame))
+                    count += 1
+                    bar.update(1)
+            except BaseException:
+                try:
+                    writer.close()
+                except Exception:  # ffmpeg may already be gone (Ctrl-C reaches it too)
+                    pass
+                raise
+            writer.close()
+    finally:
+        bar.close()
+    return count
+
+
+def check_request(out, *, suffix: str, width: int, height: int, fps: float = 30.0, speed: float = 1.0,
+                  samples: int | None = None) -> Path:
+    """Validate a video (suffix .mp4) or still (.png) request before anything is simulated."""
+    from fts_mj.media.render import MSAA_CHOICES
+
+    out = Path(out)
+    if out.suffix.lower() != suffix:
+        what = "the video is H.264 in an MP4 container" if suffix == ".mp4" else "the still is a PNG"
+        raise RenderError(f"--out {str(out)!r} must end in {suffix} ({what})")
+    if out.is_dir():
+        raise RenderError(f"--out {str(out)!r} is a folder; give a file name ending in {suffix}")
+    check_size(width, height)
+    frame_times(0.0, 1.0, fps=fps, speed=speed)  # raises on a bad fps or speed
+    if samples is not None and samples not in MSAA_CHOICES:
+        raise RenderError(f"anti-aliasing samples = {samples!r} is not allowed; choose one of {MSAA_CHOICES}")
+    return out
+
+
+def write_video(scenario, traj, out, *, fps: float = 30, width: int = 1280, height: int = 720, speed: float = 1.0,
+                samples: int | None = None, t_start: float | None = None, t_end: float | None = None,
+                workers: int = 1, progress: bool = True) -> VideoInfo:
+    """Render the run ``traj`` of ``scenario`` to the MP4 ``out``."""
+    out = check_request(out, suffix=".mp4", width=width, height=height, fps=fps, speed=speed, samples=samples)
+    lo, hi = run_span(traj)
+    t_start = lo if t_start is None else t_start
+    t_end = hi if t_end is None else t_end
+    if not t_start < t_end:
+        raise RenderError(f"the clip's end {t_end:g} s must come after its start {t_start:g} s")
+    if not lo <= t_start < t_end <= hi + 1e-9:
+        raise RenderError(f"the clip [{t_start:g}, {t_end:g}] s must lie within the run [{lo:g}, {hi:g}] s")
+    times = frame_times(t_start, t_end, fps=fps, speed=speed)
+    wall = time.perf_counter()
+    renderer = SceneRenderer(scenario, width=width, height=height, samples=samples) if workers <= 1 else None
+    try:
+        links = graph_links(scenario)
+        states = frame_states(scenario, traj, times, links=links)
+        n = encode(_frames(scenario, states, width, height, samples, workers, renderer), out, width=width, height=height,
+                   fps=fps, total=len(states), progress=progress)
+    finally:
+        if renderer is not None:
+            renderer.close()
+    wall = time.perf_counter() - wall
+    return VideoInfo(out, n, float(fps), n / fps, out.stat().st_size, wall)
+
+
+def snapshot(scenario, traj, t: float, out, *, width: int = 1280, height: int = 720,
+             samples: int | None = None) -> Path:
+    """Write the frame at simulated time ``t`` to the PNG ``out``."""
+    import imageio.v3 as iio
+
+    out = check_request(out, suffix=".png", width=width, height=height, samples=samples)
+    lo, hi = run_span(traj)
+    if not lo <= t <= hi:  # t = hi shows the last logged state, as a video's last frame does
+        raise RenderError(f"--t {t:g} is outside the run [{lo:g}, {hi:g}] s")
+    with SceneRenderer(scenario, width=width, height=height, samples=samples) as r:
+        state = frame_states(scenario, traj, [t], links=r.links)[0]
+        frame = r.render(state)
+    with atomic_path(out) as tmp:
+        iio.imwrite(tmp, frame, extension=".png")
+    return out

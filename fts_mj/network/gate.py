@@ -1,0 +1,59 @@
+"""The communication gate: every message between agents, and from the leader, passes here.
+
+The gate decides per message (sender, receiver, send time). The paper's schedule is global,
+so :class:`IntermittentGate` opens or closes every link at once; per-link schedules, packet
+loss or delays are other gates with the same two methods.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Iterable, Protocol
+
+import numpy as np
+
+from fts_mj.network.schedule import Schedule
+
+LEADER = 0
+
+
+@dataclass(frozen=True)
+class Message:
+    sender: int  # 0 is the leader, 1..N followers
+    receiver: int
+    t: float  # send time [s]
+    payload: Any
+
+
+class Gate(Protocol):
+    def delivers(self, sender: int, receiver: int, t: float) -> bool: ...
+
+    def link_mask(self, senders: np.ndarray, receivers: np.ndarray, t: float) -> np.ndarray: ...
+
+
+class IntermittentGate:
+    """Delivers every message during communication intervals and none during rest."""
+
+    def __init__(self, schedule: Schedule):
+        self.schedule = schedule
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def delivers(self, sender: int, receiver: int, t: float) -> bool:
+        return self.schedule.communicating(t)
+
+    def link_mask(self, senders: np.ndarray, receivers: np.ndarray, t: float) -> np.ndarray:
+        """Boolean per link (read-only; cached because the schedule is global)."""
+        n = len(senders)
+        if n not in self._cache:
+            up, down = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+            up.flags.writeable = down.flags.writeable = False
+            self._cache[n] = (up, down)
+        return self._cache[n][0 if self.schedule.communicating(t) else 1]
+
+
+def route(gate: Gate, messages: Iterable[Message]) -> dict[int, list[Message]]:
+    """Inbox per receiver: only the messages the gate delivers (none at all during rest)."""
+    inbox: dict[int, list[Message]] = {}
+    for m in messages:
+        if gate.delivers(m.sender, m.receiver, m.t):
+            inbox.setdefault(m.receiver, []).append(m)
+    return inbox

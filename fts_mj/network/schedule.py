@@ -1,0 +1,106 @@
+"""Aperiodically intermittent communication (Definition 2.2, Assumption 2.3).
+
+Communication on [t_m, s_m), rest on [s_m, t_{m+1}), with t_0 = 0. A cycle is
+[t_m, t_{m+1}); its rest ratio is (t_{m+1} - s_m) / (t_{m+1} - t_m).
+"""
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from fts_mj.errors import ScheduleError
+
+
+@dataclass(frozen=True, eq=False)
+class Schedule:
+    rest: tuple[tuple[float, float], ...]  # sorted, disjoint [s_m, t_{m+1})
+    t_final: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_starts", [s for s, _ in self.rest])
+
+    def communicating(self, t: float) -> bool:
+        k = bisect.bisect_right(self._starts, t) - 1
+        return not (k >= 0 and t < self.rest[k][1])
+
+    def communicating_at(self, times: np.ndarray) -> np.ndarray:
+        """Vectorised :meth:`communicating` for an array of times."""
+        out = np.ones(len(times), dtype=bool)
+        for s, e in self.rest:
+            out &= ~((times >= s) & (times < e))
+        return out
+
+    @cached_property
+    def cycles(self) -> list[tuple[float, float, float]]:
+        """(t_m, s_m, t_{m+1}) for each complete cycle (one per rest interval)."""
+        out, t_m = [], 0.0
+        for s, e in self.rest:
+            out.append((t_m, s, e))
+            t_m = e
+        return out
+
+    @property
+    def rest_ratios(self) -> list[float]:
+        return [(e - s) / (e - t) for t, s, e in self.cycles]
+
+    @property
+    def rest_ratio_max(self) -> float:
+        """The finite-schedule stand-in for the limsup epsilon: the largest cycle ratio."""
+        return max(self.rest_ratios, default=0.0)
+
+    @property
+    def rho(self) -> float:
+        """Shortest communication interval s_m - t_m over complete cycles."""
+        return min((s - t for t, s, _ in self.cycles), default=self.t_final)
+
+    @property
+    def mu(self) -> float:
+        """Longest cycle t_{m+1} - t_m."""
+        return max((e - t for t, _, e in self.cycles), default=self.t_final)
+
+    def summary(self) -> dict:
+        return {"rest_intervals": [list(r) for r in self.rest], "rest_ratios": self.rest_ratios,
+                "rest_ratio_max": self.rest_ratio_max, "rho": self.rho, "mu": self.mu}
+
+
+def schedule_from_intervals(intervals, t_final: float, *, clip: bool = False) -> Schedule:
+    """Validate a list of rest intervals (each [start, end], seconds) into a Schedule."""
+    rest = []
+    prev_end = 0.0
+    for k, pair in enumerate(intervals):
+        s, e = float(pair[0]), float(pair[1])
+        where = f"schedule.rest_intervals[{k}] = [{s:g}, {e:g}]"
+        if not (np.isfinite(s) and np.isfinite(e)):
+            raise ScheduleError(f"{where} must be finite")
+        if e <= s:
+            raise ScheduleError(f"{where} is empty or reversed: each interval needs start < end")
+        if s <= 0.0 and k == 0:
+            raise ScheduleError(f"{where} starts at or before 0; a run opens with communication (t_0 = 0), so start > 0")
+        if k > 0 and s < prev_end:
+            raise ScheduleError(f"{where} overlaps or precedes the previous interval ending at {prev_end:g}: intervals must be sorted and disjoint")
+        if k > 0 and s == prev_end:
+            raise ScheduleError(f"{where} touches the previous interval: a communication interval between them must be non-empty")
+        if e > t_final:
+            if not clip:
+                raise ScheduleError(f"{where} reaches past the end of the run (sim.t_final = {t_final:g}); "
+                                    "drop it, or set schedule.clip_to_run = true to cut the schedule there")
+            if s >= t_final:
+                break
+            e = t_final
+        rest.append((s, e))
+        prev_end = e
+    return Schedule(tuple(rest), float(t_final))
+
+
+def build_schedule(cfg, *, t_final: float, seed: int = 0) -> Schedule:
+    """The schedule of a ``ScheduleConfig``: its listed intervals, or a generated one."""
+    if cfg.rest_ratio is None:
+        if cfg.rho is not None or cfg.mu is not None:
+            raise ScheduleError("schedule.rho and schedule.mu are only read with schedule.rest_ratio set (a generated schedule)")
+        return schedule_from_intervals(cfg.rest_intervals, t_final, clip=cfg.clip_to_run)
+    from fts_mj.network.generator import generate_schedule
+
+    return generate_schedule(rest_ratio=cfg.rest_ratio, rho=cfg.rho, mu=cfg.mu, t_final=t_final, seed=seed)

@@ -1,0 +1,518 @@
+"""Sweeps: a scenario varied over values and seeds, each run a full simulation.
+
+A sweep is planned up front (every scenario resolved and validated before the first run),
+then its runs go to a local process pool (spawn context) or a Dask distributed cluster.
+Each finished run is written atomically to ``OUT/runs/<key>.json`` where ``key`` hashes the
+resolved scenario TOML, so an interrupted sweep resumes and recomputes nothing already on
+disk; runs whose scenario is the same (a seed that changes nothing, say) are computed once.
+The key is the scenario only: after changing the code, delete ``OUT/runs`` to recompute.
+``results.csv`` (one row per planned run, sorted by varied values then seed) and the plots
+are made from those files only, so they do not depend on where or in which order runs
+finished.
+"""
+from __future__ import annotations
+
+import csv
+import functools
+import hashlib
+import io
+import itertools
+import json
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from fts_mj.errors import ExecutorError, ScenarioError, TheoryWarning
+
+RUNS_DIR = "runs"
+RESULTS = "results.csv"
+METRIC_COLUMNS = (
+    "complete", "settling_time_position", "settling_time_velocity", "settling_time_estimator",
+    "final_position_error", "final_velocity_error", "final_estimator_error",
+    "tail_position_error", "tail_velocity_error", "tail_max_abs_torque", "max_abs_torque",
+    "rest_ratio_max", "rest_fraction", "rho", "mu", "epsilon_tolerable", "bound_T1", "bound_T", "bound_T_best", "epsilon_max_feasible",
+    "theorem2_conditions_hold", "error",
+)
+
+
+@dataclass(frozen=True)
+class Vary:
+    key: str
+    values: tuple
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    values: tuple  # one per Vary, in order
+    seed: int
+    toml: str  # the resolved scenario
+    key: str  # hash of ``toml``
+
+
+@dataclass
+class SweepResult:
+    specs: list[RunSpec]
+    records: dict[str, dict]  # key -> record
+    computed: int  # runs simulated by this call
+    reused: int  # runs found on disk
+    out: Path
+
+
+# -- planning ---------------------------------------------------------------------------------
+
+def parse_vary(text: str) -> Vary:
+    """``KEY=start:stop:count`` (count values, ends included) or ``KEY=v1,v2,...``."""
+    from fts_mj.scenario import parse_override
+
+    key, sep, raw = text.partition("=")
+    key, raw = key.strip(), raw.strip()
+    if not sep or not key or not raw:
+        raise ScenarioError(f"--vary expects KEY=start:stop:count or KEY=v1,v2,..., got {text!r}")
+    if ":" in raw and raw.count(":") != 2:
+        raise ScenarioError(f"--vary {text!r}: a range is start:stop:count (three parts)")
+    if raw.count(":") == 2:
+        parts = raw.split(":")
+        try:
+            a, b = float(parts[0]), float(parts[1])
+            n = int(parts[2])
+        except ValueError:
+            raise ScenarioError(f"--vary {text!r}: start:stop:count needs two numbers and an integer count") from None
+        if n < 1 or not (math.isfinite(a) and math.isfinite(b)):
+            raise ScenarioError(f"--vary {text!r}: count must be >= 1 and start, stop finite")
+        # 12 significant digits: 0.1:0.8:15 gives 0.15, not 0.15000000000000002
+        values = tuple(a if n == 1 else float(f"{a + (b - a) * k / (n - 1):.12g}") for k in range(n))
+    else:
+        values = tuple(parse_override(f"{key}={v}")[1] for v in raw.split(","))
+    if len(set(map(repr, values))) != len(values):
+        raise ScenarioError(f"--vary {text!r} lists a value twice")
+    return Vary(key, values)
+
+
+def scenario_key(toml: str) -> str:
+    return hashlib.sha256(toml.encode()).hexdigest()[:20]
+
+
+def plan(base, varies: list[Vary], seeds: int = 1) -> list[RunSpec]:
+    """Every (values, seed) of the sweep, resolved and validated; seed k sets
+    ``sim.seed = base.sim.seed + k``. Sorted by the varied values, then the seed."""
+    if seeds < 1:
+        raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
+    keys = [v.key for v in varies]
+    if len(set(keys)) != len(keys):
+        raise ScenarioError(f"--vary names a key twice: {keys}")
+    if "sim.seed" in keys:
+        raise ScenarioError("vary seeds with --seeds, not --vary sim.seed")
+    if seeds > 1 and not _uses_seed(base, keys):
+        warnings.warn(f"--seeds {seeds}: this scenario draws nothing from sim.seed (listed initial states and "
+                      "rest intervals, a fixed topology), so every seed gives the same run", stacklevel=2)
+    specs = []
+    for values in itertools.product(*(v.values for v in varies)):
+        for k in range(seeds):
+            seed = base.sim.seed + k
+            scenario = base.replace({**dict(zip(keys, values)), "sim.seed": seed})
+            toml = scenario.to_toml()
+            specs.append(RunSpec(tuple(values), seed, toml, scenario_key(toml)))
+    return sorted(specs, key=lambda s: (tuple(_sort_key(v) for v in s.values), s.seed))
+
+
+def _uses_seed(base, keys) -> bool:
+    """Whether sim.seed changes anything: drawn states, a generated schedule, a random graph."""
+    return (base.initial.x == "random" or base.initial.xd == "random" or base.network.topology == "random"
+            or base.schedule.rest_ratio is not None or "schedule.rest_ratio" in keys
+            or "network.topology" in keys or "initial.x" in keys or "initial.xd" in keys)
+
+
+def _sort_key(v: Any):
+    return (0, float(v), "") if isinstance(v, (int, float)) and not isinstance(v, bool) else (1, 0.0, repr(v))
+
+
+# -- one run (executed by a worker) ---------------------------------------------------------------
+
+def run_one(toml: str, tail: float) -> dict:
+    """Simulate one resolved scenario; the record of its metrics (no trajectory).
+
+    A run that diverges, or a scenario the project refuses, is a record with
+    ``complete = false`` and the error, not an exception: a sweep maps where things fail."""
+    import numpy as np
+
+    from fts_mj.errors import DivergenceError, FtsMjError
+    from fts_mj.scenario import scenario_from_dict, tomllib
+    from fts_mj.network.schedule import build_schedule
+    from fts_mj.simulation import simulate
+    from fts_mj.analysis.theory import analyse
+
+    scenario = scenario_from_dict(tomllib.loads(toml), source="<sweep>")
+    record: dict[str, Any] = {"key": scenario_key(toml), "tail_s": tail, "error": None,
+                              "code": code_fingerprint()}
+    traj = None
+    try:
+        with warnings.catch_warnings():  # recorded in the metrics; the sweep reports them once
+            warnings.simplefilter("ignore", TheoryWarning)
+            result = simulate(scenario)
+        metrics, traj = result.metrics, result.trajectory
+    except DivergenceError as exc:
+        partial = getattr(exc, "result", None)
+        metrics = dict(partial.metrics) if partial is not None else {}
+        traj = partial.trajectory if partial is not None else None
+        record["error"] = str(exc)
+    except FtsMjError as exc:
+        metrics = {}
+        record["error"] = str(exc)
+    metrics["complete"] = record["error"] is None
+    if traj is not None and len(traj) and record["error"] is None:
+        # residual chattering: the largest errors and torque over the last ``tail`` seconds
+        win = traj.t >= traj.t[-1] - tail
+        metrics["tail_position_error"] = float(traj.position_error[win].max())
+        metrics["tail_velocity_error"] = float(traj.velocity_error[win].max())
+        metrics["tail_max_abs_torque"] = float(np.abs(traj.tau[win]).max())
+    schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed)
+    if "bound_T_best" not in metrics:  # simulate() computed the theory unless it refused the run
+        th = analyse(scenario, schedule=schedule)
+        metrics.update(bound_T_best=th.bound_T_best, bound_T1=th.bound_T1, bound_T=th.bound_T,
+                       epsilon_max_feasible=th.epsilon_max_feasible,
+                       theorem2_conditions_hold=th.theorem2_conditions_hold)
+    # the share of the run spent in rest: a schedule's max cycle ratio says little about it
+    metrics["rest_fraction"] = sum(e - s for s, e in schedule.rest) / scenario.sim.t_final
+    metrics.pop("rest_intervals", None)
+    record["metrics"] = {k: _json_safe(v) for k, v in metrics.items()}
+    return record
+
+
+def _json_safe(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, list):
+        return [_json_safe(x) for x in v]
+    return v
+
+
+# -- executors ------------------------------------------------------------------------------------
+
+class LocalPool:
+    """A process pool in the spawn context (no fork of a process holding MuJoCo state)."""
+
+    def __init__(self, workers: int | None):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.workers = workers or os.cpu_count() or 1
+        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+
+    def submit(self, fn, *args):
+        return self.pool.submit(fn, *args)
+
+    def wait_any(self, futures):
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        return wait(futures, return_when=FIRST_COMPLETED).done
+
+    def close(self):
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskBackend:
+    """Runs on a Dask distributed scheduler: ``address`` is ``tcp://host:port``, or a
+    cluster / Client object (tests pass a LocalCluster)."""
+
+    def __init__(self, address, workers: int | None):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ScenarioError("--dask needs dask.distributed: pip install 'fts-mj[dask]'") from None
+
+        if hasattr(address, "submit"):
+            self.client, self.own = address, False
+        else:
+            try:
+                self.client, self.own = Client(address, timeout="15s"), True
+            except (OSError, ValueError, TypeError) as exc:  # unreachable, malformed address
+                raise ExecutorError(f"--dask {address!r}: cannot reach a Dask scheduler there "
+                                    f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); "
+                                    "give tcp://HOST:PORT of a running scheduler") from None
+        self.workers = workers or max(1, sum(self.client.nthreads().values()))
+
+    def submit(self, fn, *args):
+        return self.client.submit(fn, *args, pure=False)
+
+    def wait_any(self, futures):
+        from distributed import wait
+
+        return wait(list(futures), return_when="FIRST_COMPLETED").done
+
+    def close(self):
+        if self.own:
+            self.client.close()
+
+
+# -- the sweep ------------------------------------------------------------------------------------
+
+def load_record(path: Path, tail: float) -> dict | None:
+    """A finished run on disk, or None (absent, unreadable, or made with another tail)."""
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if rec.get("key") != path.stem or rec.get("tail_s") != tail or rec.get("code") != code_fingerprint():
+        return None  # another run, another tail window, or made by other code: recompute
+    return rec
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """Hash of the package's source and models: a record made by other code is stale."""
+    from fts_mj.model.scene import MODELS_DIR
+
+    h = hashlib.sha256()
+    package = Path(__file__).resolve().parent.parent
+    for f in sorted([*package.rglob("*.py"), *package.glob("scenarios/*.toml"), *Path(MODELS_DIR).glob("*.xml")]):
+        h.update(str(f.relative_to(package) if f.is_relative_to(package) else f.name).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = None, tail: float = 3.0,
+              progress: bool = True) -> SweepResult:
+    """Compute the runs of ``specs`` not already in ``out/runs``; write results and plots."""
+    from fts_mj.atomic import write_json
+
+    out = Path(out)
+    runs = out / RUNS_DIR  # created by the first record written
+    records: dict[str, dict] = {}
+    todo: dict[str, RunSpec] = {}
+    for spec in specs:
+        if spec.key in records or spec.key in todo:
+            continue
+        rec = load_record(runs / f"{spec.key}.json", tail)
+        if rec is None:
+            todo[spec.key] = spec
+        else:
+            records[spec.key] = rec
+    reused = len(records)
+    computed = 0
+    if todo:
+        backend = DaskBackend(dask, workers) if dask is not None else LocalPool(workers)
+        bar = _bar(len(records) + len(todo), len(records), progress)
+        pending = list(todo.values())
+        in_flight: dict[Any, RunSpec] = {}
+        try:
+            while pending or in_flight:
+                while pending and len(in_flight) < backend.workers:
+                    spec = pending.pop(0)
+                    in_flight[backend.submit(run_one, spec.toml, tail)] = spec
+                bar.set_postfix_str(f"running {len(in_flight)}, left {len(pending)}")
+                for fut in backend.wait_any(list(in_flight)):
+                    spec = in_flight.pop(fut)
+                    rec = fut.result()
+                    write_json(runs / f"{spec.key}.json", rec)  # atomic: a killed sweep leaves whole files
+                    records[spec.key] = rec
+                    computed += 1
+                    bar.update(1)
+            bar.set_postfix_str("running 0, left 0")
+        finally:
+            bar.close()
+            backend.close()
+    notes = sorted({w for rec in records.values() for w in rec.get("metrics", {}).get("warnings") or []})
+    for note in notes:  # once per sweep, not once per run
+        warnings.warn(TheoryWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
+    result = SweepResult(specs, records, computed, reused, out)
+    return result
+
+
+def _bar(total: int, initial: int, enabled: bool):
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc="sweep", unit="run", file=sys.stderr,
+                disable=not enabled or None)
+
+
+def results_rows(result: SweepResult, varies: list[Vary]) -> list[dict]:
+    rows = []
+    for spec in result.specs:
+        m = result.records[spec.key]["metrics"]
+        row = {v.key: val for v, val in zip(varies, spec.values)}
+        row["seed"] = spec.seed
+        row["t_final"] = _scenario_value(spec.toml, "sim", "t_final")
+        row["run"] = spec.key
+        for col in METRIC_COLUMNS:
+            row[col] = result.records[spec.key].get("error") if col == "error" else m.get(col)
+        rows.append(row)
+    return rows
+
+
+def _scenario_value(toml: str, section: str, key: str):
+    from fts_mj.scenario import tomllib
+
+    return tomllib.loads(toml)[section][key]
+
+
+def results_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    if not rows:
+        return ""
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    w.writeheader()
+    for row in rows:
+        w.writerow({k: _cell(v) for k, v in row.items()})
+    return buf.getvalue()
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)  # round-trips exactly
+    return str(v)
+
+
+def write_results(result: SweepResult, varies: list[Vary], *, plots: bool = True) -> list[Path]:
+    from fts_mj.atomic import write_text
+
+    rows = results_rows(result, varies)
+    path = result.out / RESULTS
+    write_text(path, results_csv(rows))
+    written = [path]
+    if plots:
+        written += sweep_figures(rows, varies, result.out)
+    return written
+
+
+# -- figures --------------------------------------------------------------------------------------
+
+def _series(rows: list[dict], varies: list[Vary]):
+    """Rows grouped into series (one per combination of the 2nd.. varied keys), each a list of
+    (x value, [rows over seeds]) in sweep order."""
+    groups: dict[tuple, dict] = {}
+    first = varies[0].key
+    for row in rows:
+        label = tuple((v.key, row[v.key]) for v in varies[1:])
+        groups.setdefault(label, {}).setdefault(repr(row[first]), (row[first], []))[1].append(row)
+    return [(label, list(points.values())) for label, points in groups.items()]
+
+
+def _stats(values):
+    """median, min, max over seeds; a run that never settled counts as +inf."""
+    import numpy as np
+
+    arr = np.array([math.inf if v is None else float(v) for v in values])
+    finite = arr[np.isfinite(arr)]
+    lo = float(finite.min()) if len(finite) else math.nan
+    hi = float(finite.max()) if len(finite) else math.nan
+    return float(np.median(arr)), lo, hi, len(finite) / len(arr)
+
+
+def _theory_lines(ax, rows, key, numeric) -> None:
+    """When the x axis is the runs' own maximum rest ratio, mark the theory's limits on it."""
+    if not numeric or any(r["rest_ratio_max"] is None or abs(float(r[key]) - r["rest_ratio_max"]) > 1e-6
+                          for r in rows):
+        return
+    for col, style, what in (("epsilon_tolerable", ":", "l1/(l1+l2)"),
+                             ("epsilon_max_feasible", "-.", "largest eps of Theorem 2")):
+        vals = {r[col] for r in rows if r.get(col) is not None}
+        if len(vals) == 1:
+            v = vals.pop()
+            ax.axvline(v, color="0.3", ls=style, lw=1, label=f"{what} = {v:.4f}")
+
+
+def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]:
+    """settling_time.png (measured median and min-max over seeds, bounds on the same axes)
+    and residual.png (largest velocity error over the run's tail)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from fts_mj.atomic import atomic_path
+
+    if not rows:
+        return []
+    key = varies[0].key
+    numeric = all(isinstance(r[key], (int, float)) and not isinstance(r[key], bool) for r in rows)
+    series = _series(rows, varies)
+    cats = list(dict.fromkeys(repr(r[key]) for r in rows))
+    xpos = (lambda v: float(v)) if numeric else (lambda v: float(cats.index(repr(v))))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    written = []
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for n, (label, points) in enumerate(series):
+        col = colours[n % len(colours)]
+        name = ", ".join(f"{k}={v}" for k, v in label)
+        xs = np.array([xpos(p[0]) for p in points])
+        for metric, style, what in (("settling_time_position", "-o", "position"),
+                                    ("settling_time_velocity", "--s", "velocity")):
+            st = np.array([_stats([r[metric] for r in p[1]]) for p in points])
+            med = np.where(np.isfinite(st[:, 0]), st[:, 0], np.nan)
+            ax.plot(xs, med, style, color=col, ms=4, label=f"measured {what} (median){', ' + name if name else ''}")
+            ax.fill_between(xs, st[:, 1], st[:, 2], color=col, alpha=0.15, lw=0)
+        for metric, style, what in (("bound_T", ":", "bound (26), scenario's l1, l2"),
+                                    ("bound_T_best", "-.", "bound (26), best (l1, l2)")):
+            b = np.array([_stats([r[metric] for r in p[1]])[0] for p in points])
+            b = np.where(np.isfinite(b), b, np.nan)
+            if np.isfinite(b).any():
+                ax.plot(xs, b, style, color=col, lw=1.5, label=what + (f", {name}" if name else ""))
+    t_end = max(float(r["t_final"]) for r in rows)
+    ax.axhline(t_end, color="0.5", lw=1, label=f"end of the run ({t_end:g} s)")
+    ax.set_yscale("log")
+    _theory_lines(ax, rows, key, numeric)
+    lo, hi = ax.get_ylim()
+    for n, (label, points) in enumerate(series):  # runs whose median never settled: marks at the top
+        xs = np.array([xpos(p[0]) for p in points])
+        med = np.array([_stats([r["settling_time_position"] for r in p[1]])[0] for p in points])
+        bad = ~np.isfinite(med)
+        if bad.any():
+            ax.plot(xs[bad], np.full(bad.sum(), hi), "x", color=colours[n % len(colours)], ms=8, mew=2,
+                    clip_on=False, label=None if n else "median run never settles")
+    written.append(_finish(plt, fig, ax, key, None if numeric else cats, "settling time [s]",
+                           "settling time: measured (median, min-max over seeds) and bound",
+                           out / "settling_time.png", legend_size=7))
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for n, (label, points) in enumerate(series):
+        col = colours[n % len(colours)]
+        name = ", ".join(f"{k}={v}" for k, v in label) or "measured"
+        xs = np.array([xpos(p[0]) for p in points])
+        st = np.array([_stats([r["tail_velocity_error"] for r in p[1]]) for p in points])
+        med = np.where(np.isfinite(st[:, 0]), st[:, 0], np.nan)
+        ax.plot(xs, med, "-o", color=col, ms=4, label=name)
+        ax.fill_between(xs, st[:, 1], st[:, 2], color=col, alpha=0.15, lw=0)
+    ax.set_yscale("log")
+    xs_all = [xpos(r[key]) for r in rows]
+    if numeric and min(xs_all) > 0 and max(xs_all) >= 10 * min(xs_all):  # dt-like axes
+        ax.set_xscale("log")
+    _theory_lines(ax, rows, key, numeric)
+    lo, hi = ax.get_ylim()
+    labelled = False
+    for n, (label, points) in enumerate(series):  # runs that diverged: marks at the top
+        bad = [xpos(p[0]) for p in points if any(r["complete"] is False for r in p[1])]
+        if bad:
+            ax.plot(bad, [hi] * len(bad), "x", color=colours[n % len(colours)], ms=8, mew=2, clip_on=False,
+                    label=None if labelled else "a run diverged")
+            labelled = True
+    written.append(_finish(plt, fig, ax, key, None if numeric else cats,
+                           "max velocity error over the tail [rad/s]",
+                           "residual chattering (median, min-max over seeds)", out / "residual.png", legend_size=8))
+    return written
+
+
+def _finish(plt, fig, ax, key, cats, ylabel, title, path, *, legend_size):
+    """Labels, grid, legend, and an atomic PNG write: the end of every sweep figure."""
+    from fts_mj.atomic import atomic_path
+
+    ax.set_xlabel(key)
+    ax.set_ylabel(ylabel)
+    if cats is not None:
+        ax.set_xticks(range(len(cats)), cats)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=legend_size, loc="best")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return path
