@@ -9,7 +9,7 @@ _glbackend.choose()
 
 from fts_mj.errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError, TheoryWarning  # noqa: E402
 from fts_mj.scenario import Scenario, load_scenario, parse_override  # noqa: E402
-from fts_mj.simulation import Result, simulate  # noqa: E402
+from fts_mj.api import Result, simulate  # noqa: E402
 from fts_mj.trajectory import Trajectory  # noqa: E402
 
 __all__ = ["Scenario", "load_scenario", "parse_override", "simulate", "Result", "Trajectory",

@@ -191,7 +191,7 @@ class Scenario:
         _check_ranges(self)
         # the graph and the schedule validate themselves (Assumption 2.1, interval order)
         from fts_mj.network.graph import build_graph
-        from fts_mj.network.schedule import build_schedule
+        from fts_mj.network.build import build_schedule
 
         build_graph(self.network, seed=self.sim.seed)
         _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed), self.sim.dt)

@@ -1,24 +1,29 @@
 """The simulation loop: plant, gate and controllers, one control tick per physics step.
 
-Only arrays flow through here; plotting, rendering and theory live downstream.
+:func:`setup` builds everything a run is made of, once; :func:`run` steps it to the end and
+stops at a :class:`~fts_mj.trajectory.Trajectory` (states, torques, what each link delivered,
+the graph). Metrics, theory, figures and video are downstream (:mod:`fts_mj.api`); nothing
+here imports them.
 """
 from __future__ import annotations
 
 import time as _time
 import warnings as _warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from fts_mj.control.reference import FollowerAgent, leader_s_message, leader_state_message
 from fts_mj.control.batch import BatchFollowers
-from fts_mj.errors import DivergenceError, ScenarioError, TheoryWarning
-from fts_mj.network.gate import LEADER, IntermittentGate, route
-from fts_mj.network.graph import build_graph, estimator_graph
+from fts_mj.errors import DivergenceError
+from fts_mj.model.plant import Plant
+from fts_mj.network.build import build_schedule
+from fts_mj.network.gate import Gate, IntermittentGate, route
+from fts_mj.network.graph import EdgeList, Graph, build_graph, estimator_graph
+from fts_mj.network.schedule import Schedule
 from fts_mj.control.compiled import LOG_FIELDS  # columns of the log buffer
 from fts_mj.control.params import Law
-from fts_mj.network.schedule import build_schedule
 from fts_mj.scenario import Scenario
 from fts_mj.trajectory import Trajectory
 
@@ -26,28 +31,35 @@ WARNING_CHECK_EVERY = 250  # steps between reads of MuJoCo's warning counters (a
 
 
 @dataclass
-class Result:
+class Setup:
+    """Everything a run is made of, built and validated once, before the first step."""
+
     scenario: Scenario
-    trajectory: Trajectory
-    metrics: dict
-    complete: bool = True
-    warnings: list[str] = field(default_factory=list)
+    graph: Graph  # G of (16)-(18)
+    estimator_graph: Graph  # G_B of (19) (the same object as ``graph`` when G_B = G)
+    schedule: Schedule
+    gate: Gate
+    plant: Plant
+    model: object | None  # where the controller's M, h come from: None = the plant's own
+    x_init: np.ndarray  # (N, 2) [rad]
+    xd_init: np.ndarray  # (N, 2) [rad/s]
+    vhat_init: np.ndarray  # (N, 2) [rad/s]
 
 
 @dataclass
-class Setup:
-    """Everything a run is made of, built and validated before the first step."""
+class Run:
+    """What the loop did: the trajectory, and how far and how fast it got."""
 
-    scenario: Scenario
-    graph: object
-    estimator_graph: object
-    schedule: object
-    gate: object
-    plant: object
-    model: object  # where the controller's M, h come from (the plant, or an analytic model)
-    x_init: np.ndarray
-    xd_init: np.ndarray
-    vhat_init: np.ndarray
+    trajectory: Trajectory
+    steps_done: int  # steps whose torque was applied
+    wall_time_s: float  # [s] of the stepping loop alone
+    max_abs_torque: float  # [N m] over every step, logged or not
+    error: DivergenceError | None  # why the run stopped early; None when it reached t_final
+    mujoco_warnings: list[str]
+
+    @property
+    def complete(self) -> bool:
+        return self.error is None
 
 
 def initial_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -83,6 +95,7 @@ def make_controller_model(scenario: Scenario, plant, scene=None):
 
 
 def setup(scenario: Scenario) -> Setup:
+    """Build the graphs, schedule, gate, plant and initial state of ``scenario``."""
     from fts_mj.model.scene import compile_scene
 
     graph = build_graph(scenario.network, seed=scenario.sim.seed)
@@ -187,17 +200,12 @@ def make_controller(scenario: Scenario, st: Setup, law: Law):
     return wrapped.tick, (lambda: wrapped.tau), None
 
 
-def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None) -> Result:
-    """Run a scenario to ``sim.t_final``; raise :class:`DivergenceError` (with the partial
-    result in ``.result``) if the state or torque stops being finite or bounded."""
-    if not isinstance(scenario, Scenario):
-        raise ScenarioError(f"simulate() takes a Scenario (see fts_mj.load_scenario), got {type(scenario).__name__}")
-    st = setup(scenario)
-    from fts_mj.analysis.metrics import compute_metrics, theory_report, theory_warnings
+def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run:
+    """Step ``st`` to ``sim.t_final``, or until the state or torque stops being finite or
+    bounded (then ``Run.error`` says where, and the trajectory ends at that step).
 
-    theory = theory_report(scenario, st)
-    for note in theory_warnings(theory):  # legal, but outside what the paper proves
-        _warnings.warn(TheoryWarning(note), stacklevel=2)
+    ``progress(k, steps)`` is called every 1000 steps."""
+    scenario = st.scenario
     sim, leader = scenario.sim, scenario.leader
     dt, n = sim.dt, scenario.network.n_agents
     steps = int(round(sim.t_final / dt))
@@ -206,15 +214,17 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     if logged_k[-1] != steps - 1:  # the last step is always logged: final errors are final
         logged_k = np.append(logged_k, steps - 1)
     rows = len(logged_k)
-    log = np.zeros((rows, 7, n, 2))  # x, xd, vhat, tau, phi, psi, s (kernel.LOG_FIELDS)
+    log = np.zeros((rows, 7, n, 2))  # x, xd, vhat, tau, phi, psi, s (LOG_FIELDS)
+    e, eb = st.graph.edges, st.estimator_graph.edges
+    same_links = eb is e  # G_B = G (the paper's reading): one gate query per tick serves both
+    delivered = np.zeros((rows, len(e.send)), dtype=bool)
+    delivered_b = delivered if same_links else np.zeros((rows, len(eb.send)), dtype=bool)
     law = Law.from_scenario(scenario)
     plant, gate, model = st.plant, st.gate, st.model
     plant.reset(st.x_init, st.xd_init)
     Q = np.array(leader.velocity)
     p0 = np.array(leader.position)
     control, last_tau, warm_up = make_controller(scenario, st, law)
-    e, eb = st.graph.edges, st.estimator_graph.edges
-    same_links = eb is e  # G_B = G (the paper's reading): one gate query per tick serves both
     # the compiled tick gathers straight from the plant's buffers when it has them
     direct = model is None and hasattr(plant, "buffers")
     if direct:
@@ -245,6 +255,10 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
         row = k // every if k % every == 0 else (rows - 1 if k == steps - 1 else -1)
         mask = gate.link_mask(e.send, e.recv, t)
         bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
+        if row >= 0:
+            delivered[row] = mask
+            if not same_links:
+                delivered_b[row] = bmask
         peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, Q, mask, bmask, log, row)
         if peak > peak_max:  # over every step, logged or not
             peak_max = peak
@@ -271,26 +285,21 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
         progress(steps if error is None else k, steps)
     done = k + 1 if error is None else k  # steps whose torque was applied
     logged = (k // every + 1) if error is not None else rows  # the failing tick's row is logged too
-    traj = _trajectory(log[:logged], logged_k[:logged] * dt, p0, Q, gate)
-    metrics = compute_metrics(scenario, traj, st, wall_time_s=wall, steps_done=done, theory=theory)
-    if error is None:
-        metrics["max_abs_torque"] = float(peak_max)
-    metrics["complete"] = error is None
-    if error is not None:
-        metrics["error"] = str(error)
-    result = Result(scenario, traj, metrics, complete=error is None, warnings=warnings)
-    if error is not None:
-        error.result = result
-        raise error
-    return result
+    traj = _trajectory(log[:logged], logged_k[:logged] * dt, p0, Q, e, eb, delivered[:logged],
+                       delivered_b[:logged])
+    return Run(traj, done, wall, float(peak_max), error, warnings)
 
 
-def _trajectory(log: np.ndarray, t: np.ndarray, p0, Q, gate) -> Trajectory:
+def _trajectory(log: np.ndarray, t: np.ndarray, p0, Q, e: EdgeList, eb: EdgeList, delivered: np.ndarray,
+                delivered_b: np.ndarray) -> Trajectory:
     rows = len(log)
-    comm = np.array([gate.delivers(LEADER, 1, ti) for ti in t], dtype=bool) if not hasattr(gate, "schedule") \
-        else gate.schedule.communicating_at(t)
     f = {name: log[:, c] for c, name in enumerate(LOG_FIELDS)}  # views: no second copy of the log
-    return Trajectory(t=t, x0=p0 + np.outer(t, Q), xd0=np.tile(Q, (rows, 1)), communicating=comm, **f)
+    return Trajectory(t=t, x0=p0 + np.outer(t, Q), xd0=np.tile(Q, (rows, 1)),
+                      communicating=delivered.any(axis=1), **f,
+                      links=np.stack([e.send, e.recv], axis=1).astype(np.int64), link_weights=e.weight.copy(),
+                      delivered=delivered,
+                      estimator_links=np.stack([eb.send, eb.recv], axis=1).astype(np.int64),
+                      estimator_link_weights=eb.weight.copy(), estimator_delivered=delivered_b)
 
 
 def _divergence(t, tau, x, xd, limit) -> DivergenceError:

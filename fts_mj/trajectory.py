@@ -1,4 +1,7 @@
-"""The logged run: arrays with one row per logged step."""
+"""The logged run: arrays with one row per logged step, and the network it ran on.
+
+Media and analysis read what happened from here (states, torques, which link delivered at
+each logged step, the links and their weights) and never rebuild a graph or a gate."""
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
@@ -20,17 +23,13 @@ class Trajectory:
     phi: np.ndarray  # (steps, N, 2) auxiliary variable (16)
     psi: np.ndarray  # (steps, N, 2) auxiliary variable (17)
     s: np.ndarray  # (steps, N, 2) virtual error (18)
-    communicating: np.ndarray  # (steps,) bool: the gate was open at t
-
-    @classmethod
-    def allocate(cls, rows: int, n: int) -> "Trajectory":
-        per_agent = lambda: np.zeros((rows, n, 2))  # noqa: E731
-        return cls(t=np.zeros(rows), x=per_agent(), xd=per_agent(), x0=np.zeros((rows, 2)),
-                   xd0=np.zeros((rows, 2)), vhat=per_agent(), tau=per_agent(), phi=per_agent(),
-                   psi=per_agent(), s=per_agent(), communicating=np.zeros(rows, dtype=bool))
-
-    def truncated(self, rows: int) -> "Trajectory":
-        return Trajectory(**{f.name: getattr(self, f.name)[:rows] for f in fields(self)})
+    communicating: np.ndarray  # (steps,) bool: some link of G delivered at t
+    links: np.ndarray  # (E, 2) int: (sender, receiver) of each link of G; 0 is the leader
+    link_weights: np.ndarray  # (E,) a_ij of each link of G
+    delivered: np.ndarray  # (steps, E) bool: link e of G delivered the tick's messages
+    estimator_links: np.ndarray  # (E_B, 2) int: links of G_B (19), as ``links``
+    estimator_link_weights: np.ndarray  # (E_B,) b_ij
+    estimator_delivered: np.ndarray  # (steps, E_B) bool
 
     @property
     def n_agents(self) -> int:

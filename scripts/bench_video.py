@@ -50,7 +50,7 @@ def main() -> None:
     def render_only(samples):
         def run():
             t = time.perf_counter()
-            with SceneRenderer(scenario, width=w, height=h, samples=samples) as r:
+            with SceneRenderer(scenario, links=graph_links(traj), width=w, height=h, samples=samples) as r:
                 states = frame_states(scenario, traj, frame_times(0.0, duration, fps=args.fps, speed=1.0),
                                       links=r.links)
                 for s in states:
@@ -63,9 +63,9 @@ def main() -> None:
         def run():
             t = time.perf_counter()
             states = frame_states(scenario, traj, frame_times(0.0, duration, fps=args.fps, speed=1.0)[:20],
-                                  links=graph_links(scenario))
+                                  links=graph_links(traj))
             for s in states:
-                with SceneRenderer(scenario, width=w, height=h) as r:
+                with SceneRenderer(scenario, links=graph_links(traj), width=w, height=h) as r:
                     r.render(s)
             return len(states), time.perf_counter() - t
         return run

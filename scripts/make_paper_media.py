@@ -22,7 +22,7 @@ def main(argv=None) -> int:
     from fts_mj.cli import add_scenario_args, scenario_from_args
     from fts_mj.cli.run import summary, write_outputs
     from fts_mj.cli.video import describe
-    from fts_mj.media.video import SceneRenderer, frame_states, write_video
+    from fts_mj.media.video import SceneRenderer, frame_states, graph_links, write_video
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_scenario_args(ap)
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     if rest:
         moments["first_rest"] = (rest[0][0] + rest[0][1]) / 2
         moments["resumed"] = float(rest[0][1])
-    with SceneRenderer(scenario, width=args.width, height=args.height) as r:
+    with SceneRenderer(scenario, links=graph_links(traj), width=args.width, height=args.height) as r:
         for name, t in sorted(moments.items(), key=lambda kv: kv[1]):
             frame = r.render(frame_states(scenario, traj, [t], links=r.links)[0])
             path = out / f"still_{name}.png"

@@ -12,7 +12,7 @@ from fts_mj.errors import ModelError, ScenarioError
 from fts_mj.model.oracle import oracle_for_arm, oracle_for_scenario
 from fts_mj.model.plant import MujocoPlant
 from fts_mj.model.scene import MODELS_DIR, compile_scene
-from fts_mj.simulation import simulate
+from fts_mj.api import simulate
 
 TOL = 1e-9  # [kg m^2], [N m]: rounding-level agreement of independent rigid-body codes
 

@@ -185,7 +185,7 @@ def test_incompatible_targets_are_one_line_errors(kw, words):
 
 
 def test_scenario_uses_the_generated_schedule(paper):
-    from fts_mj.network.schedule import build_schedule
+    from fts_mj.network.build import build_schedule
 
     sc = paper.replace({"schedule.rest_ratio": 0.4, "schedule.mu": 1.5, "sim.seed": 7})
     s = build_schedule(sc.schedule, t_final=sc.sim.t_final, seed=sc.sim.seed)

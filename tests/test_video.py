@@ -29,7 +29,7 @@ def short_run(paper):
 
 @pytest.fixture(scope="module")
 def renderer(short_run):
-    r = SceneRenderer(short_run[0], width=W, height=H)
+    r = SceneRenderer(short_run[0], links=graph_links(short_run[1]), width=W, height=H)
     yield r
     r.close()
 
@@ -247,9 +247,10 @@ def test_cli_snapshot_and_video_from_a_run(tmp_path, capsys):
 
 def test_pool_renders_the_same_frames(short_run):
     s, traj = short_run
-    states = frame_states(s, traj, frame_times(0.0, 2.0, fps=3, speed=1.0), links=graph_links(s))
-    serial = list(_frames(s, states, 96, 64, None, 1))
-    pooled = list(_frames(s, states, 96, 64, None, 2))
+    states = frame_states(s, traj, frame_times(0.0, 2.0, fps=3, speed=1.0), links=graph_links(traj))
+    links = graph_links(traj)
+    serial = list(_frames(s, links, states, 96, 64, None, 1))
+    pooled = list(_frames(s, links, states, 96, 64, None, 2))
     assert len(pooled) == len(serial) == 6
     # llvmpipe's multithreaded rasteriser may flip a few anti-aliased edge pixels between
     # processes (seen: 18 of 18432 values, by <= 7 levels); the frames must otherwise be the

@@ -294,7 +294,7 @@ def analyse(scenario, *, graph=None, estimator_graph=None, schedule=None, initia
     schedule, and ``initial = (x, xd, vhat)``) may be passed in; otherwise they are built."""
     from fts_mj.network.graph import build_graph
     from fts_mj.network.graph import estimator_graph as build_gb
-    from fts_mj.network.schedule import build_schedule
+    from fts_mj.network.build import build_schedule
 
     seed = scenario.sim.seed
     if graph is None:

@@ -104,7 +104,7 @@ def summary(metrics: dict) -> str:
 
 def main(args) -> int:
     from fts_mj.errors import DivergenceError
-    from fts_mj.simulation import simulate
+    from fts_mj.api import simulate
 
     scenario = scenario_from_args(args)
     out = Path(args.out)

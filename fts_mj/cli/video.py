@@ -47,7 +47,7 @@ def load_run(args):
     from fts_mj.trajectory import Trajectory
 
     if args.run_dir is None:
-        from fts_mj.simulation import simulate
+        from fts_mj.api import simulate
 
         scenario = scenario_from_args(args)
         _check_times(args, scenario.sim.t_final)  # before a simulation that would be wasted

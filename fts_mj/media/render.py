@@ -89,14 +89,11 @@ def open_renderer(model, width: int, height: int):
                           f"{glbackend.INSTALL_HINT}, and leave MUJOCO_GL unset (or egl / osmesa)") from None
 
 
-def graph_links(scenario) -> list[tuple[int, int]]:
-    """Undirected links to draw, (a, b) with 0 the leader: the pins, then the follower edges
-    of the graph G of (16); the gate still decides per direction."""
-    from fts_mj.network.graph import build_graph
-
-    g = build_graph(scenario.network, seed=scenario.sim.seed)
-    return [(0, int(i) + 1) for i in np.flatnonzero(g.pins > 0)] + \
-        [(int(i) + 1, int(j) + 1) for i, j in zip(*np.nonzero(np.triu(g.adjacency)))]
+def graph_links(traj) -> list[tuple[int, int]]:
+    """Undirected links to draw, (a, b) with 0 the leader, read from the graph G the run
+    logged (``traj.links``): the pins, then the follower edges (a < b), each pair once."""
+    pairs = {(min(int(s), int(r)), max(int(s), int(r))) for s, r in np.asarray(traj.links)}
+    return sorted(p for p in pairs if p[0] == 0) + sorted(p for p in pairs if p[0] > 0)
 
 
 def _backend_in_use() -> str:
@@ -131,8 +128,8 @@ def render_model(scenario, width: int, height: int, samples: int | None = None):
 class SceneRenderer:
     """Renders :class:`FrameState` s of one scenario at one size; reuse it for every frame."""
 
-    def __init__(self, scenario, *, width: int = 640, height: int = 480, samples: int | None = None,
-                 camera: str = "front"):
+    def __init__(self, scenario, *, links: list[tuple[int, int]], width: int = 640, height: int = 480,
+                 samples: int | None = None, camera: str = "front"):
         import mujoco
 
         check_size(width, height)
@@ -155,7 +152,7 @@ class SceneRenderer:
         self.bases = self.data.xpos[base_ids].copy()  # (N, 3) [m]
         # the arm's reach, from the model: base to tip with the arm stretched out (q = 0)
         self.reach = float(np.linalg.norm(self.data.site_xpos[tip_ids[0]] - self.bases[0])) if tip_ids[0] >= 0 else 1.0
-        self.links = graph_links(scenario)
+        self.links = list(links)  # (a, b) node pairs to draw, as graph_links(trajectory) gives them
         self.leader_pos = self._leader_position()
         size = max(10, round(height / 30))
         self.glyphs = atlas(size)

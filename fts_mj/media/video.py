@@ -56,27 +56,23 @@ def frame_times(t_start: float, t_end: float, *, fps: float, speed: float) -> np
     return t_start + np.arange(max(n, 1)) * (speed / fps)
 
 
-def _gate(scenario):
-    from fts_mj.network.gate import IntermittentGate
-    from fts_mj.network.schedule import build_schedule
-
-    return IntermittentGate(build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed))
-
-
 def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
-    """One :class:`FrameState` per time, from the logged row at or before it; ``links`` are the
-    (a, b) node pairs to colour, each on when the gate delivers both ways at the row's time."""
+    """One :class:`FrameState` per time, from the logged row at or before it. ``links`` are the
+    (a, b) node pairs to colour, each on when every logged direction of it delivered at that
+    row (``traj.delivered``): what the run's gate did, whatever gate it was."""
     if traj.n_agents != scenario.network.n_agents:
         raise RenderError(f"the trajectory has {traj.n_agents} arms but the scenario has "
                           f"network.n_agents = {scenario.network.n_agents}")
-    gate = _gate(scenario)
+    index = {(int(s), int(r)): e for e, (s, r) in enumerate(np.asarray(traj.links))}
+    directions = [[index[d] for d in ((a, b), (b, a)) if d in index] for a, b in links]
     rows = np.clip(np.searchsorted(traj.t, np.asarray(times) + 1e-9, side="right") - 1, 0, len(traj) - 1)
     err = traj.position_error
     out = []
     for r in rows:
-        t = float(traj.t[r])
-        on = np.array([gate.delivers(a, b, t) and gate.delivers(b, a, t) for a, b in links], dtype=bool)
-        out.append(FrameState(t, traj.x[r], traj.x0[r], on, bool(traj.communicating[r]), float(err[r])))
+        delivered = traj.delivered[r]
+        on = np.array([bool(d) and bool(delivered[d].all()) for d in directions], dtype=bool)
+        out.append(FrameState(float(traj.t[r]), traj.x[r], traj.x0[r], on, bool(traj.communicating[r]),
+                              float(err[r])))
     return out
 
 
@@ -84,23 +80,23 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
 _worker: SceneRenderer | None = None
 
 
-def _init_worker(scenario, width, height, samples):
+def _init_worker(scenario, links, width, height, samples):
     global _worker
     # one rasteriser thread per process: the processes are the parallelism (Mesa's llvmpipe
     # would otherwise start one thread per core in each of them)
     os.environ.setdefault("LP_NUM_THREADS", "1")
-    _worker = SceneRenderer(scenario, width=width, height=height, samples=samples)
+    _worker = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples)
 
 
 def _render_in_worker(state):
     return _worker.render(state)
 
 
-def _frames(scenario, states, width, height, samples, workers, renderer=None):
+def _frames(scenario, links, states, width, height, samples, workers, renderer=None):
     """Rendered frames in order; ``workers`` > 1 renders them in a pool of processes."""
     if workers <= 1:
         own = renderer is None
-        r = renderer or SceneRenderer(scenario, width=width, height=height, samples=samples)
+        r = renderer or SceneRenderer(scenario, links=links, width=width, height=height, samples=samples)
         try:
             for s in states:
                 yield r.render(s)
@@ -111,7 +107,7 @@ def _frames(scenario, states, width, height, samples, workers, renderer=None):
     import multiprocessing as mp
 
     # spawn: a forked child would inherit the parent's GL context, which is not fork-safe
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(scenario, width, height, samples)) as pool:
+    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(scenario, links, width, height, samples)) as pool:
         yield from pool.imap(_render_in_worker, states, chunksize=4)
 
 
@@ -186,11 +182,11 @@ def write_video(scenario, traj, out, *, fps: float = 30, width: int = 1280, heig
         raise RenderError(f"the clip [{t_start:g}, {t_end:g}] s must lie within the run [{lo:g}, {hi:g}] s")
     times = frame_times(t_start, t_end, fps=fps, speed=speed)
     wall = time.perf_counter()
-    renderer = SceneRenderer(scenario, width=width, height=height, samples=samples) if workers <= 1 else None
+    links = graph_links(traj)
+    renderer = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples) if workers <= 1 else None
     try:
-        links = graph_links(scenario)
         states = frame_states(scenario, traj, times, links=links)
-        n = encode(_frames(scenario, states, width, height, samples, workers, renderer), out, width=width, height=height,
+        n = encode(_frames(scenario, links, states, width, height, samples, workers, renderer), out, width=width, height=height,
                    fps=fps, total=len(states), progress=progress)
     finally:
         if renderer is not None:
@@ -208,7 +204,7 @@ def snapshot(scenario, traj, t: float, out, *, width: int = 1280, height: int = 
     lo, hi = run_span(traj)
     if not lo <= t <= hi:  # t = hi shows the last logged state, as a video's last frame does
         raise RenderError(f"--t {t:g} is outside the run [{lo:g}, {hi:g}] s")
-    with SceneRenderer(scenario, width=width, height=height, samples=samples) as r:
+    with SceneRenderer(scenario, links=graph_links(traj), width=width, height=height, samples=samples) as r:
         state = frame_states(scenario, traj, [t], links=r.links)[0]
         frame = r.render(state)
     with atomic_path(out) as tmp:

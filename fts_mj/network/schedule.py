@@ -93,14 +93,3 @@ def schedule_from_intervals(intervals, t_final: float, *, clip: bool = False) ->
         rest.append((s, e))
         prev_end = e
     return Schedule(tuple(rest), float(t_final))
-
-
-def build_schedule(cfg, *, t_final: float, seed: int = 0) -> Schedule:
-    """The schedule of a ``ScheduleConfig``: its listed intervals, or a generated one."""
-    if cfg.rest_ratio is None:
-        if cfg.rho is not None or cfg.mu is not None:
-            raise ScheduleError("schedule.rho and schedule.mu are only read with schedule.rest_ratio set (a generated schedule)")
-        return schedule_from_intervals(cfg.rest_intervals, t_final, clip=cfg.clip_to_run)
-    from fts_mj.network.generator import generate_schedule
-
-    return generate_schedule(rest_ratio=cfg.rest_ratio, rho=cfg.rho, mu=cfg.mu, t_final=t_final, seed=seed)

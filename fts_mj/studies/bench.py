@@ -37,7 +37,7 @@ def raw_us_per_step(scenario, steps: int) -> float:
 
 def closed_us_per_step(scenario) -> float:
     """The full closed loop (controller, gate, logging) [us/step], loop only (no setup)."""
-    from fts_mj.simulation import simulate
+    from fts_mj.api import simulate
 
     r = simulate(scenario)
     return r.metrics["wall_time_s"] / r.metrics["steps"] * 1e6
@@ -108,7 +108,7 @@ def peak_memory_subprocess(n: int, t_final: float) -> dict:
 def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256), scipy_timeout_s: float = 600.0,
                   quick: bool = False) -> dict:
     from fts_mj.scenario import load_scenario
-    from fts_mj.simulation import simulate
+    from fts_mj.api import simulate
 
     paper = load_scenario()
     steps = int(round(paper.sim.t_final / paper.sim.dt))

@@ -188,7 +188,7 @@ def gravity_realisability(scenario, params) -> dict:
 def _run(scenario):
     """simulate(), keeping the partial result of a diverged run."""
     from fts_mj.errors import DivergenceError
-    from fts_mj.simulation import simulate
+    from fts_mj.api import simulate
 
     try:
         return simulate(scenario)
@@ -451,7 +451,7 @@ def write_report(rep: dict, scenario, out) -> list[Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = [plot_terms(rep["_x"], rep["_terms"], out / "terms_vs_q2.png")]
-    from fts_mj.network.schedule import build_schedule
+    from fts_mj.network.build import build_schedule
 
     rest = [list(r) for r in build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed).rest]
     if "_trajectory" in rep:

@@ -140,8 +140,8 @@ def run_one(toml: str, tail: float) -> dict:
 
     from fts_mj.errors import DivergenceError, FtsMjError
     from fts_mj.scenario import scenario_from_dict, tomllib
-    from fts_mj.network.schedule import build_schedule
-    from fts_mj.simulation import simulate
+    from fts_mj.network.build import build_schedule
+    from fts_mj.api import simulate
     from fts_mj.analysis.theory import analyse
 
     scenario = scenario_from_dict(tomllib.loads(toml), source="<sweep>")

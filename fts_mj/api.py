@@ -1,0 +1,56 @@
+"""The public entry point: :func:`simulate` = the loop, then metrics and theory, then a Result.
+
+This is the one place where a run meets its analysis: :mod:`fts_mj.simulation` stops at a
+Trajectory, :mod:`fts_mj.analysis` reads one, and this module joins them for callers (the
+CLI, sweeps, notebooks).
+"""
+from __future__ import annotations
+
+import warnings as _warnings
+from dataclasses import dataclass, field
+from typing import Callable
+
+from fts_mj.analysis.metrics import compute_metrics, theory_report, theory_warnings
+from fts_mj.errors import ScenarioError, TheoryWarning
+from fts_mj.scenario import Scenario
+from fts_mj.simulation import run, setup
+from fts_mj.trajectory import Trajectory
+
+
+@dataclass
+class Result:
+    """A finished (or diverged) run: its scenario, trajectory and ``metrics.json`` content."""
+
+    scenario: Scenario
+    trajectory: Trajectory
+    metrics: dict
+    complete: bool = True
+    warnings: list[str] = field(default_factory=list)  # MuJoCo's warnings, if it raised any
+
+
+def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None) -> Result:
+    """Run ``scenario`` to ``sim.t_final`` and measure it.
+
+    Legal runs outside what the paper proves warn once (:class:`~fts_mj.errors.TheoryWarning`).
+    Raises :class:`~fts_mj.errors.DivergenceError` if the state or torque stops being finite
+    or bounded; the partial result (trajectory up to that step, ``complete = False``) is in
+    the error's ``.result``. ``progress(k, steps)`` is called every 1000 steps."""
+    if not isinstance(scenario, Scenario):
+        raise ScenarioError(f"simulate() takes a Scenario (see fts_mj.load_scenario), got {type(scenario).__name__}")
+    st = setup(scenario)
+    theory = theory_report(scenario, st)
+    for note in theory_warnings(theory):  # legal, but outside what the paper proves
+        _warnings.warn(TheoryWarning(note), stacklevel=2)
+    out = run(st, progress=progress)
+    metrics = compute_metrics(scenario, out.trajectory, st, wall_time_s=out.wall_time_s,
+                              steps_done=out.steps_done, theory=theory)
+    if out.complete:
+        metrics["max_abs_torque"] = out.max_abs_torque
+    metrics["complete"] = out.complete
+    if out.error is not None:
+        metrics["error"] = str(out.error)
+    result = Result(scenario, out.trajectory, metrics, complete=out.complete, warnings=out.mujoco_warnings)
+    if out.error is not None:
+        out.error.result = result
+        raise out.error
+    return result
