@@ -6,7 +6,6 @@ the dataclass annotations below; unknown keys are errors that suggest the closes
 """
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import math
 import types
@@ -103,10 +102,10 @@ class GainsConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    # compiled: all followers in one numba kernel (fast path); batch: the same as numpy
-    # arrays; agents: one FollowerAgent object per follower, messages routed one by one
-    # (the plain reference). All three compute the same torques.
-    implementation: Literal["compiled", "batch", "agents"] = "compiled"
+    # compiled: all followers in one numba kernel (fast path); reference: one FollowerAgent
+    # object per follower, messages routed one by one through the gate. Both compute the
+    # same torques (to 1e-12, tested).
+    implementation: Literal["compiled", "reference"] = "compiled"
     # where the controller's M, C x', G come from: the plant it runs on, or an analytic model
     model: Literal["plant", "consistent", "paper"] = "plant"
     # boundary layer on sig(z)^alpha of (16), (17): |z| < sig_delta is replaced by its

@@ -14,16 +14,15 @@ from typing import Callable
 
 import numpy as np
 
-from fts_mj.control.reference import FollowerAgent, leader_s_message, leader_state_message
-from fts_mj.control.batch import BatchFollowers
+from fts_mj.control.reference import ReferenceFollowers
 from fts_mj.errors import DivergenceError
 from fts_mj.model.plant import Plant
 from fts_mj.network.build import build_schedule
-from fts_mj.network.gate import Gate, IntermittentGate, route
+from fts_mj.network.gate import Gate, IntermittentGate
 from fts_mj.network.graph import EdgeList, Graph, build_graph, estimator_graph
 from fts_mj.network.schedule import Schedule
 from fts_mj.control.compiled import LOG_FIELDS  # columns of the log buffer
-from fts_mj.control.params import Law
+from fts_mj.control.params import LawParams
 from fts_mj.scenario import Scenario
 from fts_mj.trajectory import Trajectory
 
@@ -108,78 +107,28 @@ def setup(scenario: Scenario) -> Setup:
     return Setup(scenario, graph, gb, schedule, IntermittentGate(schedule), plant, model, x, xd, vhat)
 
 
-class _AgentsAdapter:
-    """Runs one FollowerAgent per follower, passing every message through the gate."""
+class _ReferenceTick:
+    """Gives the per-agent reference the compiled controller's ``tick`` interface, so the
+    loop is the same for both. The reference routes every message through the gate itself
+    (the masks are only logged)."""
 
-    def __init__(self, law: Law, graph, gb, gate, vhat0: np.ndarray):
-        self.gate = gate
-        self.agents = []
-        for i in range(1, graph.n + 1):
-            w = {j: graph.weight(i, j) for j in [0, *graph.neighbours(i)] if graph.weight(i, j) > 0}
-            wb = {j: gb.weight(i, j) for j in [0, *gb.neighbours(i)] if gb.weight(i, j) > 0}
-            self.agents.append(FollowerAgent(i, law, weights=w, estimator_weights=wb, vhat0=vhat0[i - 1]))
-        self.last_inbox: dict[int, list] = {}
-
-    @property
-    def vhat(self):
-        return np.array([a.vhat for a in self.agents])
-
-    def _stack(self, name):
-        return np.array([getattr(a, name) for a in self.agents])
-
-    phi = property(lambda self: self._stack("phi"))
-    phi_dot = property(lambda self: self._stack("phi_dot"))
-    psi = property(lambda self: self._stack("psi"))
-    s = property(lambda self: self._stack("s"))
-
-    def torque_at(self, t, x, xd, M, h, x0, xd0):
-        agents = self.agents
-        msgs = []
-        for ag in agents:
-            for j in ag.contacts:
-                if j == 0:
-                    msgs.append(leader_state_message(ag.id, t, x0, xd0))
-                else:
-                    src = agents[j - 1]
-                    msgs.append(src.state_message(ag.id, t, x[j - 1], xd[j - 1]))
-        inbox = route(self.gate, msgs)
-        self.last_inbox = inbox
-        for ag in agents:
-            ag.virtual_error(x[ag.id - 1], xd[ag.id - 1], inbox.get(ag.id, []))
-        msgs = []
-        for ag in agents:
-            for j in ag.weights:
-                msgs.append(leader_s_message(ag.id, t) if j == 0 else agents[j - 1].s_message(ag.id, t))
-        inbox_s = route(self.gate, msgs)
-        return np.array([ag.torque(xd[ag.id - 1], M[ag.id - 1], h[ag.id - 1], inbox_s.get(ag.id, []))
-                         for ag in agents])
-
-
-class _TorqueTick:
-    """Gives a controller with ``torque(...)`` (numpy batch, per-agent reference) the
-    compiled controller's ``tick`` interface, so the loop is the same for all three."""
-
-    def __init__(self, ctrl, *, with_time: bool = False):
+    def __init__(self, ctrl: ReferenceFollowers):
         self.ctrl = ctrl
-        self.with_time = with_time
         self.tau = None
-
-    vhat = property(lambda self: self.ctrl.vhat)
 
     def tick(self, t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row):
         x, xd, M, h = xs[qidx], vs[didx], Ms[Midx], hs[didx]
         vhat = self.ctrl.vhat
-        if self.with_time:
-            tau = self.ctrl.torque_at(t, x, xd, M, h, x0, xd0)
-        else:
-            tau = self.ctrl.torque(x, xd, M, h, x0, xd0, mask, bmask)
+        tau = self.ctrl.torque_at(t, x, xd, M, h, x0, xd0)
         self.tau = tau
         if row >= 0:
             log[row] = (x, xd, vhat, tau, self.ctrl.phi, self.ctrl.psi, self.ctrl.s)
         return np.abs(tau).max() if np.isfinite(tau).all() else np.nan
 
 
-def make_controller(scenario: Scenario, st: Setup, law: Law):
+def make_controller(scenario: Scenario, st: Setup, law: LawParams):
+    """(tick, last_tau, warm_up) of ``controller.implementation``: the compiled kernel, or the
+    per-agent reference (warm_up None)."""
     impl = scenario.controller.implementation
     if impl == "compiled":
         from fts_mj.control.compiled import TAU, CompiledFollowers
@@ -193,10 +142,7 @@ def make_controller(scenario: Scenario, st: Setup, law: Law):
             scratch.tick(*a[:-2], np.zeros_like(a[-2][:1]), -1)
 
         return (lambda t, *a: ctrl.tick(*a)), (lambda: tau_view), warm_up
-    if impl == "batch":
-        wrapped = _TorqueTick(BatchFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init))
-    else:
-        wrapped = _TorqueTick(_AgentsAdapter(law, st.graph, st.estimator_graph, st.gate, st.vhat_init), with_time=True)
+    wrapped = _ReferenceTick(ReferenceFollowers(law, st.graph, st.estimator_graph, st.gate, st.vhat_init))
     return wrapped.tick, (lambda: wrapped.tau), None
 
 
@@ -219,7 +165,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     same_links = eb is e  # G_B = G (the paper's reading): one gate query per tick serves both
     delivered = np.zeros((rows, len(e.send)), dtype=bool)
     delivered_b = delivered if same_links else np.zeros((rows, len(eb.send)), dtype=bool)
-    law = Law.from_scenario(scenario)
+    law = LawParams.from_scenario(scenario)
     plant, gate, model = st.plant, st.gate, st.model
     plant.reset(st.x_init, st.xd_init)
     Q = np.array(leader.velocity)

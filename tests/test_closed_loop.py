@@ -41,11 +41,3 @@ def test_same_scenario_twice_is_identical(paper):
     a, b = fts_mj.simulate(s).trajectory, fts_mj.simulate(s).trajectory
     for name, arr in a.arrays().items():
         assert np.array_equal(arr, getattr(b, name)), name
-
-
-def test_batch_equals_per_agent_reference(paper):
-    s = paper.replace({"sim.t_final": 2.0, "schedule.clip_to_run": True, "controller.sig_delta": 1e-2})
-    a = fts_mj.simulate(s).trajectory
-    b = fts_mj.simulate(s.replace({"controller.implementation": "agents"})).trajectory
-    np.testing.assert_allclose(a.tau, b.tau, atol=1e-9, rtol=0)
-    np.testing.assert_allclose(a.x, b.x, atol=1e-12, rtol=0)

@@ -1,69 +1,114 @@
-"""The compiled and numpy fast paths equal the per-agent reference; N arms scale."""
+"""The compiled fast path equals the per-agent reference, tick by tick; N arms scale."""
 import mujoco
 import numpy as np
 import pytest
 
 import fts_mj
-from fts_mj.control.reference import FollowerAgent, leader_s_message, leader_state_message
-from fts_mj.control.batch import BatchFollowers
-from fts_mj.network.gate import Message
-from fts_mj.network.graph import build_graph
 from fts_mj.control.compiled import CompiledFollowers
-from fts_mj.control.params import Law
+from fts_mj.control.params import LawParams
+from fts_mj.control.reference import ReferenceFollowers
+from fts_mj.network.graph import build_graph, estimator_graph
 
 
-def reference_torques(law, graph, vhat, x, xd, M, h, x0, xd0, up):
-    """Per-agent reference for one tick, with links delivered where ``up[(recv, send)]``."""
-    agents = []
-    for i in range(1, graph.n + 1):
-        w = {j: graph.weight(i, j) for j in [0, *graph.neighbours(i)] if graph.weight(i, j) > 0}
-        agents.append(FollowerAgent(i, law, weights=w, estimator_weights=w, vhat0=vhat[i - 1]))
-    box = {a.id: [] for a in agents}
-    for a in agents:
-        for j in sorted(a.contacts):
-            if up[(a.id, j)]:
-                box[a.id].append(leader_state_message(a.id, 0.0, x0, xd0) if j == 0
-                                 else agents[j - 1].state_message(a.id, 0.0, x[j - 1], xd[j - 1]))
-    for a in agents:
-        a.virtual_error(x[a.id - 1], xd[a.id - 1], box[a.id])
-    sbox = {a.id: [leader_s_message(a.id, 0.0) if j == 0 else agents[j - 1].s_message(a.id, 0.0)
-                   for j in sorted(a.weights) if up[(a.id, j)]] for a in agents}
-    tau = np.array([a.torque(xd[a.id - 1], M[a.id - 1], h[a.id - 1], sbox[a.id]) for a in agents])
-    return tau, np.array([a.vhat for a in agents])
+class MaskGate:
+    """A gate that delivers on link (receiver <- sender) where ``up`` says so."""
+
+    def __init__(self, up: dict):
+        self.up = up
+
+    def delivers(self, sender, receiver, t):
+        return self.up[(receiver, sender)]
 
 
-@pytest.mark.parametrize("topology, n", [("ring", 4), ("random", 9), ("grid", 12), ("star", 5), ("complete", 6)])
-@pytest.mark.parametrize("variant", [{}, {"controller.sig_delta": 1e-2, "controller.estimator_sig_delta": 1e-3}])
-def test_fast_paths_equal_reference_on_random_states(paper, topology, n, variant):
+def _masks(rng, g, gb, same):
+    mask = rng.random(len(g.edges)) < 0.6  # random gate state per link
+    up = {(int(r), int(sd)): bool(m) for r, sd, m in zip(g.edges.recv, g.edges.send, mask)}
+    if same:
+        return mask, mask, up
+    bmask = rng.random(len(gb.edges)) < 0.6
+    for r, sd, m in zip(gb.edges.recv, gb.edges.send, bmask):
+        # one gate serves both graphs: a link in both takes G's state
+        up.setdefault((int(r), int(sd)), bool(m))
+    bmask = np.array([up[(int(r), int(sd))] for r, sd in zip(gb.edges.recv, gb.edges.send)])
+    return mask, bmask, up
+
+
+PHI_DOT = [{"controller.phi_dot": "analytic"},
+           {"controller.phi_dot": "analytic", "controller.sig_delta": 1e-2, "controller.estimator_sig_delta": 1e-3},
+           {"controller.phi_dot": "backward"},
+           {"controller.phi_dot": "backward", "controller.sig_delta": 1e-2}]
+GB = {"G_B = G": lambda n: {},  # G_B a path over the followers, pinned at 1 and 3
+      "G_B != G": lambda n: {"network.estimator_edges": [[i, i + 1] for i in range(1, n)],
+                             "network.estimator_pins": [1, 3]}}
+
+
+@pytest.mark.parametrize("topology, n", [("ring", 6), ("random", 9), ("star", 6), ("complete", 6)])
+@pytest.mark.parametrize("variant", PHI_DOT, ids=lambda v: "-".join(f"{k.split('.')[1]}={w}" for k, w in v.items()))
+@pytest.mark.parametrize("gb", list(GB), ids=str)
+def test_compiled_equals_reference_per_tick(paper, topology, n, variant, gb):
+    """Five ticks in a row on random states, M, h and link masks: torques, v̂, φ, φ̇, ψ and s
+    agree to 1e-12 (relative to the torque scale) on every tick, so memory (the backward φ̇,
+    the estimator) is carried alike."""
     rng = np.random.default_rng(n)
     s = paper.replace({"network.n_agents": n, "network.topology": topology, "initial.x": "random",
-                       "initial.xd": "random", "network.pins": "first 2", **variant})
-    law, g = Law.from_scenario(s), build_graph(s.network, seed=s.sim.seed)
-    for trial in range(5):
-        x, xd, vhat = rng.normal(size=(n, 2)), rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
-        # random SPD-like blocks and biases; the law does not care where they come from
-        A = rng.normal(size=(n, 2, 2))
+                       "initial.xd": "random", "network.pins": "first 2", **variant, **GB[gb](n)})
+    law = LawParams.from_scenario(s)
+    g = build_graph(s.network, seed=s.sim.seed)
+    b = estimator_graph(s.network, g, seed=s.sim.seed)
+    assert (b is g) == (gb == "G_B = G")
+    vhat = rng.normal(size=(n, 2))
+    compiled = CompiledFollowers(law, g.edges, b.edges, vhat)
+    up = {}
+    ref = None
+    for tick in range(5):
+        x, xd = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+        A = rng.normal(size=(n, 2, 2))  # random SPD blocks and biases: the law does not care
         M, h = A @ A.transpose(0, 2, 1) + np.eye(2), rng.normal(size=(n, 2))
         x0, xd0 = rng.normal(size=2), rng.normal(size=2)
-        mask = rng.random(len(g.edges)) < 0.6  # random gate state per link
-        up = {(int(r), int(sd)): bool(m) for r, sd, m in zip(g.edges.recv, g.edges.send, mask)}
-        ref, ref_v = reference_torques(law, g, vhat, x, xd, M, h, x0, xd0, up)
-        for cls in (BatchFollowers, CompiledFollowers):
-            c = cls(law, g.edges, g.edges, vhat)
-            tau = c.torque(x, xd, M, h, x0, xd0, mask, mask)
-            scale = max(1.0, np.abs(ref).max())
-            np.testing.assert_allclose(tau, ref, atol=1e-12 * scale, rtol=0, err_msg=cls.__name__)
-            np.testing.assert_allclose(c.vhat, ref_v, atol=1e-12, rtol=0)
+        mask, bmask, up_now = _masks(rng, g, b, b is g)
+        if tick == 2:  # one tick with every link up, so backward differences are exercised
+            mask, bmask = np.ones_like(mask), np.ones_like(bmask)
+            up_now = {k: True for k in up_now}
+        up.clear()
+        up.update(up_now)
+        if ref is None:
+            ref = ReferenceFollowers(law, g, b, MaskGate(up), vhat)
+        tau_ref = ref.torque_at(0.001 * tick, x, xd, M, h, x0, xd0)
+        tau = compiled.torque(x, xd, M, h, x0, xd0, mask, bmask)
+        scale = max(1.0, np.abs(tau_ref).max())
+        np.testing.assert_allclose(tau, tau_ref, atol=1e-12 * scale, rtol=0, err_msg=f"tau, tick {tick}")
+        for name in ("vhat", "phi", "phi_dot", "psi", "s"):
+            np.testing.assert_allclose(getattr(compiled, name), getattr(ref, name), atol=1e-12 * scale, rtol=0,
+                                       err_msg=f"{name}, tick {tick}")
 
 
-@pytest.mark.parametrize("impl", ["batch", "agents"])
-def test_simulation_paths_agree(paper, impl):
+def test_rates_are_the_tick_without_memory(paper):
+    """CompiledFollowers.rates gives tick's torque and (v̂_next − v̂)/dt, and leaves v̂ alone."""
+    rng = np.random.default_rng(1)
+    law = LawParams.from_scenario(paper)
+    g = build_graph(paper.network, seed=0)
+    n = g.n
+    x, xd, vhat = rng.normal(size=(3, n, 2))
+    M, h = np.tile(np.eye(2), (n, 1, 1)) * 2.0, rng.normal(size=(n, 2))
+    mask = np.ones(len(g.edges), dtype=bool)
+    c = CompiledFollowers(law, g.edges, g.edges, vhat)
+    tau, rate = c.rates(x, xd, vhat, M, h, np.zeros(2), np.ones(2), mask, mask)
+    stepped = CompiledFollowers(law, g.edges, g.edges, vhat)
+    np.testing.assert_array_equal(stepped.torque(x, xd, M, h, np.zeros(2), np.ones(2), mask, mask), tau)
+    np.testing.assert_allclose((stepped.vhat - vhat) / law.dt, rate, rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match="analytic"):
+        CompiledFollowers(law._replace(phi_dot=1), g.edges, g.edges, vhat).rates(x, xd, vhat, M, h, np.zeros(2),
+                                                                                  np.ones(2), mask, mask)
+
+
+def test_simulation_paths_agree(paper):
     s = paper.replace({"sim.t_final": 1.0, "schedule.rest_intervals": [[0.3, 0.6]], "controller.sig_delta": 1e-2})
     a = fts_mj.simulate(s).trajectory
-    b = fts_mj.simulate(s.replace({"controller.implementation": impl})).trajectory
+    b = fts_mj.simulate(s.replace({"controller.implementation": "reference"})).trajectory
     np.testing.assert_allclose(a.tau, b.tau, atol=1e-9, rtol=0)
     np.testing.assert_allclose(a.x, b.x, atol=1e-12, rtol=0)
     np.testing.assert_array_equal(a.communicating, b.communicating)
+    np.testing.assert_array_equal(a.delivered, b.delivered)
 
 
 def test_sixteen_arm_random_graph_synchronizes_without_dense_M(paper, monkeypatch):

@@ -56,11 +56,12 @@ def test_gate_delivers_nothing_during_rest(paper):
 
 def test_agents_receive_exactly_their_neighbours(paper):
     """Through the reference agents: during rest no inbox at all, else exactly G's neighbours."""
-    from fts_mj.simulation import _AgentsAdapter, setup
-    from fts_mj.control.params import Law
+    from fts_mj.control.params import LawParams
+    from fts_mj.control.reference import ReferenceFollowers
+    from fts_mj.simulation import setup
 
     st = setup(paper)
-    ad = _AgentsAdapter(Law.from_scenario(paper), st.graph, st.estimator_graph, st.gate, st.vhat_init)
+    ad = ReferenceFollowers(LawParams.from_scenario(paper), st.graph, st.estimator_graph, st.gate, st.vhat_init)
     x, xd = st.x_init, st.xd_init
     M = np.tile(np.eye(2), (4, 1, 1))
     expected = {1: {0, 2, 4}, 2: {1, 3}, 3: {2, 4}, 4: {1, 3}}

@@ -162,22 +162,19 @@ def estimator_v0(HB: np.ndarray, F: np.ndarray, vhat0: np.ndarray, xd0: np.ndarr
     return float(np.sum(np.diag(F)[:, None] / (1.0 + u) * np.abs(z) ** (1.0 + u)))
 
 
-def paper_phi(adjacency: np.ndarray, pins: np.ndarray, x: np.ndarray, x0: np.ndarray, k1: float,
-              k2: float, alpha: float) -> np.ndarray:
-    """φ of (16) while communicating, exact sig: (N, 2) from x (N, 2) and the leader's x0 (2,)."""
-    d = x[:, None, :] - x[None, :, :]  # x_i − x_j, (N, N, 2)
-    d0 = x - x0[None, :]
-    a = adjacency[:, :, None]
-    sig = lambda z: np.sign(z) * np.abs(z) ** alpha  # noqa: E731
-    return (-k1 * ((a * d).sum(axis=1) + pins[:, None] * d0)
-            - k2 * ((a * sig(d)).sum(axis=1) + pins[:, None] * sig(d0)))
+def lyapunov_v0(law, graph, x: np.ndarray, xd: np.ndarray, vhat: np.ndarray, x0: np.ndarray,
+                xd0: np.ndarray) -> float:
+    """V(0) = eᵀe + sᵀs of (28) at t = 0 (see the module docstring), for states (N, 2).
 
+    s = ẋ − v̂ − φ comes from the per-agent reference law with every link delivering and the
+    exact sig (the theory's φ of (16)); ``law`` is a :class:`fts_mj.control.params.LawParams`."""
+    from fts_mj.control.reference import ReferenceFollowers
+    from fts_mj.network.gate import OPEN
 
-def lyapunov_v0(graph, gains, x: np.ndarray, xd: np.ndarray, vhat: np.ndarray, x0: np.ndarray) -> float:
-    """V(0) = eᵀe + sᵀs of (28) at t = 0 (see the module docstring)."""
-    phi = paper_phi(graph.adjacency, graph.pins, x, x0, gains.k1, gains.k2, gains.alpha)
+    exact = law._replace(sig_delta=0.0)
+    team = ReferenceFollowers(exact, graph, graph, OPEN, np.asarray(vhat, dtype=float))
+    s = team.exchange_states(0.0, x, xd, x0, xd0)
     e = x - x0[None, :]
-    s = xd - vhat - phi
     return float(np.sum(e * e) + np.sum(s * s))
 
 
@@ -327,7 +324,9 @@ def analyse(scenario, *, graph=None, estimator_graph=None, schedule=None, initia
     f_max = float(np.max(np.diag(FB)))
     c1 = 0.5 * g.y1 * lam_ub * ((1.0 + g.u) / f_max) ** (2.0 * g.u / (1.0 + g.u))
     t1 = bound_t1(v0=v0, c1=c1, u=g.u, eps=eps)
-    V = lyapunov_v0(graph, g, x, xd, vhat, x00)
+    from fts_mj.control.params import LawParams
+
+    V = lyapunov_v0(LawParams.from_scenario(scenario), graph, x, xd, vhat, x00, xd0)
     kb = k_bar_of(g)
     t = bound_t(t1=t1, V0=V, l1=l1, l2=l2, k_bar=kb, lam=lam, alpha=g.alpha, eps=eps) if holds else None
     tb, tb_l1, tb_l2 = best_bound_t(t1=t1, V0=V, lam=lam, gains=g, eps=eps)

@@ -15,35 +15,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-# rows of the work array (8, N, 2)
-VHAT, PREV_PHI, PHI, PHI_DOT, S, PSI, TAU, VHAT_NEXT = range(8)
+from fts_mj.control.params import LawParams, PhiDot
+from fts_mj.control.sig import dsig as _dsig
+from fts_mj.control.sig import sig as _sig
+
+# rows of the work array (9, N, 2)
+VHAT, PREV_PHI, PHI, PHI_DOT, S, PSI, TAU, VHAT_NEXT, VHAT_RATE = range(9)
+WORK_ROWS = 9
 # columns of the log array (rows, 7, N, 2)
 LOG_FIELDS = ("x", "xd", "vhat", "tau", "phi", "psi", "s")
-# entries of the parameter vector
-P_NAMES = ("k1", "k2", "k3", "k4", "a", "y", "y1", "u", "alpha", "sig_delta",
-           "estimator_sig_delta", "phi_dot_floor", "dt", "backward")
-
-
-def law_params(law) -> np.ndarray:
-    return np.array([law.k1, law.k2, law.k3, law.k4, law.a, law.y, law.y1, law.u, law.alpha,
-                     law.sig_delta, law.estimator_sig_delta, law.phi_dot_floor, law.dt,
-                     1.0 if law.phi_dot == "backward" else 0.0])
-
-
-@njit(cache=True, inline="always")
-def _sig(z, p, delta):
-    a = abs(z)
-    if delta > 0.0 and a < delta:
-        return z * delta ** (p - 1.0)
-    return np.sign(z) * a ** p
-
-
-@njit(cache=True, inline="always")
-def _dsig(z, p, delta, floor):
-    a = abs(z)
-    if delta > 0.0 and a < delta:
-        return delta ** (p - 1.0)
-    return p * max(a, floor) ** (p - 1.0)
+_BACKWARD = int(PhiDot.BACKWARD)  # a compile-time constant for the kernel
 
 
 @njit(cache=True)
@@ -53,12 +34,13 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
 
     xs, vs, Ms, hs: flat plant buffers (qpos, qvel, sparse M, C x' + G) and qidx, didx (N, 2),
     Midx (N, 2, 2) where each arm's entries sit in them. g_*/b_*: links of G and G_B grouped
-    by receiver (g_start has N + 1 entries), sender 0 the leader. work: (8, N, 2) state and
-    outputs; log: (rows, 7, N, 2), written at ``row`` when row >= 0."""
+    by receiver (g_start has N + 1 entries), sender 0 the leader. P: a LawParams. work:
+    (WORK_ROWS, N, 2) state and outputs; log: (rows, 7, N, 2), written at ``row`` when row >= 0."""
     n = qidx.shape[0]
-    k1, k2, k3, k4 = P[0], P[1], P[2], P[3]
-    a_, y, y1, u, alpha = P[4], P[5], P[6], P[7], P[8]
-    dl, dle, floor, dt, backward = P[9], P[10], P[11], P[12], P[13] > 0.5
+    k1, k2, k3, k4 = P.k1, P.k2, P.k3, P.k4
+    a_, y, y1, u, alpha = P.a, P.y, P.y1, P.u, P.alpha
+    dl, dle, floor, dt = P.sig_delta, P.estimator_sig_delta, P.phi_dot_floor, P.dt
+    backward = P.phi_dot == _BACKWARD
     X = np.empty((n + 1, 2))
     V = np.empty((n + 1, 2))
     S_ = np.zeros((n + 1, 2))
@@ -117,7 +99,9 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
                 j = b_send[e]
                 vj = xd0[c] if j == 0 else work[VHAT, j - 1, c]
                 z += (b_w[e] * bmask[e]) * (work[VHAT, i, c] - vj)
-            work[VHAT_NEXT, i, c] = work[VHAT, i, c] - dt * y1 * _sig(z, u, dle)
+            sz = _sig(z, u, dle)
+            work[VHAT_RATE, i, c] = -y1 * sz  # d vhat / dt of (19), for continuous-time baselines
+            work[VHAT_NEXT, i, c] = work[VHAT, i, c] - dt * y1 * sz
             vh = work[VHAT, i, c]
             v = psi + work[PHI_DOT, i, c] + y * work[PHI, i, c] - a_ * work[S, i, c] - y * (V[i + 1, c] - vh)
             if c == 0:
@@ -148,15 +132,18 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
 
 
 class CompiledFollowers:
-    """All followers' controllers through :func:`tick`; attributes mirror BatchFollowers."""
+    """All followers' controllers through :func:`tick`.
 
-    def __init__(self, law, edges, estimator_edges, vhat0: np.ndarray):
+    ``edges``, ``estimator_edges``: the links of G and G_B (:class:`fts_mj.network.graph.EdgeList`,
+    sorted by receiver); ``vhat0`` (N, 2) [rad/s] the estimators' initial values."""
+
+    def __init__(self, law: LawParams, edges, estimator_edges, vhat0: np.ndarray):
         n = edges.n
         self.n = n
-        self.P = law_params(law)
+        self.P = LawParams(*law)  # a plain NamedTuple: numba types it by its fields
         self.g = (edges.send.astype(np.int64), edges.weight.astype(float), _starts(edges))
         self.b = (estimator_edges.send.astype(np.int64), estimator_edges.weight.astype(float), _starts(estimator_edges))
-        self.work = np.zeros((8, n, 2))
+        self.work = np.zeros((WORK_ROWS, n, 2))
         self.work[VHAT] = vhat0
         self.heard_prev = np.zeros(n, dtype=np.bool_)
         self._eye_q = np.arange(2 * n, dtype=np.int64).reshape(n, 2)
@@ -171,17 +158,30 @@ class CompiledFollowers:
     tau = property(lambda self: self.work[TAU].copy())
 
     def tick(self, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row) -> float:
+        """:func:`tick` on this team's links and state; returns max |tau| [N m] (NaN if not finite)."""
         return tick(xs, vs, Ms, hs, qidx, didx, Midx, *self.g, *self.b, mask, bmask, x0, xd0,
                     self.P, self.work, self.heard_prev, log, row)
 
     def torque(self, x, xd, M, h, x0, xd0, mask, est_mask) -> np.ndarray:
-        """BatchFollowers.torque's signature, for any plant and for the equality tests."""
+        """One tick from plain arrays, for any plant and for the equality tests: torques (N, 2) [N m].
+
+        ``x``, ``xd`` (N, 2), ``M`` (N, 2, 2), ``h`` (N, 2), the leader's ``x0``, ``xd0`` (2,), and
+        per-link delivery masks of G and G_B, (E,) and (E_B,) bool. Advances the estimators."""
         x, xd, h = (np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (x, xd, h))
         M = np.ascontiguousarray(M, dtype=float).reshape(-1)
         self.tick(x, xd, M, h, self._eye_q, self._eye_q, self._eye_M, np.asarray(x0, float),
                   np.asarray(xd0, float), np.asarray(mask, np.bool_), np.asarray(est_mask, np.bool_),
                   self._nolog, -1)
         return self.work[TAU].copy()
+
+    def rates(self, x, xd, vhat, M, h, x0, xd0, mask, est_mask) -> tuple[np.ndarray, np.ndarray]:
+        """The law as a continuous-time vector field: torques (N, 2) [N m] and d vhat/dt (N, 2)
+        [rad/s^2] at the estimate ``vhat`` (N, 2), without advancing any state (analytic φ̇)."""
+        if self.P.phi_dot == _BACKWARD:
+            raise ValueError("rates() needs controller.phi_dot = 'analytic': a backward difference has memory")
+        self.work[VHAT] = vhat
+        tau = self.torque(x, xd, M, h, x0, xd0, mask, est_mask)
+        return tau, self.work[VHAT_RATE].copy()
 
 
 def _starts(edges) -> np.ndarray:

@@ -1,29 +1,47 @@
-"""The constants of the control law (16)-(19), (25), gathered from a scenario."""
+"""The constants of the control law (16)-(19), (25), gathered from a scenario.
+
+One named record for both paths: the per-agent reference reads it as attributes, and the
+compiled kernel receives the same record (numba passes a NamedTuple by value, fields by
+name). No default lives here: every value comes from the scenario schema.
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple
 
 
-@dataclass(frozen=True)
-class Law:
-    k1: float
-    k2: float
-    k3: float
-    k4: float
-    a: float
-    y: float
-    y1: float
-    u: float
-    alpha: float
-    sig_delta: float  # boundary layer on sig of (16), (17) (0: exact)
-    estimator_sig_delta: float  # boundary layer on sig of (19)
-    phi_dot: str  # "analytic" | "backward"
-    phi_dot_floor: float
-    dt: float  # control period [s] (estimator integration, backward difference)
+class PhiDot(IntEnum):
+    """How φ̇_i of (25) is obtained (``controller.phi_dot``)."""
+
+    ANALYTIC = 0  # the one-sided derivative of (16), |z|^(α-1) floored at phi_dot_floor
+    BACKWARD = 1  # (φ(t) − φ(t − dt)) / dt; zero on the first tick of a communication interval
 
     @classmethod
-    def from_scenario(cls, scenario) -> "Law":
+    def parse(cls, name: str) -> "PhiDot":
+        return cls[name.upper()]
+
+
+class LawParams(NamedTuple):
+    """Gains and options of the paper's law, as the scenario sets them."""
+
+    k1: float  # (16): linear gain on x_i − x_j
+    k2: float  # (16): gain on sig(x_i − x_j)^α
+    k3: float  # (17): linear gain on s_i − s_j
+    k4: float  # (17): gain on sig(s_i − s_j)^α
+    a: float  # (25): gain on s_i
+    y: float  # (25): gain on φ_i and on ẋ_i − v̂_i
+    y1: float  # (19): estimator gain
+    u: float  # (19): estimator exponent, in (0, 1)
+    alpha: float  # (16), (17): exponent, in (0, 1)
+    sig_delta: float  # boundary layer of sig in (16), (17); 0 = the exact law
+    estimator_sig_delta: float  # boundary layer of sig in (19); 0 = exact
+    phi_dot: int  # a PhiDot value
+    phi_dot_floor: float  # floor on |z| in the analytic φ̇
+    dt: float  # [s] control period: the estimator's Euler step and the backward difference
+
+    @classmethod
+    def from_scenario(cls, scenario) -> "LawParams":
         g, c = scenario.gains, scenario.controller
         return cls(k1=g.k1, k2=g.k2, k3=g.k3, k4=g.k4, a=g.a, y=g.y, y1=g.y1, u=g.u, alpha=g.alpha,
-                   sig_delta=c.sig_delta, estimator_sig_delta=c.estimator_sig_delta, phi_dot=c.phi_dot, phi_dot_floor=c.phi_dot_floor,
-                   dt=scenario.sim.dt)
+                   sig_delta=c.sig_delta, estimator_sig_delta=c.estimator_sig_delta,
+                   phi_dot=int(PhiDot.parse(c.phi_dot)), phi_dot_floor=c.phi_dot_floor, dt=scenario.sim.dt)

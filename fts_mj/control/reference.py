@@ -1,4 +1,4 @@
-"""One follower's controller, written plainly: the reference the batch fast path must equal.
+"""One follower's controller, written plainly: the reference the compiled path must equal.
 
 The agent sees only its own state (x_i, x_i', its M_i and C_i x_i' + G_i) and the messages the
 gate delivered to it. A control tick has two exchanges, so that psi_i (17) uses the
@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fts_mj.network.gate import LEADER, Message
-from fts_mj.control.params import Law
+from fts_mj.control.params import LawParams, PhiDot
 from fts_mj.control.sig import dsig, sig
+from fts_mj.network.gate import LEADER, Gate, Message, route
 
 
 @dataclass(frozen=True)
@@ -34,7 +34,11 @@ class SPayload:
 
 
 class FollowerAgent:
-    def __init__(self, agent_id: int, law: Law, *, weights: dict[int, float],
+    """Follower ``agent_id``'s controller: its estimator state and what its last tick computed.
+
+    ``weights`` are a_ij of G by sender (0 the leader), ``estimator_weights`` b_ij of G_B."""
+
+    def __init__(self, agent_id: int, law: LawParams, *, weights: dict[int, float],
                  estimator_weights: dict[int, float], vhat0: np.ndarray):
         self.id = agent_id
         self.law = law
@@ -54,6 +58,7 @@ class FollowerAgent:
         return set(self.weights) | set(self.estimator_weights)
 
     def state_message(self, receiver: int, t: float, x: np.ndarray, xd: np.ndarray) -> Message:
+        """Exchange 1: this agent's x (2,) [rad], ẋ (2,) [rad/s] and v̂ (2,) [rad/s], sent at t [s]."""
         return Message(self.id, receiver, t, StatePayload(np.array(x), np.array(xd), self.vhat.copy()))
 
     def virtual_error(self, x: np.ndarray, xd: np.ndarray, inbox: list[Message]) -> np.ndarray:
@@ -74,7 +79,7 @@ class FollowerAgent:
             b = self.estimator_weights.get(m.sender, 0.0)
             if b:
                 self._est_sum += b * (self.vhat - p.vhat)
-        if law.phi_dot == "backward":
+        if law.phi_dot == PhiDot.BACKWARD:
             # one-sided difference; phi jumps when communication resumes, so the first
             # tick of an interval has no usable previous value
             phi_dot = (phi - self._prev_phi) / law.dt if (self._heard and self._prev_phi is not None) else np.zeros(2)
@@ -84,10 +89,13 @@ class FollowerAgent:
         return self.s
 
     def s_message(self, receiver: int, t: float) -> Message:
+        """Exchange 2: this tick's s_i (2,) of (18)."""
         return Message(self.id, receiver, t, SPayload(self.s.copy()))
 
     def torque(self, xd: np.ndarray, M: np.ndarray, h: np.ndarray, inbox: list[Message]) -> np.ndarray:
-        """psi_i (17), tau_i (25), then one Euler step of the estimator (19)."""
+        """psi_i (17), tau_i (25) [N m] (2,), then one Euler step of the estimator (19).
+
+        ``xd`` (2,) [rad/s], ``M`` (2, 2) and ``h`` = C ẋ + G (2,) at the current state."""
         law = self.law
         psi = np.zeros(2)
         for m in inbox:
@@ -103,8 +111,69 @@ class FollowerAgent:
 
 
 def leader_state_message(receiver: int, t: float, x0: np.ndarray, xd0: np.ndarray) -> Message:
+    """The leader's exchange-1 message: x0, ẋ0, and ẋ0 in place of an estimate."""
     return Message(LEADER, receiver, t, StatePayload(np.array(x0), np.array(xd0), np.array(xd0)))
 
 
 def leader_s_message(receiver: int, t: float) -> Message:
+    """The leader's exchange-2 message: s_0 = 0."""
     return Message(LEADER, receiver, t, SPayload(np.zeros(2)))
+
+
+class ReferenceFollowers:
+    """Every follower as its own :class:`FollowerAgent`, each message routed through ``gate``.
+
+    ``graph`` is G, ``estimator_graph`` G_B (objects with ``n``, ``neighbours(i)`` and
+    ``weight(i, j)``, as :class:`fts_mj.network.graph.Graph`); ``vhat0`` is (N, 2)."""
+
+    def __init__(self, law: LawParams, graph, estimator_graph, gate: Gate, vhat0: np.ndarray):
+        self.gate = gate
+        self.agents = []
+        for i in range(1, graph.n + 1):
+            w = {j: graph.weight(i, j) for j in [0, *graph.neighbours(i)] if graph.weight(i, j) > 0}
+            wb = {j: estimator_graph.weight(i, j) for j in [0, *estimator_graph.neighbours(i)]
+                  if estimator_graph.weight(i, j) > 0}
+            self.agents.append(FollowerAgent(i, law, weights=w, estimator_weights=wb, vhat0=vhat0[i - 1]))
+        self.last_inbox: dict[int, list] = {}
+
+    def _stack(self, name: str) -> np.ndarray:
+        return np.array([getattr(a, name) for a in self.agents])
+
+    vhat = property(lambda self: self._stack("vhat"))
+    phi = property(lambda self: self._stack("phi"))
+    phi_dot = property(lambda self: self._stack("phi_dot"))
+    psi = property(lambda self: self._stack("psi"))
+    s = property(lambda self: self._stack("s"))
+
+    def exchange_states(self, t: float, x: np.ndarray, xd: np.ndarray, x0: np.ndarray, xd0: np.ndarray) -> np.ndarray:
+        """Exchange 1 at time t [s]: every agent's φ (16) and s (18), returned as s (N, 2).
+
+        ``x``, ``xd`` (N, 2) [rad], [rad/s]; the leader's ``x0``, ``xd0`` (2,)."""
+        agents = self.agents
+        msgs = []
+        for ag in agents:
+            for j in ag.contacts:
+                if j == LEADER:
+                    msgs.append(leader_state_message(ag.id, t, x0, xd0))
+                else:
+                    msgs.append(agents[j - 1].state_message(ag.id, t, x[j - 1], xd[j - 1]))
+        inbox = route(self.gate, msgs)
+        self.last_inbox = inbox
+        for ag in agents:
+            ag.virtual_error(x[ag.id - 1], xd[ag.id - 1], inbox.get(ag.id, []))
+        return self.s
+
+    def torque_at(self, t: float, x: np.ndarray, xd: np.ndarray, M: np.ndarray, h: np.ndarray,
+                  x0: np.ndarray, xd0: np.ndarray) -> np.ndarray:
+        """One control tick at time t [s]: both exchanges, then the torques (N, 2) [N m].
+
+        ``M`` (N, 2, 2), ``h`` = C ẋ + G (N, 2); advances every estimator by one step."""
+        self.exchange_states(t, x, xd, x0, xd0)
+        agents = self.agents
+        msgs = []
+        for ag in agents:
+            for j in ag.weights:
+                msgs.append(leader_s_message(ag.id, t) if j == LEADER else agents[j - 1].s_message(ag.id, t))
+        inbox_s = route(self.gate, msgs)
+        return np.array([ag.torque(xd[ag.id - 1], M[ag.id - 1], h[ag.id - 1], inbox_s.get(ag.id, []))
+                         for ag in agents])

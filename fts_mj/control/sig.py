@@ -1,25 +1,31 @@
-"""sig(z)^p = sign(z) |z|^p, element-wise, with an optional boundary layer.
+"""sig(z)^p = sign(z) |z|^p and its derivative, with an optional boundary layer.
 
 Inside the layer |z| < delta the function is replaced by its chord z * delta^(p-1), which
 is continuous at |z| = delta and Lipschitz; delta = 0 is the paper's exact function.
+
+Written once for both paths: these are numba ufuncs, element-wise on numpy arrays for the
+per-agent reference and scalar calls inside the compiled kernel.
 """
 from __future__ import annotations
 
 import numpy as np
+from numba import float64, vectorize
 
 
-def sig(z: np.ndarray, p: float, delta: float = 0.0) -> np.ndarray:
-    a = np.abs(z)
-    if delta > 0.0:
-        return np.where(a < delta, z * delta ** (p - 1.0), np.sign(z) * a ** p)
+@vectorize([float64(float64, float64, float64)], cache=True)
+def sig(z, p, delta):
+    """sig(z)^p element-wise; ``delta`` > 0 is the half-width of the linear boundary layer."""
+    a = abs(z)
+    if delta > 0.0 and a < delta:
+        return z * delta ** (p - 1.0)
     return np.sign(z) * a ** p
 
 
-def dsig(z: np.ndarray, p: float, delta: float = 0.0, floor: float = 1e-3) -> np.ndarray:
-    """d sig(z)^p / dz. The exact derivative p|z|^(p-1) is singular at 0: |z| is floored at
-    ``floor`` outside the boundary layer; inside it the chord's slope delta^(p-1) is used."""
-    a = np.abs(z)
-    out = p * np.maximum(a, floor) ** (p - 1.0)
-    if delta > 0.0:
-        out = np.where(a < delta, delta ** (p - 1.0), out)
-    return out
+@vectorize([float64(float64, float64, float64, float64)], cache=True)
+def dsig(z, p, delta, floor):
+    """d sig(z)^p / dz element-wise. The exact derivative p|z|^(p-1) is singular at 0: |z| is
+    floored at ``floor`` outside the boundary layer; inside it the chord's slope delta^(p-1)."""
+    a = abs(z)
+    if delta > 0.0 and a < delta:
+        return delta ** (p - 1.0)
+    return p * max(a, floor) ** (p - 1.0)

@@ -50,6 +50,19 @@ class IntermittentGate:
         return self._cache[n][0 if self.schedule.communicating(t) else 1]
 
 
+class OpenGate:
+    """Delivers every message: continuous communication (the theory's "while communicating")."""
+
+    def delivers(self, sender: int, receiver: int, t: float) -> bool:
+        return True
+
+    def link_mask(self, senders: np.ndarray, receivers: np.ndarray, t: float) -> np.ndarray:
+        return np.ones(len(senders), dtype=bool)
+
+
+OPEN = OpenGate()
+
+
 def route(gate: Gate, messages: Iterable[Message]) -> dict[int, list[Message]]:
     """Inbox per receiver: only the messages the gate delivers (none at all during rest)."""
     inbox: dict[int, list[Message]] = {}

@@ -39,9 +39,6 @@ class Graph:
         """Follower ids (1-based) adjacent to follower ``agent`` (1-based)."""
         return [j + 1 for j in np.flatnonzero(self.adjacency[agent - 1])]
 
-    def pinned(self, agent: int) -> bool:
-        return bool(self.pins[agent - 1] > 0)
-
     def weight(self, receiver: int, sender: int) -> float:
         """a_ij with sender 0 the leader."""
         if sender == 0:
@@ -79,11 +76,6 @@ class EdgeList:
     send: np.ndarray  # (E,) sending node, 0 (leader) .. N
     weight: np.ndarray  # (E,) a_ij
     n: int
-
-    @cached_property
-    def starts(self) -> np.ndarray:
-        """Index of each receiver's first link, for ``np.add.reduceat`` (every follower has one)."""
-        return np.searchsorted(self.recv, np.arange(1, self.n + 1))
 
     def __len__(self) -> int:
         return len(self.recv)

@@ -26,13 +26,6 @@ class Schedule:
         k = bisect.bisect_right(self._starts, t) - 1
         return not (k >= 0 and t < self.rest[k][1])
 
-    def communicating_at(self, times: np.ndarray) -> np.ndarray:
-        """Vectorised :meth:`communicating` for an array of times."""
-        out = np.ones(len(times), dtype=bool)
-        for s, e in self.rest:
-            out &= ~((times >= s) & (times < e))
-        return out
-
     @cached_property
     def cycles(self) -> list[tuple[float, float, float]]:
         """(t_m, s_m, t_{m+1}) for each complete cycle (one per rest interval)."""

@@ -54,16 +54,16 @@ def scipy_rk45_seconds(scenario, t_final: float, timeout_s: float) -> tuple[floa
     Returns (seconds, finished, right-hand-side evaluations)."""
     from scipy.integrate import solve_ivp
 
+    from fts_mj.control.compiled import CompiledFollowers
+    from fts_mj.control.params import LawParams
     from fts_mj.model.analytic import make_dynamics_model
-    from fts_mj.control.batch import BatchFollowers
-    from fts_mj.control.params import Law
     from fts_mj.simulation import initial_state, setup
 
     st = setup(scenario)
     model = make_dynamics_model("consistent", scenario, None)
     n = scenario.network.n_agents
-    law = Law.from_scenario(scenario)
-    ctrl = BatchFollowers(law, st.graph.edges, st.estimator_graph.edges, np.zeros((n, 2)))
+    law = LawParams.from_scenario(scenario)
+    ctrl = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, np.zeros((n, 2)))
     Q, p0 = np.array(scenario.leader.velocity), np.array(scenario.leader.position)
     e, eb = st.graph.edges, st.estimator_graph.edges
     t_start = time.perf_counter()
@@ -80,10 +80,9 @@ def scipy_rk45_seconds(scenario, t_final: float, timeout_s: float) -> tuple[floa
         M, h = model.dynamics(x, xd)
         mask = st.gate.link_mask(e.send, e.recv, t)
         bmask = st.gate.link_mask(eb.send, eb.recv, t)
-        ctrl.vhat = vhat
-        tau = ctrl.torque(x, xd, M, h, p0 + Q * t, Q, mask, bmask)
+        tau, vhat_rate = ctrl.rates(x, xd, vhat, M, h, p0 + Q * t, Q, mask, bmask)
         xdd = np.linalg.solve(M, (tau - h)[..., None])[..., 0]
-        return np.concatenate([xd.ravel(), xdd.ravel(), ctrl.estimator_rate(vhat, Q, bmask).ravel()])
+        return np.concatenate([xd.ravel(), xdd.ravel(), vhat_rate.ravel()])
 
     x, xd, vhat = initial_state(scenario)
     y0 = np.concatenate([x.ravel(), xd.ravel(), vhat.ravel()])
