@@ -453,7 +453,7 @@ def write_report(rep: dict, scenario, out) -> list[Path]:
     written = [plot_terms(rep["_x"], rep["_terms"], out / "terms_vs_q2.png")]
     from .schedule import build_schedule
 
-    rest = [list(r) for r in build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed).rest]
+    rest = [list(r) for r in build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt).rest]
     if "_trajectory" in rep:
         written.append(plot_trajectory_difference(rep["_trajectory"], rest, out / "trajectory_difference.png"))
         written.append(plot_mismatch(rep["_mismatch"], rest, out / "mismatch.png"))

@@ -83,9 +83,10 @@ class ScheduleConfig:
     rest_ratio: float | None = None
     rho: float | None = None  # shortest communication interval [s]
     mu: float | None = None  # longest cycle [s]
-    # rest intervals reaching past sim.t_final are an error, unless this cuts them at the
-    # end of the run (handy for short runs of a long scenario)
-    clip_to_run: bool = False
+    # rest intervals reaching past sim.t_final are cut there (dropped when they start after
+    # it, or when the cut leaves less than one step), so a short run of a long scenario just
+    # works; false makes them an error instead
+    clip_to_run: bool = True
 
 
 @dataclass(frozen=True)
@@ -194,7 +195,8 @@ class Scenario:
         from .schedule import build_schedule
 
         build_graph(self.network, seed=self.sim.seed)
-        _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed), self.sim.dt)
+        _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed, dt=self.sim.dt),
+                          self.sim.dt)
 
     # -- conversions -------------------------------------------------------------------
     def to_dict(self) -> dict[str, dict[str, Any]]:
@@ -422,8 +424,9 @@ def _check_against_dt(schedule, dt: float) -> None:
     for t_m, s_m, e_m in schedule.cycles:
         for what, length in (("communication interval", s_m - t_m), ("rest interval", e_m - s_m)):
             if length < dt * (1 - 1e-9):
-                raise ScheduleError(f"the {what} [{t_m if what[0] == 'c' else s_m:g}, {s_m if what[0] == 'c' else e_m:g}] s "
-                                    f"is shorter than sim.dt = {dt:g} s: the gate, sampled once a step, could miss it")
+                a, b = (t_m, s_m) if what[0] == "c" else (s_m, e_m)
+                raise ScheduleError(f"the {what} [{a!r}, {b!r}] s is shorter than sim.dt = {dt!r} s: "
+                                    "the gate, sampled once a step, could miss it")
 
 
 def _check_ranges(s: Scenario) -> None:

@@ -66,13 +66,24 @@ class Schedule:
                 "rest_ratio_max": self.rest_ratio_max, "rho": self.rho, "mu": self.mu}
 
 
-def schedule_from_intervals(intervals, t_final: float, *, clip: bool = False) -> Schedule:
-    """Validate a list of rest intervals (each [start, end], seconds) into a Schedule."""
+def _fmt(x: float) -> str:
+    """A time as the shortest text that reads back as the same float: two different end
+    points never print alike (``:g`` would print 0.5 and 0.5000001 both as 0.5)."""
+    return repr(float(x))
+
+
+def schedule_from_intervals(intervals, t_final: float, *, clip: bool = True,
+                            dt: float | None = None) -> Schedule:
+    """Validate a list of rest intervals (each [start, end], seconds) into a Schedule.
+
+    ``clip`` (the default): an interval reaching past ``t_final`` is cut there, one starting at
+    or after it is dropped; ``clip=False`` refuses both. ``dt`` [s]: an interval the cut leaves
+    shorter than one step is dropped too (no step of the run would fall inside it)."""
     rest = []
     prev_end = 0.0
     for k, pair in enumerate(intervals):
         s, e = float(pair[0]), float(pair[1])
-        where = f"schedule.rest_intervals[{k}] = [{s:g}, {e:g}]"
+        where = f"schedule.rest_intervals[{k}] = [{_fmt(s)}, {_fmt(e)}]"
         if not (np.isfinite(s) and np.isfinite(e)):
             raise ScheduleError(f"{where} must be finite")
         if e <= s:
@@ -80,27 +91,30 @@ def schedule_from_intervals(intervals, t_final: float, *, clip: bool = False) ->
         if s <= 0.0 and k == 0:
             raise ScheduleError(f"{where} starts at or before 0; a run opens with communication (t_0 = 0), so start > 0")
         if k > 0 and s < prev_end:
-            raise ScheduleError(f"{where} overlaps or precedes the previous interval ending at {prev_end:g}: intervals must be sorted and disjoint")
+            raise ScheduleError(f"{where} overlaps or precedes the previous interval ending at {_fmt(prev_end)}: intervals must be sorted and disjoint")
         if k > 0 and s == prev_end:
             raise ScheduleError(f"{where} touches the previous interval: a communication interval between them must be non-empty")
         if e > t_final:
             if not clip:
-                raise ScheduleError(f"{where} reaches past the end of the run (sim.t_final = {t_final:g}); "
-                                    "drop it, or set schedule.clip_to_run = true to cut the schedule there")
+                raise ScheduleError(f"{where} reaches past the end of the run (sim.t_final = {_fmt(t_final)}); "
+                                    "drop it, or leave schedule.clip_to_run = true (the default) to cut it there")
             if s >= t_final:
-                break
+                break  # wholly past the end: this one and every later one are dropped
             e = t_final
+            if dt is not None and e - s < dt * (1 - 1e-9):
+                break  # a sliver shorter than one step: no step starts in it, drop it
         rest.append((s, e))
         prev_end = e
     return Schedule(tuple(rest), float(t_final))
 
 
-def build_schedule(cfg, *, t_final: float, seed: int = 0) -> Schedule:
-    """The schedule of a ``ScheduleConfig``: its listed intervals, or a generated one."""
+def build_schedule(cfg, *, t_final: float, seed: int = 0, dt: float) -> Schedule:
+    """The schedule of a ``ScheduleConfig``: its listed intervals (cut at ``t_final`` unless
+    ``cfg.clip_to_run`` is false), or one generated on the time grid of ``dt`` [s]."""
     if cfg.rest_ratio is None:
         if cfg.rho is not None or cfg.mu is not None:
             raise ScheduleError("schedule.rho and schedule.mu are only read with schedule.rest_ratio set (a generated schedule)")
-        return schedule_from_intervals(cfg.rest_intervals, t_final, clip=cfg.clip_to_run)
+        return schedule_from_intervals(cfg.rest_intervals, t_final, clip=cfg.clip_to_run, dt=dt)
     from .schedule_gen import generate_schedule
 
-    return generate_schedule(rest_ratio=cfg.rest_ratio, rho=cfg.rho, mu=cfg.mu, t_final=t_final, seed=seed)
+    return generate_schedule(rest_ratio=cfg.rest_ratio, rho=cfg.rho, mu=cfg.mu, t_final=t_final, seed=seed, dt=dt)

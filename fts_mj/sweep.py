@@ -168,7 +168,7 @@ def run_one(toml: str, tail: float) -> dict:
         metrics["tail_position_error"] = float(traj.position_error[win].max())
         metrics["tail_velocity_error"] = float(traj.velocity_error[win].max())
         metrics["tail_max_abs_torque"] = float(np.abs(traj.tau[win]).max())
-    schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed)
+    schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt)
     if "bound_T_best" not in metrics:  # simulate() computed the theory unless it refused the run
         th = analyse(scenario, schedule=schedule)
         metrics.update(bound_T_best=th.bound_T_best, bound_T1=th.bound_T1, bound_T=th.bound_T,

@@ -302,7 +302,7 @@ def analyse(scenario, *, graph=None, estimator_graph=None, schedule=None, initia
     if estimator_graph is None:
         estimator_graph = build_gb(scenario.network, graph, seed=seed)
     if schedule is None:
-        schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=seed)
+        schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=seed, dt=scenario.sim.dt)
     if initial is None:
         from .simulation import initial_state
 

@@ -60,7 +60,7 @@ def _gate(scenario):
     from .gate import IntermittentGate
     from .schedule import build_schedule
 
-    return IntermittentGate(build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed))
+    return IntermittentGate(build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt))
 
 
 def frame_states(scenario, traj, times, *, links) -> list[FrameState]:

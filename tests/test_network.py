@@ -37,11 +37,11 @@ def test_paper_schedule_cycle_ratios(paper):
     ([[1.0, 0.5]], "empty or reversed"),
     ([[1.0, 2.0], [1.5, 3.0]], "overlaps"),
     ([[2.0, 3.0], [0.5, 1.0]], "overlaps or precedes"),
-    ([[14.0, 16.0]], "past the end"),
+    ([[14.0, 16.0]], "past the end"),  # with the strict check (clip_to_run = false)
 ])
 def test_bad_rest_intervals(paper, bad, words):
     with pytest.raises(ScheduleError, match=words):
-        paper.replace({"schedule.rest_intervals": bad})
+        paper.replace({"schedule.rest_intervals": bad, "schedule.clip_to_run": False})
 
 
 def test_gate_delivers_nothing_during_rest(paper):

@@ -188,9 +188,9 @@ def test_scenario_uses_the_generated_schedule(paper):
     from fts_mj.schedule import build_schedule
 
     sc = paper.replace({"schedule.rest_ratio": 0.4, "schedule.mu": 1.5, "sim.seed": 7})
-    s = build_schedule(sc.schedule, t_final=sc.sim.t_final, seed=sc.sim.seed)
+    s = build_schedule(sc.schedule, t_final=sc.sim.t_final, seed=sc.sim.seed, dt=sc.sim.dt)
     assert s.rest_ratio_max == pytest.approx(0.4, rel=1e-12) and s.mu == pytest.approx(1.5, rel=1e-12)
-    assert s.rest == generate_schedule(rest_ratio=0.4, mu=1.5, t_final=15.0, seed=7).rest
+    assert s.rest == generate_schedule(rest_ratio=0.4, mu=1.5, t_final=15.0, seed=7, dt=1e-3).rest
     assert s.rest != schedule_from_intervals(paper.schedule.rest_intervals, 15.0).rest
 
 
