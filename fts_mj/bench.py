@@ -167,8 +167,12 @@ def add_parser(sub, name):
 def main(args) -> int:
     import warnings
 
-    from .errors import TheoryWarning
+    from .errors import ScenarioError, TheoryWarning
 
+    if args.repeats < 1:
+        raise ScenarioError(f"--repeats must be at least 1 (the figures are medians of that many), got {args.repeats}")
+    if not args.scipy_timeout > 0:
+        raise ScenarioError(f"--scipy-timeout must be a positive number of seconds, got {args.scipy_timeout}")
     warnings.simplefilter("ignore", TheoryWarning)  # the scaling rings are outside Theorem 2; not news here
     print(json.dumps(run_benchmark(repeats=args.repeats, quick=args.quick,
                                    scipy_timeout_s=args.scipy_timeout), indent=2))

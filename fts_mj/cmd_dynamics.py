@@ -26,6 +26,8 @@ def main(args) -> int:
 
     if args.states < MIN_STATES:
         raise ScenarioError(f"--states must be at least {MIN_STATES}, got {args.states}")
+    if args.seed < 0:
+        raise ScenarioError(f"--seed must be a non-negative integer, got {args.seed}")
     scenario = scenario_from_args(args)
     out = Path(args.out)
     if out.exists() and not out.is_dir():

@@ -18,6 +18,11 @@ def main(args) -> int:
     from .errors import ModelError
     from .scene import compose
 
+    from pathlib import Path
+
+    out = Path(args.out)
+    if out.is_dir() or args.out.endswith(("/", "\\")):
+        raise ModelError(f"--out {args.out!r} is a folder; give a file name, e.g. {str(out / 'scene.xml')!r}")
     scenario = scenario_from_args(args)
     xml = compose(scenario).to_xml_string()
     try:  # the file must load on its own, as it would in MuJoCo's viewer

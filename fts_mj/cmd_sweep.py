@@ -25,13 +25,19 @@ def add_parser(sub, name):
 def main(args) -> int:
     from .errors import ScenarioError
     from .scenario import load_scenario, parse_override
-    from .sweep import parse_vary, plan, run_sweep, write_results
+    import math
+
+    from .sweep import MAX_RUNS, parse_vary, plan, run_sweep, write_results
 
     if args.workers is not None and args.workers < 1:
         raise ScenarioError(f"--workers must be >= 1, got {args.workers}")
     if not args.tail > 0:
         raise ScenarioError(f"--tail must be a positive number of seconds, got {args.tail}")
     varies = [parse_vary(v) for v in args.vary]
+    runs = math.prod(len(v.values) for v in varies) * max(args.seeds, 1)
+    if runs > MAX_RUNS:  # before planning: plan() resolves and validates every run
+        raise ScenarioError(f"the sweep would make {runs} runs ({' x '.join(str(len(v.values)) for v in varies)} values"
+                            f" x {args.seeds} seeds), more than the {MAX_RUNS} allowed")
     # the base scenario takes each varied key's first value, so that --set schedule.rho=...
     # with --vary schedule.rest_ratio=... is valid on its own (plan() then sets every value)
     overrides = dict(parse_override(s) for s in args.overrides)

@@ -67,7 +67,11 @@ def load_run(args):
     missing = [f for f in ("trajectory.npz", "scenario.toml") if not (run / f).is_file()]
     if missing:
         raise OutputError(f"--from {str(run)!r} lacks {', '.join(missing)}: give a folder written by 'fts-mj run'")
-    return load_scenario(run / "scenario.toml"), Trajectory.load(run / "trajectory.npz")
+    traj = Trajectory.load(run / "trajectory.npz")
+    if args.command == "video" and len(traj) < 2:
+        raise OutputError(f"--from {str(run)!r}: its trajectory.npz holds {len(traj)} logged row(s); a video needs "
+                          "at least two (a run of more than sim.log_every steps); 'fts-mj snapshot' renders one frame")
+    return load_scenario(run / "scenario.toml"), traj
 
 
 def _check_run_folder(args, scenario) -> None:
@@ -95,6 +99,9 @@ def _check_times(args, t_final: float) -> None:
         raise RenderError(f"the clip's end {end:g} s must come after its start {start:g} s")
     if not (0.0 <= start and end <= t_final):
         raise RenderError(f"the clip [{start:g}, {end:g}] s must lie within the run [0, {t_final:g}] s")
+    from .video import frame_times
+
+    frame_times(start, end, fps=args.fps, speed=args.speed)  # refuses a frame count too large
 
 
 def _exit_on_sigterm() -> None:

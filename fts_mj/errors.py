@@ -25,6 +25,10 @@ class OutputError(FtsMjError):
     """An output location cannot be used (e.g. it holds a different run)."""
 
 
+class TrajectoryError(FtsMjError):
+    """A trajectory file is missing, corrupt, truncated or incomplete."""
+
+
 class ExecutorError(FtsMjError):
     """A process pool or a Dask scheduler cannot be used."""
 

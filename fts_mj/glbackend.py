@@ -32,12 +32,15 @@ def choose(environ: MutableMapping[str, str] | None = None,
     """Set ``MUJOCO_GL`` in ``environ`` (default ``os.environ``) and return it.
 
     Unset: ``egl`` if libEGL is installed, else ``osmesa`` if libOSMesa is, else ``disable``.
-    Set by the user: kept, unless it names egl or osmesa and that library is missing.
+    Set by the user: kept (normalised: case and surrounding spaces dropped, " EGL " -> "egl"),
+    unless it names egl or osmesa and that library is missing.
     """
     global problem
     env = os.environ if environ is None else environ
     chosen = env.get("MUJOCO_GL", "").strip().lower()
     if chosen:
+        # mujoco compares the raw value: " EGL " would be refused at import, so pass it on normalised
+        env["MUJOCO_GL"] = chosen
         lib = LIBRARIES.get(chosen)
         if lib is not None and not find_library(lib):
             problem = f"MUJOCO_GL={chosen} but lib{lib} is not installed"

@@ -89,12 +89,15 @@ class EdgeList:
         return len(self.recv)
 
 
-def build_graph(cfg, *, seed: int = 0, edges=None, pins=None, check: bool = True) -> Graph:
-    """The graph of a ``NetworkConfig`` (or its estimator graph through ``edges``/``pins``)."""
+def build_graph(cfg, *, seed: int = 0, edges=None, pins=None, check: bool = True,
+                keys: tuple[str, str] = ("network.edges", "network.pins")) -> Graph:
+    """The graph of a ``NetworkConfig`` (or its estimator graph through ``edges``/``pins``);
+    ``keys`` name the scenario keys the edges and pins came from, for the messages."""
     n = cfg.n_agents
     if edges is None:
         edges = topology_edges(cfg.topology, n, custom=cfg.edges, p=cfg.edge_probability, seed=seed)
     adjacency = np.zeros((n, n))
+    seen: dict[frozenset, list] = {}
     for pair in edges:
         i, j = pair
         for v in (i, j):
@@ -102,8 +105,14 @@ def build_graph(cfg, *, seed: int = 0, edges=None, pins=None, check: bool = True
                 raise GraphError(f"edge {list(pair)} names follower {v}, but followers are 1..{n} (network.n_agents = {n})")
         if i == j:
             raise GraphError(f"edge {list(pair)} is a self-loop; edges join two different followers")
+        # like a pin listed twice: an edge listed twice (either way round) is a mistake, not a weight
+        if frozenset((i, j)) in seen:
+            first = seen[frozenset((i, j))]
+            also = "" if first == list(pair) else f" (as {first} and {list(pair)}: edges are undirected)"
+            raise GraphError(f"{keys[0]} lists the edge {first} twice{also}")
+        seen[frozenset((i, j))] = list(pair)
         adjacency[i - 1, j - 1] = adjacency[j - 1, i - 1] = 1.0
-    pin_ids = resolve_pins(cfg.pins if pins is None else pins, n)
+    pin_ids = resolve_pins(cfg.pins if pins is None else pins, n, key=keys[1])
     pin_vec = np.zeros(n)
     pin_vec[[p - 1 for p in pin_ids]] = 1.0
     graph = Graph(adjacency, pin_vec)
@@ -124,26 +133,29 @@ def estimator_graph(cfg, graph: Graph, *, seed: int = 0) -> Graph:
     if edges is None:
         edges = [(i + 1, j + 1) for i, j in zip(*np.nonzero(np.triu(graph.adjacency)))]
     pins = cfg.estimator_pins if cfg.estimator_pins is not None else cfg.pins
+    keys = ("network.estimator_edges" if cfg.estimator_edges is not None else "network.edges",
+            "network.estimator_pins" if cfg.estimator_pins is not None else "network.pins")
     try:
-        return build_graph(cfg, seed=seed, edges=edges, pins=pins)
+        return build_graph(cfg, seed=seed, edges=edges, pins=pins, keys=keys)
     except GraphError as exc:
         raise GraphError(f"estimator graph G_B: {exc}") from None
 
 
-def resolve_pins(pins, n: int) -> list[int]:
+def resolve_pins(pins, n: int, *, key: str = "network.pins") -> list[int]:
+    """Follower ids (1-based) of a pins value; ``key`` names it in the messages."""
     if isinstance(pins, str):
         words = pins.split()
         if len(words) == 2 and words[0] == "first" and words[1].isdigit() and 1 <= int(words[1]) <= n:
             return list(range(1, int(words[1]) + 1))
-        raise GraphError(f"network.pins must be a list of followers or 'first K' with 1 <= K <= {n}, got {pins!r}")
+        raise GraphError(f"{key} must be a list of followers or 'first K' with 1 <= K <= {n}, got {pins!r}")
     ids = list(pins)
     if not ids:
-        raise GraphError("network.pins is empty: the leader must talk to at least one follower (Assumption 2.1)")
+        raise GraphError(f"{key} is empty: the leader must talk to at least one follower (Assumption 2.1)")
     for p in ids:
         if not 1 <= p <= n:
-            raise GraphError(f"network.pins names follower {p}, but followers are 1..{n}")
+            raise GraphError(f"{key} names follower {p}, but followers are 1..{n}")
     if len(set(ids)) != len(ids):
-        raise GraphError(f"network.pins lists a follower twice: {ids}")
+        raise GraphError(f"{key} lists a follower twice: {ids}")
     return ids
 
 

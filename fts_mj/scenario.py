@@ -191,10 +191,10 @@ class Scenario:
     def __post_init__(self) -> None:
         _check_ranges(self)
         # the graph and the schedule validate themselves (Assumption 2.1, interval order)
-        from .graph import build_graph
+        from .graph import build_graph, estimator_graph
         from .schedule import build_schedule
 
-        build_graph(self.network, seed=self.sim.seed)
+        estimator_graph(self.network, build_graph(self.network, seed=self.sim.seed), seed=self.sim.seed)
         _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed, dt=self.sim.dt),
                           self.sim.dt)
 
@@ -307,6 +307,9 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ScenarioError(f"scenario file {str(path)!r} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"scenario file {str(path)!r} is not UTF-8 text (byte {exc.object[exc.start:exc.start + 1]!r} "
+                            f"at offset {exc.start}): TOML files are UTF-8") from None
     except OSError as exc:  # a folder, no permission...
         raise ScenarioError(f"scenario file {str(path)!r} cannot be read: {exc.strerror}") from None
 
@@ -360,7 +363,9 @@ def _type_name(tp: Any) -> str:
                 return "a list of [" + ", ".join(_type_name(a).removeprefix("a ").removeprefix("an ")
                                                 for a in typing.get_args(args[0])) + "] pairs"
             return f"a list of {_type_name(args[0]).removeprefix('a ').removeprefix('an ')}s"
-        return f"a list of {len(args)} numbers" if all(a is float for a in args) else "a list"
+        if all(a is float for a in args):
+            return f"a list of {len(args)} numbers"
+        return f"a list of {len(args)} integers" if all(a is int for a in args) else "a list"
     if tp is type(None):
         return "absent"
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(tp, str(tp))
@@ -392,6 +397,9 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
+            if "edges[" in key:  # the one fixed-length list a user writes by hand most
+                raise ScenarioError(f"scenario key '{key}' = {value!r}: an edge is a pair [i, j] of followers, "
+                                    f"got {len(value)} numbers")
             raise bad
         return tuple(_convert(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
     if tp is float:

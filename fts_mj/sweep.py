@@ -63,14 +63,21 @@ class SweepResult:
 
 # -- planning ---------------------------------------------------------------------------------
 
+MAX_RUNS = 100_000  # runs in one sweep plan: beyond that it is a typo (10^8 points), not a study
+VARY_SYNTAX = ("KEY=start:stop:count (e.g. gains.k1=4:12:5), KEY=v1,v2,... (e.g. gains.k1=8,10), "
+               "or list values in brackets (e.g. leader.velocity=[0.2,0.3],[0.4,0.6])")
+
+
 def parse_vary(text: str) -> Vary:
-    """``KEY=start:stop:count`` (count values, ends included) or ``KEY=v1,v2,...``."""
+    """``KEY=start:stop:count`` (count values, ends included), ``KEY=v1,v2,...``, or values that
+    are lists, each in brackets: ``leader.velocity=[0.2,0.3],[0.4,0.6]``. At most
+    :data:`MAX_RUNS` values."""
     from .scenario import parse_override
 
     key, sep, raw = text.partition("=")
     key, raw = key.strip(), raw.strip()
     if not sep or not key or not raw:
-        raise ScenarioError(f"--vary expects KEY=start:stop:count or KEY=v1,v2,..., got {text!r}")
+        raise ScenarioError(f"--vary expects {VARY_SYNTAX}, got {text!r}")
     if ":" in raw and raw.count(":") != 2:
         raise ScenarioError(f"--vary {text!r}: a range is start:stop:count (three parts)")
     if raw.count(":") == 2:
@@ -82,13 +89,62 @@ def parse_vary(text: str) -> Vary:
             raise ScenarioError(f"--vary {text!r}: start:stop:count needs two numbers and an integer count") from None
         if n < 1 or not (math.isfinite(a) and math.isfinite(b)):
             raise ScenarioError(f"--vary {text!r}: count must be >= 1 and start, stop finite")
+        if n > MAX_RUNS:
+            raise ScenarioError(f"--vary {text!r} asks for {n} values; a sweep plans at most {MAX_RUNS} runs")
         # 12 significant digits: 0.1:0.8:15 gives 0.15, not 0.15000000000000002
         values = tuple(a if n == 1 else float(f"{a + (b - a) * k / (n - 1):.12g}") for k in range(n))
     else:
-        values = tuple(parse_override(f"{key}={v}")[1] for v in raw.split(","))
+        parts = _split_values(raw)
+        for k, part in enumerate(parts):
+            if not part:
+                raise ScenarioError(f"--vary {text!r}: value {k + 1} is empty; write {VARY_SYNTAX}")
+        if len(parts) > MAX_RUNS:
+            raise ScenarioError(f"--vary {text!r} lists {len(parts)} values; a sweep plans at most {MAX_RUNS} runs")
+        values = tuple(parse_override(f"{key}={v}")[1] for v in parts)
+        for v, part in zip(values, parts):
+            if isinstance(v, str) and any(c in part for c in "[]{}"):
+                raise ScenarioError(f"--vary {text!r}: {part!r} is not a value; write {VARY_SYNTAX}")
+    _check_types(text, key, values)
     if len(set(map(repr, values))) != len(values):
         raise ScenarioError(f"--vary {text!r} lists a value twice")
     return Vary(key, values)
+
+
+def _check_types(text: str, key: str, values: tuple) -> None:
+    """Each value must fit the key's type; a list key given bare numbers is told the syntax."""
+    import typing
+
+    from .scenario import SECTIONS, _check_key, _convert
+
+    section, _, name = key.partition(".")
+    _check_key(section, name)
+    hint = typing.get_type_hints(SECTIONS[section])[name]
+    for v in values:
+        try:
+            _convert(v, hint, key)
+        except ScenarioError as exc:
+            raise ScenarioError(f"--vary {text!r}: {exc}; write {VARY_SYNTAX}") from None
+
+
+def _split_values(raw: str) -> list[str]:
+    """``raw`` split at the commas outside brackets and quotes: "[0.2,0.3],[0.4,0.6]" is two."""
+    parts, depth, quote, cur = [], 0, "", []
+    for ch in raw:
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            parts.append("".join(cur).strip())
+            cur = []
+            continue
+        cur.append(ch)
+    parts.append("".join(cur).strip())
+    return parts
 
 
 def scenario_key(toml: str) -> str:

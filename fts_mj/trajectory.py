@@ -49,8 +49,43 @@ class Trajectory:
 
     @classmethod
     def load(cls, path) -> "Trajectory":
-        with np.load(path) as data:
-            return cls(**{f.name: data[f.name] for f in fields(cls)})
+        """Read a file written by :meth:`save`; a corrupt, truncated or incomplete one raises
+        :class:`fts_mj.errors.TrajectoryError` naming the file and what is wrong."""
+        import zipfile
+
+        from .errors import TrajectoryError
+
+        where = f"trajectory file {str(path)!r}"
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if not hasattr(data, "files"):
+                    raise TrajectoryError(f"{where} is a single array, not an .npz archive written by fts-mj")
+                missing = [f.name for f in fields(cls) if f.name not in data.files]
+                if missing:
+                    raise TrajectoryError(f"{where} is incomplete: it lacks {', '.join(missing)}")
+                traj = cls(**{f.name: data[f.name] for f in fields(cls)})
+        except FileNotFoundError:
+            raise TrajectoryError(f"{where} does not exist") from None
+        except (zipfile.BadZipFile, EOFError, ValueError, OSError, KeyError) as exc:
+            raise TrajectoryError(f"{where} is corrupt or truncated ({type(exc).__name__}: {exc})".replace("\n", " ")) from None
+        traj._check_shapes(where)
+        return traj
+
+    def _check_shapes(self, where: str) -> None:
+        from .errors import TrajectoryError
+
+        rows = self.t.shape[0] if self.t.ndim == 1 else -1
+        n = self.x.shape[1] if self.x.ndim == 3 else -1
+        want = {"t": (rows,), "communicating": (rows,), "x0": (rows, 2), "xd0": (rows, 2)}
+        bad = []
+        for f in fields(self):
+            arr = getattr(self, f.name)
+            shape = want.get(f.name, (rows, n, 2))
+            if rows < 0 or n < 0 or arr.shape != shape:
+                bad.append(f"{f.name} {arr.shape}")
+        if bad:
+            raise TrajectoryError(f"{where} has inconsistent arrays: {', '.join(bad)} (expected "
+                                  f"t (rows,), x0 / xd0 (rows, 2), the others (rows, n_agents, 2))")
 
     @property
     def position_error(self) -> np.ndarray:

@@ -46,13 +46,24 @@ def run_span(traj) -> tuple[float, float]:
     return float(traj.t[0]), float(traj.t[-1]) + step
 
 
+MAX_FPS = 240.0  # frames per second of video: above that no player shows the frames
+MAX_FRAMES = 1_000_000  # frames of one video (~9 h at 30 fps): more is a typo, not a film
+
+
 def frame_times(t_start: float, t_end: float, *, fps: float, speed: float) -> np.ndarray:
     """Simulated times of the frames: ``floor((t_end - t_start) / speed * fps)`` of them."""
     if not (fps > 0 and math.isfinite(fps)):
         raise RenderError(f"fps = {fps!r} must be a positive number")
+    if fps > MAX_FPS:
+        raise RenderError(f"fps = {fps!r} is above the largest allowed, {MAX_FPS:g} "
+                          f"(one simulated second would take {fps / speed:.3g} frames at speed {speed:g})")
     if not (speed > 0 and math.isfinite(speed)):
         raise RenderError(f"speed = {speed!r} must be a positive number (1 = real time, 0.5 = half speed)")
-    n = int(math.floor((t_end - t_start) / speed * fps + 1e-6))
+    frames = (t_end - t_start) / speed * fps
+    if frames > MAX_FRAMES:
+        raise RenderError(f"the video would have {frames:.3g} frames ({t_end - t_start:g} s at speed {speed:g}, "
+                          f"{fps:g} fps), more than the {MAX_FRAMES} allowed: raise --speed or shorten the clip")
+    n = int(math.floor(frames + 1e-6))
     return t_start + np.arange(max(n, 1)) * (speed / fps)
 
 
