@@ -493,4 +493,20 @@ def _check_ranges(s: Scenario) -> None:
                 "paper_model.a5", "paper_model.g"):
         if not math.isfinite(s.get(key)):
             raise ScenarioError(f"scenario key '{key}' must be finite, got {s.get(key)!r}")
+    if s.plant.kind == "paper" or s.controller.model == "paper":
+        _check_paper_inertia(s.paper_model, "plant.kind" if s.plant.kind == "paper" else "controller.model")
+
+
+def _check_paper_inertia(pm, used_by: str) -> None:
+    """The printed M of (34), [[a1 + a2 + 4 a3 c, a2 + 2 a3 c], [a2 + 2 a3 c, a2]] with
+    c = cos q2 in [-1, 1], must be positive definite at every q2: its determinant is
+    a1 a2 - 4 a3^2 c^2, so (Sylvester, with M22 = a2) that holds iff a2 > 0 and a1 a2 > 4 a3^2."""
+    if not pm.a2 > 0:
+        raise ScenarioError(f"paper_model.a2 = {pm.a2!r} must be > 0: it is M22 of the printed inertia (34), "
+                            f"which {used_by} = 'paper' uses and which must be positive definite")
+    if not pm.a1 * pm.a2 > 4 * pm.a3 ** 2:
+        raise ScenarioError(
+            f"paper_model a1 = {pm.a1!r}, a2 = {pm.a2!r}, a3 = {pm.a3!r} make the printed inertia (34) singular or "
+            f"indefinite at q2 = 0 or pi (det M = a1 a2 - 4 a3^2 cos^2 q2 = {pm.a1 * pm.a2 - 4 * pm.a3 ** 2:.6g}); "
+            f"{used_by} = 'paper' needs a1 a2 > 4 a3^2")
 

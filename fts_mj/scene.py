@@ -140,9 +140,59 @@ def compile_scene(scenario) -> CompiledScene:
                      for j in ("shoulder", "elbow")] for i in range(n)])
     if (jid < 0).any() or (aid < 0).any():
         raise ModelError("the arm model must name its joints and motors 'shoulder' and 'elbow'")
+    check_drivable(model, jid, aid, max_torque=scenario.sim.max_torque)
     dof = model.jnt_dofadr[jid]
     return CompiledScene(model, n, model.jnt_qposadr[jid].astype(np.intp), dof.astype(np.intp), aid.astype(np.intp),
                          _block_index(model, dof), root)
+
+
+def check_drivable(model, jid: np.ndarray, aid: np.ndarray, *, max_torque: float) -> None:
+    """Refuse a scene the controller cannot drive as it assumes: every degree of freedom a hinge
+    joint ``shoulder`` / ``elbow`` of an arm, each driven by its own motor whose torque is the
+    control exactly (gear 1, no range that clips below ``max_torque`` [N m], the divergence
+    threshold). ``jid``, ``aid``: (n, 2) joint and actuator ids. Raises :class:`ModelError`."""
+    import mujoco
+
+    def name(obj, i: int) -> str:
+        return mujoco.mj_id2name(model, obj, int(i)) or f"#{int(i)}"
+
+    J, A = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_ACTUATOR
+    hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
+    controlled = set(jid.ravel().tolist())
+    for j in range(model.njnt):  # a free, ball or slide joint, or a hinge no motor drives
+        where = "the arm" if name(J, j).startswith("arm") else "the scene (model.scene)"
+        if int(model.jnt_type[j]) != hinge:
+            kind = {0: "free", 1: "ball", 2: "slide"}.get(int(model.jnt_type[j]), str(int(model.jnt_type[j])))
+            raise ModelError(f"joint {name(J, j)!r} of {where} is a {kind} joint: the controller drives two hinge "
+                             "joints per arm (shoulder, elbow) and nothing else")
+        if j not in controlled:
+            raise ModelError(f"joint {name(J, j)!r} of {where} is a hinge no motor of the controller drives: "
+                             "an uncontrolled degree of freedom; every joint must be an arm's shoulder or elbow")
+    for a, j in zip(aid.ravel(), jid.ravel()):
+        what = f"motor {name(A, a)!r}"
+        if (int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT) or int(model.actuator_trnid[a, 0]) != j):
+            raise ModelError(f"{what} must drive the joint {name(J, j)!r} directly (a joint transmission)")
+        if (int(model.actuator_dyntype[a]) != 0 or int(model.actuator_biastype[a]) != 0
+                or model.actuator_gainprm[a, 0] != 1.0):
+            raise ModelError(f"{what} must be a plain <motor> (torque = control): gain 1, no bias, no dynamics")
+        gear = float(model.actuator_gear[a, 0])
+        if gear == 0.0:
+            raise ModelError(f"{what} has gear 0: it applies no torque, so the arm cannot be driven")
+        if gear != 1.0:
+            raise ModelError(f"{what} has gear {gear!r}: the controller sends joint torques and does not take a "
+                             "gear into account yet; set gear=\"1\"")
+        for limited, rng, kind in ((model.actuator_ctrllimited[a], model.actuator_ctrlrange[a], "ctrlrange"),
+                                   (model.actuator_forcelimited[a], model.actuator_forcerange[a], "forcerange")):
+            if limited and not (rng[0] <= -max_torque and rng[1] >= max_torque):
+                raise ModelError(f"{what} has {kind} [{float(rng[0])!r}, {float(rng[1])!r}]: it would clip the controller's torques "
+                                 f"silently; remove it or widen it to at least +-sim.max_torque = {max_torque!r} N m")
+    limited = getattr(model, "jnt_actfrclimited", None)  # joint-side force limit (MuJoCo >= 3)
+    if limited is not None:
+        for j in jid.ravel():
+            rng = model.jnt_actfrcrange[j]
+            if limited[j] and not (rng[0] <= -max_torque and rng[1] >= max_torque):
+                raise ModelError(f"joint {name(J, j)!r} has actuatorfrcrange [{float(rng[0])!r}, {float(rng[1])!r}]: it would clip "
+                                 f"the controller's torques silently; remove it or widen it to +-{max_torque!r} N m")
 
 
 def _block_index(model, dof: np.ndarray) -> np.ndarray:
