@@ -177,7 +177,7 @@ def check_request(out, *, suffix: str, width: int, height: int, fps: float = 30.
     if out.is_dir():
         raise RenderError(f"--out {str(out)!r} is a folder; give a file name ending in {suffix}")
     check_size(width, height)
-    frame_times(0.0, 1.0, fps=fps, speed=speed)  # raises on a bad fps or speed
+    frame_times(0.0, 0.0, fps=fps, speed=speed)  # raises on a bad fps or speed (the frame count: later)
     if samples is not None and samples not in MSAA_CHOICES:
         raise RenderError(f"anti-aliasing samples = {samples!r} is not allowed; choose one of {MSAA_CHOICES}")
     return out
