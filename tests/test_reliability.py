@@ -34,7 +34,7 @@ def short(paper, **over):
     ({"schedule.rest_intervals": [[1.0, 2.0], [1.5, 3.0]]}, "overlaps"),
     ({"schedule.rest_intervals": [[3.0, 4.0], [1.0, 2.0]]}, "sorted"),
     ({"schedule.rest_intervals": [[2.0, 2.0]]}, "empty"),
-    ({"schedule.rest_intervals": [[14.0, 16.0]]}, "past the end of the run"),
+    ({"schedule.rest_intervals": [[14.0, 16.0]], "schedule.clip_to_run": False}, "past the end of the run"),
     ({"network.topology": "custom", "network.edges": [[1, 2], [3, 4]]}, "followers 3, 4 have no path from the leader"),
     ({"network.pins": [5]}, "names follower 5, but followers are 1..4"),
     ({"network.topology": "custom", "network.edges": [[1, 2], [2, 7]]}, "names follower 7"),
