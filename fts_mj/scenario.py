@@ -82,9 +82,10 @@ class ScheduleConfig:
     rest_ratio: float | None = None
     rho: float | None = None  # shortest communication interval [s]
     mu: float | None = None  # longest cycle [s]
-    # rest intervals reaching past sim.t_final are an error, unless this cuts them at the
-    # end of the run (handy for short runs of a long scenario)
-    clip_to_run: bool = False
+    # rest intervals reaching past sim.t_final are cut there (dropped when they start after
+    # it, or when the cut leaves less than one step), so a short run of a long scenario just
+    # works; false makes them an error instead
+    clip_to_run: bool = True
 
 
 @dataclass(frozen=True)
@@ -189,11 +190,12 @@ class Scenario:
     def __post_init__(self) -> None:
         _check_ranges(self)
         # the graph and the schedule validate themselves (Assumption 2.1, interval order)
-        from fts_mj.network.graph import build_graph
         from fts_mj.network.build import build_schedule
+        from fts_mj.network.graph import build_graph, estimator_graph
 
-        build_graph(self.network, seed=self.sim.seed)
-        _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed), self.sim.dt)
+        estimator_graph(self.network, build_graph(self.network, seed=self.sim.seed), seed=self.sim.seed)
+        _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed, dt=self.sim.dt),
+                          self.sim.dt)
 
     # -- conversions -------------------------------------------------------------------
     def to_dict(self) -> dict[str, dict[str, Any]]:
@@ -304,6 +306,9 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ScenarioError(f"scenario file {str(path)!r} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"scenario file {str(path)!r} is not UTF-8 text (byte {exc.object[exc.start:exc.start + 1]!r} "
+                            f"at offset {exc.start}): TOML files are UTF-8") from None
     except OSError as exc:  # a folder, no permission...
         raise ScenarioError(f"scenario file {str(path)!r} cannot be read: {exc.strerror}") from None
 
@@ -357,7 +362,9 @@ def _type_name(tp: Any) -> str:
                 return "a list of [" + ", ".join(_type_name(a).removeprefix("a ").removeprefix("an ")
                                                 for a in typing.get_args(args[0])) + "] pairs"
             return f"a list of {_type_name(args[0]).removeprefix('a ').removeprefix('an ')}s"
-        return f"a list of {len(args)} numbers" if all(a is float for a in args) else "a list"
+        if all(a is float for a in args):
+            return f"a list of {len(args)} numbers"
+        return f"a list of {len(args)} integers" if all(a is int for a in args) else "a list"
     if tp is type(None):
         return "absent"
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(tp, str(tp))
@@ -389,6 +396,9 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
+            if "edges[" in key:  # the one fixed-length list a user writes by hand most
+                raise ScenarioError(f"scenario key '{key}' = {value!r}: an edge is a pair [i, j] of followers, "
+                                    f"got {len(value)} numbers")
             raise bad
         return tuple(_convert(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
     if tp is float:
@@ -421,8 +431,9 @@ def _check_against_dt(schedule, dt: float) -> None:
     for t_m, s_m, e_m in schedule.cycles:
         for what, length in (("communication interval", s_m - t_m), ("rest interval", e_m - s_m)):
             if length < dt * (1 - 1e-9):
-                raise ScheduleError(f"the {what} [{t_m if what[0] == 'c' else s_m:g}, {s_m if what[0] == 'c' else e_m:g}] s "
-                                    f"is shorter than sim.dt = {dt:g} s: the gate, sampled once a step, could miss it")
+                a, b = (t_m, s_m) if what[0] == "c" else (s_m, e_m)
+                raise ScheduleError(f"the {what} [{a!r}, {b!r}] s is shorter than sim.dt = {dt!r} s: "
+                                    "the gate, sampled once a step, could miss it")
 
 
 def _check_ranges(s: Scenario) -> None:
@@ -481,4 +492,20 @@ def _check_ranges(s: Scenario) -> None:
                 "paper_model.a5", "paper_model.g"):
         if not math.isfinite(s.get(key)):
             raise ScenarioError(f"scenario key '{key}' must be finite, got {s.get(key)!r}")
+    if s.plant.kind == "paper" or s.controller.model == "paper":
+        _check_paper_inertia(s.paper_model, "plant.kind" if s.plant.kind == "paper" else "controller.model")
+
+
+def _check_paper_inertia(pm, used_by: str) -> None:
+    """The printed M of (34), [[a1 + a2 + 4 a3 c, a2 + 2 a3 c], [a2 + 2 a3 c, a2]] with
+    c = cos q2 in [-1, 1], must be positive definite at every q2: its determinant is
+    a1 a2 - 4 a3^2 c^2, so (Sylvester, with M22 = a2) that holds iff a2 > 0 and a1 a2 > 4 a3^2."""
+    if not pm.a2 > 0:
+        raise ScenarioError(f"paper_model.a2 = {pm.a2!r} must be > 0: it is M22 of the printed inertia (34), "
+                            f"which {used_by} = 'paper' uses and which must be positive definite")
+    if not pm.a1 * pm.a2 > 4 * pm.a3 ** 2:
+        raise ScenarioError(
+            f"paper_model a1 = {pm.a1!r}, a2 = {pm.a2!r}, a3 = {pm.a3!r} make the printed inertia (34) singular or "
+            f"indefinite at q2 = 0 or pi (det M = a1 a2 - 4 a3^2 cos^2 q2 = {pm.a1 * pm.a2 - 4 * pm.a3 ** 2:.6g}); "
+            f"{used_by} = 'paper' needs a1 a2 > 4 a3^2")
 

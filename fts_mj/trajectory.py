@@ -39,17 +39,62 @@ class Trajectory:
         return len(self.t)
 
     def arrays(self) -> dict[str, np.ndarray]:
+        """Every array by name, as saved."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     def save(self, path) -> None:
+        """Write every array to the ``.npz`` file ``path``, atomically."""
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez_compressed(fh, **self.arrays())
 
     @classmethod
     def load(cls, path) -> "Trajectory":
-        with np.load(path) as data:
-            return cls(**{f.name: data[f.name] for f in fields(cls)})
+        """Read a file written by :meth:`save`; a corrupt, truncated or incomplete one raises
+        :class:`fts_mj.errors.TrajectoryError` naming the file and what is wrong."""
+        import zipfile
+
+        from fts_mj.errors import TrajectoryError
+
+        where = f"trajectory file {str(path)!r}"
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if not hasattr(data, "files"):
+                    raise TrajectoryError(f"{where} is a single array, not an .npz archive written by fts-mj")
+                missing = [f.name for f in fields(cls) if f.name not in data.files]
+                if missing:
+                    raise TrajectoryError(f"{where} is incomplete: it lacks {', '.join(missing)}")
+                traj = cls(**{f.name: data[f.name] for f in fields(cls)})
+        except FileNotFoundError:
+            raise TrajectoryError(f"{where} does not exist") from None
+        except (zipfile.BadZipFile, EOFError, ValueError, OSError, KeyError) as exc:
+            raise TrajectoryError(f"{where} is corrupt or truncated ({type(exc).__name__}: {exc})".replace("\n", " ")) from None
+        traj._check_shapes(where)
+        return traj
+
+    # each array's shape in symbols: rows (logged steps), n (agents), E and E_B (links of G, G_B)
+    SHAPES = {"t": ("rows",), "communicating": ("rows",), "x0": ("rows", 2), "xd0": ("rows", 2),
+              "links": ("E", 2), "link_weights": ("E",), "delivered": ("rows", "E"),
+              "estimator_links": ("E_B", 2), "estimator_link_weights": ("E_B",),
+              "estimator_delivered": ("rows", "E_B")}  # the others: (rows, n, 2)
+
+    def _check_shapes(self, where: str) -> None:
+        from fts_mj.errors import TrajectoryError
+
+        sizes = {"rows": self.t.shape[0] if self.t.ndim == 1 else -1,
+                 "n": self.x.shape[1] if self.x.ndim == 3 else -1,
+                 "E": self.links.shape[0] if self.links.ndim == 2 else -1,
+                 "E_B": self.estimator_links.shape[0] if self.estimator_links.ndim == 2 else -1}
+        bad = []
+        for f in fields(self):
+            arr = getattr(self, f.name)
+            shape = tuple(sizes.get(d, d) for d in self.SHAPES.get(f.name, ("rows", "n", 2)))
+            if min(sizes.values()) < 0 or arr.shape != shape:
+                bad.append(f"{f.name} {arr.shape}")
+        if bad:
+            expected = ", ".join(f"{k} ({', '.join(map(str, v))})" for k, v in self.SHAPES.items())
+            raise TrajectoryError(f"{where} has inconsistent arrays: {', '.join(bad)} (expected {expected}, "
+                                  "the others (rows, n, 2))")
 
     @property
     def position_error(self) -> np.ndarray:
@@ -58,8 +103,10 @@ class Trajectory:
 
     @property
     def velocity_error(self) -> np.ndarray:
+        """(steps,) max over agents and joints of |ẋ_i - ẋ0| [rad/s]."""
         return np.abs(self.xd - self.xd0[:, None, :]).max(axis=(1, 2))
 
     @property
     def estimator_error(self) -> np.ndarray:
+        """(steps,) max over agents and joints of |v̂_i - ẋ0| [rad/s]."""
         return np.abs(self.vhat - self.xd0[:, None, :]).max(axis=(1, 2))
