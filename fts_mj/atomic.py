@@ -26,9 +26,15 @@ def atomic_path(path):
     try:
         yield Path(tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):  # a full disk, a read-only folder: one line naming the file
+            from .runfolder import write_error
+
+            err = write_error(path, exc)
+            if err is not None:
+                raise err from None
         raise
 
 

@@ -76,9 +76,10 @@ def main(argv: list[str] | None = None) -> int:
         where = f" ({exc.filename})" if exc.filename else ""
         print(f"fts-mj {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"fts-mj {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM where a command turns it into this
+        status = getattr(exc, "exit_status", 130)
+        print(f"fts-mj {args.command}: {'terminated' if status != 130 else 'interrupted'}", file=sys.stderr)
+        return status
 
 
 if __name__ == "__main__":  # pragma: no cover

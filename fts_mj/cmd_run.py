@@ -15,38 +15,10 @@ def add_parser(sub, name):
     p = sub.add_parser(name, help="simulate a scenario (default: the paper's) and write its outputs")
     add_scenario_args(p)
     p.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
-    p.add_argument("--force", action="store_true", help="overwrite a folder that holds a different run")
+    p.add_argument("--force", action="store_true", help="replace a folder's run by a different one (the old run stays until the new one is complete)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-video", action="store_true", help="skip the video <out>/sync.mp4")
     p.set_defaults(func=main)
-
-
-def check_output_dir(out: Path, scenario_toml: str, force: bool) -> None:
-    """Refuse a folder holding another run's outputs (a different scenario.toml)."""
-    from .errors import OutputError
-
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"--out {str(out)!r} exists and is not a folder")
-    try:  # fail before simulating, not after
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"--out {str(out)!r} cannot be created: {exc.strerror}") from None
-    if not out.is_dir():
-        return
-    from .atomic import remove_stale_parts
-
-    remove_stale_parts(out)  # a killed writer's temp files: never a complete output
-    present = [f for f in OUTPUTS if (out / f).exists()]
-    if not present:
-        return
-    if force:  # no file of the old run may stay beside the new one's
-        for f in present:
-            (out / f).unlink()
-        return
-    old = out / "scenario.toml"
-    if not old.exists() or old.read_text() != scenario_toml:
-        raise OutputError(f"--out {str(out)!r} holds a different run ({', '.join(present)}); "
-                          "choose another folder or pass --force to overwrite it")
 
 
 class _Progress:
@@ -104,31 +76,39 @@ def summary(metrics: dict) -> str:
 
 def main(args) -> int:
     from .errors import DivergenceError
+    from .runfolder import RunFolder, handle_sigterm
     from .simulation import simulate
 
+    handle_sigterm()
     scenario = scenario_from_args(args)
     out = Path(args.out)
-    check_output_dir(out, scenario.to_toml(), args.force)
-    bar = _Progress(scenario.sim.t_final)
-    try:
-        result = simulate(scenario, progress=bar)
-    except DivergenceError as exc:
-        bar.close()
-        partial = getattr(exc, "result", None)
-        if partial is not None:
-            write_outputs(out, partial, figures=not args.no_figures)
-            print(f"partial trajectory saved in {out} (marked incomplete in metrics.json)", file=sys.stderr)
-        raise
-    bar.close()
-    write_outputs(out, result, figures=not args.no_figures)
-    print(summary(result.metrics))
-    if not args.no_video:  # after the run: rendering replays the logged trajectory
-        from .cmd_video import video_of_run
-        from .render import RenderError
-
+    # locked for the whole run; outputs built in a staging folder and moved in as one set,
+    # so a failed or interrupted run (or --force) never loses the run the folder held
+    with RunFolder(out, scenario.to_toml(), force=args.force) as folder:
+        bar = _Progress(scenario.sim.t_final)
         try:
-            print(video_of_run(result, out / "sync.mp4"))
-        except RenderError as exc:  # no GL on this machine: the run itself is complete
-            warnings.warn(f"no video: {exc}", stacklevel=1)
+            result = simulate(scenario, progress=bar)
+        except DivergenceError as exc:
+            bar.close()
+            partial = getattr(exc, "result", None)
+            if partial is not None and folder.holds_complete_run:
+                print(f"the run in {out} is kept (the new one diverged)", file=sys.stderr)
+            elif partial is not None:
+                write_outputs(folder.staging, partial, figures=not args.no_figures)
+                folder.publish()
+                print(f"partial trajectory saved in {out} (marked incomplete in metrics.json)", file=sys.stderr)
+            raise
+        bar.close()
+        write_outputs(folder.staging, result, figures=not args.no_figures)
+        print(summary(result.metrics))
+        if not args.no_video:  # after the run: rendering replays the logged trajectory
+            from .cmd_video import video_of_run
+            from .render import RenderError
+
+            try:
+                print(folder.shown(video_of_run(result, folder.staging / "sync.mp4")))
+            except RenderError as exc:  # no GL on this machine: the run itself is complete
+                warnings.warn(f"no video: {exc}", stacklevel=1)
+        folder.publish()
     print(f"outputs in {out}/")
     return 0

@@ -24,9 +24,11 @@ def add_parser(sub, name):
 
 def main(args) -> int:
     from .errors import ScenarioError
+    from .runfolder import FolderLock, handle_sigterm
     from .scenario import load_scenario, parse_override
     from .sweep import parse_vary, plan, run_sweep, write_results
 
+    handle_sigterm()  # like Ctrl-C: the pool's workers are ended, finished runs stay on disk
     if args.workers is not None and args.workers < 1:
         raise ScenarioError(f"--workers must be >= 1, got {args.workers}")
     if not args.tail > 0:
@@ -39,10 +41,19 @@ def main(args) -> int:
     base = load_scenario(args.config, overrides)
     specs = plan(base, varies, args.seeds)
     out = Path(args.out)
-    result = run_sweep(specs, out, dask=args.dask, workers=args.workers, tail=args.tail)
-    written = write_results(result, varies, plots=not args.no_plots)
+    with FolderLock(out):  # one sweep per folder: two would compute the same runs twice
+        result = run_sweep(specs, out, dask=args.dask, workers=args.workers, tail=args.tail)
+        written = write_results(result, varies, plots=not args.no_plots)
     unique = len({s.key for s in specs})
     print(f"{len(specs)} runs ({unique} distinct scenarios): {result.reused} found in {out / 'runs'}, "
           f"{result.computed} computed")
+    failed = [s for s in specs if result.records[s.key].get("error")]
+    if failed:  # each failed run is a row of results.csv naming its values, seed and error
+        print(f"{len(failed)} of {len(specs)} runs failed (see the error column of results.csv), e.g. "
+              f"{_named(varies, failed[0])}: {result.records[failed[0].key]['error']}")
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
+
+
+def _named(varies, spec) -> str:
+    return ", ".join(f"{v.key}={val}" for v, val in zip(varies, spec.values)) + f", seed {spec.seed}"

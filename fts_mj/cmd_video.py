@@ -97,20 +97,11 @@ def _check_times(args, t_final: float) -> None:
         raise RenderError(f"the clip [{start:g}, {end:g}] s must lie within the run [0, {t_final:g}] s")
 
 
-def _exit_on_sigterm() -> None:
-    """Turn SIGTERM (kill, a CI timeout) into SystemExit, so the temporary file of the video
-    being written is removed as on Ctrl-C (Python's default SIGTERM exits without cleanup)."""
-    import signal
-    import threading
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
-
-
 def main(args) -> int:
-    from .video import check_request, snapshot, write_video
+    from .runfolder import handle_sigterm
+    from .video import check_request
 
-    _exit_on_sigterm()
+    handle_sigterm()  # like Ctrl-C: the temporary file of the video being written is removed
 
     if args.command == "snapshot":
         check_request(args.out, suffix=".png", width=args.width, height=args.height, samples=args.msaa)
@@ -121,16 +112,27 @@ def main(args) -> int:
         from .render import RenderError
 
         raise RenderError(f"--workers {args.workers} must be at least 1")
+    from .runfolder import writing_into
+
+    # into a run folder: its lock is held from the check of its scenario to the manifest's update
+    with writing_into(Path(args.out).parent) as added:
+        message = _render(args)
+        added(Path(args.out).name)
+    print(message)
+    return 0
+
+
+def _render(args) -> str:
+    from .video import snapshot, write_video
+
     scenario, traj = load_run(args)
     if args.command == "snapshot":
         path = snapshot(scenario, traj, args.t, args.out, width=args.width, height=args.height, samples=args.msaa)
-        print(f"wrote {path}")
-        return 0
+        return f"wrote {path}"
     info = write_video(scenario, traj, args.out, fps=args.fps, width=args.width, height=args.height,
                        speed=args.speed, samples=args.msaa, t_start=args.start, t_end=args.end,
                        workers=args.workers)
-    print(describe(info))
-    return 0
+    return describe(info)
 
 
 def describe(info) -> str:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import ExecutorError, ScenarioError, TheoryWarning
+from .errors import ExecutorError, ScenarioError, ScheduleError, TheoryWarning
 
 RUNS_DIR = "runs"
 RESULTS = "results.csv"
@@ -50,6 +50,7 @@ class RunSpec:
     seed: int
     toml: str  # the resolved scenario
     key: str  # hash of ``toml``
+    error: str | None = None  # why this seed's scenario was refused (its schedule); then not run
 
 
 @dataclass
@@ -110,12 +111,34 @@ def plan(base, varies: list[Vary], seeds: int = 1) -> list[RunSpec]:
                       "rest intervals, a fixed topology), so every seed gives the same run", stacklevel=2)
     specs = []
     for values in itertools.product(*(v.values for v in varies)):
+        point = []
         for k in range(seeds):
             seed = base.sim.seed + k
-            scenario = base.replace({**dict(zip(keys, values)), "sim.seed": seed})
-            toml = scenario.to_toml()
-            specs.append(RunSpec(tuple(values), seed, toml, scenario_key(toml)))
+            over = {**dict(zip(keys, values)), "sim.seed": seed}
+            try:
+                toml = base.replace(over).to_toml()
+            except ScheduleError as exc:  # e.g. a generated schedule of this seed: a failed run
+                point.append((seed, None, exc))
+                continue
+            point.append((seed, toml, None))
+        if all(toml is None for _, toml, _ in point):
+            raise point[0][2]  # refused for every seed: a value the project refuses, up front
+        for seed, toml, exc in point:
+            if toml is None:
+                toml = _refused_toml(base, {**dict(zip(keys, values)), "sim.seed": seed}, exc)
+            specs.append(RunSpec(tuple(values), seed, toml, scenario_key(toml), None if exc is None else str(exc)))
     return sorted(specs, key=lambda s: (tuple(_sort_key(v) for v in s.values), s.seed))
+
+
+def _refused_toml(base, over: dict, exc) -> str:
+    """The TOML of a scenario its validation refused: the base with the overrides, unvalidated."""
+    import tomli_w
+
+    data = base.to_dict()
+    for key, value in over.items():
+        section, _, name = key.partition(".")
+        data.setdefault(section, {})[name] = value
+    return f"# refused: {exc}\n" + tomli_w.dumps(data)
 
 
 def _uses_seed(base, keys) -> bool:
@@ -134,8 +157,9 @@ def _sort_key(v: Any):
 def run_one(toml: str, tail: float) -> dict:
     """Simulate one resolved scenario; the record of its metrics (no trajectory).
 
-    A run that diverges, or a scenario the project refuses, is a record with
-    ``complete = false`` and the error, not an exception: a sweep maps where things fail."""
+    A run that diverges, or any error of the project's (a generated schedule refused, an MJCF
+    that does not load...), is a record with ``complete = false`` and the error's message, not
+    an exception: a sweep maps where things fail, and one failed run never stops it."""
     import numpy as np
 
     from .errors import DivergenceError, FtsMjError
@@ -144,11 +168,14 @@ def run_one(toml: str, tail: float) -> dict:
     from .simulation import simulate
     from .theory import analyse
 
-    scenario = scenario_from_dict(tomllib.loads(toml), source="<sweep>")
     record: dict[str, Any] = {"key": scenario_key(toml), "tail_s": tail, "error": None,
                               "code": code_fingerprint()}
-    traj = None
+    metrics: dict[str, Any] = {}
+    scenario = traj = None
+    data = tomllib.loads(toml)
+    record["seed"] = data.get("sim", {}).get("seed")
     try:
+        scenario = scenario_from_dict(data, source="<sweep>")
         with warnings.catch_warnings():  # recorded in the metrics; the sweep reports them once
             warnings.simplefilter("ignore", TheoryWarning)
             result = simulate(scenario)
@@ -159,23 +186,27 @@ def run_one(toml: str, tail: float) -> dict:
         traj = partial.trajectory if partial is not None else None
         record["error"] = str(exc)
     except FtsMjError as exc:
-        metrics = {}
         record["error"] = str(exc)
-    metrics["complete"] = record["error"] is None
     if traj is not None and len(traj) and record["error"] is None:
         # residual chattering: the largest errors and torque over the last ``tail`` seconds
         win = traj.t >= traj.t[-1] - tail
         metrics["tail_position_error"] = float(traj.position_error[win].max())
         metrics["tail_velocity_error"] = float(traj.velocity_error[win].max())
         metrics["tail_max_abs_torque"] = float(np.abs(traj.tau[win]).max())
-    schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed)
-    if "bound_T_best" not in metrics:  # simulate() computed the theory unless it refused the run
-        th = analyse(scenario, schedule=schedule)
-        metrics.update(bound_T_best=th.bound_T_best, bound_T1=th.bound_T1, bound_T=th.bound_T,
-                       epsilon_max_feasible=th.epsilon_max_feasible,
-                       theorem2_conditions_hold=th.theorem2_conditions_hold)
-    # the share of the run spent in rest: a schedule's max cycle ratio says little about it
-    metrics["rest_fraction"] = sum(e - s for s, e in schedule.rest) / scenario.sim.t_final
+    try:
+        if scenario is not None:
+            schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed)
+            if "bound_T_best" not in metrics:  # simulate() computed the theory unless it refused the run
+                th = analyse(scenario, schedule=schedule)
+                metrics.update(bound_T_best=th.bound_T_best, bound_T1=th.bound_T1, bound_T=th.bound_T,
+                               epsilon_max_feasible=th.epsilon_max_feasible,
+                               theorem2_conditions_hold=th.theorem2_conditions_hold)
+            # the share of the run spent in rest: a schedule's max cycle ratio says little about it
+            metrics["rest_fraction"] = sum(e - s for s, e in schedule.rest) / scenario.sim.t_final
+    except FtsMjError as exc:  # the schedule the run refused is refused here too
+        if record["error"] is None:
+            record["error"] = str(exc)
+    metrics["complete"] = record["error"] is None
     metrics.pop("rest_intervals", None)
     record["metrics"] = {k: _json_safe(v) for k, v in metrics.items()}
     return record
@@ -192,14 +223,20 @@ def _json_safe(v):
 # -- executors ------------------------------------------------------------------------------------
 
 class LocalPool:
-    """A process pool in the spawn context (no fork of a process holding MuJoCo state)."""
+    """A process pool in the spawn context (no fork of a process holding MuJoCo state).
+
+    Its workers ignore Ctrl-C and exit when the sweep's process is gone, however it ended
+    (SIGKILL included): none is left blocked on the pool's queue, nor the resource tracker."""
 
     def __init__(self, workers: int | None):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
+        from .runfolder import watch_parent
+
         self.workers = workers or os.cpu_count() or 1
-        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=watch_parent, initargs=(os.getpid(),))
 
     def submit(self, fn, *args):
         return self.pool.submit(fn, *args)
@@ -210,6 +247,15 @@ class LocalPool:
         return wait(futures, return_when=FIRST_COMPLETED).done
 
     def close(self):
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def abort(self):
+        """Interrupted (Ctrl-C, SIGTERM): end the workers now, not after their current runs."""
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.join(5)
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -245,6 +291,9 @@ class DaskBackend:
     def close(self):
         if self.own:
             self.client.close()
+
+    def abort(self):
+        self.close()
 
 
 # -- the sweep ------------------------------------------------------------------------------------
@@ -285,18 +334,23 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
     for spec in specs:
         if spec.key in records or spec.key in todo:
             continue
+        if spec.error is not None:  # refused when planned: a record, nothing to run
+            records[spec.key] = {"key": spec.key, "tail_s": tail, "error": spec.error, "values": list(spec.values),
+                                 "seed": spec.seed, "metrics": {"complete": False}}
+            continue
         rec = load_record(runs / f"{spec.key}.json", tail)
         if rec is None:
             todo[spec.key] = spec
         else:
             records[spec.key] = rec
-    reused = len(records)
+    reused = len(records.keys() - {s.key for s in specs if s.error})
     computed = 0
     if todo:
         backend = DaskBackend(dask, workers) if dask is not None else LocalPool(workers)
         bar = _bar(len(records) + len(todo), len(records), progress)
         pending = list(todo.values())
         in_flight: dict[Any, RunSpec] = {}
+        finished = False
         try:
             while pending or in_flight:
                 while pending and len(in_flight) < backend.workers:
@@ -306,14 +360,16 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
                 for fut in backend.wait_any(list(in_flight)):
                     spec = in_flight.pop(fut)
                     rec = fut.result()
+                    rec.update(values=list(spec.values), seed=spec.seed)  # a failed run names both
                     write_json(runs / f"{spec.key}.json", rec)  # atomic: a killed sweep leaves whole files
                     records[spec.key] = rec
                     computed += 1
                     bar.update(1)
             bar.set_postfix_str("running 0, left 0")
+            finished = True
         finally:
             bar.close()
-            backend.close()
+            backend.close() if finished else backend.abort()
     notes = sorted({w for rec in records.values() for w in rec.get("metrics", {}).get("warnings") or []})
     for note in notes:  # once per sweep, not once per run
         warnings.warn(TheoryWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)

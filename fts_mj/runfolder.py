@@ -1,0 +1,330 @@
+"""Run folders that are safe: one writer at a time, outputs published as one set, never lost.
+
+A folder written by ``fts-mj run`` (or ``video``, ``sweep``) holds:
+
+- ``.fts-mj.lock``: an advisory lock (``fcntl.flock``) taken by every writer for as long as it
+  writes; a second writer is refused at once with the folder and the holder's pid. The kernel
+  drops the lock when its holder exits, crashes or is killed, so a lock is never stale.
+- the run's outputs, built in a hidden staging folder ``.staging-<pid>/`` inside the folder and
+  moved in only once every file is there (the old run's files go aside to ``.old-<pid>/`` and
+  are deleted after). ``manifest.json`` (the files, their sizes and SHA-256) is moved in last:
+  a folder with outputs and no manifest holds an *incomplete* set (a writer of an older
+  version killed part-way), which a rerun of the same scenario simply replaces.
+
+The moves of a publish take milliseconds, with SIGINT and SIGTERM held back; a SIGKILL in
+between is repaired by the next writer (the staged set is complete, so it is moved in).
+Whatever a killed writer left (staging folders, ``.part`` files) is removed by the next one.
+"""
+from __future__ import annotations
+
+import contextlib
+import errno
+import hashlib
+import json
+import os
+import shutil
+import signal
+import threading
+from pathlib import Path
+
+from .errors import OutputError
+
+LOCK = ".fts-mj.lock"
+MANIFEST = "manifest.json"
+STAGING = ".staging-"
+OLD = ".old-"
+# files of a run set (also those of older versions, written without a manifest)
+RUN_FILES = ("metrics.json", "trajectory.npz", "scenario.toml", "fig3_estimator.png",
+             "fig4_position.png", "fig5_velocity.png", "sync.mp4")
+
+
+# -- signals ----------------------------------------------------------------------------------------
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every cleanup path runs; the CLI exits with 143."""
+
+    exit_status = 128 + signal.SIGTERM
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+def handle_sigterm() -> None:
+    """Make SIGTERM (kill, a CI timeout) behave as SIGINT: cleanup runs, no ``.part`` is left.
+    (Python's default SIGTERM ends the process with no cleanup.) Main thread only."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """Hold SIGINT and SIGTERM back for a few renames; delivered when the block ends."""
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+# -- the lock ---------------------------------------------------------------------------------------
+
+class FolderLock:
+    """The one-writer lock of ``folder`` (created if missing), as a context manager.
+
+    Raises OutputError naming the folder and the holder's pid when another process holds it."""
+
+    def __init__(self, folder, *, option: str = "--out"):
+        self.folder = Path(folder)
+        self.option = option
+        self.fd: int | None = None
+
+    def acquire(self) -> "FolderLock":
+        import fcntl
+
+        folder = self.folder
+        if folder.exists() and not folder.is_dir():
+            raise OutputError(f"{self.option} {str(folder)!r} exists and is not a folder")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:
+            raise OutputError(f"{self.option} {str(folder)!r} cannot be used: {exc.strerror}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise OutputError(f"{self.option} {str(folder)!r} is being written by another fts-mj process "
+                              f"(pid {holder}); wait for it to finish or choose another folder") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self.fd = fd
+        return self
+
+    def release(self) -> None:
+        if self.fd is not None:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self.fd, 0)  # no pid of a finished writer left behind
+            os.close(self.fd)  # the kernel releases the flock
+            self.fd = None
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def is_run_folder(folder) -> bool:
+    """Whether ``folder`` holds (or is becoming) a run folder: its lock, a manifest or run files."""
+    folder = Path(folder)
+    return folder.is_dir() and any((folder / f).exists() for f in (LOCK, MANIFEST, *RUN_FILES))
+
+
+# -- manifest and state ----------------------------------------------------------------------------
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_manifest(folder, names) -> Path:
+    """``folder/manifest.json`` listing ``names`` (files in ``folder``) with bytes and SHA-256."""
+    from . import __version__
+    from .atomic import write_json
+
+    folder = Path(folder)
+    files = {n: {"bytes": (folder / n).stat().st_size, "sha256": _sha256(folder / n)} for n in sorted(names)}
+    write_json(folder / MANIFEST, {"fts_mj": __version__, "files": files})
+    return folder / MANIFEST
+
+
+def read_manifest(folder) -> dict | None:
+    """The manifest of ``folder`` if it is whole and every file it lists is there at its size, else None."""
+    folder = Path(folder)
+    try:
+        m = json.loads((folder / MANIFEST).read_text())
+        files = m["files"]
+        ok = all((folder / n).stat().st_size == f["bytes"] for n, f in files.items())
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return m if ok else None
+
+
+def add_to_manifest(folder, name: str) -> None:
+    """Record ``name``, just written into ``folder``, in its manifest (if the folder has one)."""
+    m = read_manifest(folder)
+    if m is not None:
+        write_manifest(folder, {*m["files"], name})
+
+
+def folder_state(folder) -> tuple[str, list[str]]:
+    """("empty" | "complete" | "incomplete", the run files present).
+
+    complete: a manifest whose files are all there; incomplete: run files without one."""
+    folder = Path(folder)
+    m = read_manifest(folder)
+    if m is not None:
+        return "complete", sorted(m["files"])
+    present = [f for f in RUN_FILES if (folder / f).exists()]
+    return ("incomplete" if present else "empty"), present
+
+
+def recover(folder) -> None:
+    """Repair what a killed writer left in ``folder`` (call with the lock held).
+
+    A publish cut by SIGKILL (``.old-<pid>`` exists) is finished from its staged set, which was
+    complete; every other staging folder, old set and ``.part`` file is deleted."""
+    from .atomic import remove_stale_parts
+
+    folder = Path(folder)
+    for old in folder.glob(OLD + "*"):
+        staged = folder / (STAGING + old.name[len(OLD):])
+        if staged.is_dir() and (staged / MANIFEST).exists():
+            _move_in(staged, folder)
+    for stale in [*folder.glob(OLD + "*"), *folder.glob(STAGING + "*")]:
+        shutil.rmtree(stale, ignore_errors=True)
+    remove_stale_parts(folder)
+
+
+def _move_in(staging: Path, folder: Path) -> None:
+    """Move the staged files into ``folder``, the manifest last."""
+    names = sorted(p.name for p in staging.iterdir() if p.name != MANIFEST)
+    for n in names:
+        os.replace(staging / n, folder / n)
+    if (staging / MANIFEST).exists():
+        os.replace(staging / MANIFEST, folder / MANIFEST)
+
+
+# -- a run folder ----------------------------------------------------------------------------------
+
+class RunFolder:
+    """The folder of one ``fts-mj run``: locked, checked, staged, then published as one set.
+
+    ``with RunFolder(out, toml, force=...) as f:`` locks ``out``, repairs a killed writer's
+    leftovers and refuses (OutputError) a folder holding a run of another scenario unless
+    ``force``; the outputs go to ``f.staging``; ``f.publish()`` moves them in. Leaving the block
+    without ``publish()`` (an error, Ctrl-C, SIGTERM) deletes the staging folder: the folder keeps
+    what it held."""
+
+    def __init__(self, out, scenario_toml: str, *, force: bool = False):
+        self.out = Path(out)
+        self.toml = scenario_toml
+        self.force = force
+        self.lock = FolderLock(self.out)
+        self.staging = self.out / f"{STAGING}{os.getpid()}"
+        self.state = "empty"
+        self.published = False
+
+    def __enter__(self) -> "RunFolder":
+        self.lock.acquire()
+        try:
+            recover(self.out)
+            self.state, present = folder_state(self.out)
+            self._check(present)
+            self.staging.mkdir()
+        except BaseException:
+            self.lock.release()
+            raise
+        return self
+
+    def _check(self, present: list[str]) -> None:
+        if self.state == "empty" or self.force:
+            return
+        old = self.out / "scenario.toml"
+        same = old.is_file() and old.read_text() == self.toml
+        if self.state == "incomplete" and not old.is_file():
+            return  # a set cut before its scenario.toml: nothing that names a run to protect
+        if not same:
+            what = "a different run" if self.state == "complete" else "an incomplete set of a different run"
+            raise OutputError(f"--out {str(self.out)!r} holds {what} ({', '.join(present)}); "
+                              "choose another folder or pass --force to overwrite it")
+
+    @property
+    def holds_complete_run(self) -> bool:
+        """Whether the folder held a complete run when it was locked (one a failed run must not replace)."""
+        return self.state == "complete"
+
+    def publish(self) -> list[Path]:
+        """Move the staged outputs in as one set, replacing the old run's files; return their paths."""
+        names = sorted(p.name for p in self.staging.iterdir() if p.name != MANIFEST)
+        write_manifest(self.staging, names)
+        old_dir = self.out / f"{OLD}{os.getpid()}"
+        with _signals_held():
+            replaced = set(folder_state(self.out)[1]) | {n for n in names if (self.out / n).exists()}
+            old_dir.mkdir()
+            if (self.out / MANIFEST).exists():  # first: the old set stops being complete
+                os.replace(self.out / MANIFEST, old_dir / MANIFEST)
+            for n in sorted(replaced - {MANIFEST}):
+                if (self.out / n).exists():
+                    os.replace(self.out / n, old_dir / n)
+            _move_in(self.staging, self.out)
+            self.staging.rmdir()
+            shutil.rmtree(old_dir, ignore_errors=True)
+        self.published = True
+        return [self.out / n for n in names] + [self.out / MANIFEST]
+
+    def shown(self, text: str) -> str:
+        """``text`` with the staging folder's name replaced by the folder's (for messages)."""
+        return text.replace(str(self.staging), str(self.out))
+
+    def __exit__(self, exc_type, exc, tb):
+        try:
+            if not self.published:
+                shutil.rmtree(self.staging, ignore_errors=True)
+        finally:
+            self.lock.release()
+        if isinstance(exc, OutputError) and str(self.staging) in str(exc):
+            raise OutputError(self.shown(str(exc))) from None  # name the file as the user knows it
+        return False
+
+
+@contextlib.contextmanager
+def writing_into(folder):
+    """Lock ``folder`` while a file is written into it, if it is a run folder (else do nothing);
+    the file is then added to the folder's manifest. Yields a callback ``added(name)``."""
+    folder = Path(folder)
+    if not is_run_folder(folder):
+        yield lambda name: None
+        return
+    with FolderLock(folder):
+        recover(folder)
+        yield lambda name: add_to_manifest(folder, name)
+
+
+# -- worker processes -------------------------------------------------------------------------------
+
+def watch_parent(parent_pid: int, *, interval: float = 0.5) -> None:
+    """In a worker process: ignore Ctrl-C (the parent handles it and ends the workers) and exit
+    as soon as the parent is gone, even when it was SIGKILLed, so no worker is left blocked."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch():
+        import time
+
+        while os.getppid() == parent_pid:
+            time.sleep(interval)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="fts-mj-watch-parent", daemon=True).start()
+
+
+WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO, errno.EACCES, errno.EPERM}
+
+
+def write_error(path, exc: OSError) -> OutputError | None:
+    """The one-line OutputError for an OSError met while writing ``path`` (a full disk...), or None."""
+    if exc.errno not in WRITE_ERRNOS:
+        return None
+    return OutputError(f"cannot write {str(path)!r}: {exc.strerror or os.strerror(exc.errno)}")
+
+
+__all__ = ["FolderLock", "RunFolder", "Terminated", "handle_sigterm", "writing_into", "watch_parent",
+           "folder_state", "read_manifest", "write_manifest", "recover", "is_run_folder", "write_error",
+           "LOCK", "MANIFEST", "RUN_FILES"]
+
