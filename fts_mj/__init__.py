@@ -15,4 +15,4 @@ from fts_mj.trajectory import Trajectory  # noqa: E402
 __all__ = ["Scenario", "load_scenario", "parse_override", "simulate", "Result", "Trajectory",
            "FtsMjError", "ScenarioError", "GraphError", "ScheduleError", "ModelError", "OutputError",
            "DivergenceError", "TheoryWarning"]
-__version__ = "0.1.0"
+from fts_mj.version import __version__  # noqa: E402

@@ -2,17 +2,18 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import tempfile
 from pathlib import Path
 
+from fts_mj.errors import OutputError
+
 
 @contextlib.contextmanager
 def atomic_path(path):
     """Yield a temporary path beside ``path``; on success rename it to ``path``, else delete it."""
-    from fts_mj.errors import OutputError
-
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -26,9 +27,13 @@ def atomic_path(path):
     try:
         yield Path(tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):  # a full disk, a read-only folder: one line naming the file
+            err = write_error(path, exc)
+            if err is not None:
+                raise err from None
         raise
 
 
@@ -49,3 +54,14 @@ def write_text(path, text: str) -> None:
 
 def write_json(path, obj) -> None:
     write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
+
+
+# errors of writing that are the machine's state, not a bug: reported as one line naming the file
+WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO, errno.EACCES, errno.EPERM}
+
+
+def write_error(path, exc: OSError) -> OutputError | None:
+    """The one-line OutputError for an OSError met while writing ``path`` (a full disk...), or None."""
+    if exc.errno not in WRITE_ERRNOS:
+        return None
+    return OutputError(f"cannot write {str(path)!r}: {exc.strerror or os.strerror(exc.errno)}")
