@@ -1,6 +1,8 @@
 """fts-mj: a MuJoCo testbed for finite-time synchronization of multi-manipulator systems
 under aperiodically intermittent communication."""
 
+__version__ = "0.1.0"  # the only place: pyproject.toml reads it (dynamic version)
+
 # Off-screen rendering must be chosen before mujoco or dm_control is imported; EGL works on
 # CPU-only machines through Mesa, OSMesa where libEGL is missing (see glbackend.py).
 from . import glbackend as _glbackend  # noqa: E402
@@ -15,4 +17,3 @@ from .trajectory import Trajectory  # noqa: E402
 __all__ = ["Scenario", "load_scenario", "parse_override", "simulate", "Result", "Trajectory",
            "FtsMjError", "ScenarioError", "GraphError", "ScheduleError", "ModelError", "OutputError",
            "DivergenceError", "TheoryWarning"]
-__version__ = "0.1.0"

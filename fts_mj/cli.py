@@ -19,6 +19,20 @@ COMMANDS = {
     "sweep": "fts_mj.cmd_sweep",
     "video": "fts_mj.cmd_video",
     "snapshot": "fts_mj.cmd_video",
+    "keys": "fts_mj.cmd_keys",
+}
+
+# the example each command's --help ends with (argparse epilog)
+EXAMPLES = {
+    "run": "fts-mj run --set sim.t_final=5 --set schedule.clip_to_run=true --out runs/short --csv --figure-format png,pdf",
+    "export-model": "fts-mj export-model --out scene.xml",
+    "dynamics": "fts-mj dynamics --states 200 --no-closed-loop --out runs/dynamics-quick",
+    "bench": "fts-mj bench --quick --repeats 1",
+    "theory": "fts-mj theory --set schedule.rest_ratio=0.3 --json",
+    "sweep": "fts-mj sweep --vary schedule.rest_ratio=0.1:0.8:15 --seeds 20 --out runs/rest-ratio",
+    "video": "fts-mj video --from runs/paper --out runs/paper/sync.mp4 --speed 0.5",
+    "snapshot": "fts-mj snapshot --from runs/paper --t 3.0 --out frame.png",
+    "keys": "fts-mj keys --section gains        (or: fts-mj keys --json)",
 }
 
 
@@ -36,12 +50,39 @@ def scenario_from_args(args):
     return load_scenario(args.config, overrides)
 
 
+def add_figure_args(p: argparse.ArgumentParser, *, dpi: int) -> None:
+    """--figure-format and --dpi, shared by every command that draws figures."""
+    from .figures import parse_formats
+
+    p.add_argument("--figure-format", dest="figure_formats", type=parse_formats, default=("png",),
+                   metavar="FMT[,FMT]", help="figure file formats, any of png, pdf, svg (default: png)")
+    p.add_argument("--dpi", type=_positive_int, default=dpi, help=f"resolution of raster figures (default: {dpi})")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fts-mj", description=__doc__.splitlines()[0] if __doc__ else None)
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="fts-mj", description=__doc__.splitlines()[0] if __doc__ else None,
+                                     epilog="example: fts-mj run    (then: fts-mj COMMAND --help)",
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    parser.add_argument("--version", action="version", version=f"fts-mj {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module in COMMANDS.items():
         importlib.import_module(module).add_parser(sub, name)
+        p = sub.choices[name]
+        p.epilog = f"example:\n  {EXAMPLES[name]}"
+        p.formatter_class = argparse.RawDescriptionHelpFormatter
     return parser
 
 

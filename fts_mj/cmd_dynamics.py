@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .cli import add_scenario_args, scenario_from_args
+from .cli import add_figure_args, add_scenario_args, scenario_from_args
 
 MIN_STATES = 1  # the issue's report uses >= 1000 (the default); fewer only for quick checks
 
@@ -17,6 +17,7 @@ def add_parser(sub, name):
     p.add_argument("--seed", type=int, default=0, help="seed of the random states (default: 0)")
     p.add_argument("--no-closed-loop", action="store_true",
                    help="skip the trajectory comparison and the mismatch runs (term tables only)")
+    add_figure_args(p, dpi=110)
     p.set_defaults(func=main)
 
 
@@ -31,7 +32,7 @@ def main(args) -> int:
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {str(out)!r} exists and is not a folder")
     rep = compute_report(scenario, n_states=args.states, seed=args.seed, closed_loop=not args.no_closed_loop)
-    write_report(rep, scenario, out)
+    write_report(rep, scenario, out, formats=args.figure_formats, dpi=args.dpi)
     d = rep["differences"]
     print(f"{args.states} states: MuJoCo-Pinocchio max |dM| {d['mujoco-pinocchio']['M']['max']:.1e}, "
           f"|dCq'| {d['mujoco-pinocchio']['Cqd']['max']:.1e}, |dG| {d['mujoco-pinocchio']['G']['max']:.1e}")

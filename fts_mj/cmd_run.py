@@ -5,10 +5,11 @@ import sys
 import warnings
 from pathlib import Path
 
-from .cli import add_scenario_args, scenario_from_args
+from .cli import add_figure_args, add_scenario_args, scenario_from_args
 
-OUTPUTS = ("metrics.json", "trajectory.npz", "scenario.toml", "fig3_estimator.png",
-           "fig4_position.png", "fig5_velocity.png", "sync.mp4")
+FIGURES = ("fig3_estimator", "fig4_position", "fig5_velocity")
+OUTPUTS = ("metrics.json", "trajectory.npz", "trajectory.csv", "scenario.toml",
+           *(f"{f}.{fmt}" for f in FIGURES for fmt in ("png", "pdf", "svg")), "sync.mp4")
 
 
 def add_parser(sub, name):
@@ -16,8 +17,11 @@ def add_parser(sub, name):
     add_scenario_args(p)
     p.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
     p.add_argument("--force", action="store_true", help="overwrite a folder that holds a different run")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-video", action="store_true", help="skip the video <out>/sync.mp4")
+    p.add_argument("--csv", action="store_true",
+                   help="also write trajectory.csv: one row per logged step, columns t, x[i][j], ... (1-based)")
+    add_figure_args(p, dpi=120)
     p.set_defaults(func=main)
 
 
@@ -67,7 +71,8 @@ class _Progress:
         self.bar.close()
 
 
-def write_outputs(out: Path, result, *, figures: bool = True) -> list[Path]:
+def write_outputs(out: Path, result, *, figures: bool = True, csv: bool = False, formats=("png",),
+                  dpi: int = 120) -> list[Path]:
     from .atomic import write_json, write_text
     from .plots import paper_figures
 
@@ -75,8 +80,11 @@ def write_outputs(out: Path, result, *, figures: bool = True) -> list[Path]:
     result.trajectory.save(out / "trajectory.npz")
     write_json(out / "metrics.json", result.metrics)
     written = [out / "trajectory.npz", out / "metrics.json"]
+    if csv:
+        result.trajectory.save(out / "trajectory.csv")
+        written.append(out / "trajectory.csv")
     if figures and len(result.trajectory):
-        written += paper_figures(result.trajectory, result.metrics["rest_intervals"], out)
+        written += paper_figures(result.trajectory, result.metrics["rest_intervals"], out, formats=formats, dpi=dpi)
     write_text(out / "scenario.toml", result.scenario.to_toml())
     written.append(out / "scenario.toml")
     return written
@@ -116,11 +124,12 @@ def main(args) -> int:
         bar.close()
         partial = getattr(exc, "result", None)
         if partial is not None:
-            write_outputs(out, partial, figures=not args.no_figures)
+            write_outputs(out, partial, figures=not args.no_figures, csv=args.csv, formats=args.figure_formats,
+                          dpi=args.dpi)
             print(f"partial trajectory saved in {out} (marked incomplete in metrics.json)", file=sys.stderr)
         raise
     bar.close()
-    write_outputs(out, result, figures=not args.no_figures)
+    write_outputs(out, result, figures=not args.no_figures, csv=args.csv, formats=args.figure_formats, dpi=args.dpi)
     print(summary(result.metrics))
     if not args.no_video:  # after the run: rendering replays the logged trajectory
         from .cmd_video import video_of_run

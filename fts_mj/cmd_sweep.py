@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .cli import add_scenario_args
+from .cli import add_figure_args, add_scenario_args
 
 
 def add_parser(sub, name):
@@ -18,7 +18,8 @@ def add_parser(sub, name):
     p.add_argument("--workers", type=int, help="runs at once (default: all cores, or the cluster's threads)")
     p.add_argument("--tail", type=float, default=3.0,
                    help="seconds at the end of each run over which the residual errors are taken (default 3)")
-    p.add_argument("--no-plots", action="store_true", help="skip settling_time.png and residual.png")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures settling_time and residual")
+    add_figure_args(p, dpi=110)
     p.set_defaults(func=main)
 
 
@@ -40,7 +41,7 @@ def main(args) -> int:
     specs = plan(base, varies, args.seeds)
     out = Path(args.out)
     result = run_sweep(specs, out, dask=args.dask, workers=args.workers, tail=args.tail)
-    written = write_results(result, varies, plots=not args.no_plots)
+    written = write_results(result, varies, plots=not args.no_plots, formats=args.figure_formats, dpi=args.dpi)
     unique = len({s.key for s in specs})
     print(f"{len(specs)} runs ({unique} distinct scenarios): {result.reused} found in {out / 'runs'}, "
           f"{result.computed} computed")

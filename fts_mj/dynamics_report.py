@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_path, write_json, write_text
+from .figures import new_figure
 
 SOURCES = ("mujoco", "pinocchio", "consistent", "paper")
 TERMS = ("M", "Cqd", "G")
@@ -254,26 +255,18 @@ def mismatch(scenario) -> dict:
 
 # -- figures -------------------------------------------------------------------------------
 
-def _pyplot():
-    import matplotlib
+def _save(fig, path: Path, formats, dpi) -> Path:
+    """Write ``fig`` in ``formats`` and PNG, which report.md embeds; return the PNG's path."""
+    from .figures import save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> Path:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    _pyplot().close(fig)
+    save_figure(fig, path, formats=tuple(dict.fromkeys(("png", *formats))), dpi=dpi)
     return path
 
 
-def plot_terms(x, terms, path: Path) -> Path:
+def plot_terms(x, terms, path: Path, *, formats=("png",), dpi: int = 110) -> Path:
     """|difference to MuJoCo| of each term against q2, printed and consistent models."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4), constrained_layout=True)
+    fig = new_figure(figsize=(13, 4))
+    axes = fig.subplots(1, 3)
     order = np.argsort(x[:, 1])
     floor = 1e-17
     for ax, k, term in zip(axes, range(3), ("M (max entry)", "C x' (max entry)", "G (max entry)")):
@@ -285,14 +278,14 @@ def plot_terms(x, terms, path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel(f"absolute difference (floored at {floor:g})")
     axes[0].legend(fontsize=8)
-    return _save(fig, path)
+    return _save(fig, path, formats, dpi)
 
 
-def plot_trajectory_difference(cmp: dict, rest, path: Path) -> Path:
+def plot_trajectory_difference(cmp: dict, rest, path: Path, *, formats=("png",), dpi: int = 110) -> Path:
     from .plots import shade_rest
 
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+    fig = new_figure(figsize=(8, 4))
+    ax = fig.subplots()
     shade_rest(ax, rest)
     ax.semilogy(cmp["t"], np.maximum(cmp["dx"], 1e-17), label="max |x_MuJoCo - x_analytic| [rad]")
     ax.semilogy(cmp["t"], np.maximum(cmp["dv"], 1e-17), lw=0.8, label="max |x'_MuJoCo - x'_analytic| [rad/s]")
@@ -304,14 +297,14 @@ def plot_trajectory_difference(cmp: dict, rest, path: Path) -> Path:
     ax.set_title("Same controller on the MuJoCo plant and on the consistent analytic plant")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return _save(fig, path, formats, dpi)
 
 
-def plot_mismatch(mm: dict, rest, path: Path) -> Path:
+def plot_mismatch(mm: dict, rest, path: Path, *, formats=("png",), dpi: int = 110) -> Path:
     from .plots import shade_rest
 
-    plt = _pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True, constrained_layout=True)
+    fig = new_figure(figsize=(8, 9))
+    axes = fig.subplots(3, 1, sharex=True)
     for ax in axes:
         shade_rest(ax, rest, label=False)
     for k, (name, r) in enumerate(mm["runs"].items()):
@@ -328,7 +321,7 @@ def plot_mismatch(mm: dict, rest, path: Path) -> Path:
     axes[0].legend(fontsize=8)
     for ax in axes:
         ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return _save(fig, path, formats, dpi)
 
 
 # -- the report ----------------------------------------------------------------------------
@@ -447,19 +440,23 @@ def markdown(rep: dict) -> str:
     return "\n".join(L)
 
 
-def write_report(rep: dict, scenario, out) -> list[Path]:
+def write_report(rep: dict, scenario, out, *, formats=("png",), dpi: int = 110) -> list[Path]:
+    """Write report.md, report.json, states.npz, scenario.toml and the figures (PNG, which
+    report.md embeds, plus any other of ``formats``) into ``out``."""
+    fo = {"formats": tuple(formats), "dpi": dpi}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    written = [plot_terms(rep["_x"], rep["_terms"], out / "terms_vs_q2.png")]
+    written = [plot_terms(rep["_x"], rep["_terms"], out / "terms_vs_q2.png", **fo)]
     from .schedule import build_schedule
 
     rest = [list(r) for r in build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed).rest]
     if "_trajectory" in rep:
-        written.append(plot_trajectory_difference(rep["_trajectory"], rest, out / "trajectory_difference.png"))
-        written.append(plot_mismatch(rep["_mismatch"], rest, out / "mismatch.png"))
+        written.append(plot_trajectory_difference(rep["_trajectory"], rest, out / "trajectory_difference.png", **fo))
+        written.append(plot_mismatch(rep["_mismatch"], rest, out / "mismatch.png", **fo))
     else:  # a report without closed loop must not sit beside an older run's closed-loop figures
-        for stale in ("trajectory_difference.png", "mismatch.png"):
-            (out / stale).unlink(missing_ok=True)
+        for stale in ("trajectory_difference", "mismatch"):
+            for fmt in ("png", "pdf", "svg"):
+                (out / f"{stale}.{fmt}").unlink(missing_ok=True)
     with atomic_path(out / "states.npz") as tmp:
         with open(tmp, "wb") as fh:
             arrays = {"x": rep["_x"], "xd": rep["_xd"]}

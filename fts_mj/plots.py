@@ -1,22 +1,16 @@
-"""The paper's Figures 3-5 from a trajectory: estimator error, positions, velocities."""
+"""The paper's Figures 3-5 from a trajectory: estimator error, positions, velocities.
+
+Each ``*_figure`` function returns a :class:`matplotlib.figure.Figure` (a notebook shows it)
+and also writes it when given a path; :func:`paper_figures` writes all three."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
+from .figures import DEFAULT_DPI, new_figure, outside_legend, save_figure
 
 JOINTS = ("joint 1 ($q_1$)", "joint 2 ($q_2$)")
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def shade_rest(ax, rest_intervals, *, label: bool = True) -> None:
@@ -30,10 +24,12 @@ def _colors(n: int):
     return [arm_color(i) for i in range(n)]
 
 
-def _figure(traj, rest, values, leader, ylabel: str, title: str, path: Path, *, log: bool = False,
-            leader_label: str = "leader $x_0$") -> None:
-    plt = _pyplot()
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True, constrained_layout=True)
+def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = False,
+            leader_label: str = "leader $x_0$"):
+    # wider for the legend beside the axes (it covers no data), and more so for many arms
+    extra = 1.6 * max(1, -(-(traj.n_agents + 2) // 12))
+    fig = new_figure(figsize=(8 + extra, 6))
+    axes = fig.subplots(2, 1, sharex=True)
     colors = _colors(traj.n_agents)
     for j, ax in enumerate(axes):
         shade_rest(ax, rest, label=(j == 0))
@@ -47,21 +43,44 @@ def _figure(traj, rest, values, leader, ylabel: str, title: str, path: Path, *, 
         ax.set_ylabel(f"{ylabel}\n{JOINTS[j]}")
         ax.grid(alpha=0.3)
     axes[0].set_title(title)
-    axes[0].legend(loc="best", fontsize=8, ncol=2)
+    outside_legend(axes[0])
     axes[-1].set_xlabel("time $t$ [s]")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
+    return fig
 
 
-def paper_figures(traj, rest_intervals, out_dir) -> list[Path]:
-    """Write fig3_estimator.png, fig4_position.png, fig5_velocity.png; return their paths."""
-    out = Path(out_dir)
+def _maybe_save(fig, path, formats, dpi):
+    if path is not None:
+        save_figure(fig, path, formats=formats, dpi=dpi)
+    return fig
+
+
+def estimator_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: int = DEFAULT_DPI):
+    """Fig. 3: |v̂_i - ẋ_0| per arm and joint [rad/s], log scale; rest intervals shaded."""
     est = traj.vhat - traj.xd0[:, None, :]
-    paths = [out / "fig3_estimator.png", out / "fig4_position.png", out / "fig5_velocity.png"]
-    _figure(traj, rest_intervals, est, None, r"$|\hat v_i - \dot x_0|$ [rad/s]",
-            "Fig. 3: velocity-estimator error (log scale)", paths[0], log=True)
-    _figure(traj, rest_intervals, traj.x, traj.x0, r"$x_i$ [rad]", "Fig. 4: positions and the leader", paths[1])
-    _figure(traj, rest_intervals, traj.xd, traj.xd0, r"$\dot x_i$ [rad/s]", "Fig. 5: velocities and the leader", paths[2],
-            leader_label=r"leader $\dot x_0$")
-    return paths
+    fig = _figure(traj, rest_intervals, est, None, r"$|\hat v_i - \dot x_0|$ [rad/s]",
+                  "Fig. 3: velocity-estimator error (log scale)", log=True)
+    return _maybe_save(fig, path, formats, dpi)
+
+
+def position_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: int = DEFAULT_DPI):
+    """Fig. 4: joint angles x_i [rad] and the leader's x_0."""
+    fig = _figure(traj, rest_intervals, traj.x, traj.x0, r"$x_i$ [rad]", "Fig. 4: positions and the leader")
+    return _maybe_save(fig, path, formats, dpi)
+
+
+def velocity_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: int = DEFAULT_DPI):
+    """Fig. 5: joint velocities ẋ_i [rad/s] and the leader's ẋ_0."""
+    fig = _figure(traj, rest_intervals, traj.xd, traj.xd0, r"$\dot x_i$ [rad/s]", "Fig. 5: velocities and the leader",
+                  leader_label=r"leader $\dot x_0$")
+    return _maybe_save(fig, path, formats, dpi)
+
+
+def paper_figures(traj, rest_intervals, out_dir, *, formats=("png",), dpi: int = DEFAULT_DPI) -> list[Path]:
+    """Write fig3_estimator, fig4_position, fig5_velocity in each of ``formats``; return their paths."""
+    out = Path(out_dir)
+    written = []
+    for make, stem in ((estimator_figure, "fig3_estimator"), (position_figure, "fig4_position"),
+                       (velocity_figure, "fig5_velocity")):
+        fig = make(traj, rest_intervals)
+        written += save_figure(fig, out / f"{stem}.png", formats=formats, dpi=dpi)
+    return written

@@ -2,7 +2,10 @@
 
 A scenario is everything a run needs, in sections (``[gains]``, ``[network]``...). The paper's
 Section 4 ships as ``fts_mj/scenarios/paper.toml`` and is the default. Every key is typed by
-the dataclass annotations below; unknown keys are errors that suggest the closest valid key.
+the dataclass annotations below and described by its field's metadata (:func:`key`): one line
+of meaning, unit, allowed range, axis label. The same metadata drives the range checks and
+``fts-mj keys``, so the listing and the validation cannot disagree. Unknown keys are errors
+that suggest the closest valid key.
 """
 from __future__ import annotations
 
@@ -13,9 +16,9 @@ import types
 import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Callable, Literal, Mapping
 
-from .errors import ScenarioError
+from .errors import ScenarioError, ScheduleError
 
 try:  # Python >= 3.11
     import tomllib
@@ -27,78 +30,162 @@ PAPER_SCENARIO = Path(__file__).with_name("scenarios") / "paper.toml"
 Pair = tuple[float, float]
 
 
+# -- the schema: ranges and key metadata -------------------------------------------------------
+
+def _finite_all(value: Any) -> bool:
+    """Every number in a number, a pair or a list of pairs is finite (strings pass: "random")."""
+    if isinstance(value, str):
+        return True
+    if isinstance(value, (tuple, list)):
+        return all(_finite_all(v) for v in value)
+    return math.isfinite(value)
+
+
+@dataclass(frozen=True)
+class Range:
+    """An allowed range of one key: ``text`` for ``fts-mj keys``, ``test`` for validation and
+    ``message`` for the error ("scenario key 'K' <message>, got V"). None always passes: it is
+    the sentinel of an optional key, whose own rule is in its doc."""
+
+    text: str
+    test: Callable[[Any], bool]
+    message: str
+    error: type = ScenarioError
+
+    def check(self, dotted: str, value: Any) -> None:
+        if value is not None and not self.test(value):
+            raise self.error(f"scenario key '{dotted}' {self.message}, got {_plain(value)!r}")
+
+
+POSITIVE = Range("> 0, finite", lambda v: math.isfinite(v) and v > 0, "must be a positive finite number")
+OPEN_UNIT = Range("(0, 1)", lambda v: 0.0 < v < 1.0, "must lie in the open interval (0, 1)")
+UNIT = Range("[0, 1]", lambda v: 0.0 <= v <= 1.0, "must lie in [0, 1]")
+FINITE = Range("finite", _finite_all, "must be finite")
+AT_LEAST_1 = Range("integer >= 1", lambda v: v >= 1, "must be an integer >= 1")
+NON_NEGATIVE_INT = Range("integer >= 0", lambda v: v >= 0, "must be a non-negative integer")
+SIG_DELTA = Range(">= 0, finite (0 = exact sig)", lambda v: math.isfinite(v) and v >= 0,
+                  "must be >= 0 (0 = exact sig)")
+ABOVE_REACH = Range("> 1 m (the arm's reach)", lambda v: v > 1.0, "must exceed 1 m (the arm's reach)")
+REST_RATIO = Range("[0, 1)", lambda v: math.isfinite(v) and 0.0 <= v < 1.0, "must lie in [0, 1)", ScheduleError)
+SECONDS = Range("> 0, finite", lambda v: math.isfinite(v) and v > 0,
+                "must be a positive number of seconds", ScheduleError)
+
+
+def key(default: Any, doc: str, *, unit: str | None = None, range: Range | None = None, label: str | None = None,
+        rule: str | None = None, none: str | None = None) -> Any:
+    """A scenario key: a dataclass field whose metadata is the schema.
+
+    ``doc``: one line of meaning; ``unit``: e.g. "rad/s"; ``range``: checked by
+    :func:`_check_ranges`; ``label``: words for figure axes (default: ``doc``); ``rule``: a
+    cross-key rule checked in code, shown by ``fts-mj keys``; ``none``: the TOML word that
+    stands for None (TOML has no null), so that a resolved scenario.toml holds every key."""
+    meta = {"doc": doc, "unit": unit, "range": range, "label": label, "rule": rule, "none": none}
+    return field(default=default, metadata=meta)
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Where the MJCF files are and how the arms are laid out in the scene."""
 
-    arm: str = "arm.xml"  # relative paths are looked up in the project's models/ folder
-    scene: str = "scene.xml"
-    spacing: float = 2.5  # [m] between neighbouring arm bases (grid in the x-z plane)
-    base_height: float = 1.3  # [m] height of the lowest row of bases above the floor
+    arm: str = key("arm.xml", "MJCF of one arm; relative paths are looked up in the project's models/ folder")
+    scene: str = key("scene.xml", "MJCF of the scene the arms are attached to (floor, lights, camera)")
+    spacing: float = key(2.5, "distance between neighbouring arm bases (grid in the x-z plane)", unit="m",
+                         range=POSITIVE, label="base spacing")
+    base_height: float = key(1.3, "height of the lowest row of bases above the floor", unit="m",
+                             range=ABOVE_REACH, label="base height")
 
 
 @dataclass(frozen=True)
 class PaperModelConfig:
     """The coefficients of the paper's printed model (34)-(36)."""
 
-    a1: float = 2.25  # [kg m^2]
-    a2: float = 0.1
-    a3: float = 0.04
-    a4: float = 0.2  # printed as kg m^2; as a gravity coefficient it is kg m
-    a5: float = 1.0
-    g: float = 9.8  # [m/s^2]
+    a1: float = key(2.25, "coefficient a1 of the printed M(x) (34)", unit="kg m^2", range=FINITE, label="a₁")
+    a2: float = key(0.1, "coefficient a2 of the printed model (34)-(35)", unit="kg m^2", range=FINITE, label="a₂")
+    a3: float = key(0.04, "coefficient a3 of the printed model (34)-(35)", unit="kg m^2", range=FINITE, label="a₃")
+    # printed as kg m^2; as a gravity coefficient it is kg m
+    a4: float = key(0.2, "gravity coefficient a4 of the printed G(x) (36) (printed as kg m^2)", unit="kg m",
+                    range=FINITE, label="a₄")
+    a5: float = key(1.0, "gravity coefficient a5 of the printed G(x) (36)", unit="kg m", range=FINITE, label="a₅")
+    g: float = key(9.8, "gravitational acceleration of the printed G(x) (36)", unit="m/s^2", range=FINITE,
+                   label="gravity g")
 
 
 @dataclass(frozen=True)
 class PlantConfig:
-    kind: Literal["mujoco", "analytic", "paper"] = "mujoco"
+    kind: Literal["mujoco", "analytic", "paper"] = key(
+        "mujoco", "what is simulated: MuJoCo, the consistent analytic model, or the printed (34)-(36)",
+        label="plant")
     # physical: MuJoCo's gravity of the MJCF arm; none: no gravity; paper: the printed
     # G(x) of (36) applied as a generalized force, gravity off (plant obeys (1) literally)
-    gravity: Literal["physical", "none", "paper"] = "physical"
+    gravity: Literal["physical", "none", "paper"] = key(
+        "physical", "physical: the MJCF arm's gravity; none: off; paper: the printed G(x) of (36) as a force",
+        label="gravity model")
 
 
 @dataclass(frozen=True)
 class LeaderConfig:
-    velocity: Pair = (0.2, 0.3)  # Q [rad/s]
-    position: Pair = (0.0, 0.0)  # x0(0) [rad]
+    velocity: Pair = key((0.2, 0.3), "the leader's constant velocity Q of (3), per joint", unit="rad/s",
+                         range=FINITE, label="leader velocity Q")
+    position: Pair = key((0.0, 0.0), "the leader's position x0(0), per joint", unit="rad", range=FINITE,
+                         label="leader position x₀(0)")
 
 
 @dataclass(frozen=True)
 class NetworkConfig:
-    n_agents: int = 4
-    topology: Literal["ring", "path", "star", "complete", "grid", "random", "custom"] = "ring"
-    edges: tuple[tuple[int, int], ...] = ()  # follower pairs (1-based), for topology="custom"
-    pins: tuple[int, ...] | str = (1,)  # followers the leader talks to, or "first K"
-    edge_probability: float = 0.3  # extra-edge probability of topology="random"
+    n_agents: int = key(4, "number of follower arms N", range=AT_LEAST_1, label="number of arms N")
+    topology: Literal["ring", "path", "star", "complete", "grid", "random", "custom"] = key(
+        "ring", "communication graph G among the followers", label="topology")
+    edges: tuple[tuple[int, int], ...] = key(
+        (), "follower pairs [i, j] (1-based) of topology = \"custom\"", rule="each i, j in 1..n_agents",
+        label="edges")
+    pins: tuple[int, ...] | str = key(
+        (1,), "followers the leader talks to (1-based), or \"first K\"", rule="each in 1..n_agents",
+        label="pinned followers")
+    edge_probability: float = key(0.3, "probability of each extra edge of topology = \"random\"", range=UNIT,
+                                  label="edge probability")
     # estimator graph G_B of (19); None means G_B = G (the paper's reading)
-    estimator_edges: tuple[tuple[int, int], ...] | None = None
-    estimator_pins: tuple[int, ...] | None = None
+    estimator_edges: tuple[tuple[int, int], ...] | None = key(
+        None, "edges of the estimator graph G_B of (19); \"same\": G's edges", none="same",
+        rule="each i, j in 1..n_agents", label="estimator edges")
+    estimator_pins: tuple[int, ...] | None = key(
+        None, "pins of the estimator graph G_B of (19); \"same\": network.pins", none="same",
+        rule="each in 1..n_agents", label="estimator pins")
 
 
 @dataclass(frozen=True)
 class ScheduleConfig:
     # rest intervals [s_m, t_{m+1}) in seconds; communication elsewhere
-    rest_intervals: tuple[Pair, ...] = ()
+    rest_intervals: tuple[Pair, ...] = key(
+        (), "rest intervals [s_m, t_{m+1}) (no communication); communication elsewhere", unit="s",
+        rule="sorted, disjoint, 0 < start < end <= sim.t_final (unless clip_to_run), each >= sim.dt long",
+        label="rest intervals")
     # when rest_ratio is set, a random aperiodic schedule is generated instead
-    rest_ratio: float | None = None
-    rho: float | None = None  # shortest communication interval [s]
-    mu: float | None = None  # longest cycle [s]
+    rest_ratio: float | None = key(
+        None, "target maximum rest ratio ε of a generated schedule (replaces rest_intervals); \"off\": use "
+        "rest_intervals", range=REST_RATIO, none="off", label="rest ratio ε")
+    rho: float | None = key(None, "shortest communication interval ρ of a generated schedule; \"auto\": 0.1 μ",
+                            unit="s", range=SECONDS, none="auto", rule="only with schedule.rest_ratio set",
+                            label="shortest communication ρ")
+    mu: float | None = key(None, "longest cycle μ of a generated schedule; \"auto\": 2 s", unit="s",
+                           range=SECONDS, none="auto", rule="only with schedule.rest_ratio set",
+                           label="longest cycle μ")
     # rest intervals reaching past sim.t_final are an error, unless this cuts them at the
     # end of the run (handy for short runs of a long scenario)
-    clip_to_run: bool = False
+    clip_to_run: bool = key(False, "cut rest intervals that reach past sim.t_final at the end of the run",
+                            label="clip schedule to the run")
 
 
 @dataclass(frozen=True)
 class GainsConfig:
-    k1: float = 8.0
-    k2: float = 3.0
-    k3: float = 3.0
-    k4: float = 2.0
-    a: float = 0.5
-    y: float = 1.2
-    y1: float = 1.2  # estimator gain of (19); the paper prints one y
-    u: float = 0.7  # estimator exponent, in (0, 1)
-    alpha: float = 0.3  # exponent of (16), (17), in (0, 1)
+    k1: float = key(8.0, "control gain k1 of (16)-(18)", range=POSITIVE, label="gain k₁")
+    k2: float = key(3.0, "control gain k2 of (16)-(18)", range=POSITIVE, label="gain k₂")
+    k3: float = key(3.0, "control gain k3 of (16)-(18)", range=POSITIVE, label="gain k₃")
+    k4: float = key(2.0, "control gain k4 of (16)-(18)", range=POSITIVE, label="gain k₄")
+    a: float = key(0.5, "control gain a of (16)-(18)", range=POSITIVE, label="gain a")
+    y: float = key(1.2, "control gain y of (16)-(18)", range=POSITIVE, label="gain y")
+    y1: float = key(1.2, "estimator gain of (19) (the paper prints one y)", range=POSITIVE, label="estimator gain y₁")
+    u: float = key(0.7, "estimator exponent u of (19)", range=OPEN_UNIT, label="estimator exponent u")
+    alpha: float = key(0.3, "exponent α of (16), (17)", range=OPEN_UNIT, label="exponent α")
 
 
 @dataclass(frozen=True)
@@ -106,51 +193,74 @@ class ControllerConfig:
     # compiled: all followers in one numba kernel (fast path); batch: the same as numpy
     # arrays; agents: one FollowerAgent object per follower, messages routed one by one
     # (the plain reference). All three compute the same torques.
-    implementation: Literal["compiled", "batch", "agents"] = "compiled"
+    implementation: Literal["compiled", "batch", "agents"] = key(
+        "compiled", "compiled: one numba kernel; batch: numpy arrays; agents: one object per follower (same torques)",
+        label="implementation")
     # where the controller's M, C x', G come from: the plant it runs on, or an analytic model
-    model: Literal["plant", "consistent", "paper"] = "plant"
+    model: Literal["plant", "consistent", "paper"] = key(
+        "plant", "where the controller's M, C x', G come from: the plant, or an analytic model",
+        label="controller model")
     # boundary layer on sig(z)^alpha of (16), (17): |z| < sig_delta is replaced by its
     # linear chord. 0 is the paper's exact law.
-    sig_delta: float = 0.0
+    sig_delta: float = key(0.0, "boundary layer of sig(z)^α in (16), (17): |z| below it uses the linear chord",
+                           range=SIG_DELTA, label="boundary layer δ")
     # the same for sig(.)^u of the estimator (19); its exact discrete-time limit cycle is
     # ~1e-10 at dt = 1 ms, so the paper's law is kept by default
-    estimator_sig_delta: float = 0.0
+    estimator_sig_delta: float = key(0.0, "the same boundary layer for sig(.)^u of the estimator (19)",
+                                     range=SIG_DELTA, label="estimator boundary layer")
     # phi' in (25): analytic one-sided derivative, with |z|^(alpha-1) floored at
     # phi_dot_floor, or a backward difference of phi (zero on the first tick of a
     # communication interval, where phi jumps)
-    phi_dot: Literal["analytic", "backward"] = "analytic"
-    phi_dot_floor: float = 1e-3
+    phi_dot: Literal["analytic", "backward"] = key(
+        "analytic", "φ' in (25): analytic one-sided derivative, or a backward difference of φ", label="φ' treatment")
+    phi_dot_floor: float = key(1e-3, "floor on |z| in the analytic φ' (the exact α|z|^(α-1) is singular at 0)",
+                               unit="rad", range=POSITIVE, label="φ' floor")
 
 
 @dataclass(frozen=True)
 class TheoryConfig:
-    l1: float = 2.1
-    l2: float = 1.6
+    l1: float = key(2.1, "l1 of the theory's bounds (Theorems 1, 2)", range=POSITIVE, label="l₁")
+    l2: float = key(1.6, "l2 of the theory's bounds (Theorems 1, 2)", range=POSITIVE, label="l₂")
 
 
 @dataclass(frozen=True)
 class InitialConfig:
-    x: tuple[Pair, ...] | Literal["random"] = "random"  # (n_agents, 2) [rad]; "random": drawn from sim.seed
-    xd: tuple[Pair, ...] | Literal["random"] = "random"  # (n_agents, 2) [rad/s]
-    vhat: tuple[Pair, ...] | Literal["zeros"] = "zeros"  # estimator state vhat(0)
-    x_range: Pair = (0.0, 2.5)  # uniform range of drawn positions [rad]
-    xd_range: Pair = (0.0, 1.0)  # uniform range of drawn velocities [rad/s]
+    x: tuple[Pair, ...] | Literal["random"] = key(
+        "random", "initial joint angles, one [q1, q2] per arm; \"random\": drawn from sim.seed", unit="rad",
+        range=FINITE, rule="one pair per agent (network.n_agents)", label="initial angles")
+    xd: tuple[Pair, ...] | Literal["random"] = key(
+        "random", "initial joint velocities, one pair per arm; \"random\": drawn from sim.seed", unit="rad/s",
+        range=FINITE, rule="one pair per agent (network.n_agents)", label="initial velocities")
+    vhat: tuple[Pair, ...] | Literal["zeros"] = key(
+        "zeros", "initial velocity estimates v̂(0), one pair per arm", unit="rad/s", range=FINITE,
+        rule="one pair per agent (network.n_agents)", label="initial estimates")
+    x_range: Pair = key((0.0, 2.5), "uniform range [low, high] of drawn initial angles", unit="rad", range=FINITE,
+                        rule="low <= high", label="range of initial angles")
+    xd_range: Pair = key((0.0, 1.0), "uniform range [low, high] of drawn initial velocities", unit="rad/s",
+                         range=FINITE, rule="low <= high", label="range of initial velocities")
 
 
 @dataclass(frozen=True)
 class SimConfig:
-    dt: float = 1e-3  # [s] physics and control step
-    t_final: float = 15.0  # [s] simulated duration
-    log_every: int = 1  # log one step in log_every
-    seed: int = 0
-    max_torque: float = 1e6  # [N m] a larger |tau| stops the run as diverged
+    dt: float = key(1e-3, "physics and control step", unit="s", range=POSITIVE, rule="<= sim.t_final",
+                    label="time step dt")
+    t_final: float = key(15.0, "simulated duration", unit="s", range=POSITIVE,
+                         rule="a whole number of steps of sim.dt", label="duration")
+    log_every: int = key(1, "log one step in log_every", range=AT_LEAST_1, label="log interval")
+    seed: int = key(0, "seed of everything drawn (initial states, random graphs, generated schedules)",
+                    range=NON_NEGATIVE_INT, label="seed")
+    max_torque: float = key(1e6, "a larger |τ| stops the run as diverged", unit="N m", range=POSITIVE,
+                            label="torque limit")
 
 
 @dataclass(frozen=True)
 class MetricsConfig:
-    tol_position: float = 1e-2  # [rad]
-    tol_velocity: float = 1e-2  # [rad/s]
-    tol_estimator: float = 1e-6  # [rad/s]
+    tol_position: float = key(1e-2, "settling tolerance of the position error", unit="rad", range=POSITIVE,
+                              label="position tolerance")
+    tol_velocity: float = key(1e-2, "settling tolerance of the velocity error", unit="rad/s", range=POSITIVE,
+                              label="velocity tolerance")
+    tol_estimator: float = key(1e-6, "settling tolerance of the estimator error", unit="rad/s", range=POSITIVE,
+                               label="estimator tolerance")
 
 
 SECTIONS: dict[str, type] = {
@@ -198,15 +308,19 @@ class Scenario:
 
     # -- conversions -------------------------------------------------------------------
     def to_dict(self) -> dict[str, dict[str, Any]]:
-        """Plain nested dict (tuples become lists, None values are left out)."""
+        """Plain nested dict of every key (tuples become lists; None becomes the key's TOML
+        word for it, e.g. ``"off"``, since TOML has no null)."""
         out: dict[str, dict[str, Any]] = {}
         for name in SECTIONS:
             section = getattr(self, name)
-            out[name] = {
-                f.name: _plain(getattr(section, f.name))
-                for f in fields(section)
-                if getattr(section, f.name) is not None
-            }
+            out[name] = {}
+            for f in fields(section):
+                value = getattr(section, f.name)
+                if value is None:
+                    value = f.metadata["none"]
+                    if value is None:  # pragma: no cover - tested: every optional key has a word
+                        raise TypeError(f"{name}.{f.name} is None but its schema names no word for it")
+                out[name][f.name] = _plain(value)
         return out
 
     def to_toml(self) -> str:
@@ -286,15 +400,46 @@ def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Sc
         cls = SECTIONS[section]
         hints = typing.get_type_hints(cls)
         kwargs = {}
+        words = {f.name: f.metadata.get("none") for f in fields(cls)}
         for key, value in values.items():
             _check_key(section, key)
-            kwargs[key] = _convert(value, hints[key], f"{section}.{key}")
+            kwargs[key] = _convert(value, hints[key], f"{section}.{key}", none=words[key])
         built[section] = cls(**kwargs)
     return Scenario(**built, source=source)
 
 
 def all_keys() -> list[str]:
     return [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in fields(cls)]
+
+
+def schema() -> list[dict[str, Any]]:
+    """Every scenario key as the validation sees it: ``key``, ``type`` (words), ``default``
+    (the paper's scenario's value, which a key left out of a file takes, as TOML writes it), ``range`` (checked generically), ``rule`` (cross-key, checked in
+    code), ``unit``, ``label`` (figure axes) and ``doc`` (one line of meaning)."""
+    paper = load_scenario().to_dict()  # what a key left out of a file takes
+    out = []
+    for section, cls in SECTIONS.items():
+        hints = typing.get_type_hints(cls)
+        for f in fields(cls):
+            m = f.metadata
+            default = paper[section][f.name]
+            out.append({"key": f"{section}.{f.name}",
+                        "type": _type_name(hints[f.name], none=m["none"]).removeprefix("a ").removeprefix("an "),
+                        "default": _plain(default), "range": m["range"].text if m["range"] else None,
+                        "rule": m["rule"], "unit": m["unit"], "label": m["label"] or m["doc"], "doc": m["doc"]})
+    return out
+
+
+def axis_label(dotted: str) -> str:
+    """Words and unit of a key for a figure axis, e.g. "rest ratio ε" or "time step dt [s]";
+    the key itself when it is not a scenario key."""
+    section, _, name = dotted.partition(".")
+    cls = SECTIONS.get(section)
+    f = {f.name: f for f in fields(cls)}.get(name) if cls else None
+    if f is None:
+        return dotted
+    label = f.metadata["label"] or f.metadata["doc"]
+    return f"{label} [{f.metadata['unit']}]" if f.metadata["unit"] else label
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
@@ -345,12 +490,12 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _type_name(tp: Any) -> str:
+def _type_name(tp: Any, none: str | None = None) -> str:
     origin = typing.get_origin(tp)
     if origin is Literal:
         return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
     if origin in (typing.Union, types.UnionType):
-        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+        return " or ".join(_type_name(a, none) for a in typing.get_args(tp))
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
@@ -360,18 +505,19 @@ def _type_name(tp: Any) -> str:
             return f"a list of {_type_name(args[0]).removeprefix('a ').removeprefix('an ')}s"
         return f"a list of {len(args)} numbers" if all(a is float for a in args) else "a list"
     if tp is type(None):
-        return "absent"
+        return f'"{none}"' if none else "absent"
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(tp, str(tp))
 
 
-def _convert(value: Any, tp: Any, key: str) -> Any:
-    """Convert a TOML value to the annotated type, or raise naming the key and the type."""
+def _convert(value: Any, tp: Any, key: str, *, none: str | None = None) -> Any:
+    """Convert a TOML value to the annotated type, or raise naming the key and the type.
+    ``none`` is the key's TOML word for None (e.g. "off")."""
     origin = typing.get_origin(tp)
-    bad = ScenarioError(f"scenario key '{key}' must be {_type_name(tp)}, got {value!r}")
+    bad = ScenarioError(f"scenario key '{key}' must be {_type_name(tp, none)}, got {value!r}")
     if origin in (typing.Union, types.UnionType):
         for arg in typing.get_args(tp):
             if arg is type(None):
-                if value is None:
+                if value is None or (none is not None and value == none):
                     return None
                 continue
             try:
@@ -427,46 +573,22 @@ def _check_against_dt(schedule, dt: float) -> None:
 
 
 def _check_ranges(s: Scenario) -> None:
-    def positive(key: str) -> None:
-        value = s.get(key)
-        if not (math.isfinite(value) and value > 0):
-            raise ScenarioError(f"scenario key '{key}' must be a positive finite number, got {value!r}")
-
-    for key in ("gains.k1", "gains.k2", "gains.k3", "gains.k4", "gains.a", "gains.y", "gains.y1",
-                "sim.dt", "sim.t_final", "sim.max_torque", "theory.l1", "theory.l2",
-                "metrics.tol_position", "metrics.tol_velocity", "metrics.tol_estimator",
-                "model.spacing", "controller.phi_dot_floor"):
-        positive(key)
-    for key in ("gains.u", "gains.alpha"):
-        value = s.get(key)
-        if not 0.0 < value < 1.0:
-            raise ScenarioError(f"scenario key '{key}' must lie in the open interval (0, 1), got {value!r}")
-    for key in ("controller.sig_delta", "controller.estimator_sig_delta"):
-        if not (math.isfinite(s.get(key)) and s.get(key) >= 0):
-            raise ScenarioError(f"scenario key '{key}' must be >= 0 (0 = exact sig), got {s.get(key)!r}")
+    # one key at a time, from the schema's ranges (what ``fts-mj keys`` lists)
+    for section in SECTIONS:
+        for f in fields(SECTIONS[section]):
+            if f.metadata.get("range") is not None:
+                f.metadata["range"].check(f"{section}.{f.name}", getattr(getattr(s, section), f.name))
+    # cross-key rules (listed as "rule" by ``fts-mj keys``)
     if s.sim.dt > s.sim.t_final:
         raise ScenarioError(f"scenario key 'sim.dt' ({s.sim.dt}) must not exceed sim.t_final ({s.sim.t_final})")
     steps = s.sim.t_final / s.sim.dt
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
         raise ScenarioError(f"sim.t_final = {s.sim.t_final:g} s is not a whole number of steps of sim.dt = {s.sim.dt:g} s "
                             f"({steps:.6g} steps)")
-    if s.sim.log_every < 1:
-        raise ScenarioError(f"scenario key 'sim.log_every' must be an integer >= 1, got {s.sim.log_every}")
-    if s.sim.seed < 0:
-        raise ScenarioError(f"scenario key 'sim.seed' must be a non-negative integer, got {s.sim.seed}")
-    if s.network.n_agents < 1:
-        raise ScenarioError(f"scenario key 'network.n_agents' must be an integer >= 1, got {s.network.n_agents}")
-    if not 0.0 <= s.network.edge_probability <= 1.0:
-        raise ScenarioError(f"scenario key 'network.edge_probability' must lie in [0, 1], got {s.network.edge_probability}")
-    for key in ("leader.velocity", "leader.position", "initial.x_range", "initial.xd_range"):
-        if not all(math.isfinite(v) for v in s.get(key)):
-            raise ScenarioError(f"scenario key '{key}' must be finite, got {list(s.get(key))}")
     for key in ("initial.x_range", "initial.xd_range"):
         lo, hi = s.get(key)
         if lo > hi:
             raise ScenarioError(f"scenario key '{key}' must be [low, high] with low <= high, got {[lo, hi]}")
-    if not s.model.base_height > 1.0:  # the arm reaches l1 + l2 = 1 m below its base
-        raise ScenarioError(f"scenario key 'model.base_height' must exceed 1 m (the arm's reach), got {s.model.base_height!r}")
     for key in ("initial.x", "initial.xd", "initial.vhat"):
         value = s.get(key)
         if isinstance(value, str):
@@ -476,10 +598,3 @@ def _check_ranges(s: Scenario) -> None:
             raise ScenarioError(
                 f"scenario key '{key}' must have one [q1, q2] pair per agent "
                 f"(network.n_agents = {s.network.n_agents}), got {len(value)}; or set it to \"{default}\"")
-        if not all(math.isfinite(v) for pair in value for v in pair):
-            raise ScenarioError(f"scenario key '{key}' must be finite, got {[list(p) for p in value]}")
-    for key in ("paper_model.a1", "paper_model.a2", "paper_model.a3", "paper_model.a4",
-                "paper_model.a5", "paper_model.g"):
-        if not math.isfinite(s.get(key)):
-            raise ScenarioError(f"scenario key '{key}' must be finite, got {s.get(key)!r}")
-

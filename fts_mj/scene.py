@@ -24,10 +24,13 @@ def _models_dir() -> Path:
 MODELS_DIR = _models_dir()
 REACH = 1.0  # [m] l1 + l2 of models/arm.xml: only used to frame the camera
 
-# distinct colours, one per arm (tab10); cycled for more arms
-PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.50, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
-           (0.58, 0.40, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.50, 0.50, 0.50),
-           (0.74, 0.74, 0.13), (0.09, 0.75, 0.81)]
+# distinct colours, one per arm, for 20 arms before they cycle: tab10 without its grey (the
+# ghost and the resting links are grey) and its brown (too dull), then saturated colours from
+# tab20 and Kelly's list. Pairwise CIE76 colour difference >= 18, chroma >= 30 (grey has 0),
+# >= 30 from the video's ghost colour; tests/test_conveniences.py checks these margins.
+_HEX = ("1f77b4 ff7f0e 2ca02c d62728 9467bd e377c2 bcbd22 17becf ffbb78 98df8a "
+        "ff9896 f3c300 008856 e68fac f6a600 b3446c 882d17 e25822 000080 008080").split()
+PALETTE = [tuple(round(int(h[k:k + 2], 16) / 255, 3) for k in (0, 2, 4)) for h in _HEX]
 
 
 def model_path(name: str) -> Path:
@@ -42,6 +45,7 @@ def model_path(name: str) -> Path:
 
 
 def arm_color(i: int) -> tuple[float, float, float]:
+    """RGB (0..1) of arm ``i`` (0-based); distinct for 20 arms, then cycled."""
     return PALETTE[i % len(PALETTE)]
 
 

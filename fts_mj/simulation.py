@@ -33,6 +33,30 @@ class Result:
     complete: bool = True
     warnings: list[str] = field(default_factory=list)
 
+    def __repr__(self) -> str:
+        """A few lines: size of the run, settling times, final errors (not the arrays)."""
+        m = self.metrics
+
+        def t(k):
+            v = m.get(k)
+            return "never" if v is None else f"{v:.3f} s"
+
+        def e(k):
+            v = m.get(k)
+            return "-" if v is None else f"{v:.3e}"
+
+        tr = self.trajectory
+        span = f"t = {tr.t[0]:g}..{tr.t[-1]:g} s" if len(tr) else "empty"
+        return "\n".join([
+            f"Result({'complete' if self.complete else 'INCOMPLETE'}: {tr.n_agents} arms, {len(tr)} logged steps, "
+            f"{span}, scenario {self.scenario.source})",
+            f"  settling: position {t('settling_time_position')}, velocity {t('settling_time_velocity')}, "
+            f"estimator {t('settling_time_estimator')}",
+            f"  final errors: position {e('final_position_error')} rad, velocity {e('final_velocity_error')} rad/s, "
+            f"estimator {e('final_estimator_error')} rad/s",
+            "  .trajectory (arrays), .metrics (dict), .scenario" + (f"; {len(self.warnings)} warnings" if self.warnings else ""),
+        ])
+
 
 @dataclass
 class Setup:

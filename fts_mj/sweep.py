@@ -369,7 +369,8 @@ def _cell(v) -> str:
     return str(v)
 
 
-def write_results(result: SweepResult, varies: list[Vary], *, plots: bool = True) -> list[Path]:
+def write_results(result: SweepResult, varies: list[Vary], *, plots: bool = True, formats=("png",),
+                  dpi: int = 110) -> list[Path]:
     from .atomic import write_text
 
     rows = results_rows(result, varies)
@@ -377,7 +378,9 @@ def write_results(result: SweepResult, varies: list[Vary], *, plots: bool = True
     write_text(path, results_csv(rows))
     written = [path]
     if plots:
-        written += sweep_figures(rows, varies, result.out)
+        tails = {rec.get("tail_s") for rec in result.records.values()}
+        written += sweep_figures(rows, varies, result.out, formats=formats, dpi=dpi,
+                                 tail=tails.pop() if len(tails) == 1 else None)
     return written
 
 
@@ -418,16 +421,31 @@ def _theory_lines(ax, rows, key, numeric) -> None:
             ax.axvline(v, color="0.3", ls=style, lw=1, label=f"{what} = {v:.4f}")
 
 
-def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]:
-    """settling_time.png (measured median and min-max over seeds, bounds on the same axes)
-    and residual.png (largest velocity error over the run's tail)."""
-    import matplotlib
+def _seeds_text(rows: list[dict]) -> str:
+    """The seeds the records hold (not the ones requested), for titles: "seeds 0-19 (20)"."""
+    seeds = sorted({r["seed"] for r in rows})
+    if len(seeds) == 1:
+        return f"seed {seeds[0]}"
+    span = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else ", ".join(map(str, seeds))
+    return f"{len(seeds)} seeds ({span})"
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def _series_name(label) -> str:
+    from .scenario import axis_label
+
+    return ", ".join(f"{axis_label(k).split(' [')[0]} = {v}" for k, v in label)
+
+
+def sweep_figures(rows: list[dict], varies: list[Vary], out: Path, *, formats=("png",), dpi: int = 110,
+                  tail: float | None = None, paths: bool = True):
+    """settling_time (measured median and min-max over seeds, bounds on the same axes) and
+    residual (largest velocity error over the run's last ``tail`` seconds [s]), written in
+    each of ``formats``; the seeds in the titles are counted from ``rows``.
+    Returns the paths written, or with ``paths=False`` the two Figures (for a notebook)."""
+    import matplotlib
     import numpy as np
 
-    from .atomic import atomic_path
+    from .figures import new_figure, save_figure
 
     if not rows:
         return []
@@ -436,13 +454,16 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]
     series = _series(rows, varies)
     cats = list(dict.fromkeys(repr(r[key]) for r in rows))
     xpos = (lambda v: float(v)) if numeric else (lambda v: float(cats.index(repr(v))))
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    written = []
+    colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
+    seeds = _seeds_text(rows)
+    tail_text = f"{tail:g} s" if tail is not None else "seconds given by --tail"
+    figs = []
 
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    fig = new_figure(figsize=(8.6, 4.4))
+    ax = fig.subplots()
     for n, (label, points) in enumerate(series):
         col = colours[n % len(colours)]
-        name = ", ".join(f"{k}={v}" for k, v in label)
+        name = _series_name(label)
         xs = np.array([xpos(p[0]) for p in points])
         for metric, style, what in (("settling_time_position", "-o", "position"),
                                     ("settling_time_velocity", "--s", "velocity")):
@@ -468,14 +489,15 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]
         if bad.any():
             ax.plot(xs[bad], np.full(bad.sum(), hi), "x", color=colours[n % len(colours)], ms=8, mew=2,
                     clip_on=False, label=None if n else "median run never settles")
-    written.append(_finish(plt, fig, ax, key, None if numeric else cats, "settling time [s]",
-                           "settling time: measured (median, min-max over seeds) and bound",
-                           out / "settling_time.png", legend_size=7))
+    figs.append((_finish(fig, ax, key, None if numeric else cats, "settling time [s]",
+                         f"settling time: measured (median, min-max over {seeds}) and bound",
+                         legend_size=7), out / "settling_time.png"))
 
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    fig = new_figure(figsize=(8.6, 4.4))
+    ax = fig.subplots()
     for n, (label, points) in enumerate(series):
         col = colours[n % len(colours)]
-        name = ", ".join(f"{k}={v}" for k, v in label) or "measured"
+        name = _series_name(label) or "measured"
         xs = np.array([xpos(p[0]) for p in points])
         st = np.array([_stats([r["tail_velocity_error"] for r in p[1]]) for p in points])
         med = np.where(np.isfinite(st[:, 0]), st[:, 0], np.nan)
@@ -494,25 +516,26 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path) -> list[Path]
             ax.plot(bad, [hi] * len(bad), "x", color=colours[n % len(colours)], ms=8, mew=2, clip_on=False,
                     label=None if labelled else "a run diverged")
             labelled = True
-    written.append(_finish(plt, fig, ax, key, None if numeric else cats,
-                           "max velocity error over the tail [rad/s]",
-                           "residual chattering (median, min-max over seeds)", out / "residual.png", legend_size=8))
-    return written
+    figs.append((_finish(fig, ax, key, None if numeric else cats,
+                         "max velocity error over the tail [rad/s]",
+                         f"residual chattering (median, min-max over {seeds})\n"
+                         f"tail: the last {tail_text} of each run; its largest velocity error max |ẋ_i - ẋ_0|",
+                         legend_size=8), out / "residual.png"))
+    if not paths:
+        return [f for f, _ in figs]
+    return [p for f, path in figs for p in save_figure(f, path, formats=formats, dpi=dpi)]
 
 
-def _finish(plt, fig, ax, key, cats, ylabel, title, path, *, legend_size):
-    """Labels, grid, legend, and an atomic PNG write: the end of every sweep figure."""
-    from .atomic import atomic_path
+def _finish(fig, ax, key, cats, ylabel, title, *, legend_size):
+    """Labels in words with units, grid, a legend beside the axes: the end of every sweep figure."""
+    from .figures import outside_legend
+    from .scenario import axis_label
 
-    ax.set_xlabel(key)
+    ax.set_xlabel(axis_label(key))
     ax.set_ylabel(ylabel)
     if cats is not None:
         ax.set_xticks(range(len(cats)), cats)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=legend_size, loc="best")
+    outside_legend(ax, fontsize=legend_size)
     ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    return path
+    return fig

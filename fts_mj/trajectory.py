@@ -43,9 +43,48 @@ class Trajectory:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     def save(self, path) -> None:
+        """Write the trajectory; the suffix picks the format: ``.npz`` (every array, exact,
+        what :meth:`load` reads) or ``.csv`` (see :meth:`csv_columns`). Any other suffix is
+        refused before anything is written."""
+        from pathlib import Path
+
+        from .errors import OutputError
+
+        suffix = Path(path).suffix.lower()
+        if suffix not in (".npz", ".csv"):
+            raise OutputError(f"trajectory file {str(path)!r}: the suffix picks the format, .npz or .csv; "
+                              f"got {suffix or 'no suffix'!r}")
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **self.arrays())
+                if suffix == ".npz":
+                    np.savez_compressed(fh, **self.arrays())
+                else:
+                    fh.write(self.to_csv().encode())
+
+    def csv_columns(self) -> list[str]:
+        """Column names of :meth:`to_csv`: ``t``, ``communicating``, ``x0[j]``, ``xd0[j]``, then
+        per-agent arrays as ``x[i][j]`` (agent i = 1..N, joint j = 1..2, both 1-based)."""
+        cols = ["t", "communicating"] + [f"{name}[{j}]" for name in ("x0", "xd0") for j in (1, 2)]
+        for f in fields(self):
+            if getattr(self, f.name).ndim == 3:
+                cols += [f"{f.name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in (1, 2)]
+        return cols
+
+    def to_csv(self) -> str:
+        """One row per logged step, a header of :meth:`csv_columns`; floats as repr (exact),
+        ``communicating`` as 0/1."""
+        import io
+
+        blocks = [self.t[:, None], self.communicating[:, None].astype(float), self.x0, self.xd0]
+        blocks += [getattr(self, f.name).reshape(len(self), -1) for f in fields(self) if getattr(self, f.name).ndim == 3]
+        table = np.hstack(blocks) if len(self) else np.zeros((0, len(self.csv_columns())))
+        buf = io.StringIO()
+        buf.write(",".join(self.csv_columns()) + "\n")
+        for row in table:
+            cells = [repr(float(v)) for v in row]
+            cells[1] = "1" if row[1] else "0"
+            buf.write(",".join(cells) + "\n")
+        return buf.getvalue()
 
     @classmethod
     def load(cls, path) -> "Trajectory":

@@ -22,12 +22,13 @@ import fts_mj  # noqa: F401  (chooses MUJOCO_GL before mujoco is imported)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=150)
-    ap.add_argument("--width", type=int, default=640)
-    ap.add_argument("--height", type=int, default=480)
-    ap.add_argument("--repeat", type=int, default=2)
-    ap.add_argument("--fps", type=float, default=30.0)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="example:\n  python scripts/bench_video.py --frames 60 --repeat 1")
+    ap.add_argument("--frames", type=int, default=150, help="frames rendered per measurement (default 150)")
+    ap.add_argument("--width", type=int, default=640, help="pixels (default 640)")
+    ap.add_argument("--height", type=int, default=480, help="pixels (default 480)")
+    ap.add_argument("--repeat", type=int, default=2, help="measurements per figure, the best is kept (default 2)")
+    ap.add_argument("--fps", type=float, default=30.0, help="frames per second of the test video (default 30)")
     args = ap.parse_args()
 
     from fts_mj.render import SceneRenderer

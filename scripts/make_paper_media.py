@@ -24,19 +24,23 @@ def main(argv=None) -> int:
     from fts_mj.cmd_video import describe
     from fts_mj.video import SceneRenderer, frame_states, write_video
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from fts_mj.cli import add_figure_args
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="example:\n  python scripts/make_paper_media.py --out runs/paper --figure-format png,pdf")
     add_scenario_args(ap)
-    ap.add_argument("--out", default="runs/paper")
-    ap.add_argument("--fps", type=float, default=30.0)
-    ap.add_argument("--speed", type=float, default=1.0)
-    ap.add_argument("--width", type=int, default=1280)
-    ap.add_argument("--height", type=int, default=720)
+    ap.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
+    ap.add_argument("--fps", type=float, default=30.0, help="frames per second of the video (default 30)")
+    ap.add_argument("--speed", type=float, default=1.0, help="simulated seconds per second of video (default 1)")
+    ap.add_argument("--width", type=int, default=1280, help="pixels (even; default 1280)")
+    ap.add_argument("--height", type=int, default=720, help="pixels (even; default 720)")
+    add_figure_args(ap, dpi=120)
     args = ap.parse_args(argv)
 
     scenario = scenario_from_args(args)
     out = Path(args.out)
     result = fts_mj.simulate(scenario)
-    for p in write_outputs(out, result, figures=True):
+    for p in write_outputs(out, result, figures=True, formats=args.figure_formats, dpi=args.dpi):
         print(f"wrote {p}")
     print(summary(result.metrics))
     info = write_video(scenario, result.trajectory, out / "sync.mp4", fps=args.fps, width=args.width,

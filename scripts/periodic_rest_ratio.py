@@ -22,7 +22,7 @@ from fts_mj import load_scenario
 from fts_mj.scenario import parse_override
 from fts_mj.sweep import Vary, plan, results_csv, results_rows, run_sweep, sweep_figures
 
-KEY = "max rest ratio (periodic schedule)"
+KEY = "max rest ratio ε (periodic schedule)"
 PERIOD = "P [s]"
 
 
@@ -36,14 +36,19 @@ def periodic(eps: float, period: float, t_final: float) -> list[list[float]]:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", required=True)
+    from fts_mj.cli import add_figure_args
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="example:\n  python scripts/periodic_rest_ratio.py --out runs/periodic --period 1,2,4")
+    p.add_argument("--out", required=True, help="output folder (its runs/ holds finished runs, so a rerun resumes)")
     p.add_argument("--period", default="2", help="cycle length P [s], or a list 1,2,4 (one curve each; "
                                                  "default: the paper's mu, 2 s)")
-    p.add_argument("--eps", default="0.05:0.95:19", help="start:stop:count of rest ratios")
-    p.add_argument("--seeds", type=int, default=1)
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--set", dest="overrides", action="append", default=[])
+    p.add_argument("--eps", default="0.05:0.95:19", help="start:stop:count of rest ratios (default 0.05:0.95:19)")
+    p.add_argument("--seeds", type=int, default=1, help="seeds per point: sim.seed + 0 .. K-1 (default 1)")
+    p.add_argument("--workers", type=int, default=1, help="runs at once (default 1)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. --set gains.k1=10 (repeatable)")
+    add_figure_args(p, dpi=110)
     a = p.parse_args()
     base = load_scenario(None, dict(parse_override(s) for s in a.overrides))
     lo, hi, n = a.eps.split(":")
@@ -64,7 +69,9 @@ def main() -> None:
 
     write_text(f"{a.out}/results.csv", results_csv(rows))
     varies = [Vary(KEY, tuple(eps))] + ([Vary(PERIOD, tuple(periods))] if len(periods) > 1 else [])
-    sweep_figures(rows, varies, Path(a.out))
+    tail = {rec.get("tail_s") for rec in result.records.values()}
+    sweep_figures(rows, varies, Path(a.out), formats=a.figure_formats, dpi=a.dpi,
+                  tail=tail.pop() if len(tail) == 1 else None)
     print(f"{len(specs)} runs: {result.reused} reused, {result.computed} computed; outputs in {a.out}/")
 
 

@@ -1,0 +1,56 @@
+"""Figures as objects and files: one place for the formats, the resolution and the atomic write.
+
+Figures are built as :class:`matplotlib.figure.Figure` objects, not through pyplot, so that
+building one selects no backend (a notebook keeps its inline display, a headless run needs
+no display) and nothing is left open in pyplot's global list."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+FORMATS = ("png", "pdf", "svg")
+DEFAULT_DPI = 120
+
+
+def parse_formats(text: str) -> tuple[str, ...]:
+    """``"png,pdf"`` -> ``("png", "pdf")``; anything but png, pdf, svg is refused (argparse type)."""
+    formats = tuple(dict.fromkeys(f.strip().lower().lstrip(".") for f in text.split(",") if f.strip()))
+    bad = [f for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise argparse.ArgumentTypeError(f"figure formats are a comma-separated list of {', '.join(FORMATS)}; "
+                                         f"got {text!r}")
+    return formats
+
+
+def new_figure(**kwargs):
+    """A Figure with constrained layout, outside pyplot (see the module's docstring)."""
+    from matplotlib.figure import Figure
+
+    kwargs.setdefault("layout", "constrained")
+    return Figure(**kwargs)
+
+
+def save_figure(fig, path, *, formats=("png",), dpi: int | None = DEFAULT_DPI) -> list[Path]:
+    """Write ``fig`` once per format, at ``path`` with that suffix (``fig4.png``, ``fig4.pdf``);
+    each file appears complete or not at all. Returns the paths written."""
+    from .atomic import atomic_path
+
+    path = Path(path)
+    written = []
+    for fmt in formats:
+        target = path.with_suffix("." + fmt)
+        with atomic_path(target) as tmp:
+            fig.savefig(tmp, format=fmt, dpi=dpi)
+        written.append(target)
+    return written
+
+
+def outside_legend(ax, *, fontsize: float = 8, max_rows: int = 12, **kwargs):
+    """A legend to the right of the axes, so it covers no data; entries go into columns of at
+    most ``max_rows`` (a compact legend for many arms)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return None
+    ncol = max(1, -(-len(handles) // max_rows))
+    return ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                     fontsize=fontsize, ncol=ncol, **kwargs)
