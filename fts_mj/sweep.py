@@ -422,12 +422,12 @@ def _theory_lines(ax, rows, key, numeric) -> None:
 
 
 def _seeds_text(rows: list[dict]) -> str:
-    """The seeds the records hold (not the ones requested), for titles: "seeds 0-19 (20)"."""
+    """The seeds the records hold (not the ones requested), for titles: "20 seeds: 0-19"."""
     seeds = sorted({r["seed"] for r in rows})
     if len(seeds) == 1:
         return f"seed {seeds[0]}"
     span = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else ", ".join(map(str, seeds))
-    return f"{len(seeds)} seeds ({span})"
+    return f"{len(seeds)} seeds: {span}"
 
 
 def _series_name(label) -> str:

@@ -215,7 +215,7 @@ def test_sweep_figures_use_words_units_and_the_seeds_of_the_records(tmp_path):
     settling, residual = (f.axes[0] for f in figs)
     for ax in (settling, residual):
         assert ax.get_xlabel() == "rest ratio ε"
-        assert "3 seeds (3-5)" in ax.get_title()
+        assert "3 seeds: 3-5" in ax.get_title()
     assert "tail: the last 2.5 s of each run" in residual.get_title()
     written = sweep_figures(rows, [Vary("schedule.rest_ratio", (0.2, 0.4))], tmp_path, formats=("pdf",))
     assert [p.name for p in written] == ["settling_time.pdf", "residual.pdf"]
