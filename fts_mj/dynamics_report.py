@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_path, write_json, write_text
-from .figures import new_figure
+from .figures import new_figure, outside_legend
 
 SOURCES = ("mujoco", "pinocchio", "consistent", "paper")
 TERMS = ("M", "Cqd", "G")
@@ -277,14 +277,15 @@ def plot_terms(x, terms, path: Path, *, formats=("png",), dpi: int = 110) -> Pat
         ax.set_title(f"|difference| of {term}")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel(f"absolute difference (floored at {floor:g})")
-    axes[0].legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()  # below the panels: it covers no data
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8, markerscale=3)
     return _save(fig, path, formats, dpi)
 
 
 def plot_trajectory_difference(cmp: dict, rest, path: Path, *, formats=("png",), dpi: int = 110) -> Path:
     from .plots import shade_rest
 
-    fig = new_figure(figsize=(8, 4))
+    fig = new_figure(figsize=(10.5, 4))  # wider: the legend sits beside the axes
     ax = fig.subplots()
     shade_rest(ax, rest)
     ax.semilogy(cmp["t"], np.maximum(cmp["dx"], 1e-17), label="max |x_MuJoCo - x_analytic| [rad]")
@@ -296,14 +297,14 @@ def plot_trajectory_difference(cmp: dict, rest, path: Path, *, formats=("png",),
     ax.set_xlabel("time $t$ [s]")
     ax.set_title("Same controller on the MuJoCo plant and on the consistent analytic plant")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    outside_legend(ax)
     return _save(fig, path, formats, dpi)
 
 
 def plot_mismatch(mm: dict, rest, path: Path, *, formats=("png",), dpi: int = 110) -> Path:
     from .plots import shade_rest
 
-    fig = new_figure(figsize=(8, 9))
+    fig = new_figure(figsize=(10.5, 9))  # wider: the legend sits beside the axes
     axes = fig.subplots(3, 1, sharex=True)
     for ax in axes:
         shade_rest(ax, rest, label=False)
@@ -318,7 +319,7 @@ def plot_mismatch(mm: dict, rest, path: Path, *, formats=("png",), dpi: int = 11
     axes[2].set_ylabel("max |tau| [N m]")
     axes[2].set_xlabel("time $t$ [s]")
     axes[0].set_title("Model mismatch: controller on the printed (34)-(36), plant MuJoCo")
-    axes[0].legend(fontsize=8)
+    outside_legend(axes[0])
     for ax in axes:
         ax.grid(alpha=0.3)
     return _save(fig, path, formats, dpi)

@@ -291,3 +291,13 @@ def test_script_options_have_help_and_help_runs_nothing(script, monkeypatch, cap
     assert exc.value.code == 0
     assert not seen, [a.option_strings for a in seen]
     assert "example:" in capsys.readouterr().out
+
+
+def test_dynamics_figures_take_the_formats_and_keep_the_png_report_md_embeds(tmp_path):
+    from fts_mj.dynamics_report import plot_trajectory_difference
+
+    t = np.linspace(0, 2, 50)
+    cmp = {"t": t, "dx": 1e-9 * np.exp(5 * t), "dv": 1e-8 * np.exp(5 * t), "summary": {"separation_time_s": 1.5}}
+    path = plot_trajectory_difference(cmp, [(0.5, 1.0)], tmp_path / "d.png", formats=("svg",), dpi=40)
+    assert path == tmp_path / "d.png" and path.exists() and (tmp_path / "d.svg").exists()
+    assert not (tmp_path / "d.pdf").exists()
