@@ -33,8 +33,10 @@ MANIFEST = "manifest.json"
 STAGING = ".staging-"
 OLD = ".old-"
 # files of a run set (also those of older versions, written without a manifest)
-RUN_FILES = ("metrics.json", "trajectory.npz", "scenario.toml", "fig3_estimator.png",
-             "fig4_position.png", "fig5_velocity.png", "sync.mp4")
+FIGURES = ("fig3_estimator", "fig4_position", "fig5_velocity")
+# every file a run may write (figures in any of the formats --figure-format allows)
+RUN_FILES = ("metrics.json", "trajectory.npz", "trajectory.csv", "scenario.toml",
+             *(f"{f}.{fmt}" for f in FIGURES for fmt in ("png", "pdf", "svg")), "sync.mp4")
 
 
 # -- signals ----------------------------------------------------------------------------------------

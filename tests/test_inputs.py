@@ -9,7 +9,7 @@ import pytest
 
 from fts_mj.cli import main
 from fts_mj.errors import GraphError, ScenarioError
-from fts_mj.trajectory import Trajectory
+from conftest import blank_trajectory
 
 
 def _fails(capsys, argv, *words):
@@ -29,18 +29,6 @@ def test_config_that_is_not_utf8(tmp_path, capsys):
     bad = tmp_path / "latin1.toml"
     bad.write_bytes("[gains]\n# gain réglé\nk1 = 9.0\n".encode("latin-1"))
     _fails(capsys, ["run", "--config", str(bad), "--out", str(tmp_path / "r")], "is not UTF-8", "latin1.toml")
-
-
-def blank_trajectory(rows: int, n: int) -> Trajectory:
-    """A well-formed trajectory of zeros: rows logged steps, n agents on a ring pinned at 1."""
-    links = np.array([[0, 1]] + [[j, i] for i in range(1, n + 1) for j in (i % n + 1, (i - 2) % n + 1)])
-    per_agent = lambda: np.zeros((rows, n, 2))  # noqa: E731
-    return Trajectory(t=np.zeros(rows), x=per_agent(), xd=per_agent(), x0=np.zeros((rows, 2)), xd0=np.zeros((rows, 2)),
-                      vhat=per_agent(), tau=per_agent(), phi=per_agent(), psi=per_agent(), s=per_agent(),
-                      communicating=np.zeros(rows, dtype=bool), links=links, link_weights=np.ones(len(links)),
-                      delivered=np.zeros((rows, len(links)), dtype=bool), estimator_links=links,
-                      estimator_link_weights=np.ones(len(links)),
-                      estimator_delivered=np.zeros((rows, len(links)), dtype=bool))
 
 
 @pytest.fixture

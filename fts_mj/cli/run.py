@@ -5,10 +5,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from fts_mj.cli import add_scenario_args, scenario_from_args
+from fts_mj.cli import add_figure_args, add_scenario_args, scenario_from_args
 
-OUTPUTS = ("metrics.json", "trajectory.npz", "scenario.toml", "fig3_estimator.png",
-           "fig4_position.png", "fig5_velocity.png", "sync.mp4")
 
 
 def add_parser(sub, name):
@@ -16,8 +14,11 @@ def add_parser(sub, name):
     add_scenario_args(p)
     p.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
     p.add_argument("--force", action="store_true", help="replace a folder's run by a different one (the old run stays until the new one is complete)")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-video", action="store_true", help="skip the video <out>/sync.mp4")
+    p.add_argument("--csv", action="store_true",
+                   help="also write trajectory.csv: one row per logged step, columns t, x[i][j], ... (1-based)")
+    add_figure_args(p, dpi=120)
     p.set_defaults(func=main)
 
 
@@ -39,7 +40,8 @@ class _Progress:
         self.bar.close()
 
 
-def write_outputs(out: Path, result, *, figures: bool = True) -> list[Path]:
+def write_outputs(out: Path, result, *, figures: bool = True, csv: bool = False, formats=("png",),
+                  dpi: int = 120) -> list[Path]:
     from fts_mj.atomic import write_json, write_text
     from fts_mj.analysis.plots import paper_figures
 
@@ -47,8 +49,11 @@ def write_outputs(out: Path, result, *, figures: bool = True) -> list[Path]:
     result.trajectory.save(out / "trajectory.npz")
     write_json(out / "metrics.json", result.metrics)
     written = [out / "trajectory.npz", out / "metrics.json"]
+    if csv:
+        result.trajectory.save(out / "trajectory.csv")
+        written.append(out / "trajectory.csv")
     if figures and len(result.trajectory):
-        written += paper_figures(result.trajectory, result.metrics["rest_intervals"], out)
+        written += paper_figures(result.trajectory, result.metrics["rest_intervals"], out, formats=formats, dpi=dpi)
     write_text(out / "scenario.toml", result.scenario.to_toml())
     written.append(out / "scenario.toml")
     return written
@@ -94,12 +99,14 @@ def main(args) -> int:
             if partial is not None and folder.holds_complete_run:
                 print(f"the run in {out} is kept (the new one diverged)", file=sys.stderr)
             elif partial is not None:
-                write_outputs(folder.staging, partial, figures=not args.no_figures)
+                write_outputs(folder.staging, partial, figures=not args.no_figures, csv=args.csv,
+                              formats=args.figure_formats, dpi=args.dpi)
                 folder.publish()
                 print(f"partial trajectory saved in {out} (marked incomplete in metrics.json)", file=sys.stderr)
             raise
         bar.close()
-        write_outputs(folder.staging, result, figures=not args.no_figures)
+        write_outputs(folder.staging, result, figures=not args.no_figures, csv=args.csv,
+                      formats=args.figure_formats, dpi=args.dpi)
         print(summary(result.metrics))
         if not args.no_video:  # after the run: rendering replays the logged trajectory
             from fts_mj.cli.video import video_of_run
