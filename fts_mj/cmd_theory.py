@@ -66,7 +66,7 @@ def main(args) -> int:
         print(json.dumps(report.as_dict(), indent=2, allow_nan=False))
         return 0
     print(table(report))
-    print("\nreadings (EQUATIONS.md):")
+    print("\nreadings (docs/paper.md):")
     for k, v in READINGS.items():
         print(f"  {k}: {v}")
     return 0

@@ -164,7 +164,7 @@ def property_2_2(M, C, G, xd) -> dict:
 
 
 def gravity_realisability(scenario, params) -> dict:
-    """Why a4, a5 cannot be realised with a1-a3 (EQUATIONS.md), against the MJCF's coefficients.
+    """Why a4, a5 cannot be realised with a1-a3 (docs/paper.md), against the MJCF's coefficients.
 
     a5 = m2 lc2 and a2 = m2 lc2^2 + I2 >= a5 lc2 give lc2 <= a2 / a5; 2 a3 = m2 l1 lc2 = a5 l1
     gives l1 = 2 a3 / a5; so m1 lc1 + m2 l1 >= m2 l1 = 2 a3 / lc2 >= 2 a3 a5 / a2, which must

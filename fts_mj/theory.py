@@ -1,7 +1,7 @@
 """The paper's theory as numbers: Lemma 2.2, Theorems 1 and 2, the bounds T1 and T (26).
 
 Everything here is evaluated from a scenario (gains, graph, schedule, initial state); nothing
-is simulated. The readings of garbled passages (EQUATIONS.md) are listed in ``READINGS`` and
+is simulated. The readings of garbled passages (docs/paper.md) are listed in ``READINGS`` and
 returned with every report:
 
 * Theorem 2's constant is one number ``Γ`` (printed both as a script I and as Γ):

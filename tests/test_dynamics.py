@@ -104,9 +104,9 @@ def test_consistent_model_reads_a_different_arm_from_the_mjcf(paper, tmp_path, s
 
 
 def test_printed_C_satisfies_property_2_1_but_is_not_the_christoffel_matrix(paper, scene, states):
-    """EQUATIONS.md says (35) fails Property 2.1. Under its own reading of (35) it does not:
-    (35) is exactly M'/2, so M' - 2C = 0, skew-symmetric. What (35) fails is being the
-    Coriolis matrix of (34): C x' misses the Christoffel vector by O(1) N m (a workless force)."""
+    """Property 2.1 holds for the printed C (docs/paper.md): (35) is exactly M'/2, so
+    M' - 2C = 0, skew-symmetric. What (35) fails is being the Coriolis matrix of (34):
+    C x' misses the Christoffel vector by O(1) N m (a workless force)."""
     x, xd = states
     p = property_2_1(make_dynamics_model("paper", paper, scene), x, xd)
     assert p["max_abs_N"] < 1e-8  # M' - 2C vanishes (finite-difference M', step 1e-6)

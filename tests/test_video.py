@@ -130,7 +130,7 @@ def test_ghost_is_where_x0_says(short_run, renderer):
         only = renderer.render(st, arms=False, ghost=True, network=False, hud=False, ghost_rgba=red)
         mask = np.abs(only.astype(int) - empty).sum(axis=-1) > 60
         masks.append(mask)
-        # angles from +x towards +z in the x-z plane (EQUATIONS.md / arm.xml convention)
+        # angles from +x towards +z in the x-z plane (docs/paper.md / arm.xml convention)
         elbow = np.array([l1 * math.cos(q1), 0.0, l1 * math.sin(q1)])
         tip = elbow + np.array([l2 * math.cos(q1 + q2), 0.0, l2 * math.sin(q1 + q2)])
         for b in bases:  # points along both links: base -> elbow -> tip
