@@ -1,17 +1,147 @@
 #!/usr/bin/env python
-"""Print the README's tables of the paper's scenario (results and φ̇ treatments) from fresh runs.
+"""Regenerate every number the README quotes, or check that the README still says them.
 
-The exact-sig law is not Lipschitz, so velocity settling times and torque peaks move with
-rounding (a different arm layout, implementation or machine shifts them by a few ms / N·m);
-position and estimator settling are robust. Rerun this after a change and paste its output.
+The README marks each generated figure: inline spans ``<!-- num:NAME -->6.50 s<!-- /num -->``
+and whole tables ``<!-- begin:NAME -->`` ... ``<!-- end:NAME -->``. For each marker this
+script computes the text afresh (through fts_mj's API: simulate, the theory, the dynamics
+report, the video writer, the sweep machinery, the benchmark) and either rewrites the span
+(``--write``) or compares it with what the README says (``--check``, exit 1 naming every
+drifted number: the README's text, the fresh value, the tolerance).
 
-    python scripts/readme_numbers.py
+Comparison: the span's words must be the same, and each number within its tolerance:
+
+  exact   deterministic physics and theory: relative 1e-3, or one unit in the last digit
+          the README prints (a value next to a rounding boundary may flip), or an absolute
+          floor for rounding-level quantities (stated per span, e.g. 1e-13 for M differences)
+  timing  wall times, steps/s, frames/s, speed-up ratios: within a factor 2
+  size    file sizes, peak memory: within +-50%
+
+Groups (``--only``): run (the paper's run, the phi-dot treatments), theory, dynamics, dt
+(the dt sweep, 10 runs), video (three renders of the paper's video), sweeps (the 300 + 200
+run rest-ratio sweeps and the 45 periodic runs; minutes, cached under runs/readme-numbers/,
+resumed like any sweep), bench (fts-mj bench and scripts/bench_video.py; minutes).
+``--quick`` is every group but sweeps and bench. ``--no-timing`` skips the machine-dependent
+spans (timing, size), leaving what any machine must reproduce.
+
+    python scripts/readme_numbers.py --check --quick          # what CI can afford
+    python scripts/readme_numbers.py --write                  # everything, then review the diff
+    python scripts/readme_numbers.py --write --only sweeps    # one part
 """
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
 import warnings
+from dataclasses import dataclass
+from fractions import Fraction
+from functools import cached_property
+from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
+# fts_mj imports in one block (module paths may move into subpackages)
 import fts_mj
+from fts_mj.bench import closed_us_per_step, raw_us_per_step, run_benchmark
+from fts_mj.dynamics_report import compute_report
+from fts_mj.sweep import Vary, parse_vary, plan, results_rows, run_sweep
+from fts_mj.theory import analyse
+from fts_mj.video import frame_times, run_span, write_video
+
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+CACHE = ROOT / "runs" / "readme-numbers"
+GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench")
+QUICK = ("run", "theory", "dynamics", "dt", "video")
+
+# -- tolerances -------------------------------------------------------------------------------
+
+EXACT_REL = 1e-3
+TIMING_FACTOR = 2.0
+SIZE_REL = 0.5
+
+
+@dataclass(frozen=True)
+class Tol:
+    kind: str  # "exact" | "timing" | "size"
+    abs_floor: float = 0.0  # exact: numbers this close are equal (rounding-level quantities)
+
+    def ok(self, said: str, new: str) -> bool:
+        a, b = _value(said), _value(new)
+        if a == b:
+            return True
+        if self.kind == "timing":
+            return a > 0 and b > 0 and max(a, b) / min(a, b) <= TIMING_FACTOR
+        if self.kind == "size":
+            return abs(a - b) <= SIZE_REL * abs(b)
+        return abs(a - b) <= max(EXACT_REL * abs(b), _last_digit(said), _last_digit(new), self.abs_floor)
+
+    def __str__(self) -> str:
+        if self.kind == "timing":
+            return f"within a factor {TIMING_FACTOR:g}"
+        if self.kind == "size":
+            return f"within ±{SIZE_REL:.0%}"
+        return f"relative {EXACT_REL:g} or one unit in the last digit" + (
+            f" or absolute {self.abs_floor:g}" if self.abs_floor else "")
+
+
+EXACT, TIMING, SIZE = Tol("exact"), Tol("timing"), Tol("size")
+
+# a number as printed: 6.50, 2.5e-6, −0.170, 93 000 (thin groups of three); not the 0 of x0
+NUM = re.compile(r"(?<![\w.])[-−]?(?:\d{1,3}(?: \d{3})+(?![\d.])|\d+(?:\.\d+)?)(?:e[-−+]?\d+)?(?![\w])")
+
+
+def _value(s: str) -> float:
+    return float(s.replace(" ", "").replace("−", "-"))
+
+
+def _last_digit(s: str) -> float:
+    """One unit in the last printed digit: 6.50 -> 0.01, 2.5e-6 -> 1e-7, 665 -> 1."""
+    s = s.replace(" ", "").replace("−", "-")
+    mant, _, exp = s.lower().partition("e")
+    decimals = len(mant.partition(".")[2])
+    return 10.0 ** (-decimals + (int(exp) if exp else 0))
+
+
+# -- formatting ---------------------------------------------------------------------------------
+
+def sci(v: float, digits: int = 1) -> str:
+    """2.5e-6, not 2.5e-06."""
+    m, _, e = f"{v:.{digits}e}".partition("e")
+    return f"{m}e{int(e)}"
+
+
+def g(v: float, sig: int = 2) -> str:
+    """%g with short exponents: 0.0086, 1.2e-10."""
+    s = f"{v:.{sig}g}"
+    if "e" in s:
+        m, _, e = s.partition("e")
+        s = f"{m}e{int(e)}"
+    return s
+
+
+def thousands(v: float, sig: int = 3) -> str:
+    """97 000: rounded to ``sig`` significant digits, grouped by thin spaces of three."""
+    r = int(round(v, -max(0, int(math.floor(math.log10(abs(v)))) + 1 - sig))) if v else 0
+    return f"{r:,}".replace(",", " ")
+
+
+def settle(v, digits: int = 2) -> str:
+    return "never" if v is None else f"{v:.{digits}f} s"
+
+
+def minus(s: str) -> str:
+    return s.replace("-", "−")
+
+
+# -- what is computed (lazily, once) -----------------------------------------------------------
 
 TREATMENTS = [
     ("analytic, floor 1e-3 (default)", {}),
@@ -20,31 +150,787 @@ TREATMENTS = [
     ("backward difference", {"controller.phi_dot": "backward"}),
     ("boundary layer δ = 1e-2 (analytic φ̇)", {"controller.sig_delta": 1e-2}),
 ]
+DTS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3)
+REST_RATIO = "schedule.rest_ratio=0.1:0.8:15"
+REST_RATIO_MORE = "schedule.rest_ratio=0.8:0.98:10"
+REST_RATIO_COLUMNS = (0.1, 0.3, 0.5, 0.55, 0.6, 0.8)
+SEEDS = 20
+PERIODS = (1.0, 2.0, 4.0)
+PERIODIC_EPS = "0.6:0.95:15"
+PERIODIC_EXACT_EPS = (0.8, 0.84, 0.85, 0.9, 0.95)
+SYNCHRONIZED = 1e-4  # periodic table: final position error [rad] that counts as synchronized
 
 
-def settle(v):
-    return "never" if v is None else f"{v:.2f} s"
+class Ctx:
+    """Every computation a span may need, each done once on first use."""
+
+    def __init__(self, *, workers: int | None = None, progress: bool = False):
+        self.workers, self.progress = workers, progress
+        self.base = fts_mj.load_scenario()
+
+    def _sim(self, over=None):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", fts_mj.TheoryWarning)
+            return fts_mj.simulate(self.base.replace(over or {}))
+
+    @cached_property
+    def paper(self):
+        return self._sim()
+
+    @cached_property
+    def wall(self) -> tuple[float, float]:
+        """Best of three: (seconds, steps/s) of the paper's run (the first run compiles the kernel)."""
+        self.paper  # noqa: B018
+        best = min((self._sim() for _ in range(3)), key=lambda r: r.metrics["wall_time_s"])
+        return best.metrics["wall_time_s"], best.metrics["steps_per_second"]
+
+    @cached_property
+    def treatments(self) -> dict:
+        out = {}
+        for name, over in TREATMENTS:
+            r = self.paper if not over else self._sim(over)
+            late = r.trajectory.t > 12.0
+            out[name] = {**r.metrics, "late_velocity_error": float(r.trajectory.velocity_error[late].max()),
+                         "late_max_abs_torque": float(np.abs(r.trajectory.tau[late]).max())}
+        return out
+
+    @cached_property
+    def theory(self):
+        return analyse(self.base)
+
+    @cached_property
+    def theory_path(self):
+        return analyse(self.base.replace({"network.topology": "path"}))
+
+    @cached_property
+    def dynamics(self) -> dict:
+        return compute_report(self.base)
+
+    @cached_property
+    def dt(self) -> dict:
+        """(dt, delta) -> figures over the last 3 s of the paper's run."""
+        out = {}
+        for delta in (0.0, 0.01):
+            for dt in DTS:
+                r = self._sim({"sim.dt": dt, "controller.sig_delta": delta})
+                tr = r.trajectory
+                tail = tr.t >= tr.t[-1] - 3.0
+                out[dt, delta] = {"tail_velocity_error": float(tr.velocity_error[tail].max()),
+                                  "tail_max_abs_torque": float(np.abs(tr.tau[tail]).max()),
+                                  "settling_time_velocity": r.metrics["settling_time_velocity"],
+                                  "settling_time_position": r.metrics["settling_time_position"]}
+        return out
+
+    @cached_property
+    def videos(self) -> dict:
+        """The paper's video at 1280x720 (4x MSAA), 640x480, and 1280x720 without MSAA."""
+        traj = self.paper.trajectory
+        out = {}
+        with tempfile.TemporaryDirectory(prefix="readme_numbers.") as tmp:
+            for name, kw in (("hd", {}), ("vga", {"width": 640, "height": 480}), ("hd_msaa0", {"samples": 0})):
+                info = write_video(self.base, traj, Path(tmp) / f"{name}.mp4", progress=self.progress, **kw)
+                out[name] = {"frames": info.frames, "bytes": info.size_bytes, "seconds": info.wall_s}
+        return out
+
+    @cached_property
+    def bench(self) -> dict:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", fts_mj.TheoryWarning)
+            out = run_benchmark(repeats=3)
+            # the numpy controller (no compiled kernel), against raw stepping, paper's scene
+            steps = int(round(self.base.sim.t_final / self.base.sim.dt))
+            raw = statistics.median(raw_us_per_step(self.base, steps) for _ in range(3))
+            numpy_ = statistics.median(closed_us_per_step(self.base.replace({"controller.implementation": "batch"}))
+                                       for _ in range(3))
+        out["numpy_controller_us"] = numpy_ - raw
+        out["numpy_controller_over_raw"] = (numpy_ - raw) / raw
+        return out
+
+    @cached_property
+    def bench_video(self) -> list[tuple[str, float]]:
+        """(variant, frames/s) from scripts/bench_video.py --repeat 3."""
+        out = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_video.py"), "--repeat", "3"],
+                             check=True, capture_output=True, text=True).stdout
+        rows = []
+        for line in out.splitlines():
+            m = re.match(r"\s+(.+?)\s+([\d.]+) frames/s$", line)
+            if m:
+                rows.append((m.group(1), float(m.group(2))))
+        return rows
+
+    def _sweep(self, name: str, base, varies: list[Vary], seeds: int) -> list[dict]:
+        specs = plan(base, varies, seeds)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", fts_mj.TheoryWarning)
+            result = run_sweep(specs, CACHE / name, workers=self.workers, progress=self.progress)
+        return results_rows(result, varies)
+
+    @cached_property
+    def rest_ratio(self) -> list[dict]:
+        return self._sweep("rest-ratio", self.base, [parse_vary(REST_RATIO)], SEEDS)
+
+    @cached_property
+    def rest_ratio_more(self) -> list[dict]:
+        return self._sweep("rest-ratio-more", self.base, [parse_vary(REST_RATIO_MORE)], SEEDS)
+
+    def _periodic_fn(self):
+        sys.path.insert(0, str(ROOT / "scripts"))
+        from periodic_rest_ratio import periodic
+
+        return periodic
+
+    @cached_property
+    def periodic_exact(self) -> dict:
+        """eps -> sweep row, periodic schedules of P = 2 s, the exact law, 60 s."""
+        periodic = self._periodic_fn()
+        base = self.base.replace({"sim.t_final": 60.0})
+        vary = Vary("schedule.rest_intervals", tuple(periodic(e, 2.0, 60.0) for e in PERIODIC_EXACT_EPS))
+        rows = self._sweep("periodic-exact", base, [vary], 1)
+        return dict(zip(PERIODIC_EXACT_EPS, rows))
+
+    @cached_property
+    def contradiction(self) -> dict:
+        """P = 1 s, eps = 0.8, exact law, 200 s (and at dt = 2e-4): the run the theorem mispredicts."""
+        periodic = self._periodic_fn()
+        over = {"sim.t_final": 200.0, "schedule.rest_intervals": periodic(0.8, 1.0, 200.0)}
+        r = self._sim(over)
+        fine = self._sim({**over, "sim.dt": 2e-4, "sim.log_every": 50})
+        tr = r.trajectory
+        e = tr.x - tr.x0[:, None, :]
+        V = (e ** 2).sum(axis=(1, 2)) + (tr.s ** 2).sum(axis=(1, 2))
+        k = int(np.searchsorted(tr.t, 6.0 - 1e-9))  # first logged step of the communication resuming at 6 s
+        th = analyse(self.base.replace(over))
+        return {"final": r.metrics["final_position_error"], "final_fine": fine.metrics["final_position_error"],
+                "V_before": float(V[k - 1]), "V_after": float(V[k]), "t_jump": float(tr.t[k]), "theory": th}
+
+    @cached_property
+    def periodic(self) -> dict:
+        """(P, eps) -> sweep row of the periodic schedules, boundary layer, 60 s."""
+        periodic = self._periodic_fn()
+        base = self.base.replace({"sim.t_final": 60.0, "controller.sig_delta": 0.01})
+        lo, hi, n = PERIODIC_EPS.split(":")
+        eps = [float(f"{v:.12g}") for v in np.linspace(float(lo), float(hi), int(n))]
+        cases = {repr(periodic(e, P, 60.0)): (P, e) for P in PERIODS for e in eps}
+        vary = Vary("schedule.rest_intervals", tuple(periodic(e, P, 60.0) for P in PERIODS for e in eps))
+        t = time.perf_counter()
+        rows = self._sweep("periodic", base, [vary], 1)
+        out = {cases[repr(r["schedule.rest_intervals"])]: r for r in rows}
+        out["_runs"], out["_eps"] = len(rows), eps
+        out["_seconds"] = time.perf_counter() - t
+        return out
 
 
-def main():
-    warnings.simplefilter("ignore", fts_mj.TheoryWarning)
-    base = fts_mj.load_scenario()
-    print("| treatment | position settles (1e-2 rad) | velocity settles (1e-2 rad/s) | velocity error after 12 s | max \\|τ\\| after 12 s | max \\|τ\\| |")
-    print("|---|---|---|---|---|---|")
-    for name, over in TREATMENTS:
-        r = fts_mj.simulate(base.replace(over))
-        m, tr = r.metrics, r.trajectory
-        late = tr.t > 12.0
-        print(f"| {name} | {settle(m['settling_time_position'])} | {settle(m['settling_time_velocity'])} | "
-              f"{tr.velocity_error[late].max():.2g} rad/s | {np.abs(tr.tau[late]).max():.1f} N·m | {m['max_abs_torque']:.0f} N·m |")
-    m = fts_mj.simulate(base).metrics
-    print()
-    print(f"paper's scenario: estimator {settle(m['settling_time_estimator'])} (T1 = {m['bound_T1']:.1f} s), "
-          f"position {settle(m['settling_time_position'])}, velocity {settle(m['settling_time_velocity'])}; "
-          f"final {m['final_position_error']:.2g} rad, {m['final_velocity_error']:.2g} rad/s, "
-          f"{m['final_estimator_error']:.2g} rad/s; max |tau| {m['max_abs_torque']:.0f} N·m; "
-          f"{m['wall_time_s']:.2f} s wall ({m['steps_per_second']:.0f} steps/s)")
+# -- the spans ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Span:
+    group: str
+    tol: Tol
+    make: Callable[[Ctx], str]
+
+
+SPANS: dict[str, Span] = {}
+
+
+def span(name: str, group: str, tol: Tol = EXACT):
+    def deco(fn):
+        SPANS[name] = Span(group, tol, fn)
+        return fn
+    return deco
+
+
+# run: the paper's scenario -------------------------------------------------------------------------
+
+@span("phidot_gain_cap", "theory")
+def _(c):
+    return f"{c.base.controller.phi_dot_floor ** (c.base.gains.alpha - 1):.0f}"
+
+
+@span("res_lambda", "run")
+def _(c):
+    return f"{c.paper.metrics['lambda_min_H']:.5f}"
+
+
+@span("res_rest_ratios", "run")
+def _(c):
+    m = c.paper.metrics
+    return (", ".join(f"{v:.3g}" for v in m["rest_ratios"]) + f" (max {m['rest_ratio_max']:.3g}; "
+            f"ρ = {m['rho']:g} s, μ = {m['mu']:g} s)")
+
+
+@span("res_eps_tolerable", "run")
+def _(c):
+    return f"{c.paper.metrics['epsilon_tolerable']:.4f}"
+
+
+@span("res_estimator", "run")
+def _(c):
+    m = c.paper.metrics
+    return (f"from {settle(m['settling_time_estimator'])} (bound T1 = {m['bound_T1']:.1f} s); "
+            f"final {sci(m['final_estimator_error'])} rad/s")
+
+
+@span("res_position", "run")
+def _(c):
+    m = c.paper.metrics
+    return f"from {settle(m['settling_time_position'])}; final {sci(m['final_position_error'])} rad"
+
+
+@span("res_velocity", "run")
+def _(c):
+    m = c.paper.metrics
+    return f"from {settle(m['settling_time_velocity'])}; final {sci(m['final_velocity_error'])} rad/s"
+
+
+@span("res_torque", "run")
+def _(c):
+    return f"{c.paper.metrics['max_abs_torque']:.0f} N·m"
+
+
+@span("res_steps", "run")
+def _(c):
+    return f"{thousands(c.paper.metrics['steps'], 6)} steps"
+
+
+@span("res_wall", "run", TIMING)
+def _(c):
+    wall, sps = c.wall
+    return f"{wall:.2f} s (≈ {thousands(sps, 2)} steps/s"
+
+
+@span("phidot_table", "run")
+def _(c):
+    L = ["| treatment | position settles (1e-2 rad) | velocity settles (1e-2 rad/s) | velocity error after 12 s "
+         "| max \\|τ\\| after 12 s | max \\|τ\\| |", "|---|---|---|---|---|---|"]
+    for name, m in c.treatments.items():
+        L.append(f"| {name} | {settle(m['settling_time_position'])} | {settle(m['settling_time_velocity'])} | "
+                 f"{g(m['late_velocity_error'])} rad/s | {m['late_max_abs_torque']:.1f} N·m | "
+                 f"{m['max_abs_torque']:.0f} N·m |")
+    return "\n".join(L)
+
+
+@span("phidot_backward", "run")
+def _(c):
+    m = c.treatments["backward difference"]
+    return f"{g(m['late_velocity_error'])} rad/s, {m['late_max_abs_torque']:.0f} N·m"
+
+
+@span("phidot_floor_small", "run")
+def _(c):
+    return f"{sci(c.treatments['analytic, floor 1e-6']['late_velocity_error'])} rad/s"
+
+
+@span("phidot_floor_large", "run")
+def _(c):
+    return settle(c.treatments["analytic, floor 1e-2"]["settling_time_velocity"])
+
+
+# theory ------------------------------------------------------------------------------------------
+
+@span("readings_lambda", "theory")
+def _(c):
+    return f"{c.theory.lambda_min_H:.5f}"
+
+
+@span("theory_table", "theory")
+def _(c):
+    r, p = c.theory, c.theory_path
+    eps = Fraction(r.epsilon).limit_denominator(100)
+    eps_txt = f"ε = {eps.numerator}/{eps.denominator} = {r.epsilon:.4f}"
+    low = "C2" if r.gamma_c2_low >= r.gamma_c3_low else "C3"
+    high = "C1" if r.gamma_c1_high <= r.gamma_c4_high else "C4"
+    F = "F = I (H is symmetric, so c = d)" if np.allclose(r.F, 1.0) else "F = diag(" + ", ".join(f"{v:.4g}" for v in r.F) + ")"
+    path = (f"none: C1 needs Γ ≤ 2k1·{p.lambda_min_H:.5f} − {p.l1:g} = {minus(f'{p.gamma_c1_high:.3f}')}"
+            if not p.conditions_c1_c4_hold else f"[{p.gamma_low:.5f}, {p.gamma_high:.5f}]: feasible")
+    if r.theorem2_conditions_hold:
+        own = f"{eps_txt} < {r.epsilon_tolerable:.4f}: C1–C5 hold, (26) = {r.bound_T:.4g} s"
+    else:
+        own = f"{eps_txt} > {r.epsilon_tolerable:.4f}: C5 fails, (26) with the paper's l1, l2 does not exist"
+    m = c.paper.metrics
+    rows = [
+        ("λmin(H) = λmin(H_B)", f"{r.lambda_min_H:.5f}"),
+        ("Lemma 2.2: F, λmin(U)", f"{F}, λmin(U) = {r.lambda_min_U:.5f}"),
+        (f"Γ admitted by C1–C4 with l1 = {r.l1:g}, l2 = {r.l2:g}",
+         f"[{r.gamma_low:.5f}, {r.gamma_high:.5f}] ({low} gives the low end, {high} the high end): feasible"
+         if r.conditions_c1_c4_hold else "none"),
+        ("the same on the path 1–2–3–4", path),
+        ("ε tolerable with l1, l2 = l1/(l1+l2)", f"{r.epsilon_tolerable:.5f}"),
+        ("largest ε any (Γ, l1, l2) admits", f"**{r.epsilon_max_feasible:.5f}** (l1 = {r.epsilon_max_l1:.4g}, "
+         f"l2 = Γ = {r.epsilon_max_l2:.4g}): closed form, `theory.epsilon_max`"),
+        ("the paper's own schedule", own),
+        ("V0(0), c1, T1", f"{r.V0_estimator:.5f}, {r.c1:.5f}, **T1 = {r.bound_T1:.2f} s** (measured: the estimator "
+         f"is within 1e-6 at {settle(m['settling_time_estimator'])})"),
+        ("V(0), k̄", f"{r.V_initial:.1f}, {r.k_bar:.4f}"),
+        (f"best (26) over feasible (Γ, l1, l2) at ε = {eps.numerator}/{eps.denominator}",
+         f"{r.bound_T_best:.0f} s (measured: positions within 1e-2 rad at {settle(m['settling_time_position'])})"),
+    ]
+    return "\n".join(["| quantity | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows])
+
+
+# dynamics ----------------------------------------------------------------------------------------
+
+@span("dynamics_table", "dynamics", Tol("exact", abs_floor=1e-13))
+def _(c):
+    d = c.dynamics["differences"]
+    L = ["| | M | C·q̇ | G |", "|---|---|---|---|"]
+    for pair, label in (("mujoco-pinocchio", "MuJoCo − Pinocchio, max"), ("mujoco-consistent", "MuJoCo − consistent, max")):
+        L.append(f"| {label} | " + " | ".join(sci(d[pair][t]["max"]) for t in ("M", "Cqd", "G")) + " |")
+    p = d["mujoco-paper"]
+    L.append(f"| MuJoCo − printed, max (RMS) | {sci(p['M']['max'])} | {p['Cqd']['max']:.3f} ({p['Cqd']['rms']:.3f}) N·m "
+             f"| {p['G']['max']:.2f} ({p['G']['rms']:.2f}) N·m |")
+    return "\n".join(L)
+
+
+def _c_residual(c) -> str:
+    return f"{c.dynamics['property_2_1']['paper']['christoffel_max_abs_residual']:.2f} N·m"
+
+
+span("c_residual", "dynamics")(_c_residual)
+span("readings_c_residual", "dynamics")(_c_residual)
+
+
+@span("property_2_2", "dynamics")
+def _(c):
+    p = c.dynamics["property_2_2"]
+    return (f"k_m = {p['consistent']['k_m']:.3g}, k_M = {p['consistent']['k_M']:.4g} kg·m² (M is exact in both\n  "
+            f"models), k_c = {p['consistent']['k_c']:.3g} (consistent) / {p['paper']['k_c']:.2g} (printed), "
+            f"k_g = {p['mujoco']['k_g']:.3g} N·m (physical) / {p['paper']['k_g']:.3g} (printed)")
+
+
+@span("gravity_a4_a5", "dynamics")
+def _(c):
+    gr = c.dynamics["gravity"]
+    return (f"m1 lc1 + m2 l1 = {gr['mjcf_m1_lc1_plus_m2_l1']:.3g} kg·m and m2 lc2 = {gr['mjcf_m2_lc2']:.3g} kg·m.\n"
+            f"  Realising a5 = {gr['paper_a5']:g} with a1–a3 forces lc2 ≤ {gr['lc2_max_for_a5']:.3g} m, "
+            f"l1 = {gr['l1_forced_by_a5']:.3g} m, m2 ≥ {gr['m2_min_for_a5']:.3g} kg and hence\n"
+            f"  m1 lc1 + m2 l1 ≥ {gr['m1_lc1_plus_m2_l1_min_for_a5']:.3g} {'>' if not gr['realisable'] else '≤'} "
+            f"a4 = {gr['paper_a4']:g}")
+
+
+@span("trajectories", "dynamics")
+def _(c):
+    tr, s = c.dynamics["_trajectory"], c.dynamics["trajectory"]
+    above = np.flatnonzero(tr["dx"] > 1e-12)
+    t_round = float(tr["t"][above[0]]) if len(above) else float(tr["t"][-1])
+    return (f"(≤ 1e-12 rad) until {t_round:.1f} s; rounding differences are amplified by the non-Lipschitz `sig`\n"
+            f"  terms at each change of communication, the runs separate by {sci(s['threshold_rad'], 0)} rad at "
+            f"{s['separation_time_s']:.2f} s (largest\n  difference {sci(s['max_position_difference_rad'])} rad)")
+
+
+@span("mismatch_printed", "dynamics")
+def _(c):
+    runs = c.dynamics["_mismatch"]["runs"]
+    tr = runs["printed model"].trajectory
+    elbow = float(np.abs(tr.xd[-1, :, 1]).max())
+    m = c.dynamics["mismatch"]
+    return (f"q̇2 ≈ {g(elbow, 1)} instead of {c.base.leader.velocity[1]:g} rad/s) and the position error grows to "
+            f"{m['printed model']['final_position_error']:.1f} rad\n  by {c.base.sim.t_final:g} s (matched: settles in "
+            f"{settle(m['matched']['settling_time_position'])}, final error {sci(m['matched']['final_position_error'])} rad)")
+
+
+@span("mismatch_printed_g", "dynamics")
+def _(c):
+    m = c.dynamics["mismatch"]
+    pg, ma = m["printed model, printed G in plant"], m["matched"]
+    return (f"({settle(pg['settling_time_position'])}, final error {sci(pg['final_position_error'])} rad, "
+            f"against {sci(ma['final_position_error'])} matched)")
+
+
+# dt ---------------------------------------------------------------------------------------------
+
+@span("dt_table", "dt", Tol("exact", abs_floor=1e-9))
+def _(c):
+    def lab(dt):
+        return sci(dt, 0)
+
+    L = ["| dt | " + " | ".join(lab(dt) for dt in DTS) + " |", "|---|" + "---|" * len(DTS)]
+    for delta, name in ((0.0, "exact sig (δ = 0)"), (0.01, "boundary layer δ = 1e-2")):
+        cells, taus = [], []
+        for k, dt in enumerate(DTS):
+            f = c.dt[dt, delta]
+            v = sci(f["tail_velocity_error"]) + (" rad/s" if k == 0 else "")
+            if f["settling_time_velocity"] is None:
+                v += " (never within 1e-2)"
+            cells.append(v)
+            taus.append(f"{f['tail_max_abs_torque']:.1f}" + (" N·m" if k == 0 else ""))
+        L.append(f"| {name} | " + " | ".join(cells) + " |")
+        L.append("| max \\|τ\\| over the last 3 s | " + " | ".join(taus) + " |")
+    return "\n".join(L)
+
+
+@span("dt_ratio", "dt")
+def _(c):
+    return f"×{c.dt[1e-3, 0.0]['tail_velocity_error'] / c.dt[1e-4, 0.0]['tail_velocity_error']:.1f}"
+
+
+@span("dt_delta_cost", "dt")
+def _(c):
+    a = c.treatments["boundary layer δ = 1e-2 (analytic φ̇)"]["settling_time_position"]
+    b = c.paper.metrics["settling_time_position"]
+    return f"{a - b:.2f} s later position settling ({a:.2f} s against {b:.2f} s)"
+
+
+# video ------------------------------------------------------------------------------------------
+
+def _mb(n: int) -> str:
+    return f"{n / 1e6:.2f} MB"
+
+
+@span("video_frames", "video")
+def _(c):  # the frame count needs no rendering: the video clock follows simulated time
+    lo, hi = run_span(c.paper.trajectory)
+    return f"{len(frame_times(lo, hi, fps=30.0, speed=1.0))} frames"
+
+
+@span("video_size", "video", SIZE)
+def _(c):
+    return _mb(c.videos["hd"]["bytes"])
+
+
+@span("video_speed", "video", TIMING)
+def _(c):
+    v = c.videos["hd"]
+    return f"{v['seconds']:.0f} s ({v['frames'] / v['seconds']:.1f} frames/s"
+
+
+@span("video_vga_size", "video", SIZE)
+def _(c):
+    return _mb(c.videos["vga"]["bytes"])
+
+
+@span("video_vga_speed", "video", TIMING)
+def _(c):
+    v = c.videos["vga"]
+    return f"{v['frames'] / v['seconds']:.0f} frames/s"
+
+
+@span("video_msaa0_size", "video", SIZE)
+def _(c):
+    return _mb(c.videos["hd_msaa0"]["bytes"])
+
+
+@span("video_msaa0_speed", "video", TIMING)
+def _(c):
+    v = c.videos["hd_msaa0"]
+    return f"{v['frames'] / v['seconds']:.0f} frames/s"
+
+
+# bench ------------------------------------------------------------------------------------------
+
+@span("bench_table", "bench", TIMING)
+def _(c):
+    b = c.bench
+    sc = b["scaling"]
+    ns = list(sc)
+    mem = b["peak_memory"]
+    rows = [
+        ("raw stepping, paper's 4-arm scene (`mj_step1` + `mj_step2`)", f"{thousands(b['raw_steps_per_s'])} steps/s", ""),
+        ("closed loop, paper's scenario (controller, gate, logging)", f"{thousands(b['closed_loop_steps_per_s'], 2)} steps/s", ""),
+        ("closed loop / raw throughput", f"**{b['closed_over_raw_throughput']:.2f}**", "≥ 0.25"),
+        (f"µs per arm-step, N = {' / '.join(ns)}, raw", " / ".join(f"{sc[n]['raw_us_per_arm_step']:.2f}" for n in ns), ""),
+        (f"µs per arm-step, N = {' / '.join(ns)}, closed loop",
+         " / ".join(f"{sc[n]['closed_loop_us_per_arm_step']:.2f}" for n in ns), ""),
+        (f"closed-loop µs per arm-step, N = {ns[-1]} over N = {ns[0]}",
+         f"**{b['closed_us_per_arm_step_ratio_largest_to_smallest']:.2f}**", "≤ 2"),
+        (f"paper's closed loop for {b['horizon_s']:g} s: scipy `solve_ivp` RK45 (rtol 1e-6, atol 1e-8, consistent "
+         "analytic model, same law)", f"{b['scipy_rk45_s']:.1f} s ({thousands(b['scipy_rk45_rhs_calls'], 6)} right-hand sides)"
+         + ("" if b["scipy_rk45_finished"] else ", stopped unfinished"), ""),
+        ("the same with fts-mj", f"{b['fts_mj_s']:.2g} s", ""),
+        ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 100×"),
+        (f"N = {mem['n_agents']}, {c.base.sim.t_final:g} s at dt = {c.base.sim.dt * 1e3:g} ms: peak memory (fresh process)",
+         f"**{mem['peak_memory_mb']:.0f} MiB** ({mem['wall_time_s']:.1f} s wall)", "≤ 4 GiB"),
+    ]
+    return "\n".join(["| figure | value | target |", "|---|---|---|"] + [f"| {a} | {v} | {t} |" for a, v, t in rows])
+
+
+@span("bench_numpy", "bench", TIMING)
+def _(c):
+    b = c.bench
+    return f"{b['numpy_controller_us']:.0f} µs per step at 4 arms ({b['numpy_controller_over_raw']:.0f}× MuJoCo's step)"
+
+
+@span("bench_video_table", "bench", TIMING)
+def _(c):
+    return "\n".join(["| variant | frames/s |", "|---|---|"] + [f"| {n} | {v:.1f} |" for n, v in c.bench_video])
+
+
+# sweeps -----------------------------------------------------------------------------------------
+
+def _by_eps(rows, key="schedule.rest_ratio") -> dict[float, list[dict]]:
+    out: dict[float, list[dict]] = {}
+    for r in rows:
+        out.setdefault(r[key], []).append(r)
+    return out
+
+
+def _pos(r) -> float:
+    v = r["settling_time_position"]
+    return math.inf if v is None else v
+
+
+def _stat(vals) -> str:
+    fin = [v for v in vals if math.isfinite(v)]
+    if len(fin) < len(vals) / 2:
+        return "never"
+    med, lo, hi = statistics.median(vals), min(vals), max(vals)
+    return f"{med:.2f} [{lo:.2f}, {'never' if not math.isfinite(hi) else f'{hi:.2f}'}] s"
+
+
+def _bound(vals) -> str:
+    vals = [v for v in vals if v is not None]
+    return "none" if not vals else f"{statistics.median(vals):.1f} s"
+
+
+@span("rest_ratio_table", "sweeps")
+def _(c):
+    by = _by_eps(c.rest_ratio)
+    cols = [e for e in by if any(math.isclose(e, k) for k in REST_RATIO_COLUMNS)]
+    L = ["| max rest ratio ε | " + " | ".join(f"{e:g}" for e in cols) + " |", "|---|" + "---|" * len(cols),
+         "| measured, median [min, max] | " + " | ".join(_stat([_pos(r) for r in by[e]]) for e in cols) + " |",
+         f"| bound (26), l1 = {c.base.theory.l1:g}, l2 = {c.base.theory.l2:g} | "
+         + " | ".join(_bound([r["bound_T"] for r in by[e]]) for e in cols) + " |",
+         "| bound (26), best (Γ, l1, l2) | " + " | ".join(_bound([r["bound_T_best"] for r in by[e]]) for e in cols) + " |",
+         "| share of the run in rest (median) | "
+         + " | ".join(f"{statistics.median(r['rest_fraction'] for r in by[e]):.2f}" for e in cols) + " |"]
+    return "\n".join(L)
+
+
+@span("rest_ratio_monotone", "sweeps")
+def _(c):
+    from scipy.stats import spearmanr
+
+    rows = c.rest_ratio
+    by = _by_eps(rows)
+    eps = sorted(by)
+    med = [statistics.median(_pos(r) for r in by[e]) for e in eps]
+    rises = sum(b > a for a, b in zip(med, med[1:]))
+    seeds = sorted({r["seed"] for r in rows})
+    per_seed = {s: [_pos(next(r for r in by[e] if r["seed"] == s)) for e in eps] for s in seeds}
+    down = sum(b < a for v in per_seed.values() for a, b in zip(v, v[1:]))
+    monotone = sum(all(b >= a for a, b in zip(v, v[1:])) for v in per_seed.values())
+    fastest = [min(_pos(r) for r in by[e]) for e in eps]
+    rho = spearmanr([r["schedule.rest_ratio"] for r in rows], [_pos(r) for r in rows]).statistic
+    steps = len(eps) - 1
+    return (f"The median position settling\n  time rises at {'every one' if rises == steps else rises} of the "
+            f"{steps} steps from {eps[0]:g} to {eps[-1]:g} (Spearman ρ = {rho:.3f} over the {len(rows)}\n  runs), but "
+            f"{down} of the {steps * len(seeds)} seed-wise steps go down, only {monotone} of {len(seeds)} seeds are "
+            f"monotone, and the\n  fastest schedule settles in {min(fastest):.2f}–{max(fastest):.2f} s at every ε from "
+            f"{eps[0]:g} to {eps[-1]:g}")
+
+
+@span("rest_ratio_runs", "sweeps")
+def _(c):
+    return f"{len(c.rest_ratio)} runs"
+
+
+@span("rest_ratio_more", "sweeps")
+def _(c):
+    by = _by_eps(c.rest_ratio_more)
+    eps = sorted(by)[:5]
+    return (", ".join(f"{statistics.median(_pos(r) for r in by[e]):.2f}" for e in eps)
+            + f" s at {eps[0]:.2f}–{eps[-1]:.2f}")
+
+
+def _distinct(c) -> list[dict]:
+    return list({r["run"]: r for r in c.rest_ratio + c.rest_ratio_more}.values())
+
+
+@span("rest_ratio_bound", "sweeps")
+def _(c):
+    rows = _distinct(c)
+    held = [r for r in rows if all(r[b] is None or _pos(r) <= r[b] for b in ("bound_T", "bound_T_best"))
+            and (r["bound_T1"] is None or r["settling_time_estimator"] is None or r["settling_time_estimator"] <= r["bound_T1"])]
+    ratio = {b: max((_pos(r) / r[b] for r in rows if r[b] is not None), default=math.nan)
+             for b in ("bound_T", "bound_T_best")}
+    est = max((r["settling_time_estimator"] / r["bound_T1"] for r in rows
+               if r["bound_T1"] is not None and r["settling_time_estimator"] is not None), default=math.nan)
+    head = f"in all {len(rows)}" if len(held) == len(rows) else f"in {len(held)} of the {len(rows)}"
+    return (f"{head} distinct generated-schedule runs wherever it exists: the position\n  settles within at most "
+            f"{ratio['bound_T']:.3f} of (26) with the paper's l1, l2 and {ratio['bound_T_best']:.3f} of the best (26), "
+            f"the\n  estimator (1e-6) within at most {est:.3f} of T1")
+
+
+@span("rest_ratio_fails", "sweeps")
+def _(c):
+    rows = _distinct(c)
+    top = max(r["schedule.rest_ratio"] for r in rows)
+    settled = sum(r["settling_time_position"] is not None for r in rows)
+    at_top = [r for r in rows if r["schedule.rest_ratio"] == top]
+    est = sum(r["settling_time_estimator"] is not None for r in at_top)
+    where = (f"nowhere up to ε = {top:g} (all {len(rows)} runs\n  within 1e-2 rad by {c.base.sim.t_final:g} s"
+             if settled == len(rows) else f"in {len(rows) - settled} of {len(rows)} runs up to ε = {top:g} ("
+             f"the others\n  within 1e-2 rad by {c.base.sim.t_final:g} s")
+    return (f"{where}; the estimator reaches 1e-6 in {est} of {len(at_top)} at {top:g}), because only one cycle\n"
+            f"  needs to rest that much: the share of rest stays ≤ {max(r['rest_fraction'] for r in rows):.2f}")
+
+
+@span("periodic_table", "sweeps")
+def _(c):
+    pr, th = c.periodic, c.theory
+    L = ["| cycle P | synchronizes up to | not synchronized at | theory, any (Γ, l1, l2) | "
+         f"theory, l1 = {th.l1:g}, l2 = {th.l2:g} |", "|---|---|---|---|---|"]
+    for P in PERIODS:
+        eps = pr["_eps"]
+        ok = [e for e in eps if pr[P, e]["complete"] and (pr[P, e]["final_position_error"] or math.inf) <= SYNCHRONIZED]
+        first_bad = next((e for e in eps if e not in ok), None)
+        up_to = max((e for e in ok if first_bad is None or e < first_bad), default=None)
+        if first_bad is None:
+            bad = "—"
+        else:
+            r = pr[P, first_bad]
+            diverges = next((e for e in eps if e >= first_bad and not pr[P, e]["complete"]), None)
+            bad = (f"{first_bad:g} (" + (f"{g(r['final_position_error'])} rad at 60 s" if r["complete"] else "diverges")
+                   + (f"; diverges from {diverges:g}" if diverges is not None and diverges != first_bad else "") + ")")
+        L.append(f"| {P:g} s | {'none' if up_to is None else f'{up_to:g}'} | {bad} | {th.epsilon_max_feasible:.3f} | "
+                 f"{th.epsilon_tolerable:.3f} |")
+    return "\n".join(L)
+
+
+def _stopped_at(err: str | None) -> str:
+    m = re.search(r"t = ([\d.]+) ?s", err or "")
+    return f" at {float(m.group(1)):.1f} s" if m else ""
+
+
+@span("periodic_exact", "sweeps")
+def _(c):
+    pe = c.periodic_exact
+    parts = []
+    for e, r in pe.items():
+        if r["complete"] and r["settling_time_position"] is not None:
+            parts.append(f"at {e:.2f} positions settle in {r['settling_time_position']:.1f} s")
+        elif r["complete"]:
+            parts.append(f"at {e:.2f} the error is {g(r['final_position_error'], 1)} rad at 60 s")
+        else:
+            parts.append(f"at {e:.2f} the run diverges{_stopped_at(r['error'])}")
+    return "; ".join(parts)
+
+
+@span("contradiction", "sweeps")
+def _(c):
+    k = c.contradiction
+    th = k["theory"]
+    return (f"ε = 0.8 < {th.epsilon_max_feasible:.3f} meets C1–C5\nwith l1 = {th.bound_T_best_l1:.3g}, "
+            f"l2 = {th.bound_T_best_l2:.2g} and (26) promises synchronization by {th.bound_T_best:.1f} s, yet the "
+            f"position\nerror is still {k['final']:.3g} rad at 200 s ({k['final_fine']:.3g} rad at dt = 2e-4: not a "
+            f"discretization effect)")
+
+
+@span("contradiction_jump", "sweeps")
+def _(c):
+    k = c.contradiction
+    return (f"×{k['V_after'] / k['V_before']:.0f} at t = {k['t_jump']:.0f} s: {k['V_before']:.2g} → "
+            f"{k['V_after']:.0f}")
+
+
+@span("periodic_runs", "sweeps")
+def _(c):
+    return f"{c.periodic['_runs']} runs"
+
+
+# -- markers --------------------------------------------------------------------------------------
+
+INLINE = re.compile(r"<!-- num:([\w]+) -->(.*?)<!-- /num -->", re.S)
+BLOCK = re.compile(r"<!-- begin:([\w]+) -->\n(.*?)\n?<!-- end:\1 -->", re.S)
+
+
+@dataclass(frozen=True)
+class Drift:
+    name: str
+    said: str
+    new: str
+    tol: str
+
+    def __str__(self) -> str:
+        return f"{self.name}: README says {self.said!r}, now {self.new!r} ({self.tol})"
+
+
+def markers(text: str) -> list[tuple[str, str, re.Match]]:
+    """(name, content, match) of every marked span in ``text``."""
+    out = [(m.group(1), m.group(2), m) for m in INLINE.finditer(text)]
+    out += [(m.group(1), m.group(2), m) for m in BLOCK.finditer(text)]
+    return out
+
+
+def selected(groups, *, timing: bool = True) -> list[str]:
+    return [n for n, s in SPANS.items() if s.group in groups and (timing or s.tol.kind == "exact")]
+
+
+def compare(name: str, said: str, new: str) -> list[Drift]:
+    """The drifts between the README's text of span ``name`` and the fresh one."""
+    tol = SPANS[name].tol
+    if NUM.sub("#", said).split() != NUM.sub("#", new).split():
+        return [Drift(name, said.strip(), new.strip(), "the words differ")]
+    out = []
+    for a, b in zip(NUM.findall(said), NUM.findall(new)):
+        if not tol.ok(a, b):
+            out.append(Drift(name, a, b, str(tol)))
+    return out
+
+
+def check(text: str, ctx: Ctx, groups, *, timing: bool = True) -> list[Drift | str]:
+    """Every drift of the README ``text`` (and every span missing or unknown) for ``groups``."""
+    found = markers(text)
+    problems: list[Drift | str] = [f"unknown marker {n!r}" for n, _, _ in found if n not in SPANS]
+    names = selected(groups, timing=timing)
+    seen = {n for n, _, _ in found}
+    problems += [f"{n}: no marker in the README" for n in names if n not in seen]
+    for name, said, _ in found:
+        if name in names:
+            problems += compare(name, said, SPANS[name].make(ctx))
+    return problems
+
+
+def rewrite(text: str, ctx: Ctx, groups, *, timing: bool = True) -> str:
+    names = set(selected(groups, timing=timing))
+
+    def inline(m):
+        return m.group(0) if m.group(1) not in names else f"<!-- num:{m.group(1)} -->{SPANS[m.group(1)].make(ctx)}<!-- /num -->"
+
+    def block(m):
+        n = m.group(1)
+        return m.group(0) if n not in names else f"<!-- begin:{n} -->\n{SPANS[n].make(ctx)}\n<!-- end:{n} -->"
+
+    return BLOCK.sub(block, INLINE.sub(inline, text))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=__doc__.split("\n\n", 1)[1],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    mode = ap.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--check", action="store_true", help="compare the README's numbers with fresh ones; exit 1 on drift")
+    mode.add_argument("--write", action="store_true", help="rewrite the README's marked spans with fresh numbers")
+    ap.add_argument("--only", help=f"comma-separated groups of {','.join(GROUPS)} (default: all)")
+    ap.add_argument("--quick", action="store_true", help=f"the groups {','.join(QUICK)} (no sweeps, no bench)")
+    ap.add_argument("--no-timing", action="store_true", help="skip the machine-dependent spans (timings, sizes)")
+    ap.add_argument("--readme", type=Path, default=README, help="the README to check or rewrite (default: the repo's)")
+    ap.add_argument("--workers", type=int, default=None, help="sweep processes (default: all cores)")
+    ap.add_argument("--progress", action="store_true", help="progress bars for sweeps and videos")
+    a = ap.parse_args(argv)
+    if a.only and a.quick:
+        ap.error("--only and --quick exclude each other")
+    groups = QUICK if a.quick else tuple(GROUPS if not a.only else a.only.split(","))
+    bad = [x for x in groups if x not in GROUPS]
+    if bad:
+        ap.error(f"--only: unknown group(s) {', '.join(bad)}; the groups are {', '.join(GROUPS)}")
+    warnings.simplefilter("ignore", fts_mj.TheoryWarning)  # the paper's schedule is outside Theorem 2: known
+    ctx = Ctx(workers=a.workers, progress=a.progress)
+    text = a.readme.read_text(encoding="utf-8")
+    t0 = time.perf_counter()
+    if a.write:
+        new = rewrite(text, ctx, groups, timing=not a.no_timing)
+        if new != text:
+            a.readme.write_text(new, encoding="utf-8")
+        print(f"{a.readme}: {'rewritten' if new != text else 'unchanged'} ({', '.join(groups)}; "
+              f"{time.perf_counter() - t0:.0f} s)")
+        return 0
+    problems = check(text, ctx, groups, timing=not a.no_timing)
+    for p in problems:
+        print(p)
+    n = len(selected(groups, timing=not a.no_timing))
+    print(f"{n} spans of {', '.join(groups)} checked in {time.perf_counter() - t0:.0f} s: "
+          + ("all within tolerance" if not problems else f"{len(problems)} drifted"))
+    return 1 if problems else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
