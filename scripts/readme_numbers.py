@@ -13,13 +13,15 @@ Comparison: the span's words must be the same, and each number within its tolera
   exact   deterministic physics and theory: relative 1e-3, or one unit in the last digit
           the README prints (a value next to a rounding boundary may flip), or an absolute
           floor for rounding-level quantities (stated per span, e.g. 1e-13 for M differences)
-  timing  wall times, steps/s, frames/s, speed-up ratios: within a factor 2
-  size    file sizes, peak memory: within +-50%
+  timing  wall times, steps/s, frames/s, speed-up ratios, and the whole benchmark table
+          (its peak memory included): within a factor 2
+  size    video file sizes: within +-50%
 
 Groups (``--only``): run (the paper's run, the phi-dot treatments), theory, dynamics, dt
-(the dt sweep, 10 runs), video (three renders of the paper's video), sweeps (the 300 + 200
-run rest-ratio sweeps and the 45 periodic runs; minutes, cached under runs/readme-numbers/,
-resumed like any sweep), bench (fts-mj bench and scripts/bench_video.py; minutes).
+(the dt sweep, 10 runs), video (three renders of the paper's video; the frame count needs none),
+sweeps (the 300 + 200 run rest-ratio sweeps, 45 + 5 periodic runs of 60 s, cached under
+runs/readme-numbers/ and resumed like any sweep, and two 200 s runs; many minutes), bench
+(fts-mj bench and scripts/bench_video.py; minutes).
 ``--quick`` is every group but sweeps and bench. ``--no-timing`` skips the machine-dependent
 spans (timing, size), leaving what any machine must reproduce.
 
@@ -30,7 +32,6 @@ spans (timing, size), leaving what any machine must reproduce.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import re
 import statistics
@@ -284,9 +285,11 @@ class Ctx:
         """eps -> sweep row, periodic schedules of P = 2 s, the exact law, 60 s."""
         periodic = self._periodic_fn()
         base = self.base.replace({"sim.t_final": 60.0})
+        cases = {repr(periodic(e, 2.0, 60.0)): e for e in PERIODIC_EXACT_EPS}
         vary = Vary("schedule.rest_intervals", tuple(periodic(e, 2.0, 60.0) for e in PERIODIC_EXACT_EPS))
-        rows = self._sweep("periodic-exact", base, [vary], 1)
-        return dict(zip(PERIODIC_EXACT_EPS, rows))
+        rows = self._sweep("periodic-exact", base, [vary], 1)  # sorted by the lists' repr, not by eps
+        by_eps = {cases[repr(r["schedule.rest_intervals"])]: r for r in rows}
+        return {e: by_eps[e] for e in PERIODIC_EXACT_EPS}
 
     @cached_property
     def contradiction(self) -> dict:
@@ -481,6 +484,11 @@ def _(c):
     return "\n".join(L)
 
 
+@span("arm_M_match", "dynamics", Tol("exact", abs_floor=1e-13))
+def _(c):
+    return f"~{sci(c.dynamics['differences']['mujoco-paper']['M']['max'], 0)}"
+
+
 def _c_residual(c) -> str:
     return f"{c.dynamics['property_2_1']['paper']['christoffel_max_abs_residual']:.2f} N·m"
 
@@ -637,7 +645,7 @@ def _(c):
          + ("" if b["scipy_rk45_finished"] else ", stopped unfinished"), ""),
         ("the same with fts-mj", f"{b['fts_mj_s']:.2g} s", ""),
         ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 100×"),
-        (f"N = {mem['n_agents']}, {c.base.sim.t_final:g} s at dt = {c.base.sim.dt * 1e3:g} ms: peak memory (fresh process)",
+        (f"N = {mem['n_agents']}, {mem['steps'] * c.base.sim.dt:g} s at dt = {c.base.sim.dt * 1e3:g} ms: peak memory (fresh process)",
          f"**{mem['peak_memory_mb']:.0f} MiB** ({mem['wall_time_s']:.1f} s wall)", "≤ 4 GiB"),
     ]
     return "\n".join(["| figure | value | target |", "|---|---|---|"] + [f"| {a} | {v} | {t} |" for a, v, t in rows])
@@ -822,6 +830,22 @@ def _(c):
             f"{k['V_after']:.0f}")
 
 
+@span("periodic_summary", "sweeps")
+def _(c):
+    th, pe, pr = c.theory, c.periodic_exact, c.periodic
+
+    def bracket(ok_of, eps):
+        bad = next((e for e in eps if not ok_of(e)), None)
+        ok = [e for e in eps if ok_of(e) and (bad is None or e < bad)]
+        return f"between {max(ok):g} and {bad:g}" if ok and bad is not None else "?"
+
+    exact = bracket(lambda e: pe[e]["complete"] and pe[e]["settling_time_position"] is not None, list(pe))
+    layer = bracket(lambda e: pr[2.0, e]["complete"] and (pr[2.0, e]["final_position_error"] or math.inf) <= SYNCHRONIZED,
+                    pr["_eps"])
+    return (f"{th.epsilon_max_feasible:.3f} ({exact} with the\nexact law, {layer} with the boundary layer), and the "
+            f"paper's own {th.epsilon_tolerable:.3f}")
+
+
 @span("periodic_runs", "sweeps")
 def _(c):
     return f"{c.periodic['_runs']} runs"
@@ -876,19 +900,33 @@ def check(text: str, ctx: Ctx, groups, *, timing: bool = True) -> list[Drift | s
     problems += [f"{n}: no marker in the README" for n in names if n not in seen]
     for name, said, _ in found:
         if name in names:
-            problems += compare(name, said, SPANS[name].make(ctx))
+            try:
+                new = SPANS[name].make(ctx)
+            except fts_mj.FtsMjError as exc:  # e.g. no OpenGL library for the video group
+                problems.append(f"{name}: not computed: {exc}")
+                continue
+            problems += compare(name, said, new)
     return problems
 
 
 def rewrite(text: str, ctx: Ctx, groups, *, timing: bool = True) -> str:
     names = set(selected(groups, timing=timing))
 
+    def make(name):
+        try:
+            return SPANS[name].make(ctx)
+        except fts_mj.FtsMjError as exc:  # e.g. no OpenGL library for the video group
+            print(f"{name}: not computed, left as it was: {exc}", file=sys.stderr)
+            return None
+
     def inline(m):
-        return m.group(0) if m.group(1) not in names else f"<!-- num:{m.group(1)} -->{SPANS[m.group(1)].make(ctx)}<!-- /num -->"
+        new = make(m.group(1)) if m.group(1) in names else None
+        return m.group(0) if new is None else f"<!-- num:{m.group(1)} -->{new}<!-- /num -->"
 
     def block(m):
         n = m.group(1)
-        return m.group(0) if n not in names else f"<!-- begin:{n} -->\n{SPANS[n].make(ctx)}\n<!-- end:{n} -->"
+        new = make(n) if n in names else None
+        return m.group(0) if new is None else f"<!-- begin:{n} -->\n{new}\n<!-- end:{n} -->"
 
     return BLOCK.sub(block, INLINE.sub(inline, text))
 
