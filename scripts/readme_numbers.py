@@ -50,11 +50,11 @@ import numpy as np
 
 # fts_mj imports in one block (module paths may move into subpackages)
 import fts_mj
-from fts_mj.bench import closed_us_per_step, raw_us_per_step, run_benchmark
-from fts_mj.dynamics_report import compute_report
-from fts_mj.sweep import Vary, parse_vary, plan, results_rows, run_sweep
-from fts_mj.theory import analyse
-from fts_mj.video import frame_times, run_span, write_video
+from fts_mj.studies.bench import closed_us_per_step, raw_us_per_step, run_benchmark
+from fts_mj.studies.dynamics import compute_report
+from fts_mj.studies.sweep import Vary, parse_vary, plan, results_rows, run_sweep
+from fts_mj.analysis.theory import analyse
+from fts_mj.media.video import frame_times, run_span, write_video
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
