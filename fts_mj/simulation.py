@@ -7,15 +7,17 @@ here imports them.
 """
 from __future__ import annotations
 
+import contextlib
+import math
+import os
 import time as _time
-import warnings as _warnings
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from fts_mj.control.reference import ReferenceFollowers
-from fts_mj.errors import DivergenceError
+from fts_mj.errors import DivergenceError, ScenarioError
 from fts_mj.model.plant import Plant
 from fts_mj.network.build import build_schedule
 from fts_mj.network.gate import Gate, IntermittentGate
@@ -25,9 +27,6 @@ from fts_mj.control.compiled import LOG_FIELDS  # columns of the log buffer
 from fts_mj.control.params import LawParams
 from fts_mj.scenario import Scenario
 from fts_mj.trajectory import Trajectory
-
-WARNING_CHECK_EVERY = 250  # steps between reads of MuJoCo's warning counters (a read costs ~90 us)
-
 
 @dataclass
 class Setup:
@@ -93,12 +92,54 @@ def make_controller_model(scenario: Scenario, plant, scene=None):
     return make_dynamics_model(scenario.controller.model, scenario, scene)
 
 
+def logged_rows(scenario: Scenario) -> int:
+    """Rows the log will have: every ``sim.log_every``-th step, and the last one."""
+    steps = int(round(scenario.sim.t_final / scenario.sim.dt))
+    every = min(scenario.sim.log_every, steps)
+    return -(-steps // every) + (1 if (steps - 1) % every else 0)
+
+
+def log_bytes(scenario: Scenario, *, n_links: int) -> int:
+    """Bytes [B] the run's log takes: 7 arrays of (rows, N, 2) floats and the delivered masks."""
+    n = scenario.network.n_agents
+    return logged_rows(scenario) * (7 * n * 2 * 8 + 2 * n_links)
+
+
+def available_memory() -> int | None:
+    """Memory [B] the system can still give this process (MemAvailable), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_log_fits(scenario: Scenario, *, n_links: int, fraction: float = 0.8) -> None:
+    """Refuse, before anything is built, a run whose log would not fit in ``fraction`` of the
+    available memory, and say which ``sim.log_every`` would make it fit."""
+    need = log_bytes(scenario, n_links=n_links)
+    have = available_memory()
+    if have is None or need <= fraction * have:
+        return
+    every = scenario.sim.log_every * math.ceil(need / (fraction * have))
+    raise ScenarioError(f"the run's log would take {need / 2**30:.1f} GiB ({logged_rows(scenario)} logged steps of "
+                        f"{scenario.network.n_agents} arms), more than the {fraction * have / 2**30:.1f} GiB of memory "
+                        f"available; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
+
+
 def setup(scenario: Scenario) -> Setup:
     """Build the graphs, schedule, gate, plant and initial state of ``scenario``."""
     from fts_mj.model.scene import compile_scene
 
     graph = build_graph(scenario.network, seed=scenario.sim.seed)
     gb = estimator_graph(scenario.network, graph, seed=scenario.sim.seed)
+    check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges))
     schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt)
     scene = compile_scene(scenario)
     plant = make_plant(scenario, scene)
@@ -155,7 +196,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     sim, leader = scenario.sim, scenario.leader
     dt, n = sim.dt, scenario.network.n_agents
     steps = int(round(sim.t_final / dt))
-    every = sim.log_every
+    every = min(sim.log_every, steps)  # a huge log_every logs the first and the last step
     logged_k = np.arange(0, steps, every)
     if logged_k[-1] != steps - 1:  # the last step is always logged: final errors are final
         logged_k = np.append(logged_k, steps - 1)
@@ -179,58 +220,58 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
         qidx = didx = np.arange(2 * n, dtype=np.intp).reshape(n, 2)
         Midx = np.arange(4 * n, dtype=np.intp).reshape(n, 2, 2)
     limit = sim.max_torque
-    check_warnings = hasattr(plant, "warnings")
-    warnings: list[str] = []
     x0 = np.zeros(2)
     error: DivergenceError | None = None
     if warm_up is not None and direct:
         warm_up(xs, vs, Ms, hs, qidx, didx, Midx, x0, Q, gate.link_mask(e.send, e.recv, 0.0),
                 gate.link_mask(eb.send, eb.recv, 0.0), log, -1)
+    # MuJoCo's warnings (a NaN or huge value in qacc, ctrl...) are caught as they are raised,
+    # so the run stops at the step of the blow-up instead of running on from a reset state
+    watch = getattr(plant, "watch_warnings", None)
+    rows_written = 0
     wall0 = _time.perf_counter()
     peak_max = 0.0
     k = 0
-    for k in range(steps):
-        t = k * dt
-        plant.prepare()
-        if not direct:
-            x, xd = plant.state()
-            M, h = plant.dynamics() if model is None else model.dynamics(x, xd)
-            xs, vs = np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(xd).reshape(-1)
-            Ms, hs = np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1)
-        x0[:] = p0 + Q * t
-        row = k // every if k % every == 0 else (rows - 1 if k == steps - 1 else -1)
-        mask = gate.link_mask(e.send, e.recv, t)
-        bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
-        if row >= 0:
-            delivered[row] = mask
-            if not same_links:
-                delivered_b[row] = bmask
-        peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, Q, mask, bmask, log, row)
-        if peak > peak_max:  # over every step, logged or not
-            peak_max = peak
-        if not peak <= limit:
-            x, xd = plant.state()
-            error = _divergence(t, last_tau(), x, xd, limit)
-            break
-        plant.apply(last_tau())
-        if check_warnings and k % WARNING_CHECK_EVERY == 0:
-            warnings = plant.warnings()
-            if warnings:
-                error = DivergenceError(f"MuJoCo warned at t = {t:.4f} s: {', '.join(warnings)}",
-                                        time=t, agent=None, quantity="mujoco_warning")
+    with (watch() if watch is not None else contextlib.nullcontext([])) as alarms:
+        for k in range(steps):
+            t = k * dt
+            plant.prepare()
+            if alarms:  # mj_step1 found a bad position or velocity: the state is not usable
+                error = plant.warning_error(alarms[0], t)
                 break
-        if progress is not None and k % 1000 == 0:
-            progress(k, steps)
-    else:
-        if check_warnings and plant.warnings():
-            warnings = plant.warnings()
-            error = DivergenceError(f"MuJoCo warned during the run: {', '.join(warnings)}",
-                                    time=sim.t_final, agent=None, quantity="mujoco_warning")
+            if not direct:
+                x, xd = plant.state()
+                M, h = plant.dynamics() if model is None else model.dynamics(x, xd)
+                xs, vs = np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(xd).reshape(-1)
+                Ms, hs = np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1)
+            x0[:] = p0 + Q * t
+            row = k // every if k % every == 0 else (rows - 1 if k == steps - 1 else -1)
+            mask = gate.link_mask(e.send, e.recv, t)
+            bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
+            if row >= 0:
+                delivered[row] = mask
+                if not same_links:
+                    delivered_b[row] = bmask
+                rows_written = row + 1
+            peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, Q, mask, bmask, log, row)
+            if peak > peak_max:  # over every step, logged or not
+                peak_max = peak
+            if not peak <= limit:
+                x, xd = plant.state()
+                error = _divergence(t, last_tau(), x, xd, limit)
+                break
+            plant.apply(last_tau())
+            if alarms:  # mj_step2 found a bad control or acceleration at this step
+                error = plant.warning_error(alarms[0], t)
+                break
+            if progress is not None and k % 1000 == 0:
+                progress(k, steps)
+    warnings: list[str] = list(alarms)
     wall = _time.perf_counter() - wall0
     if progress is not None:
         progress(steps if error is None else k, steps)
     done = k + 1 if error is None else k  # steps whose torque was applied
-    logged = (k // every + 1) if error is not None else rows  # the failing tick's row is logged too
+    logged = rows_written  # the failing tick's row is logged too when its state was sound
     traj = _trajectory(log[:logged], logged_k[:logged] * dt, p0, Q, e, eb, delivered[:logged],
                        delivered_b[:logged])
     return Run(traj, done, wall, float(peak_max), error, warnings)

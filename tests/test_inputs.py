@@ -10,6 +10,7 @@ import pytest
 from fts_mj.cli import main
 from fts_mj.errors import GraphError, ScenarioError
 from conftest import blank_trajectory
+from fts_mj.trajectory import Trajectory
 
 
 def _fails(capsys, argv, *words):
@@ -171,3 +172,28 @@ def test_interval_ends_are_printed_at_full_precision(paper, capsys):
     # with :g both ends read "1": "[1, 2] overlaps ... ending at 1"
     _fails(capsys, ["run", "--set", "schedule.rest_intervals=[[0.5, 1.0000001], [1.00000005, 2.0]]",
                     "--out", "unused"], "[1.00000005, 2.0] overlaps", "ending at 1.0000001")
+
+
+def test_a_log_that_would_not_fit_is_refused_before_simulating(tmp_path, capsys, paper):
+    """1e9 steps of 4 arms need ~450 GiB of log: refused at setup with the log_every that fits,
+    and --force leaves the old run intact."""
+    out = tmp_path / "r"
+    assert main(["run", "--set", "sim.t_final=0.2", "--out", str(out), "--no-video", "--no-figures"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    capsys.readouterr()
+    err = _fails(capsys, ["run", "--force", "--set", "sim.t_final=1e6", "--out", str(out), "--no-video"],
+                 "GiB", "--set sim.log_every=")
+    every = int(err.split("sim.log_every=")[1].split()[0])
+    from fts_mj.simulation import available_memory, log_bytes
+
+    fits = paper.replace({"sim.t_final": 1e6, "sim.log_every": every})
+    assert log_bytes(fits, n_links=16) <= 0.8 * available_memory()  # the suggestion does fit
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
+
+def test_a_huge_log_every_logs_the_first_and_last_steps_as_floats(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["run", "--set", "sim.t_final=0.2", "--set", "sim.log_every=100000000000000000000",
+                 "--out", str(out), "--no-video", "--no-figures"]) == 0
+    traj = Trajectory.load(out / "trajectory.npz")
+    assert traj.t.dtype == np.float64 and traj.t.tolist() == [0.0, 0.199]

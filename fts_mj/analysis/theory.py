@@ -94,9 +94,15 @@ class EpsilonMax:
     gamma: float | None
 
 
+def _gamma_star(c: float) -> float:
+    """Γ* = (√(c²+4) − c)/2, the Γ where Γ = 1/Γ − c, written as 2/(c + √(c²+4)) so that a
+    large c (huge gains a, y) does not cancel it to 0."""
+    return 2.0 / (c + math.sqrt(c * c + 4.0))
+
+
 def _l2_min(l1: float, A: float, B: float, c: float) -> tuple[float, float]:
     """The smallest l2 that C1–C4 admit for this l1, and the Γ attaining it."""
-    g_star = (-c + math.sqrt(c * c + 4.0)) / 2.0  # Γ where Γ = 1/Γ − c
+    g_star = _gamma_star(c)
     lo, hi = 1.0 / (B - l1), A - l1
     gam = min(max(g_star, lo), hi)
     return max(gam, 1.0 / gam - c), gam
@@ -131,7 +137,7 @@ def epsilon_max(lam: float, gains) -> EpsilonMax:
     l1_max = l1_upper(lam, gains)
     if not l1_max > 0:
         return EpsilonMax(0.0, None, None, None)
-    g_star = (-c + math.sqrt(c * c + 4.0)) / 2.0
+    g_star = _gamma_star(c)
     cands = [l1_max, B - 1.0 / g_star, A - g_star, B / 2.0]
     if c * A <= 1.0:
         r = math.sqrt(1.0 - c * A)

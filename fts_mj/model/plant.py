@@ -6,6 +6,8 @@ A tick is ``prepare()`` (state and dynamics at the current time), ``state()``,
 """
 from __future__ import annotations
 
+import contextlib
+import re
 from typing import Protocol
 
 import numpy as np
@@ -93,6 +95,39 @@ class MujocoPlant:
     def apply(self, tau: np.ndarray) -> None:
         self.data.ctrl[self._act] = tau.ravel()
         self._mj.mj_step2(self.model, self.data)
+
+    @contextlib.contextmanager
+    def watch_warnings(self):
+        """While the block runs, MuJoCo's warnings are collected in the yielded list instead of
+        printed (MuJoCo would log each through absl, once per step of a blow-up); the previous
+        handler is restored afterwards. The handler is process-wide, so runs in one process
+        must not overlap (a sweep's runs are processes)."""
+        mj = self._mj
+        alarms: list[str] = []
+        previous = mj.get_mju_user_warning()
+        mj.set_mju_user_warning(alarms.append)
+        try:
+            yield alarms
+        finally:
+            mj.set_mju_user_warning(previous)
+
+    def warning_error(self, message: str, t: float):
+        """The DivergenceError for MuJoCo's warning ``message`` at time t [s], naming the agent
+        and joint when the message names a DOF or an actuator of an arm."""
+        from fts_mj.errors import DivergenceError
+
+        text = message.split(". The simulation is unstable")[0].rstrip(".")
+        where, agent = "", None
+        m = re.search(r"at (DOF|ACTUATOR) (\d+)", message)
+        if m:
+            index = int(m.group(2))
+            table = self._dof if m.group(1) == "DOF" else self.scene.actuator_id
+            hit = np.argwhere(np.asarray(table) == index)
+            if len(hit):
+                agent, joint = int(hit[0][0]) + 1, int(hit[0][1]) + 1
+                where = f" (agent {agent}, joint {joint}: {self.scene.joint_name(agent - 1, joint - 1)})"
+        return DivergenceError(f"simulation diverged at t = {t:.4f} s: MuJoCo: {text}{where}; the run stops "
+                               "there (MuJoCo would reset the state)", time=t, agent=agent, quantity="mujoco_warning")
 
     def warnings(self) -> list[str]:
         """MuJoCo warnings raised so far (name and count)."""

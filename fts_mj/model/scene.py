@@ -122,7 +122,15 @@ class CompiledScene:
     M_index: np.ndarray  # (n, 2, 2) indices into MjData.M (sparse, lower CSR) of each arm's block
     mjcf_root: object
 
+    def joint_name(self, agent: int, joint: int) -> str:
+        """MJCF name of joint ``joint`` (0-based) of agent ``agent`` (0-based), e.g. 'arm1/shoulder'."""
+        import mujoco
+
+        jnt = int(self.model.dof_jntid[self.dof_adr[agent, joint]])
+        return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, jnt) or f"joint {jnt}"
+
     def body_ids(self, name: str) -> np.ndarray:
+        """Body ids (n,) of ``armN/<name>`` for every arm (-1 where an arm has none)."""
         import mujoco
 
         return np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"arm{i + 1}/{name}")
