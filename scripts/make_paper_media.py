@@ -20,8 +20,8 @@ import fts_mj  # noqa: F401  (chooses MUJOCO_GL before mujoco is imported)
 
 def main(argv=None) -> int:
     from fts_mj.cli import add_scenario_args, scenario_from_args
-    from fts_mj.cli.run import summary, write_outputs
-    from fts_mj.cli.video import describe
+    from fts_mj.analysis.metrics import summarize
+    from fts_mj.outputs import write_outputs
     from fts_mj.media.video import SceneRenderer, frame_states, graph_links, write_video
 
     from fts_mj.cli import add_figure_args
@@ -42,10 +42,10 @@ def main(argv=None) -> int:
     result = fts_mj.simulate(scenario)
     for p in write_outputs(out, result, figures=True, formats=args.figure_formats, dpi=args.dpi):
         print(f"wrote {p}")
-    print(summary(result.metrics))
+    print(summarize(result.metrics))
     info = write_video(scenario, result.trajectory, out / "sync.mp4", fps=args.fps, width=args.width,
                        height=args.height, speed=args.speed)
-    print(describe(info))
+    print(info.describe())
 
     import imageio.v3 as iio
 

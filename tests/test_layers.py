@@ -23,7 +23,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("simulation", ("fts_mj.trajectory", "fts_mj.simulation")),
     ("analysis", ("fts_mj.analysis",)),
     ("media", ("fts_mj.media",)),
-    ("api", ("fts_mj.api", "fts_mj")),  # fts_mj/__init__.py re-exports the api
+    ("api", ("fts_mj.api", "fts_mj.outputs", "fts_mj")),  # fts_mj/__init__.py re-exports the api
     ("studies", ("fts_mj.studies",)),
     ("cli", ("fts_mj.cli", "fts_mj.__main__")),
 ]

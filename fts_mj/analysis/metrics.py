@@ -100,3 +100,24 @@ def peak_memory_mb() -> float:
 
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return rss / (1024 * 1024) if sys.platform == "darwin" else rss / 1024
+
+
+def summarize(metrics: dict) -> str:
+    """Four lines for a terminal: size and speed, the network, settling times, final errors."""
+    def f(v, unit=""):
+        return "never" if v is None else (f"{v:.3f}{unit}" if isinstance(v, float) else str(v))
+
+    lines = [
+        f"{metrics['n_agents']} arms, {metrics['steps']} steps of {metrics['dt']:g} s "
+        f"in {metrics['wall_time_s']:.2f} s wall ({metrics['steps_per_second']:.0f} steps/s)",
+        f"network: lambda_min(H) = {metrics['lambda_min_H']:.5f}; rest ratio max = {metrics['rest_ratio_max']:.3f} "
+        f"(tolerable {metrics['epsilon_tolerable']:.4f}); rho = {metrics['rho']:.3f} s, mu = {metrics['mu']:.3f} s",
+        "settling (to tolerance):  position {} (<= {:g} rad), velocity {} (<= {:g} rad/s), estimator {} (<= {:g} rad/s)".format(
+            f(metrics["settling_time_position"], " s"), metrics["tolerance_position"],
+            f(metrics["settling_time_velocity"], " s"), metrics["tolerance_velocity"],
+            f(metrics["settling_time_estimator"], " s"), metrics["tolerance_estimator"]),
+        "final errors: position {:.3e} rad, velocity {:.3e} rad/s, estimator {:.3e} rad/s; max |tau| {:.1f} N m".format(
+            metrics["final_position_error"] or 0.0, metrics["final_velocity_error"] or 0.0,
+            metrics["final_estimator_error"] or 0.0, metrics["max_abs_torque"] or 0.0),
+    ]
+    return "\n".join(lines)

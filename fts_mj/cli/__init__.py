@@ -14,7 +14,7 @@ COMMANDS = {
     "run": "fts_mj.cli.run",
     "export-model": "fts_mj.cli.export",
     "dynamics": "fts_mj.cli.dynamics",
-    "bench": "fts_mj.studies.bench",
+    "bench": "fts_mj.cli.bench",
     "theory": "fts_mj.cli.theory",
     "sweep": "fts_mj.cli.sweep",
     "video": "fts_mj.cli.video",

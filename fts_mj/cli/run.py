@@ -40,49 +40,12 @@ class _Progress:
         self.bar.close()
 
 
-def write_outputs(out: Path, result, *, figures: bool = True, csv: bool = False, formats=("png",),
-                  dpi: int = 120) -> list[Path]:
-    from fts_mj.atomic import write_json, write_text
-    from fts_mj.analysis.plots import paper_figures
-
-    out.mkdir(parents=True, exist_ok=True)
-    result.trajectory.save(out / "trajectory.npz")
-    write_json(out / "metrics.json", result.metrics)
-    written = [out / "trajectory.npz", out / "metrics.json"]
-    if csv:
-        result.trajectory.save(out / "trajectory.csv")
-        written.append(out / "trajectory.csv")
-    if figures and len(result.trajectory):
-        written += paper_figures(result.trajectory, result.metrics["rest_intervals"], out, formats=formats, dpi=dpi)
-    write_text(out / "scenario.toml", result.scenario.to_toml())
-    written.append(out / "scenario.toml")
-    return written
-
-
-def summary(metrics: dict) -> str:
-    def f(v, unit=""):
-        return "never" if v is None else (f"{v:.3f}{unit}" if isinstance(v, float) else str(v))
-
-    lines = [
-        f"{metrics['n_agents']} arms, {metrics['steps']} steps of {metrics['dt']:g} s "
-        f"in {metrics['wall_time_s']:.2f} s wall ({metrics['steps_per_second']:.0f} steps/s)",
-        f"network: lambda_min(H) = {metrics['lambda_min_H']:.5f}; rest ratio max = {metrics['rest_ratio_max']:.3f} "
-        f"(tolerable {metrics['epsilon_tolerable']:.4f}); rho = {metrics['rho']:.3f} s, mu = {metrics['mu']:.3f} s",
-        "settling (to tolerance):  position {} (<= {:g} rad), velocity {} (<= {:g} rad/s), estimator {} (<= {:g} rad/s)".format(
-            f(metrics["settling_time_position"], " s"), metrics["tolerance_position"],
-            f(metrics["settling_time_velocity"], " s"), metrics["tolerance_velocity"],
-            f(metrics["settling_time_estimator"], " s"), metrics["tolerance_estimator"]),
-        "final errors: position {:.3e} rad, velocity {:.3e} rad/s, estimator {:.3e} rad/s; max |tau| {:.1f} N m".format(
-            metrics["final_position_error"] or 0.0, metrics["final_velocity_error"] or 0.0,
-            metrics["final_estimator_error"] or 0.0, metrics["max_abs_torque"] or 0.0),
-    ]
-    return "\n".join(lines)
-
-
 def main(args) -> int:
-    from fts_mj.errors import DivergenceError
-    from fts_mj.runfolder import RunFolder, handle_sigterm
+    from fts_mj.analysis.metrics import summarize
     from fts_mj.api import simulate
+    from fts_mj.errors import DivergenceError
+    from fts_mj.outputs import write_outputs
+    from fts_mj.runfolder import RunFolder, handle_sigterm
 
     handle_sigterm()
     scenario = scenario_from_args(args)
@@ -107,13 +70,13 @@ def main(args) -> int:
         bar.close()
         write_outputs(folder.staging, result, figures=not args.no_figures, csv=args.csv,
                       formats=args.figure_formats, dpi=args.dpi)
-        print(summary(result.metrics))
+        print(summarize(result.metrics))
         if not args.no_video:  # after the run: rendering replays the logged trajectory
-            from fts_mj.cli.video import video_of_run
             from fts_mj.media.render import RenderError
+            from fts_mj.media.video import write_run_video
 
             try:
-                print(folder.shown(video_of_run(result, folder.staging / "sync.mp4")))
+                print(folder.shown(write_run_video(result.scenario, result.trajectory, folder.staging / "sync.mp4").describe()))
             except RenderError as exc:  # no GL on this machine: the run itself is complete
                 warnings.warn(f"no video: {exc}", stacklevel=1)
         folder.publish()

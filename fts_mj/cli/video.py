@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 from fts_mj.cli import add_scenario_args, scenario_from_args
+from fts_mj.media.video import VIDEO_DEFAULTS
 
-DEFAULTS = {"fps": 30.0, "width": 1280, "height": 720, "speed": 1.0}
 
 
 def add_parser(sub, name):
@@ -21,8 +21,8 @@ def add_parser(sub, name):
     else:
         p = sub.add_parser(name, help="render a run to an MP4 video (H.264), off-screen")
         p.add_argument("--out", default="runs/paper/sync.mp4", help="MP4 file (default: runs/paper/sync.mp4)")
-        p.add_argument("--fps", type=float, default=DEFAULTS["fps"], help="frames per second of video (default 30)")
-        p.add_argument("--speed", type=float, default=DEFAULTS["speed"],
+        p.add_argument("--fps", type=float, default=VIDEO_DEFAULTS["fps"], help="frames per second of video (default 30)")
+        p.add_argument("--speed", type=float, default=VIDEO_DEFAULTS["speed"],
                        help="simulated seconds per second of video (default 1; 0.5 = slow motion)")
         p.add_argument("--start", type=float, default=None, help="first simulated second to show (default: the run's start)")
         p.add_argument("--end", type=float, default=None, help="last simulated second to show (default: the run's end)")
@@ -33,8 +33,8 @@ def add_parser(sub, name):
     add_scenario_args(p)
     p.add_argument("--from", dest="run_dir", metavar="RUN_DIR",
                    help="use the trajectory.npz and scenario.toml of a folder written by 'fts-mj run'")
-    p.add_argument("--width", type=int, default=DEFAULTS["width"], help="pixels (even; default 1280)")
-    p.add_argument("--height", type=int, default=DEFAULTS["height"], help="pixels (even; default 720)")
+    p.add_argument("--width", type=int, default=VIDEO_DEFAULTS["width"], help="pixels (even; default 1280)")
+    p.add_argument("--height", type=int, default=VIDEO_DEFAULTS["height"], help="pixels (even; default 720)")
     p.add_argument("--msaa", type=int, default=None, choices=(0, 1, 2, 4, 8),
                    help="anti-aliasing samples per pixel (default: the scene's, 4; 0 renders about twice as fast)")
     p.set_defaults(func=main)
@@ -139,18 +139,4 @@ def _render(args) -> str:
     info = write_video(scenario, traj, args.out, fps=args.fps, width=args.width, height=args.height,
                        speed=args.speed, samples=args.msaa, t_start=args.start, t_end=args.end,
                        workers=args.workers)
-    return describe(info)
-
-
-def describe(info) -> str:
-    return (f"wrote {info.path}: {info.frames} frames, {info.duration_s:.2f} s at {info.fps:g} fps, "
-            f"{info.size_bytes / 1e6:.2f} MB, {info.frames_per_second:.1f} frames/s")
-
-
-def video_of_run(result, path) -> str:
-    """The video ``fts-mj run`` writes beside its outputs, with the video command's defaults."""
-    from fts_mj.media.video import write_video
-
-    info = write_video(result.scenario, result.trajectory, path, fps=DEFAULTS["fps"], width=DEFAULTS["width"],
-                       height=DEFAULTS["height"], speed=DEFAULTS["speed"])
-    return describe(info)
+    return info.describe()

@@ -35,7 +35,13 @@ class VideoInfo:
 
     @property
     def frames_per_second(self) -> float:
+        """Rendering and encoding speed [frames/s]."""
         return self.frames / self.wall_s if self.wall_s > 0 else float("inf")
+
+    def describe(self) -> str:
+        """One line: where, how many frames, how long, how big, how fast."""
+        return (f"wrote {self.path}: {self.frames} frames, {self.duration_s:.2f} s at {self.fps:g} fps, "
+                f"{self.size_bytes / 1e6:.2f} MB, {self.frames_per_second:.1f} frames/s")
 
 
 def run_span(traj) -> tuple[float, float]:
@@ -221,3 +227,13 @@ def snapshot(scenario, traj, t: float, out, *, width: int = 1280, height: int = 
     with atomic_path(out) as tmp:
         iio.imwrite(tmp, frame, extension=".png")
     return out
+
+
+# what ``fts-mj video`` draws unless told otherwise, and what ``fts-mj run`` films
+VIDEO_DEFAULTS = {"fps": 30.0, "width": 1280, "height": 720, "speed": 1.0}
+
+
+def write_run_video(scenario, traj, path) -> VideoInfo:
+    """The video ``fts-mj run`` writes beside its outputs: the whole run at VIDEO_DEFAULTS."""
+    return write_video(scenario, traj, path, fps=VIDEO_DEFAULTS["fps"], width=VIDEO_DEFAULTS["width"],
+                       height=VIDEO_DEFAULTS["height"], speed=VIDEO_DEFAULTS["speed"])
