@@ -10,6 +10,7 @@ that suggest the closest valid key.
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 import types
 import typing
@@ -300,11 +301,11 @@ class Scenario:
 
     def __post_init__(self) -> None:
         _check_ranges(self)
-        # the graph and the schedule validate themselves (Assumption 2.1, interval order)
+        # the graphs and the schedule validate themselves (Assumption 2.1, interval order);
+        # nothing built here is kept: the run's Setup builds its own, once
         from fts_mj.network.build import build_schedule
-        from fts_mj.network.graph import build_graph, estimator_graph
 
-        estimator_graph(self.network, build_graph(self.network, seed=self.sim.seed), seed=self.sim.seed)
+        _check_network(self.network, self.sim.seed)
         _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed, dt=self.sim.dt),
                           self.sim.dt)
 
@@ -570,6 +571,15 @@ def _convert(value: Any, tp: Any, key: str, *, none: str | None = None) -> Any:
 
 
 # -- range checks (types are already right here) -----------------------------------------
+
+@functools.lru_cache(maxsize=64)
+def _check_network(network: NetworkConfig, seed: int) -> None:
+    """G and G_B of ``network`` meet Assumption 2.1 (raises GraphError). Cached on the frozen
+    config: replace() on any other key does not check the (N x N) graph again."""
+    from fts_mj.network.graph import build_graph, estimator_graph
+
+    estimator_graph(network, build_graph(network, seed=seed), seed=seed)
+
 
 def _check_against_dt(schedule, dt: float) -> None:
     """An interval shorter than a control step could be skipped by the sampled gate."""
