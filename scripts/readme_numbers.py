@@ -50,7 +50,7 @@ import numpy as np
 
 # fts_mj imports in one block (module paths may move into subpackages)
 import fts_mj
-from fts_mj.studies.bench import closed_us_per_step, raw_us_per_step, run_benchmark
+from fts_mj.studies.bench import run_benchmark
 from fts_mj.studies.dynamics import compute_report
 from fts_mj.studies.sweep import Vary, parse_vary, plan, results_rows, run_sweep
 from fts_mj.analysis.theory import analyse
@@ -237,15 +237,7 @@ class Ctx:
     def bench(self) -> dict:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", fts_mj.TheoryWarning)
-            out = run_benchmark(repeats=3)
-            # the numpy controller (no compiled kernel), against raw stepping, paper's scene
-            steps = int(round(self.base.sim.t_final / self.base.sim.dt))
-            raw = statistics.median(raw_us_per_step(self.base, steps) for _ in range(3))
-            numpy_ = statistics.median(closed_us_per_step(self.base.replace({"controller.implementation": "batch"}))
-                                       for _ in range(3))
-        out["numpy_controller_us"] = numpy_ - raw
-        out["numpy_controller_over_raw"] = (numpy_ - raw) / raw
-        return out
+            return run_benchmark(repeats=3)
 
     @cached_property
     def bench_video(self) -> list[tuple[str, float]]:
@@ -649,12 +641,6 @@ def _(c):
          f"**{mem['peak_memory_mb']:.0f} MiB** ({mem['wall_time_s']:.1f} s wall)", "≤ 4 GiB"),
     ]
     return "\n".join(["| figure | value | target |", "|---|---|---|"] + [f"| {a} | {v} | {t} |" for a, v, t in rows])
-
-
-@span("bench_numpy", "bench", TIMING)
-def _(c):
-    b = c.bench
-    return f"{b['numpy_controller_us']:.0f} µs per step at 4 arms ({b['numpy_controller_over_raw']:.0f}× MuJoCo's step)"
 
 
 @span("bench_video_table", "bench", TIMING)

@@ -105,7 +105,7 @@ def _check_times(args, t_final: float) -> None:
 
 
 def main(args) -> int:
-    from fts_mj.media.video import check_request, snapshot, write_video
+    from fts_mj.media.video import check_request
     from fts_mj.runfolder import handle_sigterm
 
     handle_sigterm()  # like Ctrl-C: the temporary file of the video being written is removed
