@@ -582,37 +582,26 @@ def _(c):  # the frame count needs no rendering: the video clock follows simulat
     return f"{len(frame_times(lo, hi, fps=30.0, speed=1.0))} frames"
 
 
+def _video_spans(variant: str, suffix: str) -> None:
+    """The size and speed spans of one rendered variant (hd, vga, hd_msaa0)."""
+    span(f"video{suffix}_size", "video", SIZE)(lambda c: _mb(c.videos[variant]["bytes"]))
+    span(f"video{suffix}_speed", "video", TIMING)(
+        lambda c: f"{c.videos[variant]['frames'] / c.videos[variant]['seconds']:.0f} frames/s")
+
+
 @span("video_size", "video", SIZE)
 def _(c):
     return _mb(c.videos["hd"]["bytes"])
 
 
 @span("video_speed", "video", TIMING)
-def _(c):
+def _(c):  # the paper's video also quotes its wall time
     v = c.videos["hd"]
     return f"{v['seconds']:.0f} s ({v['frames'] / v['seconds']:.1f} frames/s"
 
 
-@span("video_vga_size", "video", SIZE)
-def _(c):
-    return _mb(c.videos["vga"]["bytes"])
-
-
-@span("video_vga_speed", "video", TIMING)
-def _(c):
-    v = c.videos["vga"]
-    return f"{v['frames'] / v['seconds']:.0f} frames/s"
-
-
-@span("video_msaa0_size", "video", SIZE)
-def _(c):
-    return _mb(c.videos["hd_msaa0"]["bytes"])
-
-
-@span("video_msaa0_speed", "video", TIMING)
-def _(c):
-    v = c.videos["hd_msaa0"]
-    return f"{v['frames'] / v['seconds']:.0f} frames/s"
+_video_spans("vga", "_vga")
+_video_spans("hd_msaa0", "_msaa0")
 
 
 # bench ------------------------------------------------------------------------------------------
@@ -941,6 +930,9 @@ def main(argv=None) -> int:
     text = a.readme.read_text(encoding="utf-8")
     t0 = time.perf_counter()
     if a.write:
+        rewrite(text, ctx, groups, timing=not a.no_timing)  # computes (and caches) every value: minutes
+        # the README may have been edited meanwhile: rewrite the spans of what it says now
+        text = a.readme.read_text(encoding="utf-8")
         new = rewrite(text, ctx, groups, timing=not a.no_timing)
         if new != text:
             a.readme.write_text(new, encoding="utf-8")
