@@ -1,3 +1,4 @@
+"""`python -m fts_mj`: the `fts-mj` command line."""
 import sys
 
 from fts_mj.cli import main

@@ -48,11 +48,13 @@ def remove_stale_parts(folder) -> list[Path]:
 
 
 def write_text(path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (complete file or none)."""
     with atomic_path(path) as tmp:
         Path(tmp).write_text(text)
 
 
 def write_json(path, obj) -> None:
+    """Write ``obj`` as indented JSON (no NaN or inf allowed) to ``path`` atomically."""
     write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 

@@ -82,6 +82,7 @@ class FolderLock:
         self.fd: int | None = None
 
     def acquire(self) -> "FolderLock":
+        """Take the lock without waiting (OutputError when another process holds it); writes our pid into it."""
         import fcntl
 
         folder = self.folder
@@ -105,6 +106,7 @@ class FolderLock:
         return self
 
     def release(self) -> None:
+        """Release the lock (emptying the pid in it); does nothing when not held."""
         if self.fd is not None:
             with contextlib.suppress(OSError):
                 os.ftruncate(self.fd, 0)  # no pid of a finished writer left behind

@@ -53,6 +53,7 @@ class Range:
     error: type = ScenarioError
 
     def check(self, dotted: str, value: Any) -> None:
+        """Raise ``error`` naming the key ``dotted`` unless ``value`` (None passes) meets the range."""
         if value is not None and not self.test(value):
             raise self.error(f"scenario key '{dotted}' {self.message}, got {_plain(value)!r}")
 
@@ -112,6 +113,8 @@ class PaperModelConfig:
 
 @dataclass(frozen=True)
 class PlantConfig:
+    """[plant]: what is simulated (MuJoCo or an analytic model) and its gravity."""
+
     kind: Literal["mujoco", "analytic", "paper"] = key(
         "mujoco", "what is simulated: MuJoCo, the consistent analytic model, or the printed (34)-(36)",
         label="plant")
@@ -124,6 +127,8 @@ class PlantConfig:
 
 @dataclass(frozen=True)
 class LeaderConfig:
+    """[leader]: the leader's initial position and constant velocity Q of (3)."""
+
     velocity: Pair = key((0.2, 0.3), "the leader's constant velocity Q of (3), per joint", unit="rad/s",
                          range=FINITE, label="leader velocity Q")
     position: Pair = key((0.0, 0.0), "the leader's position x0(0), per joint", unit="rad", range=FINITE,
@@ -132,6 +137,8 @@ class LeaderConfig:
 
 @dataclass(frozen=True)
 class NetworkConfig:
+    """[network]: the followers, the graph G, the leader's pins, and the estimator graph G_B of (19)."""
+
     n_agents: int = key(4, "number of follower arms N", range=AT_LEAST_1, label="number of arms N")
     topology: Literal["ring", "path", "star", "complete", "grid", "random", "custom"] = key(
         "ring", "communication graph G among the followers", label="topology")
@@ -154,6 +161,8 @@ class NetworkConfig:
 
 @dataclass(frozen=True)
 class ScheduleConfig:
+    """[schedule]: the rest intervals of the intermittent communication, given or generated."""
+
     # rest intervals [s_m, t_{m+1}) in seconds; communication elsewhere
     rest_intervals: tuple[Pair, ...] = key(
         (), "rest intervals [s_m, t_{m+1}) (no communication); communication elsewhere", unit="s",
@@ -179,6 +188,8 @@ class ScheduleConfig:
 
 @dataclass(frozen=True)
 class GainsConfig:
+    """[gains]: gains of the law (16)-(19), (25)."""
+
     k1: float = key(8.0, "control gain k1 of (16)-(18)", range=POSITIVE, label="gain k₁")
     k2: float = key(3.0, "control gain k2 of (16)-(18)", range=POSITIVE, label="gain k₂")
     k3: float = key(3.0, "control gain k3 of (16)-(18)", range=POSITIVE, label="gain k₃")
@@ -192,6 +203,8 @@ class GainsConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
+    """[controller]: how the law is computed: implementation, model, boundary layers, φ' of (25)."""
+
     # compiled: all followers in one numba kernel (fast path); reference: one FollowerAgent
     # object per follower, messages routed one by one through the gate. Both compute the
     # same torques (to 1e-12, tested).
@@ -221,12 +234,16 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class TheoryConfig:
+    """[theory]: l1, l2 of Theorem 2's conditions and the bounds."""
+
     l1: float = key(2.1, "l1 of the theory's bounds (Theorems 1, 2)", range=POSITIVE, label="l₁")
     l2: float = key(1.6, "l2 of the theory's bounds (Theorems 1, 2)", range=POSITIVE, label="l₂")
 
 
 @dataclass(frozen=True)
 class InitialConfig:
+    """[initial]: initial angles, velocities and velocity estimates, given or drawn."""
+
     x: tuple[Pair, ...] | Literal["random"] = key(
         "random", "initial joint angles, one [q1, q2] per arm; \"random\": drawn from sim.seed", unit="rad",
         range=FINITE, rule="one pair per agent (network.n_agents)", label="initial angles")
@@ -244,6 +261,8 @@ class InitialConfig:
 
 @dataclass(frozen=True)
 class SimConfig:
+    """[sim]: time step, duration, logging, seed and torque limit."""
+
     dt: float = key(1e-3, "physics and control step", unit="s", range=POSITIVE, rule="<= sim.t_final",
                     label="time step dt")
     t_final: float = key(15.0, "simulated duration", unit="s", range=POSITIVE,
@@ -257,6 +276,8 @@ class SimConfig:
 
 @dataclass(frozen=True)
 class MetricsConfig:
+    """[metrics]: settling tolerances of the position, velocity and estimator errors."""
+
     tol_position: float = key(1e-2, "settling tolerance of the position error", unit="rad", range=POSITIVE,
                               label="position tolerance")
     tol_velocity: float = key(1e-2, "settling tolerance of the velocity error", unit="rad/s", range=POSITIVE,
@@ -327,6 +348,7 @@ class Scenario:
         return out
 
     def to_toml(self) -> str:
+        """The resolved scenario as TOML text, every key written, with a header comment."""
         import tomli_w
 
         header = "# fts-mj scenario, fully resolved (every key, defaults included)\n"
@@ -396,6 +418,7 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 
 def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
+    """A validated Scenario from {section: {key: value}}; sections and keys left out take the schema defaults."""
     built = {}
     for section, values in data.items():
         if section not in SECTIONS:
@@ -412,6 +435,7 @@ def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Sc
 
 
 def all_keys() -> list[str]:
+    """Every dotted scenario key, e.g. "gains.k1", in schema order."""
     return [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in fields(cls)]
 
 

@@ -57,6 +57,7 @@ class Run:
 
     @property
     def complete(self) -> bool:
+        """True when the run reached sim.t_final (no error stopped it)."""
         return self.error is None
 
 
@@ -71,6 +72,7 @@ def initial_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def make_plant(scenario: Scenario, scene=None):
+    """The scenario's plant: MujocoPlant on the compiled scene, or an analytic plant (plant.kind)."""
     from fts_mj.model.scene import compile_scene
 
     kind = scenario.plant.kind

@@ -13,6 +13,8 @@ from fts_mj.atomic import atomic_path
 
 @dataclass
 class Trajectory:
+    """A run's logged steps: t, states, leader, estimates, torques, φ, ψ, s, and which links delivered."""
+
     t: np.ndarray  # (steps,) [s]
     x: np.ndarray  # (steps, N, 2) joint angles [rad]
     xd: np.ndarray  # (steps, N, 2) joint velocities [rad/s]
@@ -33,6 +35,7 @@ class Trajectory:
 
     @property
     def n_agents(self) -> int:
+        """Number of follower arms N."""
         return self.x.shape[1]
 
     def __len__(self) -> int:

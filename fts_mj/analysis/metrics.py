@@ -27,6 +27,7 @@ def _finite(v: float) -> float | None:
 
 
 def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, steps_done: int, theory=None) -> dict:
+    """Metrics of a logged run: settling times [s], final errors, logged max |τ| [N m], graph, schedule, theory."""
     m = scenario.metrics
     sched = setup.schedule
     l1, l2 = scenario.theory.l1, scenario.theory.l2
@@ -85,6 +86,7 @@ def theory_warnings(th) -> list[str]:
 
 
 def theory_metrics(scenario, setup, th=None) -> dict:
+    """Theory part of the metrics: bounds T1, T, best T [s] (None if not finite), largest ε, verdict, warnings."""
     th = th if th is not None else theory_report(scenario, setup)
     return {"bound_T1": _finite(th.bound_T1), "bound_T": _finite(th.bound_T),
             "bound_T_best": _finite(th.bound_T_best),

@@ -14,6 +14,7 @@ JOINTS = ("joint 1 ($q_1$)", "joint 2 ($q_2$)")
 
 
 def shade_rest(ax, rest_intervals, *, label: bool = True) -> None:
+    """Shade each rest interval (start, end) [s] grey on ``ax``; the first is labelled when ``label``."""
     for k, (s, e) in enumerate(rest_intervals):
         ax.axvspan(s, e, color="0.85", zorder=0, lw=0, label="rest (no communication)" if (label and k == 0) else None)
 

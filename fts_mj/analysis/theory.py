@@ -68,18 +68,22 @@ class GammaRange:
 
     @property
     def low(self) -> float:
+        """Γ's lower bound: the larger of C2's and C3's."""
         return max(self.c2_low, self.c3_low)
 
     @property
     def high(self) -> float:
+        """Γ's upper bound: the smaller of C1's and C4's."""
         return min(self.c1_high, self.c4_high)
 
     @property
     def feasible(self) -> bool:
+        """Some Γ > 0 meets C1–C4: high > 0 and low ≤ high."""
         return self.high > 0 and self.low <= self.high
 
 
 def gamma_range(lam: float, gains, l1: float, l2: float) -> GammaRange:
+    """C1–C4's bounds on Γ for λ = λmin(H) ``lam``, the gains and l1, l2."""
     c = 2.0 * (gains.a + gains.y)
     b = 2.0 * gains.k3 * lam + c - l1
     return GammaRange(c1_high=2.0 * gains.k1 * lam - l1, c2_low=1.0 / b if b > 0 else math.inf,
@@ -88,6 +92,8 @@ def gamma_range(lam: float, gains, l1: float, l2: float) -> GammaRange:
 
 @dataclass(frozen=True)
 class EpsilonMax:
+    """What :func:`epsilon_max` returns: the sup of the rest ratios ε Theorem 2 certifies, and its (l1, l2, Γ)."""
+
     epsilon: float  # sup of l1/(l1+l2) over every (Γ, l1, l2) meeting C1–C4 (0 when none)
     l1: float | None  # the maximiser (None when no (Γ, l1, l2) is feasible)
     l2: float | None
@@ -187,6 +193,7 @@ def lyapunov_v0(law, graph, x: np.ndarray, xd: np.ndarray, vhat: np.ndarray, x0:
 # -- the bounds ----------------------------------------------------------------------------------
 
 def bound_t1(*, v0: float, c1: float, u: float, eps: float) -> float | None:
+    """Theorem 1's bound T1 [s] on the estimator's settling time; None when ε ≥ 1."""
     if not eps < 1.0:
         return None
     return (1.0 + u) * v0 ** ((1.0 - u) / (1.0 + u)) / (c1 * (1.0 - u) * (1.0 - eps))
@@ -243,6 +250,7 @@ def best_bound_t(*, t1: float | None, V0: float, lam: float, gains, eps: float,
 
 
 def k_bar_of(gains) -> float:
+    """k̄ = 2^((1+α)/2) min(k2, k4) of (26)."""
     return 2.0 ** ((1.0 + gains.alpha) / 2.0) * min(gains.k2, gains.k4)
 
 
@@ -250,6 +258,8 @@ def k_bar_of(gains) -> float:
 
 @dataclass(frozen=True)
 class TheoryReport:
+    """The theory of one scenario (:func:`analyse`): λmin, F, U, C1–C5, ε figures, V0(0), V(0), bounds [s]."""
+
     lambda_min_H: float
     lambda_min_H_B: float
     F: list[float]  # Lemma 2.2's diagonal for H
@@ -286,6 +296,7 @@ class TheoryReport:
     bound_T_best_l2: float | None
 
     def as_dict(self) -> dict:
+        """The report as a JSON-ready dict with ``READINGS``; non-finite floats become None."""
         out = asdict(self)
         out["readings"] = dict(READINGS)
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}

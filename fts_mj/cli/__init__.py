@@ -44,6 +44,7 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args):
+    """The scenario of ``--config`` (default: the paper's) with the ``--set`` overrides."""
     from fts_mj.scenario import load_scenario, parse_override
 
     overrides = dict(parse_override(s) for s in args.overrides)
@@ -70,6 +71,7 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `fts-mj` parser, one subcommand per entry of ``COMMANDS``."""
     from fts_mj import __version__
 
     parser = argparse.ArgumentParser(prog="fts-mj", description=__doc__.splitlines()[0] if __doc__ else None,
@@ -87,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run `fts-mj` on ``argv`` (default: sys.argv[1:]); returns the exit status."""
     from fts_mj.errors import FtsMjError
 
     argv = list(sys.argv[1:] if argv is None else argv)

@@ -7,6 +7,7 @@ from fts_mj.studies.bench import run_benchmark
 
 
 def add_parser(sub, name):
+    """The `fts-mj bench` subcommand's arguments."""
     p = sub.add_parser(name, help="benchmark fts-mj against raw MuJoCo stepping and scipy's RK45")
     p.add_argument("--repeats", type=int, default=3, help="measurements per figure (median)")
     p.add_argument("--quick", action="store_true", help="short horizons, for a smoke test")
@@ -15,6 +16,7 @@ def add_parser(sub, name):
 
 
 def main(args) -> int:
+    """Run the subcommand; returns the exit status."""
     import warnings
 
     from fts_mj.errors import ScenarioError, TheoryWarning

@@ -10,6 +10,7 @@ MIN_STATES = 1  # the issue's report uses >= 1000 (the default); fewer only for 
 
 
 def add_parser(sub, name):
+    """The `fts-mj dynamics` subcommand's arguments."""
     p = sub.add_parser(name, help="compare M, C x', G of MuJoCo, Pinocchio, the consistent and the printed model")
     add_scenario_args(p)
     p.add_argument("--out", default="runs/dynamics", help="output folder (default: runs/dynamics)")
@@ -22,6 +23,7 @@ def add_parser(sub, name):
 
 
 def main(args) -> int:
+    """Run the subcommand; returns the exit status."""
     from fts_mj.studies.dynamics import compute_report, write_report
     from fts_mj.errors import OutputError, ScenarioError
 

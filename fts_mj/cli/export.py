@@ -5,6 +5,7 @@ from fts_mj.cli import add_scenario_args, scenario_from_args
 
 
 def add_parser(sub, name):
+    """The `fts-mj export-model` subcommand's arguments."""
     p = sub.add_parser(name, help="write the composed scene of a scenario as one MJCF file")
     add_scenario_args(p)
     p.add_argument("--out", required=True, help="output .xml file")
@@ -12,6 +13,7 @@ def add_parser(sub, name):
 
 
 def main(args) -> int:
+    """Run the subcommand; returns the exit status."""
     import mujoco
 
     from fts_mj.atomic import write_text

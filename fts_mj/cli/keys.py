@@ -9,6 +9,7 @@ import textwrap
 
 
 def add_parser(sub, name):
+    """The `fts-mj keys` subcommand's arguments."""
     p = sub.add_parser(name, help="list every scenario key: type, default, allowed range, unit, meaning")
     p.add_argument("--json", action="store_true", help="print the keys as a JSON list (one object per key)")
     p.add_argument("--section", metavar="NAME", help="only the keys of this section, e.g. gains")
@@ -43,6 +44,7 @@ def table(rows: list[dict], *, width: int = 100) -> str:
 
 
 def main(args) -> int:
+    """Run the subcommand; returns the exit status."""
     from fts_mj.errors import ScenarioError
     from fts_mj.scenario import SECTIONS, _unknown, schema
 

@@ -10,6 +10,7 @@ from fts_mj.cli import add_figure_args, add_scenario_args, scenario_from_args
 
 
 def add_parser(sub, name):
+    """The `fts-mj run` subcommand's arguments."""
     p = sub.add_parser(name, help="simulate a scenario (default: the paper's) and write its outputs")
     add_scenario_args(p)
     p.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
@@ -41,6 +42,7 @@ class _Progress:
 
 
 def main(args) -> int:
+    """Run the subcommand; returns the exit status."""
     from fts_mj.analysis.metrics import summarize
     from fts_mj.api import simulate
     from fts_mj.errors import DivergenceError

@@ -7,6 +7,7 @@ from fts_mj.cli import add_figure_args, add_scenario_args
 
 
 def add_parser(sub, name):
+    """The `fts-mj sweep` subcommand's arguments."""
     p = sub.add_parser(name, help="run a scenario over varied values and seeds; results.csv and plots")
     add_scenario_args(p)
     p.add_argument("--vary", action="append", required=True, metavar="KEY=a:b:n|KEY=v1,v2,...",
@@ -24,6 +25,7 @@ def add_parser(sub, name):
 
 
 def main(args) -> int:
+    """Run the subcommand; returns the exit status."""
     import math
 
     from fts_mj.errors import ScenarioError

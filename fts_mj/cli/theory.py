@@ -7,6 +7,7 @@ from fts_mj.cli import add_scenario_args, scenario_from_args
 
 
 def add_parser(sub, name):
+    """The `fts-mj theory` subcommand's arguments."""
     p = sub.add_parser(name, help="Lemma 2.2, Theorem 2's conditions and the bounds T1, T for a scenario")
     add_scenario_args(p)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -24,6 +25,7 @@ def _f(v, fmt=".5g", unit=""):
 
 
 def table(r) -> str:
+    """A TheoryReport as aligned text: one row per figure, name then value."""
     rows = [
         ("lambda_min(H)", _f(r.lambda_min_H, ".5f")),
         ("lambda_min(H_B)", _f(r.lambda_min_H_B, ".5f")),
@@ -58,6 +60,7 @@ def table(r) -> str:
 
 
 def main(args) -> int:
+    """Run the subcommand; returns the exit status."""
     from fts_mj.analysis.theory import READINGS, analyse
 
     scenario = scenario_from_args(args)

@@ -14,6 +14,7 @@ from fts_mj.media.video import VIDEO_DEFAULTS
 
 
 def add_parser(sub, name):
+    """The `fts-mj video` or `fts-mj snapshot` subcommand's arguments (by ``name``)."""
     if name == "snapshot":
         p = sub.add_parser(name, help="render one frame of a run to a PNG")
         p.add_argument("--t", type=float, required=True, help="simulated time of the frame [s]")
@@ -105,6 +106,7 @@ def _check_times(args, t_final: float) -> None:
 
 
 def main(args) -> int:
+    """Run the subcommand; returns the exit status."""
     from fts_mj.media.video import check_request, snapshot, write_video
     from fts_mj.runfolder import handle_sigterm
 

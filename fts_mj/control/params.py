@@ -18,6 +18,7 @@ class PhiDot(IntEnum):
 
     @classmethod
     def parse(cls, name: str) -> "PhiDot":
+        """The member named ``name`` ("analytic" or "backward", any case)."""
         return cls[name.upper()]
 
 
@@ -41,6 +42,7 @@ class LawParams(NamedTuple):
 
     @classmethod
     def from_scenario(cls, scenario) -> "LawParams":
+        """The law's constants from the scenario's [gains], [controller] and sim.dt."""
         g, c = scenario.gains, scenario.controller
         return cls(k1=g.k1, k2=g.k2, k3=g.k3, k4=g.k4, a=g.a, y=g.y, y1=g.y1, u=g.u, alpha=g.alpha,
                    sig_delta=c.sig_delta, estimator_sig_delta=c.estimator_sig_delta,

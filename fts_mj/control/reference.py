@@ -23,6 +23,8 @@ from fts_mj.network.gate import LEADER, Gate, Message, route
 
 @dataclass(frozen=True)
 class StatePayload:
+    """Exchange 1's message: the sender's x (2,) [rad], x' (2,) [rad/s] and v̂ (2,) [rad/s]."""
+
     x: np.ndarray  # (2,) [rad]
     xd: np.ndarray  # (2,) [rad/s]
     vhat: np.ndarray  # (2,) velocity estimate; the leader sends its true velocity
@@ -30,6 +32,8 @@ class StatePayload:
 
 @dataclass(frozen=True)
 class SPayload:
+    """Exchange 2's message: the sender's virtual error s (2,) of (18)."""
+
     s: np.ndarray  # (2,) virtual error (18); the leader's is 0
 
 

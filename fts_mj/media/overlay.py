@@ -41,6 +41,7 @@ class GlyphAtlas:
 
 @lru_cache(maxsize=8)
 def atlas(size: int, bold: bool = False) -> GlyphAtlas:
+    """The glyph atlas of DejaVu Sans Mono (bold when ``bold``) at ``size`` [px] (cached)."""
     from PIL import Image, ImageDraw, ImageFont
 
     font = ImageFont.truetype(_font_path(FONT_BOLD if bold else FONT), size)
@@ -74,6 +75,7 @@ def blend(frame: np.ndarray, alpha: np.ndarray, color, x: int, y: int) -> None:
 
 
 def fill_rect(frame: np.ndarray, x: int, y: int, w: int, h: int, color, opacity: float = 1.0) -> None:
+    """Blend ``color`` (RGB 0..255) at ``opacity`` into the w x h [px] rectangle at (x, y) of ``frame``, clipped."""
     blend(frame, np.full((h, w), opacity, dtype=np.float32), color, x, y)
 
 

@@ -61,6 +61,7 @@ class FrameState:
 
 
 def check_size(width: int, height: int) -> None:
+    """Raise RenderError unless width, height [px] are even integers of at least 32."""
     if not (isinstance(width, int) and isinstance(height, int)) or width < 32 or height < 32 \
             or width % 2 or height % 2:
         raise RenderError(f"frame size {width}x{height} is not allowed: width and height must be even "
@@ -316,6 +317,7 @@ class SceneRenderer:
         self.last_boxes = boxes
 
     def close(self) -> None:
+        """Close the MuJoCo renderer (and its GL context)."""
         self.renderer.close()
 
     def __enter__(self):

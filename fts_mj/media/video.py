@@ -26,6 +26,8 @@ PRESET = "veryfast"  # x264 speed/size trade-off: encoding must not be the bottl
 
 @dataclass(frozen=True)
 class VideoInfo:
+    """What writing a video produced: file, frames, fps, duration [s], size [bytes], wall time [s]."""
+
     path: Path
     frames: int
     fps: float

@@ -52,14 +52,17 @@ class ArmParameters:
 
     @property
     def A(self):
+        """A = I1 + m1 r1² + m2 L² + D, (N,) [kg m^2]."""
         return self.I1 + self.m1 * self.r1**2 + self.m2 * self.L**2 + self.D
 
     @property
     def B(self):
+        """B = m2 L r2, (N,) [kg m^2]."""
         return self.m2 * self.L * self.r2
 
     @property
     def D(self):
+        """D = I2 + m2 r2², (N,) [kg m^2]."""
         return self.I2 + self.m2 * self.r2**2
 
     @property
@@ -150,6 +153,7 @@ class ConsistentModel:
         return x[..., 1] - p.q0[:, 1] + p.th2 - p.beta
 
     def M(self, x: np.ndarray) -> np.ndarray:
+        """M(x) (..., N, 2, 2) [kg m^2], armature included, at angles x (..., N, 2) [rad]."""
         p = self.p
         c = p.B * np.cos(self._phase(x))
         M = np.empty(x.shape[:-1] + (2, 2))
@@ -168,6 +172,7 @@ class ConsistentModel:
         return C
 
     def G(self, x: np.ndarray) -> np.ndarray:
+        """G(x) (..., N, 2) [N m] per ``gravity``: physical, none (zeros) or the printed (36)."""
         if self.gravity == "paper":
             pm = self.paper
             return paper_gravity(x, pm.a4, pm.a5, pm.g)
@@ -187,6 +192,7 @@ class ConsistentModel:
         return np.stack([G1, G2], axis=-1)
 
     def dynamics(self, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M (..., N, 2, 2) [kg m^2], h = C x' + G (..., N, 2) [N m]) at x, x' (..., N, 2)."""
         return self.M(x), np.einsum("...ij,...j->...i", self.C(x, xd), xd) + self.G(x)
 
 
@@ -200,6 +206,7 @@ class PaperModel:
         self.n_agents = n_agents
 
     def M(self, x: np.ndarray) -> np.ndarray:
+        """The printed M(x) (34), (..., 2, 2) [kg m^2], at angles x (..., 2) [rad]."""
         a1, a2, a3 = self.pm.a1, self.pm.a2, self.pm.a3
         c = np.cos(x[..., 1])
         M = np.empty(x.shape[:-1] + (2, 2))
@@ -217,9 +224,11 @@ class PaperModel:
         return C
 
     def G(self, x: np.ndarray) -> np.ndarray:
+        """The printed G(x) (36), (..., 2) [N m]."""
         return paper_gravity(x, self.pm.a4, self.pm.a5, self.pm.g)
 
     def dynamics(self, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M (..., 2, 2) [kg m^2], h = C x' + G (..., 2) [N m]) of (34)-(36) at x, x' (..., 2)."""
         return self.M(x), np.einsum("...ij,...j->...i", self.C(x, xd), xd) + self.G(x)
 
 
@@ -253,24 +262,30 @@ class AnalyticPlant:
         self._M = self._h = None
 
     def reset(self, x: np.ndarray, xd: np.ndarray) -> None:
+        """Set x, x' (N, 2) [rad], [rad/s] and the time to 0."""
         self._x = np.array(x, dtype=float).reshape(self.n_agents, 2)
         self._xd = np.array(xd, dtype=float).reshape(self.n_agents, 2)
         self.time = 0.0
         self._M = self._h = None
 
     def prepare(self) -> None:
+        """Evaluate M and h = C x' + G at the current state."""
         self._M, self._h = self.model.dynamics(self._x, self._xd)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """x, x' (N, 2) [rad], [rad/s]; apply() replaces them, never changes them in place."""
         return self._x, self._xd
 
     def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
+        """M (N, 2, 2) [kg m^2] and h = C x' + G (N, 2) [N m] of the last prepare() (None after apply)."""
         return self._M, self._h
 
     def acceleration(self, tau: np.ndarray) -> np.ndarray:
+        """x'' = M⁻¹ (τ − h), (N, 2) [rad/s^2], for torques τ (N, 2) [N m] (M, h of prepare())."""
         return np.linalg.solve(self._M, (np.asarray(tau) - self._h)[..., None])[..., 0]
 
     def apply(self, tau: np.ndarray) -> None:
+        """Apply torques τ (N, 2) [N m] for one semi-implicit Euler step of dt (prepares first if needed)."""
         if self._M is None:
             self.prepare()
         qacc = self.acceleration(tau)

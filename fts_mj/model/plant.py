@@ -16,12 +16,16 @@ from fts_mj.model.scene import CompiledScene
 
 
 class Plant(Protocol):
+    """What a plant offers the loop: a tick is prepare(), state(), dynamics(), apply(tau)."""
+
     n_agents: int
     dt: float
 
-    def reset(self, x: np.ndarray, xd: np.ndarray) -> None: ...
+    def reset(self, x: np.ndarray, xd: np.ndarray) -> None:
+        """Set x, x' (N, 2) [rad], [rad/s]; the time goes back to 0."""
 
-    def prepare(self) -> None: ...
+    def prepare(self) -> None:
+        """Evaluate the current state's dynamics (before state() and dynamics())."""
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """x, x' (N, 2) [rad], [rad/s]."""
@@ -29,7 +33,8 @@ class Plant(Protocol):
     def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
         """M (N, 2, 2) and h = C x' + G (N, 2) at the current state."""
 
-    def apply(self, tau: np.ndarray) -> None: ...
+    def apply(self, tau: np.ndarray) -> None:
+        """Apply torques τ (N, 2) [N m] and advance one step of dt [s]."""
 
 
 def paper_gravity(x: np.ndarray, a4: float, a5: float, g: float) -> np.ndarray:
@@ -64,14 +69,17 @@ class MujocoPlant:
 
     @property
     def time(self) -> float:
+        """Simulated time [s] (MjData.time)."""
         return float(self.data.time)
 
     def reset(self, x: np.ndarray, xd: np.ndarray) -> None:
+        """mj_resetData, then set x, x' (N, 2) [rad], [rad/s]."""
         self._mj.mj_resetData(self.model, self.data)
         self.data.qpos[self._qpos] = x
         self.data.qvel[self._dof] = xd
 
     def prepare(self) -> None:
+        """mj_step1 at the current state; with gravity 'paper' also the printed G as qfrc_applied."""
         self._mj.mj_step1(self.model, self.data)
         if self._gravity == "paper":
             p = self._paper
@@ -81,9 +89,11 @@ class MujocoPlant:
             self._h[self._dof] -= self._applied
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """x, x' (N, 2) [rad], [rad/s], read from MjData."""
         return self.data.qpos[self._qpos], self.data.qvel[self._dof]
 
     def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
+        """M (N, 2, 2) [kg m^2] and h = C x' + G (N, 2) [N m] of the last prepare()."""
         return self.data.M[self._Midx], self._h[self._dof]
 
     def buffers(self):
@@ -93,6 +103,7 @@ class MujocoPlant:
         return d.qpos, d.qvel, d.M, self._h, self._qpos, self._dof, self._Midx
 
     def apply(self, tau: np.ndarray) -> None:
+        """Set the motors to τ (N, 2) [N m] and finish the step (mj_step2)."""
         self.data.ctrl[self._act] = tau.ravel()
         self._mj.mj_step2(self.model, self.data)
 

@@ -138,6 +138,7 @@ class CompiledScene:
 
 
 def compile_scene(scenario) -> CompiledScene:
+    """Compose and compile the scenario's MJCF (ModelError if refused); find each arm's joints, motors, M block."""
     import mujoco
 
     root = compose(scenario)

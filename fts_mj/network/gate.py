@@ -18,6 +18,8 @@ LEADER = 0
 
 @dataclass(frozen=True)
 class Message:
+    """One message: sender and receiver ids (0 the leader), send time t [s], payload."""
+
     sender: int  # 0 is the leader, 1..N followers
     receiver: int
     t: float  # send time [s]
@@ -25,9 +27,13 @@ class Message:
 
 
 class Gate(Protocol):
-    def delivers(self, sender: int, receiver: int, t: float) -> bool: ...
+    """What a gate offers: whether a message, or each link of a batch, is delivered at time t."""
 
-    def link_mask(self, senders: np.ndarray, receivers: np.ndarray, t: float) -> np.ndarray: ...
+    def delivers(self, sender: int, receiver: int, t: float) -> bool:
+        """Whether the message from ``sender`` to ``receiver`` sent at t [s] is delivered."""
+
+    def link_mask(self, senders: np.ndarray, receivers: np.ndarray, t: float) -> np.ndarray:
+        """(E,) bool: whether link e (senders[e] -> receivers[e]) delivers at t [s]."""
 
 
 class IntermittentGate:
@@ -38,6 +44,7 @@ class IntermittentGate:
         self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def delivers(self, sender: int, receiver: int, t: float) -> bool:
+        """True while the schedule communicates at t [s], for every link."""
         return self.schedule.communicating(t)
 
     def link_mask(self, senders: np.ndarray, receivers: np.ndarray, t: float) -> np.ndarray:
@@ -54,9 +61,11 @@ class OpenGate:
     """Delivers every message: continuous communication (the theory's "while communicating")."""
 
     def delivers(self, sender: int, receiver: int, t: float) -> bool:
+        """Always True."""
         return True
 
     def link_mask(self, senders: np.ndarray, receivers: np.ndarray, t: float) -> np.ndarray:
+        """(E,) all True."""
         return np.ones(len(senders), dtype=bool)
 
 

@@ -15,15 +15,19 @@ from fts_mj.errors import GraphError
 
 @dataclass(frozen=True, eq=False)
 class Graph:
+    """An undirected weighted graph G among N followers, with the leader's pins b_i (Section 2.1)."""
+
     adjacency: np.ndarray  # (N, N) symmetric, zero diagonal, a_ij >= 0
     pins: np.ndarray  # (N,) leader weights a_i0 = b_i >= 0
 
     @property
     def n(self) -> int:
+        """Number of followers N."""
         return self.adjacency.shape[0]
 
     @cached_property
     def laplacian(self) -> np.ndarray:
+        """Laplacian L = diag(row sums of adjacency) − adjacency, (N, N)."""
         return np.diag(self.adjacency.sum(axis=1)) - self.adjacency
 
     @cached_property
@@ -33,6 +37,7 @@ class Graph:
 
     @cached_property
     def lambda_min_H(self) -> float:
+        """Smallest eigenvalue λmin(H) of H = L + diag(pins)."""
         return float(np.linalg.eigvalsh(self.H)[0])
 
     def neighbours(self, agent: int) -> list[int]:

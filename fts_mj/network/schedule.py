@@ -16,6 +16,8 @@ from fts_mj.errors import ScheduleError
 
 @dataclass(frozen=True, eq=False)
 class Schedule:
+    """Rest intervals [s_m, t_{m+1}) [s] of a run of length t_final [s]; communication elsewhere."""
+
     rest: tuple[tuple[float, float], ...]  # sorted, disjoint [s_m, t_{m+1})
     t_final: float
 
@@ -23,6 +25,7 @@ class Schedule:
         object.__setattr__(self, "_starts", [s for s, _ in self.rest])
 
     def communicating(self, t: float) -> bool:
+        """Whether t [s] lies outside every rest interval."""
         k = bisect.bisect_right(self._starts, t) - 1
         return not (k >= 0 and t < self.rest[k][1])
 
@@ -37,6 +40,7 @@ class Schedule:
 
     @property
     def rest_ratios(self) -> list[float]:
+        """Rest ratio (t_{m+1} − s_m)/(t_{m+1} − t_m) of each complete cycle."""
         return [(e - s) / (e - t) for t, s, e in self.cycles]
 
     @property
@@ -55,6 +59,7 @@ class Schedule:
         return max((e - t for t, _, e in self.cycles), default=self.t_final)
 
     def summary(self) -> dict:
+        """Rest intervals [s], rest ratios, their max, ρ and μ [s] as a JSON-ready dict."""
         return {"rest_intervals": [list(r) for r in self.rest], "rest_ratios": self.rest_ratios,
                 "rest_ratio_max": self.rest_ratio_max, "rho": self.rho, "mu": self.mu}
 

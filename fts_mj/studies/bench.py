@@ -44,6 +44,7 @@ def closed_us_per_step(scenario) -> float:
 
 
 def ring_scenario(base, n: int, t_final: float):
+    """``base`` on a ring of ``n`` arms with random initial states, ``t_final`` [s] long."""
     return _short(base, t_final, **{"network.n_agents": n, "network.topology": "ring",
                                     "initial.x": "random", "initial.xd": "random"})
 
@@ -106,6 +107,7 @@ def peak_memory_subprocess(n: int, t_final: float) -> dict:
 
 def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256), scipy_timeout_s: float = 600.0,
                   quick: bool = False) -> dict:
+    """The benchmark as a JSON-ready dict: raw and closed-loop steps/s, scaling [us/arm step], RK45 [s], memory."""
     from fts_mj.scenario import load_scenario
     from fts_mj.api import simulate
 

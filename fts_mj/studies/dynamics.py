@@ -78,6 +78,7 @@ def mujoco_terms(scenario, scene, x, xd):
 
 
 def pinocchio_terms(oracle, x, xd):
+    """Pinocchio's M (n, 2, 2), C x' (n, 2), G (n, 2) for states x, x' (n, 2)."""
     n, N = len(x), oracle.n_agents
     X, XD = _batches(x, N), _batches(xd, N)
     out = [oracle.terms(X[b], XD[b]) for b in range(len(X))]
@@ -283,6 +284,7 @@ def plot_terms(x, terms, path: Path, *, formats=("png",), dpi: int = 110) -> Pat
 
 
 def plot_trajectory_difference(cmp: dict, rest, path: Path, *, formats=("png",), dpi: int = 110) -> Path:
+    """Figure: max |x_MuJoCo − x_analytic| [rad] and its x' [rad/s] over t, rest shaded; returns the PNG's path."""
     from fts_mj.analysis.plots import shade_rest
 
     fig = new_figure(figsize=(10.5, 4))  # wider: the legend sits beside the axes
@@ -302,6 +304,7 @@ def plot_trajectory_difference(cmp: dict, rest, path: Path, *, formats=("png",),
 
 
 def plot_mismatch(mm: dict, rest, path: Path, *, formats=("png",), dpi: int = 110) -> Path:
+    """Figure: position, velocity errors and max |τ| of each mismatch run over t; returns the PNG's path."""
     from fts_mj.analysis.plots import shade_rest
 
     fig = new_figure(figsize=(10.5, 9))  # wider: the legend sits beside the axes
@@ -373,6 +376,7 @@ def _fmt(v) -> str:
 
 
 def markdown(rep: dict) -> str:
+    """report.md's text from a :func:`compute_report` report."""
     st = rep["states"]
     L = ["# Analytic versus simulated dynamics", "",
          f"{st['count']} random states of one arm (seed {st['seed']}), q uniform in [-pi, pi], q' uniform in "

@@ -40,12 +40,16 @@ METRIC_COLUMNS = (
 
 @dataclass(frozen=True)
 class Vary:
+    """One varied scenario key (dotted) and its values."""
+
     key: str
     values: tuple
 
 
 @dataclass(frozen=True)
 class RunSpec:
+    """One planned run: its varied values, seed, resolved scenario TOML and that TOML's key."""
+
     values: tuple  # one per Vary, in order
     seed: int
     toml: str  # the resolved scenario
@@ -55,6 +59,8 @@ class RunSpec:
 
 @dataclass
 class SweepResult:
+    """A sweep's outcome: the planned runs, their records by key, how many were computed or reused, the folder."""
+
     specs: list[RunSpec]
     records: dict[str, dict]  # key -> record
     computed: int  # runs simulated by this call
@@ -149,6 +155,7 @@ def _split_values(raw: str) -> list[str]:
 
 
 def scenario_key(toml: str) -> str:
+    """The run key: the first 20 hex digits of the SHA-256 of the resolved scenario TOML."""
     return hashlib.sha256(toml.encode()).hexdigest()[:20]
 
 
@@ -296,14 +303,17 @@ class LocalPool:
                                         initializer=watch_parent, initargs=(os.getpid(),))
 
     def submit(self, fn, *args):
+        """Submit fn(*args) to the pool; returns its future."""
         return self.pool.submit(fn, *args)
 
     def wait_any(self, futures):
+        """Block until some of ``futures`` finish; returns the finished ones."""
         from concurrent.futures import FIRST_COMPLETED, wait
 
         return wait(futures, return_when=FIRST_COMPLETED).done
 
     def close(self):
+        """Shut the pool down: wait for running runs, cancel queued ones."""
         self.pool.shutdown(wait=True, cancel_futures=True)
 
     def abort(self):
@@ -338,18 +348,22 @@ class DaskBackend:
         self.workers = workers or max(1, sum(self.client.nthreads().values()))
 
     def submit(self, fn, *args):
+        """Submit fn(*args) to the cluster (not pure: never deduplicated); returns its future."""
         return self.client.submit(fn, *args, pure=False)
 
     def wait_any(self, futures):
+        """Block until some of ``futures`` finish; returns the finished ones."""
         from distributed import wait
 
         return wait(list(futures), return_when="FIRST_COMPLETED").done
 
     def close(self):
+        """Close the client if this backend opened it."""
         if self.own:
             self.client.close()
 
     def abort(self):
+        """Interrupted: the same as close()."""
         self.close()
 
 
@@ -444,6 +458,7 @@ def _bar(total: int, initial: int, enabled: bool):
 
 
 def results_rows(result: SweepResult, varies: list[Vary]) -> list[dict]:
+    """One dict per planned run: varied values, seed, t_final [s], run key, then METRIC_COLUMNS."""
     rows = []
     for spec in result.specs:
         m = result.records[spec.key]["metrics"]
@@ -464,6 +479,7 @@ def _scenario_value(toml: str, section: str, key: str):
 
 
 def results_csv(rows: list[dict]) -> str:
+    """The rows as CSV text (header from the first row; None empty, floats exact); empty with no rows."""
     buf = io.StringIO()
     if not rows:
         return ""
@@ -484,6 +500,7 @@ def _cell(v) -> str:
 
 def write_results(result: SweepResult, varies: list[Vary], *, plots: bool = True, formats=("png",),
                   dpi: int = 110) -> list[Path]:
+    """Write results.csv and, with ``plots``, the sweep's figures into the sweep's folder; returns their paths."""
     from fts_mj.atomic import write_text
 
     rows = results_rows(result, varies)
