@@ -52,7 +52,8 @@ import numpy as np
 import fts_mj
 from fts_mj.studies.bench import run_benchmark
 from fts_mj.studies.dynamics import compute_report
-from fts_mj.studies.sweep import Vary, parse_vary, plan, results_rows, run_sweep
+from fts_mj.studies.sweep import Vary, parse_vary, plan, results_rows, run_sweep, sweep_figures
+from fts_mj.analysis.plots import paper_figures
 from fts_mj.analysis.theory import analyse
 from fts_mj.media.video import frame_times, run_span, write_video
 
@@ -850,6 +851,46 @@ def markers(text: str) -> list[tuple[str, str, re.Match]]:
     return out
 
 
+# -- the figures in docs/ that the README shows, regenerated with --write -------------------------
+
+def _paper_figure(name: str):
+    def make(c: Ctx, out: Path) -> Path:
+        paper_figures(c.paper.trajectory, c.paper.metrics["rest_intervals"], out)
+        return out / name
+    return make
+
+
+def _rest_ratio_figure(c: Ctx, out: Path) -> Path:
+    sweep_figures(c.rest_ratio, [parse_vary(REST_RATIO)], out)
+    return out / "settling_time.png"
+
+
+# docs/<file> -> (group, function writing it into a folder and returning its path there)
+FIGURES: dict[str, tuple[str, Callable[[Ctx, Path], Path]]] = {
+    "fig3_estimator.png": ("run", _paper_figure("fig3_estimator.png")),
+    "fig4_position.png": ("run", _paper_figure("fig4_position.png")),
+    "fig5_velocity.png": ("run", _paper_figure("fig5_velocity.png")),
+    "rest_ratio_settling.png": ("sweeps", _rest_ratio_figure),
+}
+
+
+def write_figures(ctx: Ctx, groups) -> list[Path]:
+    """Regenerate the docs/ figures of ``groups`` from the same runs as the numbers."""
+    import shutil
+
+    from fts_mj.atomic import atomic_path
+
+    written = []
+    with tempfile.TemporaryDirectory(prefix="readme_figures.") as tmp:
+        for name, (group, make) in FIGURES.items():
+            if group in groups:
+                made = make(ctx, Path(tmp))
+                with atomic_path(ROOT / "docs" / name) as part:
+                    shutil.copyfile(made, part)
+                written.append(ROOT / "docs" / name)
+    return written
+
+
 def selected(groups, *, timing: bool = True) -> list[str]:
     return [n for n, s in SPANS.items() if s.group in groups and (timing or s.tol.kind == "exact")]
 
@@ -936,8 +977,9 @@ def main(argv=None) -> int:
         new = rewrite(text, ctx, groups, timing=not a.no_timing)
         if new != text:
             a.readme.write_text(new, encoding="utf-8")
+        figures = write_figures(ctx, groups) if a.readme == README else []
         print(f"{a.readme}: {'rewritten' if new != text else 'unchanged'} ({', '.join(groups)}; "
-              f"{time.perf_counter() - t0:.0f} s)")
+              f"{time.perf_counter() - t0:.0f} s); {len(figures)} figures in docs/ regenerated")
         return 0
     problems = check(text, ctx, groups, timing=not a.no_timing)
     for p in problems:
