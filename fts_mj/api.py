@@ -63,11 +63,11 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
         raise ScenarioError(f"simulate() takes a Scenario (see fts_mj.load_scenario), got {type(scenario).__name__}")
     st = setup(scenario)
     theory = theory_report(scenario, st)
-    for note in theory_warnings(theory):  # legal, but outside what the paper proves
+    for note in theory_warnings(theory, scenario):  # legal, but outside what the paper proves
         _warnings.warn(TheoryWarning(note), stacklevel=2)
     out = run(st, progress=progress)
     metrics = compute_metrics(scenario, out.trajectory, st, wall_time_s=out.wall_time_s,
-                              steps_done=out.steps_done, theory=theory)
+                              steps_done=out.steps_done, theory=theory, constraint_peak=out.constraint_peak)
     if out.complete:
         metrics["max_abs_torque"] = out.max_abs_torque
     metrics["complete"] = out.complete

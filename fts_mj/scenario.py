@@ -24,7 +24,26 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-PAPER_SCENARIO = Path(__file__).with_name("scenarios") / "paper.toml"
+SCENARIOS_DIR = Path(__file__).with_name("scenarios")
+PAPER_SCENARIO = SCENARIOS_DIR / "paper.toml"
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped in fts_mj/scenarios/ (``--config NAME``): paper, jaco, hetero..."""
+    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
+
+
+def scenario_file(config: str | Path) -> Path:
+    """``--config``'s file: a bare name without suffix or folder (``jaco``) is a shipped
+    scenario, anything else a path."""
+    text = str(config)
+    if not Path(text).suffix and "/" not in text and "\\" not in text and not Path(text).exists():
+        shipped = SCENARIOS_DIR / f"{text}.toml"
+        if not shipped.exists():
+            raise ScenarioError(f"--config {text!r} is neither a file nor a shipped scenario; shipped: "
+                                f"{', '.join(shipped_scenarios())} (or give a path to a TOML file)")
+        return shipped
+    return Path(text)
 
 Pair = tuple[float, float]
 
@@ -64,7 +83,7 @@ AT_LEAST_1 = Range("integer >= 1", lambda v: v >= 1, "must be an integer >= 1")
 NON_NEGATIVE_INT = Range("integer >= 0", lambda v: v >= 0, "must be a non-negative integer")
 SIG_DELTA = Range(">= 0, finite (0 = exact sig)", lambda v: math.isfinite(v) and v >= 0,
                   "must be >= 0 (0 = exact sig)")
-ABOVE_REACH = Range("> 1 m (the arm's reach)", lambda v: v > 1.0, "must exceed 1 m (the arm's reach)")
+NON_NEGATIVE = Range(">= 0, finite", lambda v: math.isfinite(v) and v >= 0, "must be a finite number >= 0")
 REST_RATIO = Range("[0, 1)", lambda v: math.isfinite(v) and 0.0 <= v < 1.0, "must lie in [0, 1)", ScheduleError)
 SECONDS = Range("> 0, finite", lambda v: math.isfinite(v) and v > 0,
                 "must be a positive number of seconds", ScheduleError)
@@ -86,12 +105,18 @@ def key(default: Any, doc: str, *, unit: str | None = None, range: Range | None 
 class ModelConfig:
     """Where the MJCF files are and how the arms are laid out in the scene."""
 
-    arm: str = key("arm.xml", "MJCF of one arm; relative paths are looked up in the project's models/ folder")
+    arm: str | tuple[str, ...] = key(
+        "arm.xml", "MJCF of the arm, or a list of one per agent (same dof); relative paths are looked up in the "
+        "project's models/ folder; PACKAGE:PATH is a file inside an installed package "
+        "(dm_control:third_party/kinova/jaco_arm.xml)", rule="a list has one entry per agent (network.n_agents)",
+        label="arm")
     scene: str = key("scene.xml", "MJCF of the scene the arms are attached to (floor, lights, camera)")
     spacing: float = key(2.5, "distance between neighbouring arm bases (grid in the x-z plane)", unit="m",
                          range=POSITIVE, label="base spacing")
     base_height: float = key(1.3, "height of the lowest row of bases above the floor", unit="m",
-                             range=ABOVE_REACH, label="base height")
+                             range=NON_NEGATIVE, label="base height")
+    layout: Literal["grid", "row"] = key("grid", "grid: bases on a near-square grid in the x-z plane; row: one row "
+                                         "along x at base_height (arms standing on the floor)", label="base layout")
 
 
 @dataclass(frozen=True)
@@ -119,14 +144,35 @@ class PlantConfig:
     gravity: Literal["physical", "none", "paper"] = key(
         "physical", "physical: the MJCF arm's gravity; none: off; paper: the printed G(x) of (36) as a force",
         label="gravity model")
+    # the law's h: MuJoCo's bias C x' + G alone, or minus its passive forces (joint damping,
+    # springs), which the paper's model does not have; friction loss and limits are
+    # constraints and stay invisible to the controller either way
+    compensate: Literal["bias", "bias+passive"] = key(
+        "bias", "h of the law on MuJoCo: qfrc_bias (C x' + G), or qfrc_bias - qfrc_passive (also cancels damping "
+        "and springs)", label="compensated forces")
 
 
 @dataclass(frozen=True)
 class LeaderConfig:
-    velocity: Pair = key((0.2, 0.3), "the leader's constant velocity Q of (3), per joint", unit="rad/s",
-                         range=FINITE, label="leader velocity Q")
-    position: Pair = key((0.0, 0.0), "the leader's position x0(0), per joint", unit="rad", range=FINITE,
-                         label="leader position x₀(0)")
+    # ramp: x0 = position + velocity t, the paper's (3); sine: x0 = offset + amplitude
+    # sin(2 pi frequency t + phase) per joint, a time-varying velocity outside the theory
+    kind: Literal["ramp", "sine"] = key("ramp", "ramp: x0 = position + velocity t (the paper's (3)); sine: "
+                                        "offset + amplitude sin(2 pi frequency t + phase), per joint",
+                                        label="leader kind")
+    velocity: tuple[float, ...] = key((0.2, 0.3), "the leader's constant velocity Q of (3), per joint (ramp)",
+                                      unit="rad/s", range=FINITE, rule="one value per joint of the arm",
+                                      label="leader velocity Q")
+    position: tuple[float, ...] = key((0.0, 0.0), "the leader's position x0(0), per joint (ramp)", unit="rad",
+                                      range=FINITE, rule="one value per joint of the arm",
+                                      label="leader position x₀(0)")
+    offset: tuple[float, ...] = key((), "centre of the sine leader, per joint (sine)", unit="rad", range=FINITE,
+                                    rule="one value per joint of the arm", label="sine offset")
+    amplitude: tuple[float, ...] = key((), "amplitude of the sine leader, per joint (sine)", unit="rad",
+                                       range=FINITE, rule="one value per joint of the arm", label="sine amplitude")
+    frequency: tuple[float, ...] = key((), "frequency of the sine leader, per joint (sine)", unit="Hz",
+                                       range=FINITE, rule="one value per joint of the arm", label="sine frequency")
+    phase: tuple[float, ...] = key((), "phase of the sine leader, per joint (sine)", unit="rad", range=FINITE,
+                                   rule="one value per joint of the arm", label="sine phase")
 
 
 @dataclass(frozen=True)
@@ -226,15 +272,17 @@ class TheoryConfig:
 
 @dataclass(frozen=True)
 class InitialConfig:
-    x: tuple[Pair, ...] | Literal["random"] = key(
-        "random", "initial joint angles, one [q1, q2] per arm; \"random\": drawn from sim.seed", unit="rad",
-        range=FINITE, rule="one pair per agent (network.n_agents)", label="initial angles")
-    xd: tuple[Pair, ...] | Literal["random"] = key(
-        "random", "initial joint velocities, one pair per arm; \"random\": drawn from sim.seed", unit="rad/s",
-        range=FINITE, rule="one pair per agent (network.n_agents)", label="initial velocities")
-    vhat: tuple[Pair, ...] | Literal["zeros"] = key(
-        "zeros", "initial velocity estimates v̂(0), one pair per arm", unit="rad/s", range=FINITE,
-        rule="one pair per agent (network.n_agents)", label="initial estimates")
+    x: tuple[tuple[float, ...], ...] | Literal["random"] = key(
+        "random", "initial joint angles, one list of dof values per arm; \"random\": drawn from sim.seed",
+        unit="rad", range=FINITE, rule="one list per agent (network.n_agents), one value per joint",
+        label="initial angles")
+    xd: tuple[tuple[float, ...], ...] | Literal["random"] = key(
+        "random", "initial joint velocities, one list of dof values per arm; \"random\": drawn from sim.seed",
+        unit="rad/s", range=FINITE, rule="one list per agent (network.n_agents), one value per joint",
+        label="initial velocities")
+    vhat: tuple[tuple[float, ...], ...] | Literal["zeros"] = key(
+        "zeros", "initial velocity estimates v̂(0), one list of dof values per arm", unit="rad/s", range=FINITE,
+        rule="one list per agent (network.n_agents), one value per joint", label="initial estimates")
     x_range: Pair = key((0.0, 2.5), "uniform range [low, high] of drawn initial angles", unit="rad", range=FINITE,
                         rule="low <= high", label="range of initial angles")
     xd_range: Pair = key((0.0, 1.0), "uniform range [low, high] of drawn initial velocities", unit="rad/s",
@@ -357,7 +405,8 @@ class Scenario:
 # -- loading -----------------------------------------------------------------------------
 
 def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Scenario:
-    """Load a scenario TOML file (the paper's Section 4 when ``path`` is None).
+    """Load a scenario TOML file (the paper's Section 4 when ``path`` is None); a bare name
+    such as ``"jaco"`` is a scenario shipped in fts_mj/scenarios/ (:func:`scenario_file`).
 
     Keys a file leaves out take the values of the paper's scenario, so a file need only say
     what differs from it.
@@ -365,7 +414,8 @@ def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] |
     base = _read_toml(PAPER_SCENARIO)
     source = str(PAPER_SCENARIO)
     if path is not None:
-        user = _read_toml(Path(path))
+        path = scenario_file(path)
+        user = _read_toml(path)
         for section, values in user.items():
             if section not in SECTIONS:
                 raise ScenarioError(_unknown(section, list(SECTIONS), "section", where=str(path)))
@@ -504,6 +554,9 @@ def _type_name(tp: Any, none: str | None = None) -> str:
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
+            inner = typing.get_args(args[0])
+            if typing.get_origin(args[0]) is tuple and len(inner) == 2 and inner[1] is Ellipsis:
+                return "a list of lists of numbers"
             if typing.get_origin(args[0]) is tuple:
                 return "a list of [" + ", ".join(_type_name(a).removeprefix("a ").removeprefix("an ")
                                                 for a in typing.get_args(args[0])) + "] pairs"
@@ -607,8 +660,21 @@ def _check_ranges(s: Scenario) -> None:
         if len(value) != s.network.n_agents:
             default = "zeros" if key == "initial.vhat" else "random"
             raise ScenarioError(
-                f"scenario key '{key}' must have one [q1, q2] pair per agent "
+                f"scenario key '{key}' must have one [q1, q2, ...] list per agent "
                 f"(network.n_agents = {s.network.n_agents}), got {len(value)}; or set it to \"{default}\"")
+        if len({len(v) for v in value}) > 1:
+            raise ScenarioError(f"scenario key '{key}' must give every agent the same number of joint values "
+                                f"(one per joint), got lengths {[len(v) for v in value]}")
+    arm = s.model.arm
+    if not isinstance(arm, str) and len(arm) != s.network.n_agents:
+        raise ScenarioError(f"scenario key 'model.arm' lists {len(arm)} arms but network.n_agents = "
+                            f"{s.network.n_agents}: give one file for all agents, or one per agent")
+    lead = s.leader
+    if lead.kind == "sine":
+        lengths = {k: len(getattr(lead, k)) for k in ("offset", "amplitude", "frequency", "phase")}
+        if len(set(lengths.values())) != 1 or not lengths["offset"]:
+            raise ScenarioError(f"leader.kind = 'sine' needs leader.offset, amplitude, frequency and phase with one "
+                                f"value per joint each, got lengths {lengths}")
     if s.plant.kind == "paper" or s.controller.model == "paper":
         _check_paper_inertia(s.paper_model, "plant.kind" if s.plant.kind == "paper" else "controller.model")
 

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from fts_mj.control.reference import ReferenceFollowers
-from fts_mj.errors import DivergenceError
+from fts_mj.errors import DivergenceError, ModelError, ScenarioError
 from fts_mj.model.plant import Plant
 from fts_mj.network.build import build_schedule
 from fts_mj.network.gate import Gate, IntermittentGate
@@ -40,9 +40,15 @@ class Setup:
     gate: Gate
     plant: Plant
     model: object | None  # where the controller's M, h come from: None = the plant's own
-    x_init: np.ndarray  # (N, 2) [rad]
-    xd_init: np.ndarray  # (N, 2) [rad/s]
-    vhat_init: np.ndarray  # (N, 2) [rad/s]
+    x_init: np.ndarray  # (N, dof) [rad]
+    xd_init: np.ndarray  # (N, dof) [rad/s]
+    vhat_init: np.ndarray  # (N, dof) [rad/s]
+    scene: object = None  # the CompiledScene (its ArmLayout says which joints are controlled)
+
+    @property
+    def dof(self) -> int:
+        """Controlled joints per arm."""
+        return self.x_init.shape[1]
 
 
 @dataclass
@@ -55,33 +61,99 @@ class Run:
     max_abs_torque: float  # [N m] over every step, logged or not
     error: DivergenceError | None  # why the run stopped early; None when it reached t_final
     mujoco_warnings: list[str]
+    constraint_peak: np.ndarray | None = None  # (N,) max |qfrc_constraint| on each arm's joints [N m]
 
     @property
     def complete(self) -> bool:
         return self.error is None
 
 
-def initial_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """x(0), x'(0), vhat(0), each (N, 2); "random" ones are drawn from ``sim.seed``."""
+def initial_state(scenario: Scenario, dof: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x(0), x'(0), vhat(0), each (N, dof); "random" ones are drawn from ``sim.seed``. A given
+    list must hold dof values per agent, else :class:`ScenarioError` names the key."""
     n, ini = scenario.network.n_agents, scenario.initial
     rng = np.random.default_rng(scenario.sim.seed)
-    x = rng.uniform(*ini.x_range, size=(n, 2)) if ini.x == "random" else np.array(ini.x, dtype=float)
-    xd = rng.uniform(*ini.xd_range, size=(n, 2)) if ini.xd == "random" else np.array(ini.xd, dtype=float)
-    vhat = np.zeros((n, 2)) if ini.vhat == "zeros" else np.array(ini.vhat, dtype=float)
+
+    def given(key: str, value) -> np.ndarray:
+        arr = np.array(value, dtype=float)
+        if arr.shape != (n, dof):
+            got = len(value[0]) if len(value) else 0
+            raise ScenarioError(f"scenario key 'initial.{key}' gives {got} values per agent but the arm has {dof} "
+                                f"joints: one list of {dof} values per agent, or \"random\"/\"zeros\"")
+        return arr
+
+    x = rng.uniform(*ini.x_range, size=(n, dof)) if ini.x == "random" else given("x", ini.x)
+    xd = rng.uniform(*ini.xd_range, size=(n, dof)) if ini.xd == "random" else given("xd", ini.xd)
+    vhat = np.zeros((n, dof)) if ini.vhat == "zeros" else given("vhat", ini.vhat)
     return x, xd, vhat
+
+
+class Leader:
+    """The virtual leader x0(t), ẋ0(t), each (dof,). ``leader.kind = "ramp"``: the paper's
+    position + velocity t (constant ẋ0 = Q); ``"sine"``: offset + amplitude sin(2 pi f t +
+    phase) per joint, f [Hz]. Raises :class:`ScenarioError` when its dimension is not dof."""
+
+    def __init__(self, scenario: Scenario, dof: int):
+        lead = scenario.leader
+        self.kind = lead.kind
+        keys = ("position", "velocity") if lead.kind == "ramp" else ("offset", "amplitude", "frequency", "phase")
+        for k in keys:
+            if len(getattr(lead, k)) != dof:
+                raise ScenarioError(f"scenario key 'leader.{k}' has {len(getattr(lead, k))} values but the arm has "
+                                    f"{dof} joints ({scenario.model.arm}): give one value per joint")
+        if lead.kind == "ramp":
+            self.p0, self.Q = np.array(lead.position), np.array(lead.velocity)
+        else:
+            self.off, self.amp = np.array(lead.offset), np.array(lead.amplitude)
+            self.w, self.ph = 2 * np.pi * np.array(lead.frequency), np.array(lead.phase)
+        self.x0 = np.zeros(dof)  # filled in place by at(): the arrays the controller reads
+        self.xd0 = self.Q.copy() if lead.kind == "ramp" else np.zeros(dof)
+
+    def at(self, t: float) -> None:
+        """Set :attr:`x0`, :attr:`xd0` to the leader's state at t [s] (in place)."""
+        if self.kind == "ramp":
+            self.x0[:] = self.p0 + self.Q * t
+        else:
+            arg = self.w * t + self.ph
+            self.x0[:] = self.off + self.amp * np.sin(arg)
+            self.xd0[:] = self.amp * self.w * np.cos(arg)
+
+    def series(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """x0, ẋ0 at the times ``t`` (rows,): each (rows, dof)."""
+        if self.kind == "ramp":
+            return self.p0 + np.outer(t, self.Q), np.tile(self.Q, (len(t), 1))
+        arg = np.outer(t, self.w) + self.ph
+        return self.off + self.amp * np.sin(arg), self.amp * self.w * np.cos(arg)
 
 
 def make_plant(scenario: Scenario, scene=None):
     from fts_mj.model.scene import compile_scene
 
     kind = scenario.plant.kind
+    scene = scene or compile_scene(scenario)
+    check_two_link(scenario, scene)
     if kind == "mujoco":
         from fts_mj.model.plant import MujocoPlant
 
-        return MujocoPlant(scene or compile_scene(scenario), gravity=scenario.plant.gravity, paper=scenario.paper_model)
+        return MujocoPlant(scene, gravity=scenario.plant.gravity, paper=scenario.paper_model,
+                           compensate=scenario.plant.compensate)
     from fts_mj.model.analytic import make_analytic_plant
 
     return make_analytic_plant(scenario, scene or compile_scene(scenario))
+
+
+def check_two_link(scenario: Scenario, scene) -> None:
+    """The analytic plants and models (and the printed gravity) exist for the paper's planar
+    2R arm only: refuse them, in one line, for an arm with another number of joints."""
+    if scene.dof == 2:
+        return
+    for key, value, bad in (("plant.kind", scenario.plant.kind, ("analytic", "paper")),
+                            ("controller.model", scenario.controller.model, ("consistent", "paper")),
+                            ("plant.gravity", scenario.plant.gravity, ("paper",))):
+        if value in bad:
+            raise ModelError(f"{key} = {value!r} exists only for the planar 2R arm, but model.arm has {scene.dof} "
+                             f"joints ({', '.join(scene.layout.joint_names)}): use plant.kind = 'mujoco', "
+                             "controller.model = 'plant', plant.gravity = 'physical' or 'none'")
 
 
 def make_controller_model(scenario: Scenario, plant, scene=None):
@@ -103,8 +175,9 @@ def setup(scenario: Scenario) -> Setup:
     scene = compile_scene(scenario)
     plant = make_plant(scenario, scene)
     model = make_controller_model(scenario, plant, scene)
-    x, xd, vhat = initial_state(scenario)
-    return Setup(scenario, graph, gb, schedule, IntermittentGate(schedule), plant, model, x, xd, vhat)
+    x, xd, vhat = initial_state(scenario, scene.dof)
+    Leader(scenario, scene.dof)  # its dimension is checked before anything runs
+    return Setup(scenario, graph, gb, schedule, IntermittentGate(schedule), plant, model, x, xd, vhat, scene)
 
 
 class _ReferenceTick:
@@ -160,7 +233,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     if logged_k[-1] != steps - 1:  # the last step is always logged: final errors are final
         logged_k = np.append(logged_k, steps - 1)
     rows = len(logged_k)
-    log = np.zeros((rows, 7, n, 2))  # x, xd, vhat, tau, phi, psi, s (LOG_FIELDS)
+    dof = st.dof
+    log = np.zeros((rows, 7, n, dof))  # x, xd, vhat, tau, phi, psi, s (LOG_FIELDS)
     e, eb = st.graph.edges, st.estimator_graph.edges
     same_links = eb is e  # G_B = G (the paper's reading): one gate query per tick serves both
     delivered = np.zeros((rows, len(e.send)), dtype=bool)
@@ -168,23 +242,22 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     law = LawParams.from_scenario(scenario)
     plant, gate, model = st.plant, st.gate, st.model
     plant.reset(st.x_init, st.xd_init)
-    Q = np.array(leader.velocity)
-    p0 = np.array(leader.position)
+    lead = Leader(scenario, dof)
+    x0, xd0 = lead.x0, lead.xd0  # updated in place every tick
     control, last_tau, warm_up = make_controller(scenario, st, law)
     # the compiled tick gathers straight from the plant's buffers when it has them
     direct = model is None and hasattr(plant, "buffers")
     if direct:
         xs, vs, Ms, hs, qidx, didx, Midx = plant.buffers()
     else:
-        qidx = didx = np.arange(2 * n, dtype=np.intp).reshape(n, 2)
-        Midx = np.arange(4 * n, dtype=np.intp).reshape(n, 2, 2)
+        qidx = didx = np.arange(dof * n, dtype=np.intp).reshape(n, dof)
+        Midx = np.arange(dof * dof * n, dtype=np.intp).reshape(n, dof, dof)
     limit = sim.max_torque
     check_warnings = hasattr(plant, "warnings")
     warnings: list[str] = []
-    x0 = np.zeros(2)
     error: DivergenceError | None = None
     if warm_up is not None and direct:
-        warm_up(xs, vs, Ms, hs, qidx, didx, Midx, x0, Q, gate.link_mask(e.send, e.recv, 0.0),
+        warm_up(xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, gate.link_mask(e.send, e.recv, 0.0),
                 gate.link_mask(eb.send, eb.recv, 0.0), log, -1)
     wall0 = _time.perf_counter()
     peak_max = 0.0
@@ -197,7 +270,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
             M, h = plant.dynamics() if model is None else model.dynamics(x, xd)
             xs, vs = np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(xd).reshape(-1)
             Ms, hs = np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1)
-        x0[:] = p0 + Q * t
+        lead.at(t)
         row = k // every if k % every == 0 else (rows - 1 if k == steps - 1 else -1)
         mask = gate.link_mask(e.send, e.recv, t)
         bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
@@ -205,7 +278,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
             delivered[row] = mask
             if not same_links:
                 delivered_b[row] = bmask
-        peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, Q, mask, bmask, log, row)
+        peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row)
         if peak > peak_max:  # over every step, logged or not
             peak_max = peak
         if not peak <= limit:
@@ -231,16 +304,17 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
         progress(steps if error is None else k, steps)
     done = k + 1 if error is None else k  # steps whose torque was applied
     logged = (k // every + 1) if error is not None else rows  # the failing tick's row is logged too
-    traj = _trajectory(log[:logged], logged_k[:logged] * dt, p0, Q, e, eb, delivered[:logged],
+    traj = _trajectory(log[:logged], logged_k[:logged] * dt, lead, e, eb, delivered[:logged],
                        delivered_b[:logged])
-    return Run(traj, done, wall, float(peak_max), error, warnings)
+    peaks = getattr(plant, "constraint_peak", None)
+    return Run(traj, done, wall, float(peak_max), error, warnings, None if peaks is None else peaks.copy())
 
 
-def _trajectory(log: np.ndarray, t: np.ndarray, p0, Q, e: EdgeList, eb: EdgeList, delivered: np.ndarray,
+def _trajectory(log: np.ndarray, t: np.ndarray, lead: Leader, e: EdgeList, eb: EdgeList, delivered: np.ndarray,
                 delivered_b: np.ndarray) -> Trajectory:
-    rows = len(log)
     f = {name: log[:, c] for c, name in enumerate(LOG_FIELDS)}  # views: no second copy of the log
-    return Trajectory(t=t, x0=p0 + np.outer(t, Q), xd0=np.tile(Q, (rows, 1)),
+    x0, xd0 = lead.series(t)
+    return Trajectory(t=t, x0=x0, xd0=xd0,
                       communicating=delivered.any(axis=1), **f,
                       links=np.stack([e.send, e.recv], axis=1).astype(np.int64), link_weights=e.weight.copy(),
                       delivered=delivered,

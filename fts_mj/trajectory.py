@@ -14,15 +14,15 @@ from fts_mj.atomic import atomic_path
 @dataclass
 class Trajectory:
     t: np.ndarray  # (steps,) [s]
-    x: np.ndarray  # (steps, N, 2) joint angles [rad]
-    xd: np.ndarray  # (steps, N, 2) joint velocities [rad/s]
-    x0: np.ndarray  # (steps, 2) leader position [rad]
-    xd0: np.ndarray  # (steps, 2) leader velocity [rad/s]
-    vhat: np.ndarray  # (steps, N, 2) velocity estimates [rad/s]
-    tau: np.ndarray  # (steps, N, 2) applied torques [N m]
-    phi: np.ndarray  # (steps, N, 2) auxiliary variable (16)
-    psi: np.ndarray  # (steps, N, 2) auxiliary variable (17)
-    s: np.ndarray  # (steps, N, 2) virtual error (18)
+    x: np.ndarray  # (steps, N, dof) joint angles [rad]
+    xd: np.ndarray  # (steps, N, dof) joint velocities [rad/s]
+    x0: np.ndarray  # (steps, dof) leader position [rad]
+    xd0: np.ndarray  # (steps, dof) leader velocity [rad/s]
+    vhat: np.ndarray  # (steps, N, dof) velocity estimates [rad/s]
+    tau: np.ndarray  # (steps, N, dof) applied torques [N m]
+    phi: np.ndarray  # (steps, N, dof) auxiliary variable (16)
+    psi: np.ndarray  # (steps, N, dof) auxiliary variable (17)
+    s: np.ndarray  # (steps, N, dof) virtual error (18)
     communicating: np.ndarray  # (steps,) bool: some link of G delivered at t
     links: np.ndarray  # (E, 2) int: (sender, receiver) of each link of G; 0 is the leader
     link_weights: np.ndarray  # (E,) a_ij of each link of G
@@ -34,6 +34,11 @@ class Trajectory:
     @property
     def n_agents(self) -> int:
         return self.x.shape[1]
+
+    @property
+    def dof(self) -> int:
+        """Joints per arm."""
+        return self.x.shape[2]
 
     def __len__(self) -> int:
         return len(self.t)
@@ -63,11 +68,12 @@ class Trajectory:
 
     def csv_columns(self) -> list[str]:
         """Column names of :meth:`to_csv`: ``t``, ``communicating``, ``x0[j]``, ``xd0[j]``, then
-        per-agent arrays as ``x[i][j]`` (agent i = 1..N, joint j = 1..2, both 1-based)."""
-        cols = ["t", "communicating"] + [f"{name}[{j}]" for name in ("x0", "xd0") for j in (1, 2)]
+        per-agent arrays as ``x[i][j]`` (agent i = 1..N, joint j = 1..dof, both 1-based)."""
+        joints = range(1, self.dof + 1)
+        cols = ["t", "communicating"] + [f"{name}[{j}]" for name in ("x0", "xd0") for j in joints]
         for f in fields(self):
             if getattr(self, f.name).ndim == 3:
-                cols += [f"{f.name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in (1, 2)]
+                cols += [f"{f.name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
         return cols
 
     def to_csv(self) -> str:
@@ -111,28 +117,29 @@ class Trajectory:
         return traj
 
     # each array's shape in symbols: rows (logged steps), n (agents), E and E_B (links of G, G_B)
-    SHAPES = {"t": ("rows",), "communicating": ("rows",), "x0": ("rows", 2), "xd0": ("rows", 2),
+    SHAPES = {"t": ("rows",), "communicating": ("rows",), "x0": ("rows", "dof"), "xd0": ("rows", "dof"),
               "links": ("E", 2), "link_weights": ("E",), "delivered": ("rows", "E"),
               "estimator_links": ("E_B", 2), "estimator_link_weights": ("E_B",),
-              "estimator_delivered": ("rows", "E_B")}  # the others: (rows, n, 2)
+              "estimator_delivered": ("rows", "E_B")}  # the others: (rows, n, dof)
 
     def _check_shapes(self, where: str) -> None:
         from fts_mj.errors import TrajectoryError
 
         sizes = {"rows": self.t.shape[0] if self.t.ndim == 1 else -1,
                  "n": self.x.shape[1] if self.x.ndim == 3 else -1,
+                 "dof": self.x.shape[2] if self.x.ndim == 3 else -1,
                  "E": self.links.shape[0] if self.links.ndim == 2 else -1,
                  "E_B": self.estimator_links.shape[0] if self.estimator_links.ndim == 2 else -1}
         bad = []
         for f in fields(self):
             arr = getattr(self, f.name)
-            shape = tuple(sizes.get(d, d) for d in self.SHAPES.get(f.name, ("rows", "n", 2)))
+            shape = tuple(sizes.get(d, d) for d in self.SHAPES.get(f.name, ("rows", "n", "dof")))
             if min(sizes.values()) < 0 or arr.shape != shape:
                 bad.append(f"{f.name} {arr.shape}")
         if bad:
             expected = ", ".join(f"{k} ({', '.join(map(str, v))})" for k, v in self.SHAPES.items())
             raise TrajectoryError(f"{where} has inconsistent arrays: {', '.join(bad)} (expected {expected}, "
-                                  "the others (rows, n, 2))")
+                                  "the others (rows, n, dof))")
 
     @property
     def position_error(self) -> np.ndarray:

@@ -34,7 +34,6 @@ def test_the_shipped_arm_and_an_unclipping_range_compile(tmp_path, paper):
 
 @pytest.mark.parametrize("old, new, words", [
     ('<motor gear="1"/>', '<motor gear="0"/>', "gear 0"),
-    ('<motor gear="1"/>', '<motor gear="2"/>', "gear 2.0.*does not take a gear into account"),
     ('<motor name="elbow" joint="elbow" class="arm"/>',
      '<motor name="elbow" joint="elbow" class="arm" ctrlrange="-10 10"/>', r"'arm\d/elbow' has ctrlrange \[-10.0, 10.0\]"),
     ('<motor name="shoulder" joint="shoulder" class="arm"/>',

@@ -85,7 +85,7 @@ def test_every_optional_key_has_a_toml_word_for_none():
 def _bad(range_text: str) -> float:
     """A number outside each range of the schema."""
     return {"> 0, finite": -1.0, "(0, 1)": 1.0, "[0, 1]": 1.5, "finite": math.nan, "integer >= 1": 0,
-            "integer >= 0": -1, ">= 0, finite (0 = exact sig)": -0.1, "> 1 m (the arm's reach)": 0.9,
+            "integer >= 0": -1, ">= 0, finite (0 = exact sig)": -0.1, ">= 0, finite": -0.5,
             "[0, 1)": 1.0}[range_text]
 
 

@@ -45,10 +45,12 @@ GB = {"G_B = G": lambda n: {},  # G_B a path over the followers, pinned at 1 and
 @pytest.mark.parametrize("topology, n", [("ring", 6), ("random", 9), ("star", 6), ("complete", 6)])
 @pytest.mark.parametrize("variant", PHI_DOT, ids=lambda v: "-".join(f"{k.split('.')[1]}={w}" for k, w in v.items()))
 @pytest.mark.parametrize("gb", list(GB), ids=str)
-def test_compiled_equals_reference_per_tick(paper, topology, n, variant, gb):
+@pytest.mark.parametrize("dof", [2, 3, 6], ids=lambda d: f"{d}dof")
+def test_compiled_equals_reference_per_tick(paper, topology, n, variant, gb, dof):
     """Five ticks in a row on random states, M, h and link masks: torques, v̂, φ, φ̇, ψ and s
     agree to 1e-12 (relative to the torque scale) on every tick, so memory (the backward φ̇,
-    the estimator) is carried alike."""
+    the estimator) is carried alike; for the paper's 2 joints per arm, a 3-joint arm and a
+    6-joint one (the Jaco's count)."""
     rng = np.random.default_rng(n)
     s = paper.replace({"network.n_agents": n, "network.topology": topology, "initial.x": "random",
                        "initial.xd": "random", "network.pins": "first 2", **variant, **GB[gb](n)})
@@ -56,15 +58,15 @@ def test_compiled_equals_reference_per_tick(paper, topology, n, variant, gb):
     g = build_graph(s.network, seed=s.sim.seed)
     b = estimator_graph(s.network, g, seed=s.sim.seed)
     assert (b is g) == (gb == "G_B = G")
-    vhat = rng.normal(size=(n, 2))
+    vhat = rng.normal(size=(n, dof))
     compiled = CompiledFollowers(law, g.edges, b.edges, vhat)
     up = {}
     ref = None
     for tick in range(5):
-        x, xd = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
-        A = rng.normal(size=(n, 2, 2))  # random SPD blocks and biases: the law does not care
-        M, h = A @ A.transpose(0, 2, 1) + np.eye(2), rng.normal(size=(n, 2))
-        x0, xd0 = rng.normal(size=2), rng.normal(size=2)
+        x, xd = rng.normal(size=(n, dof)), rng.normal(size=(n, dof))
+        A = rng.normal(size=(n, dof, dof))  # random SPD blocks and biases: the law does not care
+        M, h = A @ A.transpose(0, 2, 1) + np.eye(dof), rng.normal(size=(n, dof))
+        x0, xd0 = rng.normal(size=dof), rng.normal(size=dof)
         mask, bmask, up_now = _masks(rng, g, b, b is g)
         if tick == 2:  # one tick with every link up, so backward differences are exercised
             mask, bmask = np.ones_like(mask), np.ones_like(bmask)
@@ -75,6 +77,7 @@ def test_compiled_equals_reference_per_tick(paper, topology, n, variant, gb):
             ref = ReferenceFollowers(law, g, b, MaskGate(up), vhat)
         tau_ref = ref.torque_at(0.001 * tick, x, xd, M, h, x0, xd0)
         tau = compiled.torque(x, xd, M, h, x0, xd0, mask, bmask)
+        assert tau.shape == (n, dof)
         scale = max(1.0, np.abs(tau_ref).max())
         np.testing.assert_allclose(tau, tau_ref, atol=1e-12 * scale, rtol=0, err_msg=f"tau, tick {tick}")
         for name in ("vhat", "phi", "phi_dot", "psi", "s"):

@@ -152,7 +152,7 @@ def test_vary_list_values_are_supported_or_told_the_syntax(tmp_path, capsys):
 
     assert parse_vary("leader.velocity=[0.2,0.3],[0.4,0.6]").values == ([0.2, 0.3], [0.4, 0.6])
     _fails(capsys, ["sweep", "--vary", "leader.velocity=0.2,0.3", "--out", str(tmp_path / "s")],
-           "must be a list of 2 numbers", "leader.velocity=[0.2,0.3],[0.4,0.6]")
+           "must be a list of numbers", "leader.velocity=[0.2,0.3],[0.4,0.6]")
 
 
 def test_vary_list_values_run(tmp_path, paper):

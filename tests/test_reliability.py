@@ -28,8 +28,9 @@ def short(paper, **over):
     ({"gains.k3": -2.0}, "'gains.k3' must be a positive"),
     ({"sim.dt": 0.0}, "'sim.dt' must be a positive"),
     ({"sim.t_final": -1.0}, "'sim.t_final' must be a positive"),
-    ({"initial.x": [[0.1, 0.2]]}, "one [q1, q2] pair per agent"),
-    ({"initial.xd": [[0.1, 0.2, 0.3]] * 4}, "'initial.xd' must be a list of [number, number] pairs"),
+    ({"initial.x": [[0.1, 0.2]]}, "one [q1, q2, ...] list per agent"),
+    ({"initial.xd": [[0.1, 0.2, 0.3]] + [[0.1, 0.2]] * 3}, "'initial.xd' must give every agent the same number"),
+    ({"initial.xd": [["a", 0.2]] * 4}, "'initial.xd' must be a list of lists of numbers"),
     ({"initial.x": [[float("nan"), 0.0]] * 4}, "'initial.x' must be finite"),
     ({"schedule.rest_intervals": [[1.0, 2.0], [1.5, 3.0]]}, "overlaps"),
     ({"schedule.rest_intervals": [[3.0, 4.0], [1.0, 2.0]]}, "sorted"),
@@ -42,7 +43,7 @@ def short(paper, **over):
     ({"sim.dt": 0.3, "sim.t_final": 1.0, "schedule.rest_intervals": []}, "not a whole number of steps"),
     ({"schedule.rest_intervals": [[1.0, 1.0005]]}, "shorter than sim.dt"),
     ({"initial.x_range": [2.0, 1.0]}, "low <= high"),
-    ({"model.base_height": 0.5}, "must exceed 1 m"),
+    ({"model.base_height": -0.5}, "must be a finite number >= 0"),
 ])
 def test_validation_names_the_problem(paper, override, words):
     with pytest.raises(ScenarioError) as info:

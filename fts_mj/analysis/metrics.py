@@ -26,7 +26,10 @@ def _finite(v: float) -> float | None:
     return float(v) if v is not None and math.isfinite(v) else None
 
 
-def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, steps_done: int, theory=None) -> dict:
+def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, steps_done: int, theory=None,
+                    constraint_peak=None) -> dict:
+    """metrics.json of a run. ``constraint_peak`` (N,) [N m]: the plant's largest
+    |qfrc_constraint| per arm over every step (``Run.constraint_peak``), None if not tracked."""
     m = scenario.metrics
     sched = setup.schedule
     l1, l2 = scenario.theory.l1, scenario.theory.l2
@@ -58,6 +61,9 @@ def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, st
         "final_velocity_error": last(vel),
         "final_estimator_error": last(est),
         "max_abs_torque": _finite(np.abs(traj.tau).max()) if len(traj) else None,
+        "dof": int(traj.x.shape[2]),
+        "max_abs_torque_per_joint": (np.abs(traj.tau).max(axis=(0, 1)).tolist() if len(traj) else None),
+        **constraint_metrics(setup, traj, constraint_peak),
         "peak_memory_mb": peak_memory_mb(),
         **theory_metrics(scenario, setup, theory),
     }
@@ -71,9 +77,16 @@ def theory_report(scenario, setup):
                    initial=(setup.x_init, setup.xd_init, setup.vhat_init))
 
 
-def theory_warnings(th) -> list[str]:
+SINE_LEADER_NOTE = ("leader.kind = 'sine': the leader's velocity varies in time, but the paper's estimator (19) and "
+                    "Theorems 1-2 assume a constant velocity Q; the estimator now tracks a moving target, outside "
+                    "the theory (the bounds below are evaluated at t = 0 and prove nothing)")
+
+
+def theory_warnings(th, scenario=None) -> list[str]:
     """Legal runs the paper's theory does not cover: worth a warning, not an error."""
     out = []
+    if scenario is not None and scenario.leader.kind == "sine":
+        out.append(SINE_LEADER_NOTE)
     if not th.conditions_c1_c4_hold:
         out.append(f"Theorem 2's conditions fail for these gains with l1 = {th.l1:g}, l2 = {th.l2:g} "
                    f"(no constant Gamma meets them; lambda_min(H) = {th.lambda_min_H:.5f}): "
@@ -90,7 +103,7 @@ def theory_metrics(scenario, setup, th=None) -> dict:
             "bound_T_best": _finite(th.bound_T_best),
             "epsilon_max_feasible": th.epsilon_max_feasible,
             "theorem2_conditions_hold": th.theorem2_conditions_hold,
-            "warnings": theory_warnings(th)}
+            "warnings": theory_warnings(th, scenario)}
 
 
 def peak_memory_mb() -> float:
@@ -100,3 +113,27 @@ def peak_memory_mb() -> float:
 
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return rss / (1024 * 1024) if sys.platform == "darwin" else rss / 1024
+
+
+def joint_limit_hits(setup, traj: Trajectory) -> list[int] | None:
+    """Per agent, the number of logged steps at which some joint of its arm sits at or beyond
+    one of its limits (MuJoCo's limit constraint is active there: margin 0). None when the
+    arms have no limited joint or the plant is not MuJoCo's scene."""
+    scene = getattr(setup, "scene", None)
+    if scene is None or not len(traj):
+        return None
+    m = scene.model
+    jid = scene.layout.joint_id
+    limited = m.jnt_limited[jid].astype(bool)  # (N, dof)
+    if not limited.any():
+        return None
+    lo, hi = m.jnt_range[jid, 0], m.jnt_range[jid, 1]  # (N, dof)
+    at = limited & ((traj.x <= lo + m.jnt_margin[jid]) | (traj.x >= hi - m.jnt_margin[jid]))  # (rows, N, dof)
+    return at.any(axis=2).sum(axis=0).astype(int).tolist()
+
+
+def constraint_metrics(setup, traj: Trajectory, constraint_peak) -> dict:
+    """Forces the law does not model: joint-limit hits per agent (logged steps) and the
+    largest constraint force per agent [N m] (friction loss, limits, contacts)."""
+    return {"joint_limit_hits": joint_limit_hits(setup, traj),
+            "max_constraint_force": None if constraint_peak is None else [float(v) for v in constraint_peak]}

@@ -10,7 +10,16 @@ import numpy as np
 
 from fts_mj.analysis.figures import DEFAULT_DPI, new_figure, outside_legend, save_figure
 
-JOINTS = ("joint 1 ($q_1$)", "joint 2 ($q_2$)")
+def joint_label(j: int) -> str:
+    """Axis label of joint j (0-based): "joint 1 ($q_1$)"."""
+    return f"joint {j + 1} ($q_{{{j + 1}}}$)"
+
+
+def panel_grid(dof: int) -> tuple[int, int]:
+    """(rows, columns) of one panel per joint: a column for the paper's two joints, then two
+    columns (a 6-DoF arm is 3 x 2, a 7-DoF one 4 x 2)."""
+    cols = 1 if dof <= 2 else 2
+    return -(-dof // cols), cols
 
 
 def shade_rest(ax, rest_intervals, *, label: bool = True) -> None:
@@ -28,8 +37,13 @@ def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = 
             leader_label: str = "leader $x_0$"):
     # wider for the legend beside the axes (it covers no data), and more so for many arms
     extra = 1.6 * max(1, -(-(traj.n_agents + 2) // 12))
-    fig = new_figure(figsize=(8 + extra, 6))
-    axes = fig.subplots(2, 1, sharex=True)
+    dof = values.shape[2]
+    rows, cols = panel_grid(dof)
+    fig = new_figure(figsize=(8 * (1 + 0.6 * (cols - 1)) + extra, 6 * max(1.0, rows / 2.5)))
+    grid = np.atleast_1d(fig.subplots(rows, cols, sharex=True, squeeze=False).ravel())
+    for ax in grid[dof:]:  # an odd dof leaves one cell empty
+        ax.set_visible(False)
+    axes = grid[:dof]
     colors = _colors(traj.n_agents)
     for j, ax in enumerate(axes):
         shade_rest(ax, rest, label=(j == 0))
@@ -40,11 +54,16 @@ def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = 
             ax.plot(traj.t, leader[:, j], "k--", lw=1.4, label=leader_label)
         if log:
             ax.set_yscale("log")
-        ax.set_ylabel(f"{ylabel}\n{JOINTS[j]}")
+        ax.set_ylabel(f"{ylabel}\n{joint_label(j)}")
         ax.grid(alpha=0.3)
-    axes[0].set_title(title)
-    outside_legend(axes[0])
-    axes[-1].set_xlabel("time $t$ [s]")
+    if cols == 1:
+        axes[0].set_title(title)
+    else:
+        fig.suptitle(title)
+    outside_legend(axes[min(cols, dof) - 1])  # beside the top-right panel, clear of every curve
+    for ax in grid[max(0, dof - cols):dof]:  # the bottom panel of each column
+        ax.set_xlabel("time $t$ [s]")
+        ax.xaxis.set_tick_params(labelbottom=True)
     return fig
 
 

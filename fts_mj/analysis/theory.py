@@ -318,8 +318,11 @@ def analyse(scenario, *, graph=None, estimator_graph=None, schedule=None, initia
     holds = rng_.feasible and margin > 0
     em = epsilon_max(lam, g)
 
-    xd0 = np.array(scenario.leader.velocity)
-    x00 = np.array(scenario.leader.position)
+    from fts_mj.simulation import Leader
+
+    lead = Leader(scenario, x.shape[1])  # the leader at t = 0 (a sine leader is outside the theory)
+    lead.at(0.0)
+    xd0, x00 = lead.xd0.copy(), lead.x0.copy()
     v0 = estimator_v0(estimator_graph.H, FB, vhat, xd0, g.u, v0_variable)
     f_max = float(np.max(np.diag(FB)))
     c1 = 0.5 * g.y1 * lam_ub * ((1.0 + g.u) / f_max) ** (2.0 * g.u / (1.0 + g.u))

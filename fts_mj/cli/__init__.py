@@ -38,7 +38,8 @@ EXAMPLES = {
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
     """--config and --set, shared by every command that builds a scenario."""
-    p.add_argument("--config", metavar="TOML", help="scenario file (default: the paper's Section 4)")
+    p.add_argument("--config", metavar="NAME|TOML", help="a shipped scenario (paper, jaco, hetero) or a scenario "
+                   "file (default: the paper's Section 4)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. --set gains.k1=10 (repeatable)")
 

@@ -38,6 +38,12 @@ def main(args) -> int:
     d = rep["differences"]
     print(f"{args.states} states: MuJoCo-Pinocchio max |dM| {d['mujoco-pinocchio']['M']['max']:.1e}, "
           f"|dCq'| {d['mujoco-pinocchio']['Cqd']['max']:.1e}, |dG| {d['mujoco-pinocchio']['G']['max']:.1e}")
+    if "analytic" in rep:
+        k = rep["property_2_2"]["mujoco"]
+        print(f"Property 2.2 over the joint ranges: k_m {k['k_m']:.4g}, k_M {k['k_M']:.4g} kg m^2, k_g {k['k_g']:.4g} N m")
+        print(f"note: {rep['analytic']}")
+        print(f"report in {out}/report.md")
+        return 0
     print(f"printed model vs MuJoCo: max |dM| {d['mujoco-paper']['M']['max']:.3g}, "
           f"|dCq'| {d['mujoco-paper']['Cqd']['max']:.3g} N m, |dG| {d['mujoco-paper']['G']['max']:.3g} N m")
     if "trajectory" in rep:

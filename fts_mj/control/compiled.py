@@ -19,10 +19,10 @@ from fts_mj.control.params import LawParams, PhiDot
 from fts_mj.control.sig import dsig as _dsig
 from fts_mj.control.sig import sig as _sig
 
-# rows of the work array (9, N, 2)
+# rows of the work array (9, N, dof)
 VHAT, PREV_PHI, PHI, PHI_DOT, S, PSI, TAU, VHAT_NEXT, VHAT_RATE = range(9)
 WORK_ROWS = 9
-# columns of the log array (rows, 7, N, 2)
+# columns of the log array (rows, 7, N, dof)
 LOG_FIELDS = ("x", "xd", "vhat", "tau", "phi", "psi", "s")
 _BACKWARD = int(PhiDot.BACKWARD)  # a compile-time constant for the kernel
 
@@ -32,27 +32,30 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
          mask, bmask, x0, xd0, P, work, heard_prev, log, row):
     """One control tick for all followers; returns max |tau| (NaN if any is not finite).
 
-    xs, vs, Ms, hs: flat plant buffers (qpos, qvel, sparse M, C x' + G) and qidx, didx (N, 2),
-    Midx (N, 2, 2) where each arm's entries sit in them. g_*/b_*: links of G and G_B grouped
+    xs, vs, Ms, hs: flat plant buffers (qpos, qvel, sparse M, C x' + G) and qidx, didx (N, dof),
+    Midx (N, dof, dof) where each arm's entries sit in them (dof is read from qidx); x0, xd0 (dof,). g_*/b_*: links of G and G_B grouped
     by receiver (g_start has N + 1 entries), sender 0 the leader. P: a LawParams. work:
-    (WORK_ROWS, N, 2) state and outputs; log: (rows, 7, N, 2), written at ``row`` when row >= 0."""
-    n = qidx.shape[0]
+    (WORK_ROWS, N, dof) state and outputs; log: (rows, 7, N, dof), written at ``row`` when row >= 0."""
+    n, dof = qidx.shape[0], qidx.shape[1]
     k1, k2, k3, k4 = P.k1, P.k2, P.k3, P.k4
     a_, y, y1, u, alpha = P.a, P.y, P.y1, P.u, P.alpha
     dl, dle, floor, dt = P.sig_delta, P.estimator_sig_delta, P.phi_dot_floor, P.dt
     backward = P.phi_dot == _BACKWARD
-    X = np.empty((n + 1, 2))
-    V = np.empty((n + 1, 2))
-    S_ = np.zeros((n + 1, 2))
-    X[0, 0], X[0, 1], V[0, 0], V[0, 1] = x0[0], x0[1], xd0[0], xd0[1]
+    X = np.empty((n + 1, dof))
+    V = np.empty((n + 1, dof))
+    S_ = np.zeros((n + 1, dof))
+    vv = np.empty(dof)  # the bracket of (25) for one agent, M_i times it is the torque
+    for c in range(dof):
+        X[0, c] = x0[c]
+        V[0, c] = xd0[c]
     for i in range(n):
-        for c in range(2):
+        for c in range(dof):
             X[i + 1, c] = xs[qidx[i, c]]
             V[i + 1, c] = vs[didx[i, c]]
     # exchange 1: phi (16), phi' and s (18)
     for i in range(n):
         heard = False
-        for c in range(2):
+        for c in range(dof):
             phi = 0.0
             phid = 0.0
             for e in range(g_start[i], g_start[i + 1]):
@@ -75,18 +78,16 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
             S_[i + 1, c] = s
         if backward:
             if not (heard and heard_prev[i]):
-                work[PHI_DOT, i, 0] = 0.0
-                work[PHI_DOT, i, 1] = 0.0
-            for c in range(2):
+                for c in range(dof):
+                    work[PHI_DOT, i, c] = 0.0
+            for c in range(dof):
                 work[PREV_PHI, i, c] = work[PHI, i, c]
             heard_prev[i] = heard
     # exchange 2: psi (17), tau (25), estimator (19)
     peak = 0.0
     finite = True
     for i in range(n):
-        v0 = 0.0
-        v1 = 0.0
-        for c in range(2):
+        for c in range(dof):
             psi = 0.0
             for e in range(g_start[i], g_start[i + 1]):
                 w = g_w[e] * mask[e]
@@ -103,13 +104,13 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
             work[VHAT_RATE, i, c] = -y1 * sz  # d vhat / dt of (19), for continuous-time baselines
             work[VHAT_NEXT, i, c] = work[VHAT, i, c] - dt * y1 * sz
             vh = work[VHAT, i, c]
-            v = psi + work[PHI_DOT, i, c] + y * work[PHI, i, c] - a_ * work[S, i, c] - y * (V[i + 1, c] - vh)
-            if c == 0:
-                v0 = v
-            else:
-                v1 = v
-        for r in range(2):
-            t = Ms[Midx[i, r, 0]] * v0 + Ms[Midx[i, r, 1]] * v1 + hs[didx[i, r]]
+            vv[c] = psi + work[PHI_DOT, i, c] + y * work[PHI, i, c] - a_ * work[S, i, c] - y * (V[i + 1, c] - vh)
+        for r in range(dof):
+            # M_i v + h_i, summed in column order (the 2-DoF sum is M[r,0] v0 + M[r,1] v1 + h)
+            t = Ms[Midx[i, r, 0]] * vv[0]
+            for c in range(1, dof):
+                t += Ms[Midx[i, r, c]] * vv[c]
+            t += hs[didx[i, r]]
             work[TAU, i, r] = t
             if not np.isfinite(t):
                 finite = False
@@ -117,7 +118,7 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
                 peak = abs(t)
     if row >= 0:
         for i in range(n):
-            for c in range(2):
+            for c in range(dof):
                 log[row, 0, i, c] = X[i + 1, c]
                 log[row, 1, i, c] = V[i + 1, c]
                 log[row, 2, i, c] = work[VHAT, i, c]
@@ -126,7 +127,7 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
                 log[row, 5, i, c] = work[PSI, i, c]
                 log[row, 6, i, c] = work[S, i, c]
     for i in range(n):
-        for c in range(2):
+        for c in range(dof):
             work[VHAT, i, c] = work[VHAT_NEXT, i, c]
     return peak if finite else np.nan
 
@@ -135,20 +136,22 @@ class CompiledFollowers:
     """All followers' controllers through :func:`tick`.
 
     ``edges``, ``estimator_edges``: the links of G and G_B (:class:`fts_mj.network.graph.EdgeList`,
-    sorted by receiver); ``vhat0`` (N, 2) [rad/s] the estimators' initial values."""
+    sorted by receiver); ``vhat0`` (N, dof) [rad/s] the estimators' initial values (its shape sets dof)."""
 
     def __init__(self, law: LawParams, edges, estimator_edges, vhat0: np.ndarray):
         n = edges.n
         self.n = n
+        vhat0 = np.asarray(vhat0, dtype=float).reshape(n, -1)
+        self.dof = dof = vhat0.shape[1]
         self.P = LawParams(*law)  # a plain NamedTuple: numba types it by its fields
         self.g = (edges.send.astype(np.int64), edges.weight.astype(float), _starts(edges))
         self.b = (estimator_edges.send.astype(np.int64), estimator_edges.weight.astype(float), _starts(estimator_edges))
-        self.work = np.zeros((WORK_ROWS, n, 2))
+        self.work = np.zeros((WORK_ROWS, n, dof))
         self.work[VHAT] = vhat0
         self.heard_prev = np.zeros(n, dtype=np.bool_)
-        self._eye_q = np.arange(2 * n, dtype=np.int64).reshape(n, 2)
-        self._eye_M = np.arange(4 * n, dtype=np.int64).reshape(n, 2, 2)
-        self._nolog = np.zeros((1, 7, n, 2))
+        self._eye_q = np.arange(dof * n, dtype=np.int64).reshape(n, dof)
+        self._eye_M = np.arange(dof * dof * n, dtype=np.int64).reshape(n, dof, dof)
+        self._nolog = np.zeros((1, 7, n, dof))
 
     vhat = property(lambda self: self.work[VHAT].copy())
     phi = property(lambda self: self.work[PHI].copy())
@@ -163,9 +166,9 @@ class CompiledFollowers:
                     self.P, self.work, self.heard_prev, log, row)
 
     def torque(self, x, xd, M, h, x0, xd0, mask, est_mask) -> np.ndarray:
-        """One tick from plain arrays, for any plant and for the equality tests: torques (N, 2) [N m].
+        """One tick from plain arrays, for any plant and for the equality tests: torques (N, dof) [N m].
 
-        ``x``, ``xd`` (N, 2), ``M`` (N, 2, 2), ``h`` (N, 2), the leader's ``x0``, ``xd0`` (2,), and
+        ``x``, ``xd`` (N, dof), ``M`` (N, dof, dof), ``h`` (N, dof), the leader's ``x0``, ``xd0`` (dof,), and
         per-link delivery masks of G and G_B, (E,) and (E_B,) bool. Advances the estimators."""
         x, xd, h = (np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (x, xd, h))
         M = np.ascontiguousarray(M, dtype=float).reshape(-1)
@@ -175,8 +178,8 @@ class CompiledFollowers:
         return self.work[TAU].copy()
 
     def rates(self, x, xd, vhat, M, h, x0, xd0, mask, est_mask) -> tuple[np.ndarray, np.ndarray]:
-        """The law as a continuous-time vector field: torques (N, 2) [N m] and d vhat/dt (N, 2)
-        [rad/s^2] at the estimate ``vhat`` (N, 2), without advancing any state (analytic φ̇)."""
+        """The law as a continuous-time vector field: torques (N, dof) [N m] and d vhat/dt (N, dof)
+        [rad/s^2] at the estimate ``vhat`` (N, dof), without advancing any state (analytic φ̇)."""
         if self.P.phi_dot == _BACKWARD:
             raise ValueError("rates() needs controller.phi_dot = 'analytic': a backward difference has memory")
         self.work[VHAT] = vhat

@@ -23,14 +23,14 @@ from fts_mj.network.gate import LEADER, Gate, Message, route
 
 @dataclass(frozen=True)
 class StatePayload:
-    x: np.ndarray  # (2,) [rad]
-    xd: np.ndarray  # (2,) [rad/s]
-    vhat: np.ndarray  # (2,) velocity estimate; the leader sends its true velocity
+    x: np.ndarray  # (dof,) [rad]
+    xd: np.ndarray  # (dof,) [rad/s]
+    vhat: np.ndarray  # (dof,) velocity estimate; the leader sends its true velocity
 
 
 @dataclass(frozen=True)
 class SPayload:
-    s: np.ndarray  # (2,) virtual error (18); the leader's is 0
+    s: np.ndarray  # (dof,) virtual error (18); the leader's is 0
 
 
 class FollowerAgent:
@@ -47,10 +47,11 @@ class FollowerAgent:
         self.vhat = np.array(vhat0, dtype=float)
         self._prev_phi: np.ndarray | None = None  # phi of the previous tick, if it communicated
         # what the last tick computed, for logging and tests
-        self.phi = np.zeros(2)
-        self.phi_dot = np.zeros(2)
-        self.s = np.zeros(2)
-        self.psi = np.zeros(2)
+        self.dof = k = len(self.vhat)  # joints per arm, from the estimate's length
+        self.phi = np.zeros(k)
+        self.phi_dot = np.zeros(k)
+        self.s = np.zeros(k)
+        self.psi = np.zeros(k)
 
     @property
     def contacts(self) -> set[int]:
@@ -58,15 +59,15 @@ class FollowerAgent:
         return set(self.weights) | set(self.estimator_weights)
 
     def state_message(self, receiver: int, t: float, x: np.ndarray, xd: np.ndarray) -> Message:
-        """Exchange 1: this agent's x (2,) [rad], ẋ (2,) [rad/s] and v̂ (2,) [rad/s], sent at t [s]."""
+        """Exchange 1: this agent's x (dof,) [rad], ẋ (dof,) [rad/s] and v̂ (dof,) [rad/s], sent at t [s]."""
         return Message(self.id, receiver, t, StatePayload(np.array(x), np.array(xd), self.vhat.copy()))
 
     def virtual_error(self, x: np.ndarray, xd: np.ndarray, inbox: list[Message]) -> np.ndarray:
         """phi_i (16), phi_i' and s_i (18) from the delivered state messages."""
         law = self.law
-        phi = np.zeros(2)
-        phi_dot = np.zeros(2)
-        self._est_sum = np.zeros(2)
+        phi = np.zeros(self.dof)
+        phi_dot = np.zeros(self.dof)
+        self._est_sum = np.zeros(self.dof)
         self._heard = False
         for m in inbox:
             p: StatePayload = m.payload
@@ -82,22 +83,22 @@ class FollowerAgent:
         if law.phi_dot == PhiDot.BACKWARD:
             # one-sided difference; phi jumps when communication resumes, so the first
             # tick of an interval has no usable previous value
-            phi_dot = (phi - self._prev_phi) / law.dt if (self._heard and self._prev_phi is not None) else np.zeros(2)
+            phi_dot = (phi - self._prev_phi) / law.dt if (self._heard and self._prev_phi is not None) else np.zeros(self.dof)
         self._prev_phi = phi.copy() if self._heard else None
         self.phi, self.phi_dot = phi, phi_dot
         self.s = xd - self.vhat - phi
         return self.s
 
     def s_message(self, receiver: int, t: float) -> Message:
-        """Exchange 2: this tick's s_i (2,) of (18)."""
+        """Exchange 2: this tick's s_i (dof,) of (18)."""
         return Message(self.id, receiver, t, SPayload(self.s.copy()))
 
     def torque(self, xd: np.ndarray, M: np.ndarray, h: np.ndarray, inbox: list[Message]) -> np.ndarray:
-        """psi_i (17), tau_i (25) [N m] (2,), then one Euler step of the estimator (19).
+        """psi_i (17), tau_i (25) [N m] (dof,), then one Euler step of the estimator (19).
 
-        ``xd`` (2,) [rad/s], ``M`` (2, 2) and ``h`` = C ẋ + G (2,) at the current state."""
+        ``xd`` (dof,) [rad/s], ``M`` (dof, dof) and ``h`` = C ẋ + G (dof,) at the current state."""
         law = self.law
-        psi = np.zeros(2)
+        psi = np.zeros(self.dof)
         for m in inbox:
             a = self.weights.get(m.sender, 0.0)
             if a:
@@ -115,16 +116,16 @@ def leader_state_message(receiver: int, t: float, x0: np.ndarray, xd0: np.ndarra
     return Message(LEADER, receiver, t, StatePayload(np.array(x0), np.array(xd0), np.array(xd0)))
 
 
-def leader_s_message(receiver: int, t: float) -> Message:
-    """The leader's exchange-2 message: s_0 = 0."""
-    return Message(LEADER, receiver, t, SPayload(np.zeros(2)))
+def leader_s_message(receiver: int, t: float, dof: int = 2) -> Message:
+    """The leader's exchange-2 message: s_0 = 0, (dof,)."""
+    return Message(LEADER, receiver, t, SPayload(np.zeros(dof)))
 
 
 class ReferenceFollowers:
     """Every follower as its own :class:`FollowerAgent`, each message routed through ``gate``.
 
     ``graph`` is G, ``estimator_graph`` G_B (objects with ``n``, ``neighbours(i)`` and
-    ``weight(i, j)``, as :class:`fts_mj.network.graph.Graph`); ``vhat0`` is (N, 2)."""
+    ``weight(i, j)``, as :class:`fts_mj.network.graph.Graph`); ``vhat0`` is (N, dof)."""
 
     def __init__(self, law: LawParams, graph, estimator_graph, gate: Gate, vhat0: np.ndarray):
         self.gate = gate
@@ -146,9 +147,9 @@ class ReferenceFollowers:
     s = property(lambda self: self._stack("s"))
 
     def exchange_states(self, t: float, x: np.ndarray, xd: np.ndarray, x0: np.ndarray, xd0: np.ndarray) -> np.ndarray:
-        """Exchange 1 at time t [s]: every agent's φ (16) and s (18), returned as s (N, 2).
+        """Exchange 1 at time t [s]: every agent's φ (16) and s (18), returned as s (N, dof).
 
-        ``x``, ``xd`` (N, 2) [rad], [rad/s]; the leader's ``x0``, ``xd0`` (2,)."""
+        ``x``, ``xd`` (N, dof) [rad], [rad/s]; the leader's ``x0``, ``xd0`` (dof,)."""
         agents = self.agents
         msgs = []
         for ag in agents:
@@ -165,15 +166,15 @@ class ReferenceFollowers:
 
     def torque_at(self, t: float, x: np.ndarray, xd: np.ndarray, M: np.ndarray, h: np.ndarray,
                   x0: np.ndarray, xd0: np.ndarray) -> np.ndarray:
-        """One control tick at time t [s]: both exchanges, then the torques (N, 2) [N m].
+        """One control tick at time t [s]: both exchanges, then the torques (N, dof) [N m].
 
-        ``M`` (N, 2, 2), ``h`` = C ẋ + G (N, 2); advances every estimator by one step."""
+        ``M`` (N, dof, dof), ``h`` = C ẋ + G (N, dof); advances every estimator by one step."""
         self.exchange_states(t, x, xd, x0, xd0)
         agents = self.agents
         msgs = []
         for ag in agents:
             for j in ag.weights:
-                msgs.append(leader_s_message(ag.id, t) if j == LEADER else agents[j - 1].s_message(ag.id, t))
+                msgs.append(leader_s_message(ag.id, t, ag.dof) if j == LEADER else agents[j - 1].s_message(ag.id, t))
         inbox_s = route(self.gate, msgs)
         return np.array([ag.torque(xd[ag.id - 1], M[ag.id - 1], h[ag.id - 1], inbox_s.get(ag.id, []))
                          for ag in agents])

@@ -53,8 +53,8 @@ class FrameState:
     """Everything one frame shows, taken from one logged row of a trajectory."""
 
     t: float  # [s] simulated time of the row
-    x: np.ndarray  # (N, 2) joint angles [rad]
-    x0: np.ndarray  # (2,) leader pose [rad]
+    x: np.ndarray  # (N, dof) joint angles [rad]
+    x0: np.ndarray  # (dof,) leader pose [rad]
     links: np.ndarray  # (E,) bool: the gate delivers on link e at t (order of SceneRenderer.links)
     communicating: bool  # the run's logged gate state (leader -> follower 1)
     error: float  # max over arms and joints of |x_i - x0| [rad]
@@ -138,20 +138,21 @@ class SceneRenderer:
         self.model = m = render_model(scenario, width, height, samples)
         n = scenario.network.n_agents
         self.n_agents = n
-        jid = np.array([[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"arm{i + 1}/{j}")
-                         for j in ("shoulder", "elbow")] for i in range(n)])
-        self.qpos_adr = m.jnt_qposadr[jid]
+        from fts_mj.model.scene import arm_files, arm_layout, arm_reach
+
+        self.layout = arm_layout(m, n)  # the controlled joints, read from the model
+        self.qpos_adr = self.layout.qpos_adr  # (N, dof)
+        self.dof = self.layout.dof
         self.cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if self.cam_id < 0:
             raise RenderError(f"the scene has no camera named {camera!r}")
         self.data = mujoco.MjData(m)
         self.ghost = mujoco.MjData(m)
         mujoco.mj_forward(m, self.data)
-        base_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"arm{i + 1}/base") for i in range(n)]
-        tip_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"arm{i + 1}/tip") for i in range(n)]
-        self.bases = self.data.xpos[base_ids].copy()  # (N, 3) [m]
-        # the arm's reach, from the model: base to tip with the arm stretched out (q = 0)
-        self.reach = float(np.linalg.norm(self.data.site_xpos[tip_ids[0]] - self.bases[0])) if tip_ids[0] >= 0 else 1.0
+        self.bases = self.data.xpos[self.layout.root_body].copy()  # (N, 3) [m]: each arm's attachment frame
+        # how far the arms reach, from their models (the paper's arm: base to tip at q = 0, 1 m):
+        # the frame is the scene's extent, not a fixed size
+        self.reach = max(arm_reach(f) for f in dict.fromkeys(arm_files(scenario)))
         self.links = list(links)  # (a, b) node pairs to draw, as graph_links(trajectory) gives them
         self.leader_pos = self._leader_position()
         size = max(10, round(height / 30))
@@ -187,7 +188,9 @@ class SceneRenderer:
         """Move the camera (its orientation kept: facing the x-z plane) so that the arms'
         workspaces and the leader marker fill the rows between the HUD and the legend."""
         m = self.model
-        lo = np.minimum(self.bases.min(axis=0) - self.reach, self.leader_pos - LEADER_RADIUS) - MARGIN
+        lo = np.minimum(self.bases.min(axis=0) - self.reach, self.leader_pos - LEADER_RADIUS)
+        lo[2] = max(lo[2], 0.0)  # nothing below the floor (z = 0) needs framing: arms standing on it
+        lo = lo - MARGIN
         hi = np.maximum(self.bases.max(axis=0) + self.reach, self.leader_pos + LEADER_RADIUS) + MARGIN
         top, bottom = self._hud_bands()
         rows = self.height - top - bottom
@@ -243,10 +246,12 @@ class SceneRenderer:
         first = scn.ngeom
         mujoco.mjv_addGeoms(self.model, self.ghost, self.ghost_option, self.pert,
                             mujoco.mjtCatBit.mjCAT_DYNAMIC, scn)
+        thin = (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_CYLINDER))
         for k in range(first, scn.ngeom):
             g = scn.geoms[k]
             g.rgba[:] = rgba
-            g.size[0] *= GHOST_SCALE  # capsule radius; the half-length is kept
+            if int(g.type) in thin:  # a capsule's radius; the half-length is kept (a mesh keeps its shape)
+                g.size[0] *= GHOST_SCALE
             g.pos[1] += GHOST_DEPTH
             g.transparent = rgba[3] < 1
             g.emission = 0.2
@@ -266,8 +271,8 @@ class SceneRenderer:
         import mujoco
 
         x = np.asarray(state.x, dtype=float)
-        if x.shape != (self.n_agents, 2):
-            raise RenderError(f"a frame needs joint angles of shape ({self.n_agents}, 2), got {x.shape}")
+        if x.shape != (self.n_agents, self.dof):
+            raise RenderError(f"a frame needs joint angles of shape ({self.n_agents}, {self.dof}), got {x.shape}")
         for i in range(self.n_agents):
             self.data.qpos[self.qpos_adr[i]] = x[i]
         mujoco.mj_forward(self.model, self.data)

@@ -10,7 +10,14 @@ Two things had to be faced (checked with pin 4.1):
   body at the origin, which changes no kinematics (the attachment frames ``arm1/`` with
   their ``pos`` and the bodies' own frames are parsed as given).
 
-Joints are mapped by name (``shoulder``/``elbow`` of one arm, ``arm1/shoulder``... of a scene).
+- Its parser does not compute inertias from mesh geoms (the Jaco's bodies have none of
+  their own), so for any scene with a mesh :func:`compiled_mjcf` writes the compiled
+  model's bodies, joints and inertials (MuJoCo's ``body_*`` / ``jnt_*`` arrays) as plain
+  MJCF without geoms, and Pinocchio runs its own CRBA / RNEA on that.
+- MuJoCo adds ``armature`` to M's diagonal; Pinocchio's CRBA does not: it is added here.
+
+Joints are mapped by name (``shoulder``/``elbow`` of one arm, the scene's ArmLayout
+``arm1/joint_1``... of a scenario).
 """
 from __future__ import annotations
 
@@ -57,16 +64,51 @@ def load_pinocchio(xml: str):
         os.unlink(path)
 
 
-class PinocchioArms:
-    """Per-arm blocks of M, C x' and G from Pinocchio, for states (N, 2).
+def compiled_mjcf(model) -> str:
+    """MJCF text of a compiled ``mujoco.MjModel``'s kinematic tree: every body with its pos and
+    quat relative to its parent, its compiled inertial (pos, quat, mass, diagonal inertia) and
+    its hinge / slide joints; no geoms, no actuators. What Pinocchio needs, whatever the
+    source file's meshes and defaults were."""
+    import mujoco
 
-    ``joint_names`` is (N, 2): the (shoulder, elbow) joint names of each arm.
+    def f(v) -> str:
+        return " ".join(repr(float(x)) for x in np.ravel(v))
+
+    root = ET.Element("mujoco", model="fts_mj_compiled")
+    ET.SubElement(root, "compiler", angle="radian")
+    world = ET.SubElement(root, "worldbody")
+    elems = {0: world}
+    for b in range(1, model.nbody):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}"
+        el = ET.SubElement(elems[int(model.body_parentid[b])], "body", name=name, pos=f(model.body_pos[b]),
+                           quat=f(model.body_quat[b]))
+        mass = float(model.body_mass[b])
+        if mass > 0:
+            ET.SubElement(el, "inertial", pos=f(model.body_ipos[b]), quat=f(model.body_iquat[b]),
+                          mass=repr(mass), diaginertia=f(np.maximum(model.body_inertia[b], 0.0)))
+        for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
+            kind = {int(mujoco.mjtJoint.mjJNT_HINGE): "hinge", int(mujoco.mjtJoint.mjJNT_SLIDE): "slide"}.get(
+                int(model.jnt_type[j]))
+            if kind is None:
+                raise ModelError(f"joint {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)!r}: the oracle "
+                                 "handles hinge and slide joints")
+            ET.SubElement(el, "joint", name=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}",
+                          type=kind, pos=f(model.jnt_pos[j]), axis=f(model.jnt_axis[j]))
+        elems[b] = el
+    return ET.tostring(root, encoding="unicode")
+
+
+class PinocchioArms:
+    """Per-arm blocks of M, C x' and G from Pinocchio, for states (N, dof).
+
+    ``joint_names`` is (N, dof): each arm's controlled joint names, in order.
+    ``armature`` (N, dof) [kg m^2] is added to M's diagonal, as MuJoCo does.
     ``gravity`` is the world gravity vector (3,) to use (MuJoCo's ``opt.gravity``);
     ``paper`` (a ``[paper_model]`` section) adds the printed G, as the MuJoCo plant does
     when ``plant.gravity = 'paper'``.
     """
 
-    def __init__(self, model, joint_names, gravity, *, paper=None):
+    def __init__(self, model, joint_names, gravity, *, paper=None, armature=None):
         import pinocchio
 
         self._pin = pinocchio
@@ -83,9 +125,11 @@ class PinocchioArms:
         self.iq = np.array([[model.idx_qs[int(j)] for j in row] for row in jid])
         self.iv = np.array([[model.idx_vs[int(j)] for j in row] for row in jid])
         self.n_agents = len(jid)
+        self.armature = None if armature is None else np.asarray(armature, dtype=float)
 
     def terms(self, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """M (N, 2, 2), C x' (N, 2), G (N, 2) at one state of every arm."""
+        """M (N, dof, dof) (armature included), C x' (N, dof), G (N, dof) at one state
+        ``x``, ``xd`` (N, dof) [rad], [rad/s] of every arm."""
         pin, m, d = self._pin, self.model, self.data
         q = np.zeros(m.nq)
         v = np.zeros(m.nv)
@@ -98,6 +142,8 @@ class PinocchioArms:
         M = Mf[self.iv[:, :, None], self.iv[:, None, :]]
         Cqd = nle[self.iv] - G[self.iv]
         G = G[self.iv]
+        if self.armature is not None:
+            M = M + self.armature[:, :, None] * np.eye(M.shape[-1])
         if self.paper is not None:
             G = G + paper_gravity(np.asarray(x), self.paper.a4, self.paper.a5, self.paper.g)
         return M, Cqd, G
@@ -121,7 +167,12 @@ def oracle_for_scenario(scenario, scene=None) -> PinocchioArms:
     from fts_mj.model.scene import compile_scene, compose
 
     scene = scene or compile_scene(scenario)
-    xml = compose(scenario).to_xml_string()
-    names = [(f"arm{i + 1}/shoulder", f"arm{i + 1}/elbow") for i in range(scenario.network.n_agents)]
+    m = scene.model
+    if (m.geom_type == 7).any():  # mjGEOM_MESH: Pinocchio cannot take inertias from meshes
+        xml = compiled_mjcf(m)
+    else:  # the composed MJCF itself: Pinocchio parses the inertials and frames as written
+        xml = compose(scenario).to_xml_string()
+    names = [list(row) for row in scene.layout.joints]
     paper = scenario.paper_model if scenario.plant.gravity == "paper" else None
-    return PinocchioArms(load_pinocchio(xml), names, scene.model.opt.gravity, paper=paper)
+    return PinocchioArms(load_pinocchio(xml), names, m.opt.gravity, paper=paper,
+                         armature=m.dof_armature[scene.dof_adr])

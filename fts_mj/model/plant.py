@@ -22,10 +22,10 @@ class Plant(Protocol):
     def prepare(self) -> None: ...
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
-        """x, x' (N, 2) [rad], [rad/s]."""
+        """x, x' (N, dof) [rad], [rad/s]."""
 
     def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
-        """M (N, 2, 2) and h = C x' + G (N, 2) at the current state."""
+        """M (N, dof, dof) and h = C x' + G (N, dof) at the current state."""
 
     def apply(self, tau: np.ndarray) -> None: ...
 
@@ -37,11 +37,18 @@ def paper_gravity(x: np.ndarray, a4: float, a5: float, g: float) -> np.ndarray:
 
 
 class MujocoPlant:
-    """MuJoCo's arms. M from the sparse inertia (per-arm 2x2 blocks, no dense nv x nv),
-    h from ``qfrc_bias``. gravity='paper' turns MuJoCo's gravity off (done in the scene)
-    and applies the printed G as a generalized force, which is then part of h."""
+    """MuJoCo's arms. M from the sparse inertia (per-arm dof x dof blocks, no dense nv x nv,
+    armature included), h from ``qfrc_bias`` (``compensate="bias"``) or ``qfrc_bias -
+    qfrc_passive`` (``"bias+passive"``: joint damping and springs cancelled too). Torques
+    are joint torques [N m]; each motor gets ctrl = tau / gear. gravity='paper' (2R arm
+    only) turns MuJoCo's gravity off (done in the scene) and applies the printed G as a
+    generalized force, which is then part of h.
 
-    def __init__(self, scene: CompiledScene, *, gravity: str = "physical", paper=None):
+    Friction loss, joint limits and contacts are constraints the law does not see; the
+    largest |qfrc_constraint| on each arm's joints is kept in :attr:`constraint_peak`."""
+
+    def __init__(self, scene: CompiledScene, *, gravity: str = "physical", paper=None,
+                 compensate: str = "bias"):
         import mujoco
 
         self._mj = mujoco
@@ -56,9 +63,20 @@ class MujocoPlant:
         self._Midx = scene.M_index
         self._gravity = gravity
         self._paper = paper
-        self._applied = np.zeros((self.n_agents, 2))
-        # h = qfrc_bias, or qfrc_bias - qfrc_applied with the paper's gravity (filled in prepare)
-        self._h = self.data.qfrc_bias if gravity != "paper" else np.zeros(self.model.nv)
+        self._applied = np.zeros(self._dof.shape)
+        self._passive = compensate == "bias+passive"
+        # h = qfrc_bias (a view: nothing to copy), or a buffer filled in prepare with
+        # qfrc_bias - qfrc_passive and / or minus the paper's applied gravity
+        self._h = self.data.qfrc_bias if (gravity != "paper" and not self._passive) else np.zeros(self.model.nv)
+        gear = np.asarray(scene.gear, dtype=float).ravel()
+        self._gear = None if np.all(gear == 1.0) else gear  # ctrl = tau / gear
+        m = self.model
+        # constraints exist only with limits, friction loss or contacts; the paper's arm has none
+        self._track = bool(m.jnt_limited.any() or m.dof_frictionloss.any()
+                           or ((m.geom_contype != 0) | (m.geom_conaffinity != 0)).any())
+        self.constraint_peak = np.zeros(self.n_agents)  # (N,) max |qfrc_constraint| on the arm's joints [N m]
+        self._flat_dof = self._dof.ravel()
+        self._cbuf = np.zeros(self._dof.shape)
 
     @property
     def time(self) -> float:
@@ -66,6 +84,7 @@ class MujocoPlant:
 
     def reset(self, x: np.ndarray, xd: np.ndarray) -> None:
         self._mj.mj_resetData(self.model, self.data)
+        self.constraint_peak[:] = 0.0
         self.data.qpos[self._qpos] = x
         self.data.qvel[self._dof] = xd
 
@@ -77,6 +96,10 @@ class MujocoPlant:
             self.data.qfrc_applied[self._dof] = self._applied
             self._h[:] = self.data.qfrc_bias
             self._h[self._dof] -= self._applied
+            if self._passive:
+                self._h -= self.data.qfrc_passive
+        elif self._passive:
+            np.subtract(self.data.qfrc_bias, self.data.qfrc_passive, out=self._h)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.data.qpos[self._qpos], self.data.qvel[self._dof]
@@ -91,8 +114,14 @@ class MujocoPlant:
         return d.qpos, d.qvel, d.M, self._h, self._qpos, self._dof, self._Midx
 
     def apply(self, tau: np.ndarray) -> None:
-        self.data.ctrl[self._act] = tau.ravel()
+        """Joint torques ``tau`` (N, dof) [N m] -> each motor's ctrl = tau / gear; one step."""
+        self.data.ctrl[self._act] = tau.ravel() if self._gear is None else tau.ravel() / self._gear
         self._mj.mj_step2(self.model, self.data)
+        if self._track:  # qfrc_constraint of the step just taken
+            c = self._cbuf
+            np.take(self.data.qfrc_constraint, self._dof, out=c)
+            np.abs(c, out=c)
+            np.maximum(self.constraint_peak, c.max(axis=1), out=self.constraint_peak)
 
     def warnings(self) -> list[str]:
         """MuJoCo warnings raised so far (name and count)."""

@@ -22,7 +22,6 @@ def _models_dir() -> Path:
 
 
 MODELS_DIR = _models_dir()
-REACH = 1.0  # [m] l1 + l2 of models/arm.xml: only used to frame the camera
 
 # distinct colours, one per arm, for 20 arms before they cycle: tab10 without its grey (the
 # ghost and the resting links are grey) and its brown (too dull), then saturated colours from
@@ -49,9 +48,15 @@ def arm_color(i: int) -> tuple[float, float, float]:
     return PALETTE[i % len(PALETTE)]
 
 
-def base_positions(n: int, spacing: float, base_height: float) -> np.ndarray:
-    """(n, 3) arm base positions: a near-square grid in the x-z plane, centred on x = 0, filled
-    row by row in a snake (see graph.grid_cell), so that a ring's edges join neighbours."""
+def base_positions(n: int, spacing: float, base_height: float, *, layout: str = "grid") -> np.ndarray:
+    """(n, 3) arm base positions [m]. ``layout="grid"``: a near-square grid in the x-z plane,
+    centred on x = 0, filled row by row in a snake (see graph.grid_cell), so that a ring's
+    edges join neighbours. ``"row"``: one row along x at ``base_height`` (arms on a floor)."""
+    if layout == "row":
+        out = np.zeros((n, 3))
+        out[:, 0] = (np.arange(n) - (n - 1) / 2) * spacing
+        out[:, 2] = base_height
+        return out
     cols = grid_columns(n)
     rows = math.ceil(n / cols)
     out = np.zeros((n, 3))
@@ -59,6 +64,40 @@ def base_positions(n: int, spacing: float, base_height: float) -> np.ndarray:
         r, c = grid_cell(k, n)
         out[k] = ((c - (cols - 1) / 2) * spacing, 0.0, base_height + (rows - 1 - r) * spacing)
     return out
+
+
+PACKAGE_PREFIX = ":"  # "dm_control:third_party/kinova/jaco_arm.xml" = a file inside an installed package
+
+
+def arm_files(scenario) -> list[Path]:
+    """The MJCF file of each agent's arm (``model.arm``: one file for all, or one per agent)."""
+    arm = scenario.model.arm
+    n = scenario.network.n_agents
+    names = [arm] * n if isinstance(arm, str) else list(arm)
+    if len(names) != n:
+        raise ModelError(f"model.arm lists {len(names)} arms but network.n_agents = {n}: give one file for all "
+                         "agents or one per agent")
+    return [resolve_arm(a) for a in names]
+
+
+def resolve_arm(name: str) -> Path:
+    """``PACKAGE:PATH`` (a file inside an installed Python package, meshes beside it, e.g.
+    ``dm_control:third_party/kinova/jaco_arm.xml``), else a path as :func:`model_path` finds it."""
+    head, sep, rest = name.partition(PACKAGE_PREFIX)
+    if sep and head.isidentifier() and len(head) > 1:  # not a Windows drive letter
+        import importlib.util
+
+        try:
+            spec = importlib.util.find_spec(head)
+        except (ImportError, ValueError):
+            spec = None
+        if spec is None or not spec.submodule_search_locations:
+            raise ModelError(f"model.arm = {name!r}: no installed Python package {head!r} to look {rest!r} up in")
+        path = Path(list(spec.submodule_search_locations)[0]) / rest
+        if not path.is_file():
+            raise ModelError(f"model.arm = {name!r}: package {head!r} has no file {rest!r} (looked at {str(path)!r})")
+        return path
+    return model_path(name)
 
 
 def _load(path: Path):
@@ -73,35 +112,83 @@ def _load(path: Path):
         raise ModelError(f"MJCF file {str(path)!r} could not be parsed: {exc}".replace("\n", " ")) from None
 
 
+def _add_motors(arm) -> None:
+    """An arm with no actuator at all (dm_control's Jaco) gets one plain motor per joint,
+    ``motor_<joint>`` (torque = control, gear 1); joints that are not hinges are refused when
+    the scene compiles. An arm with some actuators is left as it is: a joint it leaves
+    undriven is an error then, not silently completed."""
+    if arm.find_all("actuator"):
+        return
+    for j in arm.find_all("joint"):
+        if j.name is None:
+            raise ModelError(f"arm {arm.model!r} has an unnamed joint: name every joint so that its motor can be "
+                             "named motor_<joint>")
+        arm.actuator.add("motor", name=f"motor_{j.name}", joint=j)
+
+
+def arm_reach(path: Path) -> float:
+    """[m] An upper bound of how far any point of the arm in ``path`` gets from its base: the
+    ``tip`` site's distance at q = 0 when the arm names one (the paper's arm: 1 m), else the
+    longest chain of body offsets plus the largest geom's bounding radius."""
+    import mujoco
+
+    root = _load(path)
+    try:
+        m = mujoco.MjModel.from_xml_string(root.to_xml_string(), assets=root.get_assets())
+    except Exception as exc:
+        raise ModelError(f"MJCF file {str(path)!r} does not compile: {exc}".replace("\n", " ")) from None
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    tip = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tip")
+    if tip >= 0:
+        return float(np.linalg.norm(d.site_xpos[tip]))
+    chain = np.zeros(m.nbody)
+    for b in range(1, m.nbody):  # parents come before children
+        chain[b] = chain[m.body_parentid[b]] + np.linalg.norm(m.body_pos[b])
+    reach = 0.0
+    for g in range(m.ngeom):
+        b = m.geom_bodyid[g]
+        if b > 0:
+            reach = max(reach, chain[b] + np.linalg.norm(m.geom_pos[g]) + m.geom_rbound[g])
+    return float(reach)
+
+
 def compose(scenario):
     """The scene as an ``mjcf.RootElement`` (n_agents arms, camera framing them)."""
     cfg = scenario.model
     n = scenario.network.n_agents
     scene = _load(model_path(cfg.scene))
-    arm_file = model_path(cfg.arm)
-    _load(arm_file)  # fail before composing anything
-    bases = base_positions(n, cfg.spacing, cfg.base_height)
+    files = arm_files(scenario)
+    for f in dict.fromkeys(files):
+        _load(f)  # fail before composing anything
+    bases = base_positions(n, cfg.spacing, cfg.base_height, layout=cfg.layout)
     for i in range(n):
-        arm = _load(arm_file)
+        arm = _load(files[i])
         arm.model = f"arm{i + 1}"
+        _add_motors(arm)
         link = arm.find("material", "link")
         if link is not None:
             link.rgba = (*arm_color(i), 1.0)
+        else:  # an arm from elsewhere (the Jaco): its dark materials take the arm's colour
+            for mat in arm.find_all("material"):
+                rgba = mat.rgba if mat.rgba is not None else (1.0, 1.0, 1.0, 1.0)
+                if float(np.mean(rgba[:3])) < 0.5:
+                    mat.rgba = (*arm_color(i), float(rgba[3]))
         site = scene.worldbody.add("site", name=f"mount{i + 1}", pos=bases[i], group=4)
         site.attach(arm)
     scene.option.timestep = scenario.sim.dt
     if scenario.plant.gravity != "physical":
         scene.option.gravity = (0.0, 0.0, 0.0)
-    _frame_camera(scene, bases)
+    _frame_camera(scene, bases, max(arm_reach(f) for f in dict.fromkeys(files)))
     return scene
 
 
-def _frame_camera(scene, bases: np.ndarray) -> None:
+def _frame_camera(scene, bases: np.ndarray, reach: float) -> None:
     cam = scene.find("camera", "front")
     if cam is None:
         return
-    lo = bases.min(axis=0) - REACH - 0.2
-    hi = bases.max(axis=0) + REACH + 0.2
+    lo = bases.min(axis=0) - reach - 0.2
+    hi = bases.max(axis=0) + reach + 0.2
     lo[2] = max(lo[2], 0.0)
     fovy = math.radians(cam.fovy if cam.fovy is not None else 45.0)
     aspect = 4.0 / 3.0
@@ -111,16 +198,101 @@ def _frame_camera(scene, bases: np.ndarray) -> None:
 
 
 @dataclass(frozen=True, eq=False)
+class ArmLayout:
+    """Where each agent's arm lives in a compiled model, read from the model itself.
+
+    An agent's controlled joints are the joints of the subtree under its attachment frame
+    (body ``armN/``), in kinematic order (MuJoCo numbers joints depth-first), each driven by
+    exactly one motor. Every array is (n_agents, dof)."""
+
+    joints: tuple[tuple[str, ...], ...]  # full names, e.g. ("arm1/shoulder", "arm1/elbow")
+    joint_id: np.ndarray  # (n, dof) joint ids
+    qpos_adr: np.ndarray  # (n, dof) qpos indices
+    dof_adr: np.ndarray  # (n, dof) dof (qvel) indices
+    actuator_id: np.ndarray  # (n, dof) the motor driving each joint
+    gear: np.ndarray  # (n, dof) motor gear: joint torque = gear * ctrl
+    root_body: np.ndarray  # (n,) body id of each arm's attachment frame ``armN/``
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.joints)
+
+    @property
+    def dof(self) -> int:
+        return self.qpos_adr.shape[1]
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Agent 1's joint names without the ``arm1/`` prefix (labels of figures and columns)."""
+        return tuple(j.split("/", 1)[1] for j in self.joints[0])
+
+
+def arm_layout(model, n_agents: int, *, arms: list | None = None) -> ArmLayout:
+    """Read the :class:`ArmLayout` of the ``n_agents`` arms of a compiled scene; ``arms``
+    (the files, for messages) names what a mixed-dof team is made of. Raises
+    :class:`ModelError` naming the first joint no motor drives, a joint driven twice, or a
+    team whose arms differ in dof."""
+    import mujoco
+
+    J, A, B = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_ACTUATOR, mujoco.mjtObj.mjOBJ_BODY
+    roots = np.array([mujoco.mj_name2id(model, B, f"arm{i + 1}/") for i in range(n_agents)])
+    if (roots < 0).any():
+        raise ModelError("the scene has no attachment frame 'armN/' per agent: compose it with fts_mj.model.scene.compose")
+    # which arm's subtree each body belongs to (parents have lower ids than children)
+    owner = np.full(model.nbody, -1)
+    for i, r in enumerate(roots):
+        owner[r] = i
+    for b in range(1, model.nbody):
+        if owner[b] < 0:
+            owner[b] = owner[model.body_parentid[b]]
+    drives: dict[int, list[int]] = {}
+    for a in range(model.nu):
+        if int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT):
+            drives.setdefault(int(model.actuator_trnid[a, 0]), []).append(a)
+    joints, aids = [[] for _ in range(n_agents)], [[] for _ in range(n_agents)]
+    for j in range(model.njnt):
+        i = owner[model.jnt_bodyid[j]]
+        if i < 0:
+            continue  # a joint of the scene itself: check_drivable refuses it
+        joints[i].append(j)
+        motors = drives.get(j, [])
+        if len(motors) > 1:
+            names = ", ".join(repr(mujoco.mj_id2name(model, A, a)) for a in motors)
+            raise ModelError(f"joint {mujoco.mj_id2name(model, J, j)!r} is driven by {len(motors)} motors ({names}): "
+                             "the controller sends one torque per joint")
+        aids[i].append(motors[0] if motors else -1)
+    dofs = [len(js) for js in joints]
+    if len(set(dofs)) > 1:
+        what = [str(a) for a in arms] if arms is not None else [f"arm{i + 1}" for i in range(n_agents)]
+        found = ", ".join(f"{w}: {d}" for w, d in zip(what, dofs))
+        raise ModelError(f"model.arm: every agent's arm needs the same number of joints (the law compares x_i - x_j), "
+                         f"found {found}")
+    if dofs[0] == 0:
+        raise ModelError("model.arm: the arm has no joint to control")
+    jid = np.array(joints, dtype=np.intp)
+    aid = np.array(aids, dtype=np.intp)
+    names = tuple(tuple(mujoco.mj_id2name(model, J, int(j)) or f"#{int(j)}" for j in row) for row in jid)
+    gear = np.where(aid >= 0, model.actuator_gear[np.maximum(aid, 0), 0], 0.0)
+    return ArmLayout(names, jid, model.jnt_qposadr[jid].astype(np.intp), model.jnt_dofadr[jid].astype(np.intp),
+                     aid, gear, roots.astype(np.intp))
+
+
+@dataclass(frozen=True, eq=False)
 class CompiledScene:
-    """The compiled model and where each arm lives in it."""
+    """The compiled model and where each arm lives in it (:class:`ArmLayout`)."""
 
     model: object  # mujoco.MjModel
     n_agents: int
-    qpos_adr: np.ndarray  # (n, 2) qpos indices of (shoulder, elbow)
-    dof_adr: np.ndarray  # (n, 2) dof indices
-    actuator_id: np.ndarray  # (n, 2)
-    M_index: np.ndarray  # (n, 2, 2) indices into MjData.M (sparse, lower CSR) of each arm's block
+    layout: ArmLayout
+    M_index: np.ndarray  # (n, dof, dof) indices into MjData.M (sparse, lower CSR) of each arm's block
     mjcf_root: object
+    arm_files: tuple  # (n,) the MJCF file of each agent's arm
+
+    qpos_adr = property(lambda self: self.layout.qpos_adr)  # (n, dof)
+    dof_adr = property(lambda self: self.layout.dof_adr)  # (n, dof)
+    actuator_id = property(lambda self: self.layout.actuator_id)  # (n, dof)
+    gear = property(lambda self: self.layout.gear)  # (n, dof)
+    dof = property(lambda self: self.layout.dof)
 
     def body_ids(self, name: str) -> np.ndarray:
         import mujoco
@@ -130,6 +302,8 @@ class CompiledScene:
 
 
 def compile_scene(scenario) -> CompiledScene:
+    """Compose and compile the scenario's scene, read each arm's layout and check that the
+    controller can drive it (:func:`check_drivable`). Raises :class:`ModelError`."""
     import mujoco
 
     root = compose(scenario)
@@ -138,23 +312,19 @@ def compile_scene(scenario) -> CompiledScene:
     except Exception as exc:
         raise ModelError(f"MuJoCo could not compile the scene: {exc}".replace("\n", " ")) from None
     n = scenario.network.n_agents
-    jid = np.array([[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"arm{i + 1}/{j}")
-                     for j in ("shoulder", "elbow")] for i in range(n)])
-    aid = np.array([[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"arm{i + 1}/{j}")
-                     for j in ("shoulder", "elbow")] for i in range(n)])
-    if (jid < 0).any() or (aid < 0).any():
-        raise ModelError("the arm model must name its joints and motors 'shoulder' and 'elbow'")
-    check_drivable(model, jid, aid, max_torque=scenario.sim.max_torque)
-    dof = model.jnt_dofadr[jid]
-    return CompiledScene(model, n, model.jnt_qposadr[jid].astype(np.intp), dof.astype(np.intp), aid.astype(np.intp),
-                         _block_index(model, dof), root)
+    files = tuple(arm_files(scenario))
+    layout = arm_layout(model, n, arms=[scenario.model.arm] * n if isinstance(scenario.model.arm, str)
+                        else list(scenario.model.arm))
+    check_drivable(model, layout, max_torque=scenario.sim.max_torque)
+    return CompiledScene(model, n, layout, _block_index(model, layout.dof_adr), root, files)
 
 
-def check_drivable(model, jid: np.ndarray, aid: np.ndarray, *, max_torque: float) -> None:
+def check_drivable(model, layout: ArmLayout, *, max_torque: float) -> None:
     """Refuse a scene the controller cannot drive as it assumes: every degree of freedom a hinge
-    joint ``shoulder`` / ``elbow`` of an arm, each driven by its own motor whose torque is the
-    control exactly (gear 1, no range that clips below ``max_torque`` [N m], the divergence
-    threshold). ``jid``, ``aid``: (n, 2) joint and actuator ids. Raises :class:`ModelError`."""
+    joint of an arm, each driven by its own plain motor (torque = gear * control, gear != 0),
+    with no range that clips below ``max_torque`` [N m], the divergence threshold: the
+    controller does not model torque limits, so a clipping range would change the law
+    silently. Raises :class:`ModelError` naming the joint or motor."""
     import mujoco
 
     def name(obj, i: int) -> str:
@@ -162,34 +332,33 @@ def check_drivable(model, jid: np.ndarray, aid: np.ndarray, *, max_torque: float
 
     J, A = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_ACTUATOR
     hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
-    controlled = set(jid.ravel().tolist())
+    jid, aid = layout.joint_id, layout.actuator_id
+    controlled = {int(j) for j, a in zip(jid.ravel(), aid.ravel()) if a >= 0}
     for j in range(model.njnt):  # a free, ball or slide joint, or a hinge no motor drives
         where = "the arm" if name(J, j).startswith("arm") else "the scene (model.scene)"
         if int(model.jnt_type[j]) != hinge:
             kind = {0: "free", 1: "ball", 2: "slide"}.get(int(model.jnt_type[j]), str(int(model.jnt_type[j])))
-            raise ModelError(f"joint {name(J, j)!r} of {where} is a {kind} joint: the controller drives two hinge "
-                             "joints per arm (shoulder, elbow) and nothing else")
+            raise ModelError(f"joint {name(J, j)!r} of {where} is a {kind} joint: the controller drives the hinge "
+                             "joints of each arm and nothing else")
         if j not in controlled:
             raise ModelError(f"joint {name(J, j)!r} of {where} is a hinge no motor of the controller drives: "
-                             "an uncontrolled degree of freedom; every joint must be an arm's shoulder or elbow")
+                             "an uncontrolled degree of freedom; give every joint of an arm a <motor> (or none at "
+                             "all: then one is added per joint)")
     for a, j in zip(aid.ravel(), jid.ravel()):
         what = f"motor {name(A, a)!r}"
-        if (int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT) or int(model.actuator_trnid[a, 0]) != j):
-            raise ModelError(f"{what} must drive the joint {name(J, j)!r} directly (a joint transmission)")
         if (int(model.actuator_dyntype[a]) != 0 or int(model.actuator_biastype[a]) != 0
                 or model.actuator_gainprm[a, 0] != 1.0):
-            raise ModelError(f"{what} must be a plain <motor> (torque = control): gain 1, no bias, no dynamics")
+            raise ModelError(f"{what} must be a plain <motor> (torque = gear * control): gain 1, no bias, no dynamics")
         gear = float(model.actuator_gear[a, 0])
         if gear == 0.0:
             raise ModelError(f"{what} has gear 0: it applies no torque, so the arm cannot be driven")
-        if gear != 1.0:
-            raise ModelError(f"{what} has gear {gear!r}: the controller sends joint torques and does not take a "
-                             "gear into account yet; set gear=\"1\"")
-        for limited, rng, kind in ((model.actuator_ctrllimited[a], model.actuator_ctrlrange[a], "ctrlrange"),
-                                   (model.actuator_forcelimited[a], model.actuator_forcerange[a], "forcerange")):
-            if limited and not (rng[0] <= -max_torque and rng[1] >= max_torque):
+        for limited, rng, kind, scale in ((model.actuator_ctrllimited[a], model.actuator_ctrlrange[a], "ctrlrange", abs(gear)),
+                                          (model.actuator_forcelimited[a], model.actuator_forcerange[a], "forcerange", 1.0)):
+            # ctrl = tau / gear: a ctrlrange clips the torque at gear times its bounds
+            if limited and not (rng[0] * scale <= -max_torque and rng[1] * scale >= max_torque):
                 raise ModelError(f"{what} has {kind} [{float(rng[0])!r}, {float(rng[1])!r}]: it would clip the controller's torques "
-                                 f"silently; remove it or widen it to at least +-sim.max_torque = {max_torque!r} N m")
+                                 f"silently; remove it or widen it to at least +-sim.max_torque = {max_torque!r} N m"
+                                 + (f" (divided by the gear {gear!r})" if kind == "ctrlrange" and gear != 1.0 else ""))
     limited = getattr(model, "jnt_actfrclimited", None)  # joint-side force limit (MuJoCo >= 3)
     if limited is not None:
         for j in jid.ravel():
@@ -200,7 +369,8 @@ def check_drivable(model, jid: np.ndarray, aid: np.ndarray, *, max_torque: float
 
 
 def _block_index(model, dof: np.ndarray) -> np.ndarray:
-    """Where M[r, c] of each arm's 2x2 block sits in MjData.M (lower-triangular CSR)."""
+    """Where M[r, c] of each arm's dof x dof block sits in MjData.M (lower-triangular CSR);
+    ``dof`` (n, dof) dof indices -> (n, dof, dof)."""
     def at(r: int, c: int) -> int:
         r, c = max(r, c), min(r, c)
         start = model.M_rowadr[r]
@@ -210,4 +380,5 @@ def _block_index(model, dof: np.ndarray) -> np.ndarray:
             raise ModelError(f"inertia entry ({r}, {c}) missing from the sparse M: the arms must be independent chains")
         return int(start + hit[0])
 
-    return np.array([[[at(d[r], d[c]) for c in range(2)] for r in range(2)] for d in dof], dtype=np.intp)
+    k = dof.shape[1]
+    return np.array([[[at(d[r], d[c]) for c in range(k)] for r in range(k)] for d in dof], dtype=np.intp)

@@ -26,18 +26,30 @@ SEPARATION = 1e-3  # [rad] trajectories "separate" when max |x_mujoco - x_analyt
 FD_STEP = 1e-6  # central finite-difference step for M' and dM/dq
 
 
-def sample_states(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """n seeded states of one arm: x uniform in Q_RANGE, x' uniform in QD_RANGE, each (n, 2)."""
+def sample_states(n: int, seed: int, lo=None, hi=None) -> tuple[np.ndarray, np.ndarray]:
+    """n seeded states of one arm: x uniform in [lo, hi] per joint (default Q_RANGE for the
+    paper's 2 joints), x' uniform in QD_RANGE, each (n, dof)."""
     rng = np.random.default_rng(seed)
-    return rng.uniform(*Q_RANGE, size=(n, 2)), rng.uniform(*QD_RANGE, size=(n, 2))
+    if lo is None:
+        return rng.uniform(*Q_RANGE, size=(n, 2)), rng.uniform(*QD_RANGE, size=(n, 2))
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return rng.uniform(lo, hi, size=(n, len(lo))), rng.uniform(*QD_RANGE, size=(n, len(lo)))
+
+
+def joint_ranges(scene) -> tuple[np.ndarray, np.ndarray]:
+    """(dof,) low and high joint angles [rad] of agent 1's arm: its limits where it has
+    them, Q_RANGE elsewhere (what Property 2.2's constants are sampled over)."""
+    m, jid = scene.model, scene.layout.joint_id[0]
+    lim = m.jnt_limited[jid].astype(bool)
+    return (np.where(lim, m.jnt_range[jid, 0], Q_RANGE[0]), np.where(lim, m.jnt_range[jid, 1], Q_RANGE[1]))
 
 
 def _batches(a: np.ndarray, n_agents: int) -> np.ndarray:
-    """(n, 2) states -> (B, n_agents, 2): state k goes to arm k % n_agents of batch k // n_agents
+    """(n, dof) states -> (B, n_agents, dof): state k goes to arm k % n_agents of batch k // n_agents
     (the last batch padded by repeating state 0), so every arm of the scene is exercised."""
     b = -(-len(a) // n_agents)
     pad = np.concatenate([a, np.repeat(a[:1], b * n_agents - len(a), axis=0)])
-    return pad.reshape(b, n_agents, 2)
+    return pad.reshape(b, n_agents, a.shape[-1])
 
 
 def _unbatch(a: np.ndarray, n: int) -> np.ndarray:
@@ -47,7 +59,7 @@ def _unbatch(a: np.ndarray, n: int) -> np.ndarray:
 def mujoco_terms(scenario, scene, x, xd):
     """MuJoCo's M (mj_fullM), C x' (qfrc_bias minus its value at x' = 0) and G (qfrc_bias at
     x' = 0, through mj_forward; plus the printed G when plant.gravity = 'paper', as the
-    MuJoCo plant applies it), for states (n, 2)."""
+    MuJoCo plant applies it), for states (n, dof); M includes the armature."""
     import mujoco
 
     from fts_mj.model.plant import paper_gravity
@@ -56,7 +68,7 @@ def mujoco_terms(scenario, scene, x, xd):
     d = mujoco.MjData(m)
     n, N = len(x), scene.n_agents
     X, XD = _batches(x, N), _batches(xd, N)
-    M = np.zeros(X.shape + (2,))
+    M = np.zeros(X.shape + (X.shape[-1],))
     Cqd = np.zeros(X.shape)
     G = np.zeros(X.shape)
     full = np.zeros((m.nv, m.nv))
@@ -327,12 +339,70 @@ def plot_mismatch(mm: dict, rest, path: Path, *, formats=("png",), dpi: int = 11
 
 # -- the report ----------------------------------------------------------------------------
 
+ANALYTIC_ONLY_2R = ("the consistent analytic model, the printed (34)-(36), Property 2.1 of the analytic C, the "
+                    "gravity realisability and the closed-loop comparisons exist only for the paper's planar 2R arm; "
+                    "for this arm the report compares MuJoCo with Pinocchio and estimates Property 2.2's constants")
+
+
+def compute_arm_report(scenario, scene, *, n_states: int = 1000, seed: int = 0) -> dict:
+    """The report for any arm (any dof): MuJoCo against Pinocchio on the same compiled tree
+    (M with armature, C x', G) at states sampled inside the joint ranges, and Property 2.2's
+    k_m, k_M, k_g of MuJoCo's M and G over them."""
+    from fts_mj.model.oracle import oracle_for_scenario
+
+    lo, hi = joint_ranges(scene)
+    x, xd = sample_states(n_states, seed, lo, hi)
+    mj = mujoco_terms(scenario, scene, x, xd)
+    pin = pinocchio_terms(oracle_for_scenario(scenario, scene), x, xd)
+    diff = {t: {"max": float(np.abs(mj[k] - pin[k]).max()), "rms": float(np.sqrt(np.mean((mj[k] - pin[k]) ** 2)))}
+            for k, t in enumerate(TERMS)}
+    m = scene.model
+    return {
+        "states": {"count": n_states, "seed": seed, "q_low_rad": lo.tolist(), "q_high_rad": hi.tolist(),
+                   "qd_range_rad_s": list(QD_RANGE), "arms": scene.n_agents, "dof": scene.dof,
+                   "joints": list(scene.layout.joint_names), "gravity": scenario.plant.gravity,
+                   "mujoco_gravity": [float(v) for v in m.opt.gravity]},
+        "analytic": ANALYTIC_ONLY_2R,
+        "differences": {"mujoco-pinocchio": diff},
+        "scale": {t: float(np.abs(mj[k]).max()) for k, t in enumerate(TERMS)},
+        "property_2_2": {"mujoco": property_2_2(mj[0], None, mj[2], xd)},
+        "armature": m.dof_armature[scene.dof_adr[0]].tolist(),
+        "damping": m.dof_damping[scene.dof_adr[0]].tolist(),
+        "frictionloss": m.dof_frictionloss[scene.dof_adr[0]].tolist(),
+        "_x": x, "_xd": xd, "_terms": {"mujoco": mj, "pinocchio": pin},
+    }
+
+
+def arm_markdown(rep: dict) -> str:
+    """report.md of :func:`compute_arm_report`."""
+    st, d, sc, p = rep["states"], rep["differences"]["mujoco-pinocchio"], rep["scale"], rep["property_2_2"]["mujoco"]
+    rng = ", ".join(f"{j} [{a:.3g}, {b:.3g}]" for j, a, b in zip(st["joints"], st["q_low_rad"], st["q_high_rad"]))
+    return "\n".join([
+        "# MuJoCo against Pinocchio on this arm", "",
+        f"{st['count']} random states (seed {st['seed']}) of a {st['dof']}-joint arm, spread over the {st['arms']} arms "
+        f"of the scene; q uniform inside the joint ranges ({rng} rad), q' uniform in [{QD_RANGE[0]:g}, {QD_RANGE[1]:g}] "
+        f"rad/s; gravity '{st['gravity']}'. Pinocchio runs its own CRBA / RNEA on the compiled kinematic tree; "
+        "MuJoCo's armature is added to its M.", "",
+        f"Note: {rep['analytic']}.", "",
+        "| term | max abs difference | RMS | max abs MuJoCo term |", "|---|---|---|---|",
+        *[f"| {t} | {_fmt(d[t]['max'])} | {_fmt(d[t]['rms'])} | {_fmt(sc[t])} |" for t in TERMS], "",
+        "## Property 2.2 constants (MuJoCo's M, armature included, over the sampled joint ranges)", "",
+        f"k_m = {_fmt(p['k_m'])} kg m^2, k_M = {_fmt(p['k_M'])} kg m^2, k_g = {_fmt(p['k_g'])} N m "
+        "(MuJoCo gives C q', not C: no k_c).", "",
+        f"Armature {rep['armature']} kg m^2, damping {rep['damping']} N m s/rad, friction loss {rep['frictionloss']} N m "
+        "per joint: the law cancels M and C q' + G; damping only with plant.compensate = 'bias+passive'; friction "
+        "loss, limits and contacts are constraints it does not see.", ""])
+
+
 def compute_report(scenario, *, n_states: int = 1000, seed: int = 0, closed_loop: bool = True) -> dict:
-    """Everything the report says, as plain numbers (plus arrays under keys starting with '_')."""
+    """Everything the report says, as plain numbers (plus arrays under keys starting with '_').
+    For an arm that is not the planar 2R arm, :func:`compute_arm_report`."""
     from fts_mj.model.analytic import arm_parameters, make_dynamics_model
     from fts_mj.model.scene import compile_scene
 
     scene = compile_scene(scenario)
+    if scene.dof != 2:
+        return compute_arm_report(scenario, scene, n_states=n_states, seed=seed)
     x, xd = sample_states(n_states, seed)
     terms = all_terms(scenario, scene, x, xd)
     cons = make_dynamics_model("consistent", scenario, scene)
@@ -447,6 +517,17 @@ def write_report(rep: dict, scenario, out, *, formats=("png",), dpi: int = 110) 
     fo = {"formats": tuple(formats), "dpi": dpi}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    if "analytic" in rep:  # any arm: MuJoCo against Pinocchio only, no analytic figures
+        with atomic_path(out / "states.npz") as tmp:
+            with open(tmp, "wb") as fh:
+                arrays = {"x": rep["_x"], "xd": rep["_xd"]}
+                for src, tr in rep["_terms"].items():
+                    arrays.update({f"{src}_{t}": tr[k] for k, t in enumerate(TERMS)})
+                np.savez_compressed(fh, **arrays)
+        write_json(out / "report.json", {k: v for k, v in rep.items() if not k.startswith("_")})
+        write_text(out / "report.md", arm_markdown(rep))
+        write_text(out / "scenario.toml", scenario.to_toml())
+        return [out / "states.npz", out / "report.json", out / "report.md", out / "scenario.toml"]
     written = [plot_terms(rep["_x"], rep["_terms"], out / "terms_vs_q2.png", **fo)]
     from fts_mj.network.build import build_schedule
 
