@@ -116,3 +116,144 @@ def test_the_papers_run_is_unchanged(paper_run):
     assert round(m["settling_time_estimator"], 3) == 10.386
     assert abs(m["final_position_error"] - 2.501e-06) < 5e-10
     assert paper_run.trajectory.x.shape == (15000, 4, 2)
+
+
+# -- the Jaco (dm_control's jaco_arm.xml, resolved inside the installed package) -----------------
+
+@pytest.fixture(scope="module")
+def jaco():
+    return fts_mj.load_scenario("jaco")
+
+
+@pytest.fixture(scope="module")
+def jaco_scene(jaco):
+    return compile_scene(jaco)
+
+
+def test_the_jaco_resolves_inside_dm_control_and_gets_motors(jaco, jaco_scene):
+    import dm_control
+
+    from fts_mj.model.scene import resolve_arm
+
+    path = resolve_arm(jaco.model.arm)
+    assert str(path).startswith(str(next(iter(dm_control.__path__)))) and path.name == "jaco_arm.xml"
+    lay = jaco_scene.layout
+    assert lay.dof == 6 and lay.joint_names == tuple(f"joint_{k}" for k in range(1, 7))
+    import mujoco
+
+    m = jaco_scene.model
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)) for a in lay.actuator_id[1]]
+    assert names == [f"arm2/motor_joint_{k}" for k in range(1, 7)]
+    np.testing.assert_array_equal(m.dof_armature[lay.dof_adr[0]], [4, 4, 4, 2, 2, 2])
+    np.testing.assert_array_equal(m.dof_frictionloss[lay.dof_adr[0]], [2, 2, 2, 1, 1, 1])
+    with pytest.raises(ModelError, match="no installed Python package 'no_such_pkg'"):
+        resolve_arm("no_such_pkg:arm.xml")
+
+
+def test_every_named_element_of_a_jaco_scene_has_its_arms_prefix(jaco_scene):
+    import mujoco
+
+    m, lay = jaco_scene.model, jaco_scene.layout
+    owner = {}
+    for i, r in enumerate(lay.root_body):
+        owner[int(r)] = i
+    for b in range(1, m.nbody):
+        owner.setdefault(b, owner.get(int(m.body_parentid[b])))
+    objs = [(mujoco.mjtObj.mjOBJ_BODY, m.nbody, lambda k: k), (mujoco.mjtObj.mjOBJ_JOINT, m.njnt, lambda k: m.jnt_bodyid[k]),
+            (mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu, lambda k: m.jnt_bodyid[m.actuator_trnid[k, 0]])]
+    seen = 0
+    for obj, count, body_of in objs:
+        for k in range(1 if obj == mujoco.mjtObj.mjOBJ_BODY else 0, count):
+            name = mujoco.mj_id2name(m, obj, k)
+            assert name and name.startswith(f"arm{owner[int(body_of(k))] + 1}/"), (obj, k, name)
+            seen += 1
+    assert seen == 4 * (8 + 6 + 6)  # attachment frame + 7 bodies, 6 joints, 6 motors per arm
+
+
+def test_pinocchio_matches_mujoco_on_the_jaco(jaco, jaco_scene):
+    """M (armature included) and the bias C x' + G at 100+ random states inside the joint ranges."""
+    import mujoco
+
+    from fts_mj.model.oracle import oracle_for_scenario
+    from fts_mj.studies.dynamics import joint_ranges
+
+    m, lay = jaco_scene.model, jaco_scene.layout
+    d = mujoco.MjData(m)
+    oracle = oracle_for_scenario(jaco, jaco_scene)
+    lo, hi = joint_ranges(jaco_scene)
+    assert lo[1] == pytest.approx(0.820305) and hi[2] == pytest.approx(5.951573)
+    rng = np.random.default_rng(7)
+    worst_M = worst_h = 0.0
+    for _ in range(30):  # 30 scenes x 4 arms = 120 states
+        x, xd = rng.uniform(lo, hi, size=(4, 6)), rng.uniform(-3, 3, size=(4, 6))
+        d.qpos[lay.qpos_adr], d.qvel[lay.dof_adr] = x, xd
+        mujoco.mj_forward(m, d)
+        M, C, G = oracle.terms(x, xd)
+        worst_M = max(worst_M, np.abs(d.M[jaco_scene.M_index] - M).max())
+        worst_h = max(worst_h, np.abs(d.qfrc_bias[lay.dof_adr] - (C + G)).max())
+    assert worst_M <= 1e-9 and worst_h <= 1e-9
+    assert np.abs(M).max() > 2.0  # the armature is in: without it M would be ~0.1-0.5
+
+
+def test_four_jacos_synchronize_within_ten_seconds(jaco):
+    r = fts_mj.simulate(jaco)
+    m = r.metrics
+    assert r.trajectory.x.shape == (10000, 4, 6)
+    assert m["settling_time_position"] is not None and m["settling_time_position"] <= 10.0
+    assert m["final_position_error"] <= 1e-2
+    assert m["joint_limit_hits"] == [0, 0, 0, 0]
+    # friction loss is a constraint the law does not see: the solver pushes back with up to 2 N m
+    assert all(1.0 <= f <= 2.0 + 1e-9 for f in m["max_constraint_force"])
+
+
+def test_passive_compensation_cancels_damping(jaco):
+    """h = qfrc_bias - qfrc_passive: the controller's h differs from the plain bias by the damping force."""
+    from fts_mj.simulation import setup
+
+    st = setup(jaco.replace({"plant.compensate": "bias+passive", "sim.t_final": 0.01}))
+    p = st.plant
+    p.reset(st.x_init, st.xd_init + 1.0)
+    p.prepare()
+    _, h = p.dynamics()
+    lay = st.scene.layout
+    expect = p.data.qfrc_bias[lay.dof_adr] + 0.01 * p.data.qvel[lay.dof_adr]  # damping 0.01 N m s/rad
+    np.testing.assert_allclose(h, expect, atol=1e-12, rtol=0)
+
+
+def test_hetero_team_runs_and_synchronizes():
+    r = fts_mj.simulate(fts_mj.load_scenario("hetero"))
+    assert r.trajectory.x.shape[2] == 2 and r.metrics["final_position_error"] < 1e-3
+
+
+def test_a_sine_leader_warns_and_is_tracked(paper):
+    s = three_joint(paper, **{"leader.kind": "sine", "leader.offset": [0.5, 0.6, 0.0],
+                              "leader.amplitude": [0.3, 0.2, 0.1], "leader.frequency": [0.1, 0.2, 0.15],
+                              "leader.phase": [0.0, 1.0, 0.0], "schedule.rest_intervals": [], "sim.t_final": 5.0})
+    with pytest.warns(fts_mj.TheoryWarning, match="sine.*outside the theory"):
+        r = fts_mj.simulate(s)
+    tr = r.trajectory
+    w = 2 * np.pi * np.array([0.1, 0.2, 0.15])
+    np.testing.assert_allclose(tr.x0, [0.5, 0.6, 0.0] + np.array([0.3, 0.2, 0.1]) * np.sin(np.outer(tr.t, w) + [0, 1, 0]),
+                               atol=1e-12)
+    np.testing.assert_allclose(tr.xd0, np.array([0.3, 0.2, 0.1]) * w * np.cos(np.outer(tr.t, w) + [0, 1, 0]), atol=1e-12)
+    assert r.metrics["final_position_error"] < 1e-2  # it still follows a slow sine
+    with pytest.raises(ScenarioError, match="leader.kind = 'sine' needs"):
+        three_joint(paper, **{"leader.kind": "sine"})
+
+
+def test_export_and_dynamics_work_on_the_jaco(tmp_path):
+    from fts_mj.cli import main
+
+    assert main(["export-model", "--config", "jaco", "--out", str(tmp_path / "x" / "jaco.xml")]) == 0
+    import mujoco
+
+    assert mujoco.MjModel.from_xml_path(str(tmp_path / "x" / "jaco.xml")).nu == 24
+    assert main(["dynamics", "--config", "jaco", "--states", "40", "--out", str(tmp_path / "d")]) == 0
+    text = (tmp_path / "d" / "report.md").read_text()
+    assert "exist only for the paper's planar 2R arm" in text and "k_m = 2 kg m^2" in text
+
+
+def test_config_names_a_shipped_scenario_or_a_file(tmp_path):
+    assert fts_mj.load_scenario("jaco").model.layout == "row"
+    with pytest.raises(ScenarioError, match="neither a file nor a shipped scenario; shipped: hetero, jaco, paper"):
+        fts_mj.load_scenario("jacco")

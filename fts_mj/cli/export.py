@@ -1,6 +1,8 @@
 """fts-mj export-model: the composed scene of a scenario as one MJCF file."""
 from __future__ import annotations
 
+from pathlib import Path
+
 from fts_mj.cli import add_scenario_args, scenario_from_args
 
 
@@ -18,17 +20,37 @@ def main(args) -> int:
     from fts_mj.errors import ModelError
     from fts_mj.model.scene import compose
 
-    from pathlib import Path
-
     out = Path(args.out)
     if out.is_dir() or args.out.endswith(("/", "\\")):
         raise ModelError(f"--out {args.out!r} is a folder; give a file name, e.g. {str(out / 'scene.xml')!r}")
     scenario = scenario_from_args(args)
-    xml = compose(scenario).to_xml_string()
+    root = compose(scenario)
+    if root.get_assets():  # mesh arms (the Jaco): the XML and its mesh files, side by side
+        return _export_with_assets(root, out, scenario)
+    xml = root.to_xml_string()
     try:  # the file must load on its own, as it would in MuJoCo's viewer
         mujoco.MjModel.from_xml_string(xml)
     except Exception as exc:  # pragma: no cover - compose already compiled in tests
         raise ModelError(f"the exported scene does not compile: {exc}") from None
     write_text(args.out, xml)
     print(f"wrote {args.out} ({scenario.network.n_agents} arms)")
+    return 0
+
+
+def _export_with_assets(root, out, scenario) -> int:
+    """Write the scene and the files it references (meshes) into ``out``'s folder, and check
+    that MuJoCo loads the written file on its own."""
+    import mujoco
+    from dm_control import mjcf
+
+    from fts_mj.errors import ModelError
+
+    folder = out.parent if str(out.parent) else Path(".")
+    folder.mkdir(parents=True, exist_ok=True)
+    mjcf.export_with_assets(root, str(folder), out.name)
+    try:
+        mujoco.MjModel.from_xml_path(str(out))
+    except Exception as exc:  # pragma: no cover - compose already compiled in tests
+        raise ModelError(f"the exported scene does not compile: {exc}") from None
+    print(f"wrote {out} ({scenario.network.n_agents} arms) and {len(root.get_assets())} asset files beside it")
     return 0
