@@ -21,7 +21,8 @@ Groups (``--only``): run (the paper's run, the phi-dot treatments), theory, dyna
 (the dt sweep, 10 runs), video (three renders of the paper's video; the frame count needs none),
 sweeps (the 300 + 200 run rest-ratio sweeps, 45 + 5 periodic runs of 60 s, cached under
 runs/readme-numbers/ and resumed like any sweep, and two 200 s runs; many minutes), bench
-(fts-mj bench and scripts/bench_video.py; minutes).
+(fts-mj bench and scripts/bench_video.py; minutes), jaco (scripts/jaco_study.py: seven 10 s runs of
+four Kinova Jacos).
 ``--quick`` is every group but sweeps and bench. ``--no-timing`` skips the machine-dependent
 spans (timing, size), leaving what any machine must reproduce.
 
@@ -59,8 +60,8 @@ from fts_mj.media.video import frame_times, run_span, write_video
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 CACHE = ROOT / "runs" / "readme-numbers"
-GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench")
-QUICK = ("run", "theory", "dynamics", "dt", "video")
+GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench", "jaco")
+QUICK = ("run", "theory", "dynamics", "dt", "video", "jaco")
 
 # -- tolerances -------------------------------------------------------------------------------
 
@@ -305,6 +306,14 @@ class Ctx:
         th = analyse(self.base.replace(over))
         return {"final": r.metrics["final_position_error"], "final_fine": fine.metrics["final_position_error"],
                 "V_before": float(V[k - 1]), "V_after": float(V[k]), "t_jump": float(tr.t[k]), "theory": th}
+
+    @cached_property
+    def jaco(self) -> dict:
+        """scripts/jaco_study.py's figures (four Jacos, 10 s: compensation, friction, sine leaders, speed)."""
+        sys.path.insert(0, str(ROOT / "scripts"))
+        import jaco_study
+
+        return jaco_study.compute()
 
     @cached_property
     def periodic(self) -> dict:
@@ -737,6 +746,58 @@ def _(c):
     eps = sorted(by)[:5]
     return (", ".join(f"{statistics.median(_pos(r) for r in by[e]):.2f}" for e in eps)
             + f" s at {eps[0]:.2f}–{eps[-1]:.2f}")
+
+
+# jaco: four Kinova Jacos (scripts/jaco_study.py) ------------------------------------------------------
+
+def _s(v) -> str:
+    return "never" if v is None else f"{v:.2f} s"
+
+
+@span("jaco_table", "jaco")
+def _(c):
+    j = c.jaco
+    L = ["| case | settling x | settling ẋ | settling v̂ | final max abs e | last 1 s max abs e |", "|---|---|---|---|---|---|"]
+    for name, d in (("h = qfrc_bias (compensate = \"bias\")", j["bias"]),
+                    ("h = qfrc_bias − qfrc_passive (\"bias+passive\")", j["passive"]),
+                    ("\"bias+passive\", friction loss zeroed", j["frictionless"])):
+        L.append(f"| {name} | {_s(d['settle_x'])} | {_s(d['settle_xd'])} | {_s(d['settle_vhat'])} | "
+                 f"{sci(d['final_e'])} rad | {sci(d['last_1s_e'])} rad |")
+    return "\n".join(L)
+
+
+@span("jaco_torque", "jaco")
+def _(c):
+    j = c.jaco
+    return (f"{', '.join(f'{p:.0f}' for p in j['tau_peak'])} N m on joints 1-6, at t = {j['tau_peak_time']:.0f} s; "
+            f"after the first second at most {max(j['tau_peak_after_1s']):.0f} N m, RMS {j['tau_rms']:.0f} N m")
+
+
+@span("jaco_limits", "jaco")
+def _(c):
+    j = c.jaco
+    (a, b), (e, f) = j["x_span"][1], j["x_span"][2]
+    return (f"{sum(j['limit_hits'])} joint-limit hits (joint 2 stays in [{a:.2f}, {b:.2f}] rad, limits "
+            f"[{j['limits'][1][0]:.2f}, {j['limits'][1][1]:.2f}]; joint 3 in [{e:.2f}, {f:.2f}], limits "
+            f"[{j['limits'][2][0]:.2f}, {j['limits'][2][1]:.2f}]); largest constraint force {max(j['constraint_force']):.2f} N m "
+            "per arm, the friction loss")
+
+
+@span("jaco_sine", "jaco")
+def _(c):
+    L = ["| sine leader (every joint) | peak ẋ0 | peak ẍ0 | max abs (v̂ − ẋ0), t ≥ 7 s | final | "
+         "max abs (x − x0), t ≥ 7 s | final |", "|---|---|---|---|---|---|---|"]
+    for d in c.jaco["sines"]:
+        L.append(f"| {d['amplitude']:g} rad at {d['frequency']:g} Hz | {d['speed']:.2f} rad/s | {d['acceleration']:.2f} rad/s² | "
+                 f"{sci(d['est_late'])} rad/s | {sci(d['est_final'])} rad/s | {sci(d['pos_late'])} rad | {sci(d['pos_final'])} rad |")
+    return "\n".join(L)
+
+
+@span("jaco_speed", "jaco", TIMING)
+def _(c):
+    j = c.jaco
+    return (f"{j['us_run']:.0f} µs per step for the four arms, against {j['us_raw']:.0f} µs of plain mj_step replaying "
+            f"the same torques ({j['us_run'] / j['us_raw']:.1f}x)")
 
 
 def _distinct(c) -> list[dict]:
