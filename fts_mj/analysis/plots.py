@@ -45,8 +45,9 @@ def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = 
         ax.set_visible(False)
     axes = grid[:dof]
     colors = _colors(traj.n_agents)
+    legend_at = min(cols, dof) - 1  # the top-right panel carries the legend
     for j, ax in enumerate(axes):
-        shade_rest(ax, rest, label=(j == 0))
+        shade_rest(ax, rest, label=(j == legend_at))
         for i in range(traj.n_agents):
             y = values[:, i, j]
             ax.plot(traj.t, np.abs(y) if log else y, color=colors[i], lw=1.2, label=f"arm {i + 1}")
@@ -60,7 +61,7 @@ def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = 
         axes[0].set_title(title)
     else:
         fig.suptitle(title)
-    outside_legend(axes[min(cols, dof) - 1])  # beside the top-right panel, clear of every curve
+    outside_legend(axes[legend_at])  # beside the top-right panel, clear of every curve
     for ax in grid[max(0, dof - cols):dof]:  # the bottom panel of each column
         ax.set_xlabel("time $t$ [s]")
         ax.xaxis.set_tick_params(labelbottom=True)
