@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 from fts_mj.model.scene import CompiledScene
 
@@ -34,6 +35,17 @@ def paper_gravity(x: np.ndarray, a4: float, a5: float, g: float) -> np.ndarray:
     """The printed G of (36): [a4 g sin q1, a5 g sin q2 cos q2], (N, 2)."""
     q1, q2 = x[..., 0], x[..., 1]
     return np.stack([a4 * g * np.sin(q1), a5 * g * np.sin(q2) * np.cos(q2)], axis=-1)
+
+
+@njit(cache=True)
+def _track_peak(qfrc, dof, peak):
+    """peak[i] = max(peak[i], max_c |qfrc[dof[i, c]]|): one compiled call a step (numpy's
+    four small calls cost ~10 us a step on the Jaco scene)."""
+    for i in range(dof.shape[0]):
+        for c in range(dof.shape[1]):
+            v = abs(qfrc[dof[i, c]])
+            if v > peak[i]:
+                peak[i] = v
 
 
 class MujocoPlant:
@@ -75,8 +87,6 @@ class MujocoPlant:
         self._track = bool(m.jnt_limited.any() or m.dof_frictionloss.any()
                            or ((m.geom_contype != 0) | (m.geom_conaffinity != 0)).any())
         self.constraint_peak = np.zeros(self.n_agents)  # (N,) max |qfrc_constraint| on the arm's joints [N m]
-        self._flat_dof = self._dof.ravel()
-        self._cbuf = np.zeros(self._dof.shape)
 
     @property
     def time(self) -> float:
@@ -118,10 +128,7 @@ class MujocoPlant:
         self.data.ctrl[self._act] = tau.ravel() if self._gear is None else tau.ravel() / self._gear
         self._mj.mj_step2(self.model, self.data)
         if self._track:  # qfrc_constraint of the step just taken
-            c = self._cbuf
-            np.take(self.data.qfrc_constraint, self._dof, out=c)
-            np.abs(c, out=c)
-            np.maximum(self.constraint_peak, c.max(axis=1), out=self.constraint_peak)
+            _track_peak(self.data.qfrc_constraint, self._dof, self.constraint_peak)
 
     def warnings(self) -> list[str]:
         """MuJoCo warnings raised so far (name and count)."""
