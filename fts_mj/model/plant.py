@@ -11,6 +11,7 @@ import re
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 from fts_mj.model.scene import CompiledScene
 
@@ -28,10 +29,10 @@ class Plant(Protocol):
         """Evaluate the current state's dynamics (before state() and dynamics())."""
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
-        """x, x' (N, 2) [rad], [rad/s]."""
+        """x, x' (N, dof) [rad], [rad/s]."""
 
     def dynamics(self) -> tuple[np.ndarray, np.ndarray]:
-        """M (N, 2, 2) and h = C x' + G (N, 2) at the current state."""
+        """M (N, dof, dof) and h = C x' + G (N, dof) at the current state."""
 
     def apply(self, tau: np.ndarray) -> None:
         """Apply torques τ (N, 2) [N m] and advance one step of dt [s]."""
@@ -43,12 +44,30 @@ def paper_gravity(x: np.ndarray, a4: float, a5: float, g: float) -> np.ndarray:
     return np.stack([a4 * g * np.sin(q1), a5 * g * np.sin(q2) * np.cos(q2)], axis=-1)
 
 
-class MujocoPlant:
-    """MuJoCo's arms. M from the sparse inertia (per-arm 2x2 blocks, no dense nv x nv),
-    h from ``qfrc_bias``. gravity='paper' turns MuJoCo's gravity off (done in the scene)
-    and applies the printed G as a generalized force, which is then part of h."""
+@njit(cache=True)
+def _track_peak(qfrc, dof, peak):
+    """peak[i] = max(peak[i], max_c |qfrc[dof[i, c]]|): one compiled call a step (numpy's
+    four small calls cost ~10 us a step on the Jaco scene)."""
+    for i in range(dof.shape[0]):
+        for c in range(dof.shape[1]):
+            v = abs(qfrc[dof[i, c]])
+            if v > peak[i]:
+                peak[i] = v
 
-    def __init__(self, scene: CompiledScene, *, gravity: str = "physical", paper=None):
+
+class MujocoPlant:
+    """MuJoCo's arms. M from the sparse inertia (per-arm dof x dof blocks, no dense nv x nv,
+    armature included), h from ``qfrc_bias`` (``compensate="bias"``) or ``qfrc_bias -
+    qfrc_passive`` (``"bias+passive"``: joint damping and springs cancelled too). Torques
+    are joint torques [N m]; each motor gets ctrl = tau / gear. gravity='paper' (2R arm
+    only) turns MuJoCo's gravity off (done in the scene) and applies the printed G as a
+    generalized force, which is then part of h.
+
+    Friction loss, joint limits and contacts are constraints the law does not see; the
+    largest |qfrc_constraint| on each arm's joints is kept in :attr:`constraint_peak`."""
+
+    def __init__(self, scene: CompiledScene, *, gravity: str = "physical", paper=None,
+                 compensate: str = "bias"):
         import mujoco
 
         self._mj = mujoco
@@ -63,9 +82,18 @@ class MujocoPlant:
         self._Midx = scene.M_index
         self._gravity = gravity
         self._paper = paper
-        self._applied = np.zeros((self.n_agents, 2))
-        # h = qfrc_bias, or qfrc_bias - qfrc_applied with the paper's gravity (filled in prepare)
-        self._h = self.data.qfrc_bias if gravity != "paper" else np.zeros(self.model.nv)
+        self._applied = np.zeros(self._dof.shape)
+        self._passive = compensate == "bias+passive"
+        # h = qfrc_bias (a view: nothing to copy), or a buffer filled in prepare with
+        # qfrc_bias - qfrc_passive and / or minus the paper's applied gravity
+        self._h = self.data.qfrc_bias if (gravity != "paper" and not self._passive) else np.zeros(self.model.nv)
+        gear = np.asarray(scene.gear, dtype=float).ravel()
+        self._gear = None if np.all(gear == 1.0) else gear  # ctrl = tau / gear
+        m = self.model
+        # constraints exist only with limits, friction loss or contacts; the paper's arm has none
+        self._track = bool(m.jnt_limited.any() or m.dof_frictionloss.any()
+                           or ((m.geom_contype != 0) | (m.geom_conaffinity != 0)).any())
+        self.constraint_peak = np.zeros(self.n_agents)  # (N,) max |qfrc_constraint| on the arm's joints [N m]
 
     @property
     def time(self) -> float:
@@ -75,6 +103,7 @@ class MujocoPlant:
     def reset(self, x: np.ndarray, xd: np.ndarray) -> None:
         """mj_resetData, then set x, x' (N, 2) [rad], [rad/s]."""
         self._mj.mj_resetData(self.model, self.data)
+        self.constraint_peak[:] = 0.0
         self.data.qpos[self._qpos] = x
         self.data.qvel[self._dof] = xd
 
@@ -87,6 +116,10 @@ class MujocoPlant:
             self.data.qfrc_applied[self._dof] = self._applied
             self._h[:] = self.data.qfrc_bias
             self._h[self._dof] -= self._applied
+            if self._passive:
+                self._h -= self.data.qfrc_passive
+        elif self._passive:
+            np.subtract(self.data.qfrc_bias, self.data.qfrc_passive, out=self._h)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """x, x' (N, 2) [rad], [rad/s], read from MjData."""
@@ -103,9 +136,11 @@ class MujocoPlant:
         return d.qpos, d.qvel, d.M, self._h, self._qpos, self._dof, self._Midx
 
     def apply(self, tau: np.ndarray) -> None:
-        """Set the motors to τ (N, 2) [N m] and finish the step (mj_step2)."""
-        self.data.ctrl[self._act] = tau.ravel()
+        """Joint torques ``tau`` (N, dof) [N m] -> each motor's ctrl = tau / gear; one step."""
+        self.data.ctrl[self._act] = tau.ravel() if self._gear is None else tau.ravel() / self._gear
         self._mj.mj_step2(self.model, self.data)
+        if self._track:  # qfrc_constraint of the step just taken
+            _track_peak(self.data.qfrc_constraint, self._dof, self.constraint_peak)
 
     @contextlib.contextmanager
     def watch_warnings(self):
