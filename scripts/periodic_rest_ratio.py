@@ -14,11 +14,15 @@ Seeds change the initial state only when the scenario draws it (initial.x = "ran
 from __future__ import annotations
 
 import argparse
+import math
+import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from fts_mj import load_scenario
+from fts_mj.errors import FtsMjError, ScenarioError
 from fts_mj.scenario import parse_override
 from fts_mj.studies.sweep import Vary, plan, results_csv, results_rows, run_sweep, sweep_figures
 
@@ -33,6 +37,31 @@ def periodic(eps: float, period: float, t_final: float) -> list[list[float]]:
         out.append([round(s, 12), round(min(t + period, t_final), 12)])
         t += period
     return out
+
+
+def parse_periods(text: str) -> list[float]:
+    """``--period`` as a list of cycle lengths [s], each finite and > 0 (0 would never end a cycle)."""
+    try:
+        periods = [float(v) for v in text.split(",")]
+    except ValueError:
+        periods = []
+    if not periods or not all(math.isfinite(v) and v > 0 for v in periods):
+        raise ScenarioError(f"--period expects cycle lengths > 0 s, one or a list like 1,2,4, got {text!r}")
+    return periods
+
+
+def parse_eps(text: str) -> list[float]:
+    """``--eps start:stop:count`` as the rest ratios, each in (0, 1) (a cycle needs communication and rest)."""
+    parts = text.split(":")
+    try:
+        lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
+        if len(parts) != 3:
+            raise ValueError
+    except (ValueError, IndexError):
+        raise ScenarioError(f"--eps expects start:stop:count (e.g. 0.05:0.95:19), got {text!r}") from None
+    if n < 1 or not (0 < lo < 1 and 0 < hi < 1):
+        raise ScenarioError(f"--eps {text!r}: start and stop must be rest ratios in (0, 1) and count >= 1")
+    return [float(f"{v:.12g}") for v in np.linspace(lo, hi, n)]
 
 
 def main() -> None:
@@ -51,9 +80,8 @@ def main() -> None:
     add_figure_args(p, dpi=110)
     a = p.parse_args()
     base = load_scenario(None, dict(parse_override(s) for s in a.overrides))
-    lo, hi, n = a.eps.split(":")
-    eps = [float(f"{v:.12g}") for v in np.linspace(float(lo), float(hi), int(n))]
-    periods = [float(v) for v in a.period.split(",")]
+    eps = parse_eps(a.eps)
+    periods = parse_periods(a.period)
     cases = [(e, P, periodic(e, P, base.sim.t_final)) for P in periods for e in eps]
     vary = Vary("schedule.rest_intervals", tuple(iv for _, _, iv in cases))
     specs = plan(base, [vary], a.seeds)
@@ -76,4 +104,16 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    shown: set[str] = set()
+
+    def _show(message, *_a, **_k):  # one line each, and each text once, as the CLI prints them
+        if str(message) not in shown:
+            shown.add(str(message))
+            print(f"periodic_rest_ratio: warning: {message}", file=sys.stderr)
+
+    warnings.showwarning = _show
+    try:
+        main()
+    except FtsMjError as exc:  # a bad option or scenario value: one line, exit status 2
+        print(f"periodic_rest_ratio: error: {exc}", file=sys.stderr)
+        sys.exit(2)

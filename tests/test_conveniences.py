@@ -305,3 +305,16 @@ def test_dynamics_figures_take_the_formats_and_keep_the_png_report_md_embeds(tmp
     path = plot_trajectory_difference(cmp, [(0.5, 1.0)], tmp_path / "d.png", formats=("svg",), dpi=40)
     assert path == tmp_path / "d.png" and path.exists() and (tmp_path / "d.svg").exists()
     assert not (tmp_path / "d.pdf").exists()
+
+
+@pytest.mark.parametrize("args, names", [(["--period", "0"], "--period"), (["--period", "two"], "--period"),
+                                         (["--eps", "foo"], "--eps"), (["--eps", "0:0.9:5"], "--eps"),
+                                         (["--set", "gain.k1=1"], "'gains'")])
+def test_periodic_script_refuses_bad_options_in_one_line(args, names, monkeypatch, capsys, no_work):
+    # --period 0 used to loop forever building an endless interval list; the others were tracebacks
+    monkeypatch.setattr(sys, "argv", ["periodic_rest_ratio.py", "--out", "unused", *args])
+    with pytest.raises(SystemExit) as exc:
+        runpy.run_path(str(ROOT / "scripts" / "periodic_rest_ratio.py"), run_name="__main__")
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("periodic_rest_ratio: error:") and names in err[0], err
