@@ -94,4 +94,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    from fts_mj.cli import one_line_warnings
+
+    one_line_warnings("bench_video")
     main()

@@ -68,7 +68,10 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    from fts_mj.cli import one_line_warnings
     from fts_mj.errors import FtsMjError
+
+    one_line_warnings("make_paper_media")
 
     try:
         sys.exit(main())

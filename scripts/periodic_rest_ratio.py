@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -104,14 +103,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    shown: set[str] = set()
+    from fts_mj.cli import one_line_warnings
 
-    def _show(message, *_a, **_k):  # one line each, and each text once, as the CLI prints them
-        if str(message) not in shown:
-            shown.add(str(message))
-            print(f"periodic_rest_ratio: warning: {message}", file=sys.stderr)
-
-    warnings.showwarning = _show
+    one_line_warnings("periodic_rest_ratio")
     try:
         main()
     except FtsMjError as exc:  # a bad option or scenario value: one line, exit status 2

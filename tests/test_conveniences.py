@@ -318,3 +318,19 @@ def test_periodic_script_refuses_bad_options_in_one_line(args, names, monkeypatc
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("periodic_rest_ratio: error:") and names in err[0], err
+
+
+def test_scripts_print_warnings_as_one_line(monkeypatch, capsys):
+    import warnings
+
+    from fts_mj.cli import one_line_warnings
+
+    monkeypatch.setattr(warnings, "showwarning", warnings.showwarning)  # restored after the test
+    one_line_warnings("make_paper_media")
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        for _ in range(2):
+            warnings.warn("rest ratio too large", fts_mj.TheoryWarning)
+    assert capsys.readouterr().err.splitlines() == ["make_paper_media: warning: rest ratio too large"]
+    for script in ("make_paper_media.py", "periodic_rest_ratio.py", "bench_video.py"):
+        assert 'one_line_warnings("' in (ROOT / "scripts" / script).read_text(), script

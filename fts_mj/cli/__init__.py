@@ -70,6 +70,19 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def one_line_warnings(prefix: str) -> None:
+    """Print every warning from now on as one line ``PREFIX: warning: TEXT`` on stderr, each text once,
+    like the CLI's errors (the scripts call it too), instead of Python's two lines with the source."""
+    shown: set[str] = set()
+
+    def show(message, *_a, **_k):
+        if str(message) not in shown:
+            shown.add(str(message))
+            print(f"{prefix}: warning: {message}", file=sys.stderr)
+
+    warnings.showwarning = show
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `fts-mj` parser, one subcommand per entry of ``COMMANDS``."""
     from fts_mj import __version__
@@ -98,15 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.debug = debug
-    if not debug:  # warnings as one line each, like errors, and each text once
-        shown: set[str] = set()
-
-        def show(message, *_a, **_k):
-            if str(message) not in shown:
-                shown.add(str(message))
-                print(f"fts-mj {args.command}: warning: {message}", file=sys.stderr)
-
-        warnings.showwarning = show
+    if not debug:
+        one_line_warnings(f"fts-mj {args.command}")
     try:
         return int(args.func(args) or 0)
     except FtsMjError as exc:
