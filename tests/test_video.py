@@ -1,4 +1,5 @@
 """Headless video: clips decode, the overlays show the gate's state, the ghost sits at x0(t)."""
+import ctypes.util
 import math
 import os
 import subprocess
@@ -207,6 +208,7 @@ def test_bad_sizes_and_names_are_one_line_errors(tmp_path, capsys):
 
 def test_choose_backend(monkeypatch):
     monkeypatch.setattr(glbackend, "problem", None)  # choose() records why it disabled rendering
+    monkeypatch.setattr(glbackend, "hint", None)  # ... and what to do, where installing is not it
     libs = lambda *have: (lambda name: f"lib{name}.so" if name in have else None)  # noqa: E731
     env = {}
     assert glbackend.choose(env, libs("EGL", "OSMesa")) == "egl" and env["MUJOCO_GL"] == "egl"
@@ -218,16 +220,27 @@ def test_choose_backend(monkeypatch):
     assert glbackend.choose(env, libs()) == "glfw"  # a user's choice is kept
     env = {"MUJOCO_GL": "osmesa"}
     assert glbackend.choose(env, libs("EGL")) == "disable" and "libOSMesa" in glbackend.problem
+    assert glbackend.hint is None  # a missing library: install it (INSTALL_HINT)
+    for value in ("glx", "off"):  # the user's own setting is the cause, not a missing library
+        env = {"MUJOCO_GL": value}
+        assert glbackend.choose(env, libs("EGL", "OSMesa")) in ("disable", value) and value in glbackend.problem
+        assert glbackend.hint == "unset MUJOCO_GL, or set it to egl or osmesa"
+    glbackend.choose({}, libs("EGL"))
+    assert glbackend.problem is None and glbackend.hint is None
 
 
-def test_no_gl_backend_is_a_one_line_error(tmp_path):
-    env = dict(os.environ, MUJOCO_GL="disable")
+@pytest.mark.parametrize("value, advice", [("disable", "unset MUJOCO_GL"), ("glx", "unset MUJOCO_GL"),
+                                           ("osmesa", "apt-get install libegl1")])
+def test_no_gl_backend_is_a_one_line_error(tmp_path, value, advice):
+    if value == "osmesa" and ctypes.util.find_library("OSMesa"):
+        pytest.skip("libOSMesa is installed here")
+    env = dict(os.environ, MUJOCO_GL=value)
     p = subprocess.run([sys.executable, "-m", "fts_mj", "snapshot", "--t", "0.2", "--out", str(tmp_path / "f.png"),
                         "--set", "sim.t_final=0.5", "--set", "schedule.clip_to_run=true"],
                        env=env, capture_output=True, text=True, timeout=120)
     errors = [line for line in p.stderr.splitlines() if "error" in line]
     assert p.returncode == 2 and len(errors) == 1, p.stderr
-    assert "apt-get install libegl1" in errors[0] and "libosmesa6" in errors[0]
+    assert advice in errors[0], errors[0]  # installing Mesa does not help a bad MUJOCO_GL value
     assert not (tmp_path / "f.png").exists()
 
 

@@ -25,6 +25,10 @@ KNOWN = {"glfw", *DISABLED}  # the other values mujoco accepts
 
 # why rendering is unavailable, when choose() had to disable it (None: nothing known)
 problem: str | None = None
+# what the user should do about it, where installing a library is not the answer (None: INSTALL_HINT)
+hint: str | None = None
+# the fix when the user's own MUJOCO_GL is what disabled rendering: the libraries may well be there
+SETTING_HINT = "unset MUJOCO_GL, or set it to egl or osmesa"
 
 
 def choose(environ: MutableMapping[str, str] | None = None,
@@ -35,7 +39,8 @@ def choose(environ: MutableMapping[str, str] | None = None,
     Set by the user: kept (normalised: case and surrounding spaces dropped, " EGL " -> "egl"),
     unless it names egl or osmesa and that library is missing.
     """
-    global problem
+    global problem, hint
+    problem = hint = None
     env = os.environ if environ is None else environ
     chosen = env.get("MUJOCO_GL", "").strip().lower()
     if chosen:
@@ -46,11 +51,12 @@ def choose(environ: MutableMapping[str, str] | None = None,
             problem = f"MUJOCO_GL={chosen} but lib{lib} is not installed"
             env["MUJOCO_GL"] = "disable"
         elif chosen in DISABLED:
-            problem = f"MUJOCO_GL={chosen} disables OpenGL"
+            problem, hint = f"MUJOCO_GL={chosen} disables OpenGL", SETTING_HINT
         elif lib is None and chosen not in KNOWN:
             # mujoco itself raises a RuntimeError at import for a value it does not know,
             # which would take simulation down too: disable rendering and say why
             problem = f"MUJOCO_GL={chosen} is not one of {', '.join(sorted(KNOWN | set(LIBRARIES)))}"
+            hint = SETTING_HINT
             env["MUJOCO_GL"] = "disable"
         return env["MUJOCO_GL"]
     for backend, lib in LIBRARIES.items():

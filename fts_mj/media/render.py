@@ -81,7 +81,7 @@ def open_renderer(model, width: int, height: int):
                           "import fts_mj before mujoco or dm_control, or set MUJOCO_GL=egl in the environment")
     if backend in glbackend.DISABLED:
         raise RenderError(f"off-screen rendering is unavailable ({glbackend.problem or 'MUJOCO_GL=' + backend}); "
-                          f"{glbackend.INSTALL_HINT}")
+                          f"{glbackend.hint or glbackend.INSTALL_HINT}")
     try:
         return mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # ImportError, RuntimeError, OpenGL errors: all mean "no GL here"
