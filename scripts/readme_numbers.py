@@ -710,7 +710,7 @@ def _(c):
 @span("rest_ratio_more", "sweeps")
 def _(c):
     by = _by_eps(c.rest_ratio_more)
-    eps = sorted(by)[:5]
+    eps = sorted(by)  # all of them: the tail (0.96, 0.98) rises again, which the first five hide
     return (", ".join(f"{statistics.median(_pos(r) for r in by[e]):.2f}" for e in eps)
             + f" s at {eps[0]:.2f}–{eps[-1]:.2f}")
 
