@@ -841,7 +841,7 @@ class Drift:
     tol: str
 
     def __str__(self) -> str:
-        return f"{self.name}: README says {self.said!r}, now {self.new!r} ({self.tol})"
+        return f"{self.name}: README says {self.said!r}, now {self.new!r} (allowed: {self.tol})"
 
 
 def markers(text: str) -> list[tuple[str, str, re.Match]]:

@@ -70,7 +70,8 @@ def test_the_script_exits_1_naming_the_drift(rn, ctx, readme, tmp_path, monkeypa
     monkeypatch.setattr(rn, "Ctx", lambda **kw: ctx)  # reuse the computed runs
     assert rn.main(["--check", "--only", ",".join(GROUPS), "--no-timing", "--readme", str(bad)]) == 1
     out = capsys.readouterr().out
-    assert "res_estimator: README says '10.49', now '10.39'" in out
+    # the tolerance is labelled as such: "(within a factor 2)" alone read as if the drift were allowed
+    assert "res_estimator: README says '10.49', now '10.39' (allowed: relative" in out
 
 
 def test_tolerances(rn):
