@@ -719,7 +719,7 @@ def _(c):
 @span("rest_ratio_more", "sweeps")
 def _(c):
     by = _by_eps(c.rest_ratio_more)
-    eps = sorted(by)[:5]
+    eps = sorted(by)  # all of them: the tail (0.96, 0.98) rises again, which the first five hide
     return (", ".join(f"{statistics.median(_pos(r) for r in by[e]):.2f}" for e in eps)
             + f" s at {eps[0]:.2f}–{eps[-1]:.2f}")
 
@@ -902,7 +902,7 @@ class Drift:
     tol: str
 
     def __str__(self) -> str:
-        return f"{self.name}: README says {self.said!r}, now {self.new!r} ({self.tol})"
+        return f"{self.name}: README says {self.said!r}, now {self.new!r} (allowed: {self.tol})"
 
 
 def markers(text: str) -> list[tuple[str, str, re.Match]]:
