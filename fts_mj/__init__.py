@@ -2,17 +2,31 @@
 under aperiodically intermittent communication."""
 
 # Off-screen rendering must be chosen before mujoco or dm_control is imported; EGL works on
-# CPU-only machines through Mesa, OSMesa where libEGL is missing (see glbackend.py).
+# CPU-only machines through Mesa, OSMesa where libEGL is missing (see media/glbackend.py).
 from fts_mj.media import glbackend as _glbackend  # noqa: E402
 
 _glbackend.choose()
 
 from fts_mj.errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError, TheoryWarning  # noqa: E402
 from fts_mj.scenario import Scenario, load_scenario, parse_override  # noqa: E402
-from fts_mj.api import Result, simulate  # noqa: E402
-from fts_mj.trajectory import Trajectory  # noqa: E402
+from fts_mj.version import __version__  # noqa: E402
+
+# the simulation stack (mujoco, numba: about a second to import) is loaded on first use, so
+# that `fts-mj --version`, `--help` and `keys` answer at once
+_LAZY = {"simulate": "fts_mj.api", "Result": "fts_mj.api", "Trajectory": "fts_mj.trajectory"}
+
+
+def __getattr__(name: str):
+    """``fts_mj.simulate``, ``fts_mj.Result``, ``fts_mj.Trajectory``, imported when first asked for."""
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'fts_mj' has no attribute {name!r}")
+
 
 __all__ = ["Scenario", "load_scenario", "parse_override", "simulate", "Result", "Trajectory",
            "FtsMjError", "ScenarioError", "GraphError", "ScheduleError", "ModelError", "OutputError",
-           "DivergenceError", "TheoryWarning"]
-from fts_mj.version import __version__  # noqa: E402
+           "DivergenceError", "TheoryWarning", "__version__"]
