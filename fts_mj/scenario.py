@@ -51,6 +51,12 @@ Pair = tuple[float, float]
 
 # -- the schema: ranges and key metadata -------------------------------------------------------
 
+def _all_at_least(value: Any, low: float, *, strict: bool = False) -> bool:
+    """A number, or a non-empty list of numbers, all finite and >= low (> low when strict)."""
+    vals = list(value) if isinstance(value, (tuple, list)) else [value]
+    return bool(vals) and all(math.isfinite(v) and (v > low if strict else v >= low) for v in vals)
+
+
 def _finite_all(value: Any) -> bool:
     """Every number in a number, a pair or a list of pairs is finite (strings pass: "random")."""
     if isinstance(value, str):
@@ -154,6 +160,62 @@ class PlantConfig:
     compensate: Literal["bias", "bias+passive"] = key(
         "bias", "h of the law on MuJoCo: qfrc_bias (C x' + G), or qfrc_bias - qfrc_passive (also cancels damping "
         "and springs)", label="compensated forces")
+    # model error and unmodelled friction: applied to the simulated plant only, never to
+    # the controller's nominal model (controller.model = "nominal")
+    payload: float | tuple[float, ...] = key(
+        0.0, "point mass at each arm's tool tip (site 'tip', else the arm's last body), one value or one per agent",
+        unit="kg", range=Range(">= 0, finite (one value or one per agent)", lambda v: _all_at_least(v, 0.0),
+                               "must be a finite mass >= 0, or a list of them"),
+        rule="a list has one value per agent (network.n_agents); plant.kind = 'mujoco' only", label="payload")
+    mass_scale: float = key(1.0, "factor on every link's mass and inertia, in the plant only", range=POSITIVE,
+                            rule="plant.kind = 'mujoco' only", label="link mass scale")
+    joint_damping: float = key(0.0, "viscous damping added to every arm joint of the plant (not compensated)",
+                               unit="N m s/rad", range=NON_NEGATIVE, rule="plant.kind = 'mujoco' only",
+                               label="added joint damping")
+    frictionloss: float = key(0.0, "dry friction added to every arm joint of the plant (not compensated)",
+                              unit="N m", range=NON_NEGATIVE, rule="plant.kind = 'mujoco' only",
+                              label="added friction loss")
+
+
+@dataclass(frozen=True)
+class ActuatorConfig:
+    """[actuator]: what the motors can deliver."""
+
+    # set as each motor's forcerange (divided by its gear) when the scene is compiled, and
+    # clipped alike in the analytic plants; the law does not know it
+    torque_limit: float | tuple[float, ...] | None = key(
+        None, "largest |joint torque| a motor delivers, one value or one per joint; \"off\": no limit", unit="N m",
+        range=Range("> 0, finite (one value or one per joint)", lambda v: _all_at_least(v, 0.0, strict=True),
+                    "must be a positive finite torque, or a list of them"),
+        none="off", rule="a list has one value per joint of the arm", label="torque limit")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """[control]: when the law runs."""
+
+    # the law runs every period / sim.dt physics steps with its Euler step set to the period;
+    # the torque is held in between (zero-order hold) and the gate sampled at the ticks
+    period: float | None = key(None, "control period; \"step\": every physics step (sim.dt)", unit="s",
+                               range=POSITIVE, none="step", rule="a whole multiple of sim.dt",
+                               label="control period")
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """[sensor]: what the controller measures of its own arm (the log keeps the true state too)."""
+
+    position_noise: float = key(0.0, "std of the Gaussian noise on measured joint angles (seeded by sim.seed)",
+                                unit="rad", range=NON_NEGATIVE, label="position noise")
+    velocity_noise: float = key(0.0, "std of the Gaussian noise on measured joint velocities (seeded by sim.seed)",
+                                unit="rad/s", range=NON_NEGATIVE, label="velocity noise")
+    encoder_resolution: float = key(0.0, "measured angles are rounded to whole multiples of it; 0: exact",
+                                    unit="rad", range=NON_NEGATIVE, label="encoder resolution")
+    velocity: Literal["true", "difference"] = key(
+        "true", "measured velocity: the true one (plus noise), or differenced measured angles over the period",
+        label="velocity measurement")
+    velocity_cutoff: float | None = key(None, "cutoff of a first-order filter on the measured velocity; \"off\": none",
+                                        unit="Hz", range=POSITIVE, none="off", label="velocity filter cutoff")
 
 
 @dataclass(frozen=True)
@@ -258,8 +320,9 @@ class ControllerConfig:
         "compiled", "compiled: one numba kernel for all followers; reference: one object per follower, "
         "messages routed one by one (same torques to 1e-12)", label="implementation")
     # where the controller's M, C x', G come from: the plant it runs on, or an analytic model
-    model: Literal["plant", "consistent", "paper"] = key(
-        "plant", "where the controller's M, C x', G come from: the plant, or an analytic model",
+    model: Literal["plant", "consistent", "paper", "nominal"] = key(
+        "plant", "where the controller's M, C x', G come from: the plant, an analytic model, or nominal: a "
+        "separately compiled copy of the arms without plant.payload, mass_scale, joint_damping, frictionloss",
         label="controller model")
     # boundary layer on sig(z)^alpha of (16), (17): |z| < sig_delta is replaced by its
     # linear chord. 0 is the paper's exact law.
@@ -338,6 +401,9 @@ SECTIONS: dict[str, type] = {
     "model": ModelConfig,
     "paper_model": PaperModelConfig,
     "plant": PlantConfig,
+    "actuator": ActuatorConfig,
+    "control": ControlConfig,
+    "sensor": SensorConfig,
     "leader": LeaderConfig,
     "network": NetworkConfig,
     "schedule": ScheduleConfig,
@@ -357,6 +423,9 @@ class Scenario:
     model: ModelConfig = field(default_factory=ModelConfig)
     paper_model: PaperModelConfig = field(default_factory=PaperModelConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
+    actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
     leader: LeaderConfig = field(default_factory=LeaderConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
@@ -683,6 +752,24 @@ def _check_ranges(s: Scenario) -> None:
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
         raise ScenarioError(f"sim.t_final = {s.sim.t_final:g} s is not a whole number of steps of sim.dt = {s.sim.dt:g} s "
                             f"({steps:.6g} steps)")
+    if s.control.period is not None:
+        k = s.control.period / s.sim.dt
+        if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 1:
+            raise ScenarioError(f"scenario key 'control.period' = {s.control.period!r} s must be a whole multiple of "
+                                f"sim.dt = {s.sim.dt!r} s (got {k:.6g} steps)")
+    payload = s.plant.payload
+    if isinstance(payload, tuple) and len(payload) != s.network.n_agents:
+        raise ScenarioError(f"scenario key 'plant.payload' lists {len(payload)} masses but network.n_agents = "
+                            f"{s.network.n_agents}: give one value for all agents, or one per agent")
+    perturbed = [k for k in ("payload", "mass_scale", "joint_damping", "frictionloss")
+                 if getattr(s.plant, k) != {"mass_scale": 1.0}.get(k, 0.0) and not isinstance(getattr(s.plant, k), tuple)
+                 or isinstance(getattr(s.plant, k), tuple) and any(getattr(s.plant, k))]
+    if perturbed and s.plant.kind != "mujoco":
+        raise ScenarioError(f"scenario key 'plant.{perturbed[0]}' changes the MuJoCo plant only, but plant.kind = "
+                            f"{s.plant.kind!r}: use plant.kind = 'mujoco'")
+    if s.controller.model == "nominal" and s.plant.kind != "mujoco":
+        raise ScenarioError(f"controller.model = 'nominal' is a copy of the MuJoCo scene, but plant.kind = "
+                            f"{s.plant.kind!r}: use plant.kind = 'mujoco'")
     for key in ("initial.x_range", "initial.xd_range"):
         lo, hi = s.get(key)
         if lo > hi:

@@ -161,6 +161,12 @@ def make_controller_model(scenario: Scenario, plant, scene=None):
     """None when the controller uses the plant's own M, h; otherwise an analytic model."""
     if scenario.controller.model == "plant":
         return None
+    if scenario.controller.model == "nominal":
+        from fts_mj.model.plant import NominalModel
+        from fts_mj.model.scene import compile_scene
+
+        return NominalModel(compile_scene(scenario, nominal=True), gravity=scenario.plant.gravity,
+                            paper=scenario.paper_model, compensate=scenario.plant.compensate)
     from fts_mj.model.analytic import make_dynamics_model
 
     return make_dynamics_model(scenario.controller.model, scenario, scene)
@@ -262,6 +268,12 @@ def make_controller(scenario: Scenario, st: Setup, law: LawParams):
     return wrapped.tick, (lambda: wrapped.tau), None
 
 
+def control_steps(scenario: Scenario) -> int:
+    """Physics steps per control tick: control.period / sim.dt (1 when the period is "step")."""
+    period = scenario.control.period
+    return 1 if period is None else int(round(period / scenario.sim.dt))
+
+
 def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run:
     """Step ``st`` to ``sim.t_final``, or until the state or torque stops being finite or
     bounded (then ``Run.error`` says where, and the trajectory ends at that step).
@@ -296,6 +308,26 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
         qidx = didx = np.arange(dof * n, dtype=np.intp).reshape(n, dof)
         Midx = np.arange(dof * dof * n, dtype=np.intp).reshape(n, dof, dof)
     limit = sim.max_torque
+    # the arm as it is (torque limit, control period, sensors): off by default, and then the
+    # loop below is the paper's, untouched; on, the "general" branch of the loop runs instead
+    from fts_mj.model.scene import torque_limits
+    from fts_mj.model.sensors import Sensors, sensors_on
+
+    hold = control_steps(scenario)
+    tlim = torque_limits(scenario, dof)
+    sensors = Sensors(scenario, n, dof, hold * dt) if sensors_on(scenario) else None
+    general = tlim is not None or hold > 1 or sensors is not None
+    if general:
+        direct = False
+        qidx = didx = np.arange(dof * n, dtype=np.intp).reshape(n, dof)
+        Midx = np.arange(dof * dof * n, dtype=np.intp).reshape(n, dof, dof)
+        tick_log = np.zeros((1, 7, n, dof))  # the controller's row of its last tick
+        tau_cmd = np.zeros((n, dof))  # held between ticks (zero-order hold)
+        tau_out = np.zeros((n, dof))  # what the motors deliver: tau_cmd clipped to the limit
+        cmd_log = np.zeros((rows, n, dof)) if tlim is not None else None
+        xm_log = np.zeros((rows, n, dof)) if sensors is not None else None
+        xdm_log = np.zeros((rows, n, dof)) if sensors is not None else None
+        mask = bmask = None
     error: DivergenceError | None = None
     if warm_up is not None and direct:
         warm_up(xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, gate.link_mask(e.send, e.recv, 0.0),
@@ -314,6 +346,49 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
             if alarms:  # mj_step1 found a bad position or velocity: the state is not usable
                 error = plant.warning_error(alarms[0], t)
                 break
+            if general:
+                row = k // every if k % every == 0 else (rows - 1 if k == steps - 1 else -1)
+                x, xd = plant.state()
+                if k % hold == 0:  # a control tick: measure, sample the gate, run the law
+                    xm, xdm = (x, xd) if sensors is None else sensors.measure(x, xd)
+                    M, h = plant.dynamics() if model is None else model.dynamics(xm, xdm)
+                    xs, vs = np.ascontiguousarray(xm).reshape(-1), np.ascontiguousarray(xdm).reshape(-1)
+                    Ms, hs = np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1)
+                    lead.at(t)
+                    mask = gate.link_mask(e.send, e.recv, t)
+                    bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
+                    peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, tick_log, 0)
+                    if not peak <= limit:
+                        error = _divergence(t, last_tau(), x, xd, limit)
+                        if row >= 0:
+                            rows_written = row
+                        break
+                    tau_cmd[:] = last_tau()
+                    if tlim is None:
+                        tau_out[:] = tau_cmd
+                    else:
+                        np.clip(tau_cmd, -tlim, tlim, out=tau_out)
+                    applied_peak = float(np.abs(tau_out).max())
+                    if applied_peak > peak_max:  # Run.max_abs_torque: what the motors delivered
+                        peak_max = applied_peak
+                if row >= 0:
+                    log[row] = tick_log[0]  # vhat, phi, psi, s of the last tick (held)
+                    log[row, 0], log[row, 1], log[row, 3] = x, xd, tau_out  # true state, applied torque
+                    if cmd_log is not None:
+                        cmd_log[row] = tau_cmd
+                    if sensors is not None:
+                        xm_log[row], xdm_log[row] = sensors.x, sensors.xd
+                    delivered[row] = mask
+                    if not same_links:
+                        delivered_b[row] = bmask
+                    rows_written = row + 1
+                plant.apply(tau_out)
+                if alarms:
+                    error = plant.warning_error(alarms[0], t)
+                    break
+                if progress is not None and k % 1000 == 0:
+                    progress(k, steps)
+                continue
             if not direct:
                 x, xd = plant.state()
                 M, h = plant.dynamics() if model is None else model.dynamics(x, xd)
@@ -349,6 +424,11 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     logged = rows_written  # the failing tick's row is logged too when its state was sound
     traj = _trajectory(log[:logged], logged_k[:logged] * dt, lead, e, eb, delivered[:logged],
                        delivered_b[:logged])
+    if general:
+        if cmd_log is not None:
+            traj.tau_command = cmd_log[:logged]
+        if sensors is not None:
+            traj.x_measured, traj.xd_measured = xm_log[:logged], xdm_log[:logged]
     peaks = getattr(plant, "constraint_peak", None)
     return Run(traj, done, wall, float(peak_max), error, warnings, None if peaks is None else peaks.copy())
 

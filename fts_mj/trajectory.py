@@ -32,6 +32,10 @@ class Trajectory:
     estimator_links: np.ndarray  # (E_B, 2) int: links of G_B (19), as ``links``
     estimator_link_weights: np.ndarray  # (E_B,) b_ij
     estimator_delivered: np.ndarray  # (steps, E_B) bool
+    # present only when the feature is on (None otherwise, and not saved):
+    tau_command: np.ndarray | None = None  # (steps, N, dof) torque the law asked for [N m] (actuator.torque_limit)
+    x_measured: np.ndarray | None = None  # (steps, N, dof) angles the controller measured [rad] ([sensor])
+    xd_measured: np.ndarray | None = None  # (steps, N, dof) velocities the controller measured [rad/s]
 
     @property
     def n_agents(self) -> int:
@@ -47,8 +51,8 @@ class Trajectory:
         return len(self.t)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Every array by name, as saved."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """Every array by name, as saved (the optional ones only when present)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
 
     def save(self, path) -> None:
         """Write the trajectory; the suffix picks the format: ``.npz`` (every array, exact,
@@ -75,7 +79,7 @@ class Trajectory:
         joints = range(1, self.dof + 1)
         cols = ["t", "communicating"] + [f"{name}[{j}]" for name in ("x0", "xd0") for j in joints]
         for f in fields(self):
-            if getattr(self, f.name).ndim == 3:
+            if getattr(self, f.name) is not None and getattr(self, f.name).ndim == 3:
                 cols += [f"{f.name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
         return cols
 
@@ -85,7 +89,8 @@ class Trajectory:
         import io
 
         blocks = [self.t[:, None], self.communicating[:, None].astype(float), self.x0, self.xd0]
-        blocks += [getattr(self, f.name).reshape(len(self), -1) for f in fields(self) if getattr(self, f.name).ndim == 3]
+        blocks += [getattr(self, f.name).reshape(len(self), -1) for f in fields(self)
+                   if getattr(self, f.name) is not None and getattr(self, f.name).ndim == 3]
         table = np.hstack(blocks) if len(self) else np.zeros((0, len(self.csv_columns())))
         buf = io.StringIO()
         buf.write(",".join(self.csv_columns()) + "\n")
@@ -108,16 +113,18 @@ class Trajectory:
             with np.load(path, allow_pickle=False) as data:
                 if not hasattr(data, "files"):
                     raise TrajectoryError(f"{where} is a single array, not an .npz archive written by fts-mj")
-                missing = [f.name for f in fields(cls) if f.name not in data.files]
+                missing = [f.name for f in fields(cls) if f.name not in data.files and f.name not in cls.OPTIONAL]
                 if missing:
                     raise TrajectoryError(f"{where} is incomplete: it lacks {', '.join(missing)}")
-                traj = cls(**{f.name: data[f.name] for f in fields(cls)})
+                traj = cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data.files})
         except FileNotFoundError:
             raise TrajectoryError(f"{where} does not exist") from None
         except (zipfile.BadZipFile, EOFError, ValueError, OSError, KeyError) as exc:
             raise TrajectoryError(f"{where} is corrupt or truncated ({type(exc).__name__}: {exc})".replace("\n", " ")) from None
         traj._check_shapes(where)
         return traj
+
+    OPTIONAL = ("tau_command", "x_measured", "xd_measured")  # saved only when the run has them
 
     # each array's shape in symbols: rows (logged steps), n (agents), E and E_B (links of G, G_B)
     SHAPES = {"t": ("rows",), "communicating": ("rows",), "x0": ("rows", "dof"), "xd0": ("rows", "dof"),
@@ -136,6 +143,8 @@ class Trajectory:
         bad = []
         for f in fields(self):
             arr = getattr(self, f.name)
+            if arr is None:
+                continue
             shape = tuple(sizes.get(d, d) for d in self.SHAPES.get(f.name, ("rows", "n", "dof")))
             if min(sizes.values()) < 0 or arr.shape != shape:
                 bad.append(f"{f.name} {arr.shape}")

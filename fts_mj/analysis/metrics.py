@@ -64,6 +64,7 @@ def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, st
         "dof": int(traj.x.shape[2]),
         "max_abs_torque_per_joint": (np.abs(traj.tau).max(axis=(0, 1)).tolist() if len(traj) else None),
         **constraint_metrics(setup, traj, constraint_peak),
+        **saturation_metrics(scenario, traj),
         "peak_memory_mb": peak_memory_mb(),
         **theory_metrics(scenario, setup, theory),
     }
@@ -131,6 +132,23 @@ def joint_limit_hits(setup, traj: Trajectory) -> list[int] | None:
     lo, hi = m.jnt_range[jid, 0], m.jnt_range[jid, 1]  # (N, dof)
     at = limited & ((traj.x <= lo + m.jnt_margin[jid]) | (traj.x >= hi - m.jnt_margin[jid]))  # (rows, N, dof)
     return at.any(axis=2).sum(axis=0).astype(int).tolist()
+
+
+def saturation_metrics(scenario, traj: Trajectory) -> dict:
+    """With ``actuator.torque_limit`` set: ``torque_saturated_fraction``, the fraction of logged
+    steps at which some joint's commanded |τ| exceeded its limit, ``max_abs_torque_command``
+    [N m], the largest command, and ``torque_saturated_joints``, per joint (dof,) the fraction
+    of logged steps it saturated on some arm. Empty without a limit (the paper's run)."""
+    from fts_mj.model.scene import torque_limits
+
+    if scenario.actuator.torque_limit is None or traj.tau_command is None or not len(traj):
+        return {}
+    lim = torque_limits(scenario, traj.dof)
+    over = np.abs(traj.tau_command) > lim  # (rows, N, dof)
+    return {"torque_limit": lim.tolist(),
+            "torque_saturated_fraction": float(over.any(axis=(1, 2)).mean()),
+            "torque_saturated_joints": over.any(axis=1).mean(axis=0).tolist(),
+            "max_abs_torque_command": _finite(np.abs(traj.tau_command).max())}
 
 
 def constraint_metrics(setup, traj: Trajectory, constraint_peak) -> dict:

@@ -42,8 +42,10 @@ class LawParams(NamedTuple):
 
     @classmethod
     def from_scenario(cls, scenario) -> "LawParams":
-        """The law's constants from the scenario's [gains], [controller] and sim.dt."""
+        """The law's constants from the scenario's [gains], [controller] and the control period
+        (control.period, or sim.dt when it is "step")."""
         g, c = scenario.gains, scenario.controller
+        period = scenario.sim.dt if scenario.control.period is None else scenario.control.period
         return cls(k1=g.k1, k2=g.k2, k3=g.k3, k4=g.k4, a=g.a, y=g.y, y1=g.y1, u=g.u, alpha=g.alpha,
                    sig_delta=c.sig_delta, estimator_sig_delta=c.estimator_sig_delta,
-                   phi_dot=int(PhiDot.parse(c.phi_dot)), phi_dot_floor=c.phi_dot_floor, dt=scenario.sim.dt)
+                   phi_dot=int(PhiDot.parse(c.phi_dot)), phi_dot_floor=c.phi_dot_floor, dt=period)

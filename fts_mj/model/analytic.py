@@ -252,8 +252,10 @@ class AnalyticPlant:
     current state, ``apply(tau)`` solves M qacc = tau - h and advances one step.
     """
 
-    def __init__(self, model, *, dt: float):
+    def __init__(self, model, *, dt: float, torque_limit: np.ndarray | None = None):
         self.model = model
+        self.torque_limit = torque_limit  # (dof,) [N m] or None: tau is clipped to it, as MuJoCo's forcerange does
+        self._applied = None
         self.n_agents = model.n_agents
         self.dt = float(dt)
         self.time = 0.0
@@ -288,6 +290,9 @@ class AnalyticPlant:
         """Apply torques τ (N, 2) [N m] for one semi-implicit Euler step of dt (prepares first if needed)."""
         if self._M is None:
             self.prepare()
+        if self.torque_limit is not None:
+            tau = np.clip(tau, -self.torque_limit, self.torque_limit)
+        self._applied = np.array(tau, dtype=float)
         qacc = self.acceleration(tau)
         # MuJoCo's Euler: velocity first, then position with the new velocity (new arrays,
         # so states handed out by state() are not changed under the caller's feet)
@@ -295,6 +300,11 @@ class AnalyticPlant:
         self._x = self._x + self.dt * self._xd
         self.time += self.dt
         self._M = self._h = None
+
+
+    def applied_torque(self) -> np.ndarray:
+        """Joint torques (N, 2) [N m] of the last apply(), after the torque limit."""
+        return self._applied
 
 
 def make_analytic_plant(scenario, scene=None) -> AnalyticPlant:
@@ -311,7 +321,9 @@ def make_analytic_plant(scenario, scene=None) -> AnalyticPlant:
         model = make_dynamics_model("consistent", scenario, scene)
     else:
         model = make_dynamics_model("paper", scenario, scene)
-    return AnalyticPlant(model, dt=scenario.sim.dt)
+    from fts_mj.model.scene import torque_limits
+
+    return AnalyticPlant(model, dt=scenario.sim.dt, torque_limit=torque_limits(scenario, 2))
 
 
 def _check_rigid(scene) -> None:

@@ -135,6 +135,12 @@ class MujocoPlant:
         d = self.data
         return d.qpos, d.qvel, d.M, self._h, self._qpos, self._dof, self._Midx
 
+    def applied_torque(self) -> np.ndarray:
+        """Joint torques (N, dof) [N m] the motors delivered in the last step: actuator_force
+        times gear, after MuJoCo's forcerange (``actuator.torque_limit``) has clipped them."""
+        gear = np.asarray(self.scene.gear, dtype=float)
+        return self.data.actuator_force[self.scene.actuator_id] * gear
+
     def apply(self, tau: np.ndarray) -> None:
         """Joint torques ``tau`` (N, dof) [N m] -> each motor's ctrl = tau / gear; one step."""
         self.data.ctrl[self._act] = tau.ravel() if self._gear is None else tau.ravel() / self._gear
@@ -182,3 +188,22 @@ class MujocoPlant:
             if w.number:
                 out.append(f"{self._mj.mjtWarning(k).name} (x{w.number})")
         return out
+
+
+class NominalModel:
+    """``controller.model = "nominal"``: the controller's M and h from a separately compiled,
+    unperturbed copy of the scene (no plant.payload, mass_scale, joint_damping, frictionloss),
+    with its own MjData. ``dynamics(x, xd)`` copies the (measured) state in and evaluates it
+    exactly as the plant evaluates its own (:class:`MujocoPlant` prepare and dynamics)."""
+
+    def __init__(self, scene: CompiledScene, *, gravity: str = "physical", paper=None, compensate: str = "bias"):
+        self.copy = MujocoPlant(scene, gravity=gravity, paper=paper, compensate=compensate)
+        self.n_agents = scene.n_agents
+
+    def dynamics(self, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """M (N, dof, dof) [kg m^2] and h (N, dof) [N m] of the nominal arms at x, x' (N, dof)."""
+        c = self.copy
+        c.data.qpos[c._qpos] = x
+        c.data.qvel[c._dof] = xd
+        c.prepare()
+        return c.dynamics()

@@ -153,8 +153,26 @@ def arm_reach(path: Path) -> float:
     return float(reach)
 
 
-def compose(scenario):
-    """The scene as an ``mjcf.RootElement`` (n_agents arms, camera framing them)."""
+def agent_values(value, n: int) -> list[float]:
+    """One number per agent from a scalar or a list of n (checked by the scenario)."""
+    return [float(v) for v in value] if isinstance(value, (tuple, list)) else [float(value)] * n
+
+
+def _add_payload(arm, mass: float) -> None:
+    """A point mass ``mass`` [kg] at the arm's tool tip: the site named ``tip`` when the arm has
+    one, else the origin of its last body. It is a welded child body with no geom, its own
+    inertia negligible (1e-12 kg m^2: MuJoCo needs it positive), so it changes M by J^T m J."""
+    tip = arm.find("site", "tip")
+    body, pos = (tip.parent, tip.pos if tip.pos is not None else (0.0, 0.0, 0.0)) if tip is not None \
+        else (arm.find_all("body")[-1], (0.0, 0.0, 0.0))
+    b = body.add("body", name="payload", pos=pos)
+    b.add("inertial", pos=(0.0, 0.0, 0.0), mass=mass, diaginertia=(1e-12, 1e-12, 1e-12))
+
+
+def compose(scenario, *, nominal: bool = False):
+    """The scene as an ``mjcf.RootElement`` (n_agents arms, camera framing them). With
+    ``plant.payload`` set, each arm carries its point mass at the tip unless ``nominal``
+    (the unperturbed arm the controller's nominal model is compiled from)."""
     cfg = scenario.model
     n = scenario.network.n_agents
     scene = _load(model_path(cfg.scene))
@@ -174,6 +192,9 @@ def compose(scenario):
                 rgba = mat.rgba if mat.rgba is not None else (1.0, 1.0, 1.0, 1.0)
                 if float(np.mean(rgba[:3])) < 0.5:
                     mat.rgba = (*arm_color(i), float(rgba[3]))
+        payload = agent_values(scenario.plant.payload, n)[i]
+        if payload > 0 and not nominal:
+            _add_payload(arm, payload)
         site = scene.worldbody.add("site", name=f"mount{i + 1}", pos=bases[i], group=4)
         site.attach(arm)
     scene.option.timestep = scenario.sim.dt
@@ -311,12 +332,18 @@ class CompiledScene:
                          for i in range(self.n_agents)])
 
 
-def compile_scene(scenario) -> CompiledScene:
+def compile_scene(scenario, *, nominal: bool = False) -> CompiledScene:
     """Compose and compile the scenario's scene, read each arm's layout and check that the
-    controller can drive it (:func:`check_drivable`). Raises :class:`ModelError`."""
+    controller can drive it (:func:`check_drivable`). Raises :class:`ModelError`.
+
+    Then the plant's perturbations are written into the compiled model (after the check,
+    which refuses only ranges the MJCF itself sets): ``actuator.torque_limit`` as each motor's
+    forcerange (the limit divided by |gear|: the limit is on the joint torque), and, unless
+    ``nominal``, ``plant.mass_scale`` (link masses and inertias), ``plant.joint_damping`` and
+    ``plant.frictionloss`` (added to every arm joint); ``plant.payload`` is composed in."""
     import mujoco
 
-    root = compose(scenario)
+    root = compose(scenario, nominal=nominal)
     try:
         model = mujoco.MjModel.from_xml_string(root.to_xml_string(), assets=root.get_assets())
     except Exception as exc:
@@ -326,7 +353,54 @@ def compile_scene(scenario) -> CompiledScene:
     layout = arm_layout(model, n, arms=[scenario.model.arm] * n if isinstance(scenario.model.arm, str)
                         else list(scenario.model.arm))
     check_drivable(model, layout, max_torque=scenario.sim.max_torque)
+    _perturb(model, layout, scenario, nominal=nominal)
     return CompiledScene(model, n, layout, _block_index(model, layout.dof_adr), root, files)
+
+
+def torque_limits(scenario, dof: int) -> np.ndarray | None:
+    """``actuator.torque_limit`` as (dof,) [N m], or None when "off"; a list of another length
+    than dof raises :class:`ModelError`."""
+    lim = scenario.actuator.torque_limit
+    if lim is None:
+        return None
+    arr = np.array(lim, dtype=float).reshape(-1)
+    if arr.size == 1:
+        return np.full(dof, arr[0])
+    if arr.size != dof:
+        raise ModelError(f"actuator.torque_limit lists {arr.size} values but the arm has {dof} joints: give one "
+                         "value for all joints, or one per joint")
+    return arr
+
+
+def _perturb(model, layout: ArmLayout, scenario, *, nominal: bool) -> None:
+    """Write the torque limit and (unless nominal) the plant's model error into ``model``."""
+    import mujoco
+
+    lim = torque_limits(scenario, layout.dof)
+    if lim is not None:
+        for i in range(layout.n_agents):
+            for c in range(layout.dof):
+                a = layout.actuator_id[i, c]
+                g = abs(float(layout.gear[i, c]))
+                model.actuator_forcelimited[a] = 1
+                model.actuator_forcerange[a] = (-lim[c] / g, lim[c] / g)
+    if nominal:
+        return
+    p = scenario.plant
+    dofs = layout.dof_adr.ravel()
+    model.dof_damping[dofs] += p.joint_damping
+    model.dof_frictionloss[dofs] += p.frictionloss
+    if p.mass_scale != 1.0:
+        owner = np.zeros(model.nbody, dtype=bool)
+        owner[layout.root_body] = True
+        for b in range(1, model.nbody):
+            owner[b] = owner[b] or owner[model.body_parentid[b]]
+        payload = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"arm{i + 1}/payload")
+                   for i in range(layout.n_agents)]
+        owner[[b for b in payload if b >= 0]] = False  # the payload is a given mass, not a link
+        model.body_mass[owner] *= p.mass_scale
+        model.body_inertia[owner] *= p.mass_scale
+        mujoco.mj_setConst(model, mujoco.MjData(model))
 
 
 def check_drivable(model, layout: ArmLayout, *, max_torque: float) -> None:
