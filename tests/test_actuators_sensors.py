@@ -118,3 +118,80 @@ def test_zero_order_hold_over_five_steps(paper, short_run):
 def test_period_not_a_multiple_of_dt_is_one_line(paper):
     with pytest.raises(ScenarioError, match="whole multiple of sim.dt"):
         paper.replace({"control.period": 2.5e-3})
+
+
+# -- 3. model error -------------------------------------------------------------------------
+
+def _tip_jacobian(model, data, agent: int, dofs) -> np.ndarray:
+    """Translational Jacobian (3, dof) of arm ``agent``'s tip site, over its joints."""
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"arm{agent + 1}/tip")
+    jacp = np.zeros((3, model.nv))
+    mujoco.mj_jacSite(model, data, jacp, None, site)
+    return jacp[:, dofs]
+
+
+def test_payload_changes_the_plant_not_the_nominal_model_by_jt_m_j(paper):
+    masses = [0.0, 0.25, 0.5, 1.0]
+    sc = paper.replace({"plant.payload": masses, "controller.model": "nominal"})
+    st = setup(sc)
+    nominal = st.model
+    x = np.array([[0.3, 0.7], [1.1, -0.4], [2.0, 0.9], [-0.6, 1.5]])
+    xd = np.array([[0.2, -0.1], [0.5, 0.3], [0.0, 0.4], [-0.3, 0.1]])
+    st.plant.reset(x, xd)
+    st.plant.prepare()
+    M_plant = st.plant.dynamics()[0].copy()
+    M_nom, _ = nominal.dynamics(x, xd)
+    # the nominal copy is the unperturbed scene: equal to a plant compiled without the payload
+    bare = MujocoPlant(compile_scene(paper))
+    bare.reset(x, xd)
+    bare.prepare()
+    np.testing.assert_allclose(M_nom, bare.dynamics()[0], rtol=0, atol=1e-12)
+    d = st.plant.data
+    for i, m in enumerate(masses):
+        J = _tip_jacobian(st.plant.model, d, i, st.scene.dof_adr[i])
+        np.testing.assert_allclose(M_plant[i] - M_nom[i], m * J.T @ J, rtol=0, atol=1e-9)
+    assert np.abs(M_plant[3] - M_nom[3]).max() > 0.1  # 1 kg at 1 m: a visible change
+
+
+def test_nominal_controller_never_sees_the_payload(paper):
+    """With controller.model = 'plant' the law compensates the payload (it reads the plant's
+    M, h); 'nominal' does not, so the runs differ; 'nominal' without a payload is 'plant'."""
+    plant = sim(paper, **{"plant.payload": 0.5})
+    nominal = sim(paper, **{"plant.payload": 0.5, "controller.model": "nominal"})
+    assert not np.allclose(plant.trajectory.tau, nominal.trajectory.tau)
+    same = sim(paper, **{"controller.model": "nominal"})
+    base = sim(paper)
+    np.testing.assert_allclose(same.trajectory.x, base.trajectory.x, rtol=0, atol=1e-12)
+
+
+def test_mass_scale_scales_the_plant_links_only(paper):
+    sc = paper.replace({"plant.mass_scale": 1.5})
+    m0, m1 = compile_scene(paper).model, compile_scene(sc).model
+    np.testing.assert_allclose(m1.body_mass, 1.5 * m0.body_mass)
+    np.testing.assert_allclose(m1.body_inertia, 1.5 * m0.body_inertia)
+    np.testing.assert_array_equal(compile_scene(sc, nominal=True).model.body_mass, m0.body_mass)
+
+
+def test_model_error_keys_refuse_analytic_plants(paper):
+    with pytest.raises(ScenarioError, match="plant.payload"):
+        paper.replace({"plant.payload": 0.1, "plant.kind": "analytic"})
+    with pytest.raises(ScenarioError, match="one per agent"):
+        paper.replace({"plant.payload": [0.1, 0.2]})
+
+
+# -- 4. unmodelled friction -----------------------------------------------------------------
+
+def test_friction_is_in_the_plant_and_leaves_a_residual(paper):
+    sc = paper.replace({"plant.joint_damping": 0.05, "plant.frictionloss": 0.2})
+    m = compile_scene(sc).model
+    m0 = compile_scene(paper).model
+    np.testing.assert_allclose(m.dof_damping, m0.dof_damping + 0.05)
+    np.testing.assert_allclose(m.dof_frictionloss, m0.dof_frictionloss + 0.2)
+    nom = compile_scene(sc, nominal=True).model
+    np.testing.assert_array_equal(nom.dof_damping, m0.dof_damping)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        clean = fts_mj.simulate(paper.replace({"sim.t_final": 10.0}))
+        rough = fts_mj.simulate(sc.replace({"sim.t_final": 10.0}))
+    # friction loss is a constraint the law does not see: the arms stop short of the leader
+    assert rough.metrics["final_position_error"] > 100 * clean.metrics["final_position_error"]
