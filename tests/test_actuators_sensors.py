@@ -195,3 +195,90 @@ def test_friction_is_in_the_plant_and_leaves_a_residual(paper):
         rough = fts_mj.simulate(sc.replace({"sim.t_final": 10.0}))
     # friction loss is a constraint the law does not see: the arms stop short of the leader
     assert rough.metrics["final_position_error"] > 100 * clean.metrics["final_position_error"]
+
+
+# -- 5. sensors -----------------------------------------------------------------------------
+
+def test_noise_std_is_the_setting_and_the_log_keeps_the_true_state(paper, short_run):
+    r = sim(paper, **{"sensor.position_noise": 2e-3, "sensor.velocity_noise": 5e-3, "sim.t_final": 1.0})
+    tr = r.trajectory
+    ex, ev = tr.x_measured - tr.x, tr.xd_measured - tr.xd  # 1000 ticks x 4 arms x 2 joints
+    assert np.std(ex) == pytest.approx(2e-3, rel=0.05)
+    assert np.std(ev) == pytest.approx(5e-3, rel=0.05)
+    assert abs(np.mean(ex)) < 4 * 2e-3 / np.sqrt(ex.size)
+    # the law acted on the measurements: the torques differ from the exact run's
+    assert not np.allclose(tr.tau[:500], short_run.trajectory.tau, atol=1e-6)
+
+
+def test_the_controller_sees_only_the_measurement(paper):
+    """The first tick's torque is the law's on the measured state (the plant's M, h)."""
+    from fts_mj.control.compiled import CompiledFollowers
+    from fts_mj.control.params import LawParams
+    from fts_mj.simulation import Leader
+
+    sc = paper.replace({**SHORT, "sensor.position_noise": 1e-2, "sensor.velocity_noise": 1e-2})
+    r = sim(sc)
+    st = setup(sc)
+    st.plant.reset(st.x_init, st.xd_init)
+    st.plant.prepare()
+    M, h = st.plant.dynamics()
+    lead = Leader(sc, 2)
+    lead.at(0.0)
+    e = st.graph.edges
+    ctrl = CompiledFollowers(LawParams.from_scenario(sc), e, st.estimator_graph.edges, st.vhat_init)
+    mask = st.gate.link_mask(e.send, e.recv, 0.0)
+    tau = ctrl.torque(r.trajectory.x_measured[0], r.trajectory.xd_measured[0], M, h, lead.x0, lead.xd0, mask, mask)
+    np.testing.assert_allclose(r.trajectory.tau[0], tau, rtol=0, atol=1e-12)
+    true = CompiledFollowers(LawParams.from_scenario(sc), e, st.estimator_graph.edges, st.vhat_init)
+    assert not np.allclose(true.torque(st.x_init, st.xd_init, M, h, lead.x0, lead.xd0, mask, mask), tau, atol=1e-3)
+
+
+def test_encoder_quantises_to_whole_multiples(paper):
+    res = 2 * np.pi / 4096  # a 12-bit encoder
+    r = sim(paper, **{"sensor.encoder_resolution": res})
+    q = r.trajectory.x_measured / res
+    np.testing.assert_allclose(q, np.round(q), rtol=0, atol=1e-9)
+    assert np.abs(r.trajectory.x_measured - r.trajectory.x).max() <= res / 2 + 1e-12
+    np.testing.assert_array_equal(r.trajectory.xd_measured, r.trajectory.xd)  # velocity "true"
+
+
+def test_same_seed_same_noise_other_seed_other_noise(paper):
+    over = {"sensor.position_noise": 1e-3, "initial.x": "random", "initial.xd": "random"}
+    a, b = sim(paper, **over), sim(paper, **over)
+    c = sim(paper, **over, **{"sim.seed": 1})
+    np.testing.assert_array_equal(a.trajectory.x_measured, b.trajectory.x_measured)
+    np.testing.assert_array_equal(a.trajectory.x, b.trajectory.x)
+    assert not np.allclose(a.trajectory.x_measured - a.trajectory.x, c.trajectory.x_measured - c.trajectory.x)
+
+
+def test_differenced_velocity_and_its_filter(paper):
+    from fts_mj.model.sensors import Sensors
+
+    sc = paper.replace({"sensor.velocity": "difference", "control.period": 2e-3})
+    r = sim(sc)
+    tr = r.trajectory
+    # (x(t) - x(t - T)) / T of the true angles, at the ticks (every 2nd logged step)
+    ticks = np.arange(2, len(tr), 2)
+    np.testing.assert_allclose(tr.xd_measured[ticks], (tr.x[ticks] - tr.x[ticks - 2]) / 2e-3, rtol=0, atol=1e-9)
+    # the filter: a step input reaches 1 - exp(-2 pi fc t) after t
+    s = Sensors(paper.replace({"sensor.velocity_cutoff": 10.0}), 1, 1, 1e-3)
+    s.measure(np.zeros((1, 1)), np.zeros((1, 1)))
+    for _ in range(50):
+        v = s.measure(np.zeros((1, 1)), np.ones((1, 1)))[1]
+    assert v[0, 0] == pytest.approx(1 - np.exp(-2 * np.pi * 10.0 * 0.05), rel=1e-12)
+
+
+def test_sensor_keys_from_the_cli_and_bad_values(paper, tmp_path):
+    from fts_mj.scenario import load_scenario, parse_override
+
+    sc = load_scenario(overrides=dict(parse_override(t) for t in (
+        "sensor.position_noise=1e-3", "sensor.velocity=difference", "sensor.velocity_cutoff=50",
+        "actuator.torque_limit=[5, 2]", "control.period=0.002", "plant.payload=0.3", "plant.mass_scale=1.1",
+        "plant.joint_damping=0.01", "plant.frictionloss=0.01", "controller.model=nominal")))
+    assert sc.sensor.velocity == "difference" and sc.actuator.torque_limit == (5.0, 2.0)
+    assert load_scenario(overrides={"actuator.torque_limit": "off"}).actuator.torque_limit is None
+    for key, bad in (("sensor.position_noise", -1.0), ("sensor.velocity", "guess"),
+                     ("sensor.velocity_cutoff", 0.0), ("plant.mass_scale", 0.0)):
+        with pytest.raises(ScenarioError, match=key.split(".")[1]) as info:
+            paper.replace({key: bad})
+        assert "\n" not in str(info.value)
