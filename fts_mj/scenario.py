@@ -164,7 +164,7 @@ class PlantConfig:
     # the controller's nominal model (controller.model = "nominal")
     payload: float | tuple[float, ...] = key(
         0.0, "point mass at each arm's tool tip (site 'tip', else the arm's last body), one value or one per agent",
-        unit="kg", range=Range(">= 0, finite (one value or one per agent)", lambda v: _all_at_least(v, 0.0),
+        unit="kg", range=Range(">= 0, finite", lambda v: _all_at_least(v, 0.0),
                                "must be a finite mass >= 0, or a list of them"),
         rule="a list has one value per agent (network.n_agents); plant.kind = 'mujoco' only", label="payload")
     mass_scale: float = key(1.0, "factor on every link's mass and inertia, in the plant only", range=POSITIVE,
@@ -185,7 +185,7 @@ class ActuatorConfig:
     # clipped alike in the analytic plants; the law does not know it
     torque_limit: float | tuple[float, ...] | None = key(
         None, "largest |joint torque| a motor delivers, one value or one per joint; \"off\": no limit", unit="N m",
-        range=Range("> 0, finite (one value or one per joint)", lambda v: _all_at_least(v, 0.0, strict=True),
+        range=Range("> 0, finite", lambda v: _all_at_least(v, 0.0, strict=True),
                     "must be a positive finite torque, or a list of them"),
         none="off", rule="a list has one value per joint of the arm", label="torque limit")
 

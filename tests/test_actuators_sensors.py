@@ -282,3 +282,12 @@ def test_sensor_keys_from_the_cli_and_bad_values(paper, tmp_path):
         with pytest.raises(ScenarioError, match=key.split(".")[1]) as info:
             paper.replace({key: bad})
         assert "\n" not in str(info.value)
+
+
+def test_reference_and_compiled_agree_on_the_general_loop(paper):
+    """Limit, hold and noise together: the per-agent reference and the kernel give the same run."""
+    over = {"actuator.torque_limit": 20.0, "control.period": 2e-3, "sensor.position_noise": 1e-3}
+    a = sim(paper, **over)
+    b = sim(paper, **over, **{"controller.implementation": "reference"})
+    for k in ("tau", "tau_command", "x", "x_measured", "vhat"):
+        np.testing.assert_allclose(getattr(a.trajectory, k), getattr(b.trajectory, k), rtol=0, atol=1e-9, err_msg=k)
