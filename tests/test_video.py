@@ -1,5 +1,6 @@
 """Headless video: clips decode, the overlays show the gate's state, the ghost sits at x0(t)."""
 import ctypes.util
+import dataclasses
 import math
 import os
 import subprocess
@@ -301,3 +302,26 @@ def test_clip_window(tmp_path, short_run):
     assert info.frames == 10
     with pytest.raises(RenderError, match="within the run"):
         write_video(s, traj, tmp_path / "x.mp4", fps=10, width=64, height=48, t_start=1.5, t_end=3.0)
+
+
+def test_saturated_joints_are_marked(paper):
+    """With a torque limit, a joint whose motor clipped the law's torque carries a red ball:
+    the flags come from tau != tau_command, and the marked frame has more strong red."""
+    s = paper.replace({"sim.t_final": 0.3, "actuator.torque_limit": 10.0})
+    traj = fts_mj.simulate(s).trajectory
+    links = graph_links(traj)
+    (state,) = frame_states(s, traj, [0.2], links=links)
+    row = int(np.searchsorted(traj.t, 0.2 + 1e-9)) - 1
+    np.testing.assert_array_equal(state.saturated, np.abs(traj.tau_command[row]) > 10.0)
+    assert state.saturated.any()
+    with SceneRenderer(s, links=links, width=W, height=H) as r:
+        marked = r.render(state, hud=False)
+        plain = r.render(dataclasses.replace(state, saturated=None), hud=False)
+
+    def red(f):
+        f = f.astype(int)
+        return int(((f[..., 0] > 180) & (f[..., 1] < 60) & (f[..., 2] < 60)).sum())
+
+    assert red(marked) > red(plain) + 20
+    unlimited = fts_mj.simulate(paper.replace({"sim.t_final": 0.3})).trajectory
+    assert frame_states(paper, unlimited, [0.2], links=links)[0].saturated is None

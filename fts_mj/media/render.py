@@ -42,6 +42,8 @@ LEGENDS = ("ghost: leader's pose x0(t) on every arm   gold link: delivering   gr
            "ghost: leader's pose x0(t)   gold: delivering   grey: rest",
            "ghost = x0(t)  gold = on  grey = rest")
 MSAA_CHOICES = (0, 1, 2, 4, 8)  # multisamples per pixel the off-screen buffer may take
+SATURATED_RGBA = (0.9, 0.05, 0.05, 1.0)  # the marker on a joint whose torque was clipped
+SATURATED_RADIUS = 0.09  # [m per m of the arms' reach]
 
 
 class RenderError(FtsMjError):
@@ -58,6 +60,7 @@ class FrameState:
     links: np.ndarray  # (E,) bool: the gate delivers on link e at t (order of SceneRenderer.links)
     communicating: bool  # the run's logged gate state (leader -> follower 1)
     error: float  # max over arms and joints of |x_i - x0| [rad]
+    saturated: np.ndarray | None = None  # (N, dof) bool: the motor clipped the law's torque (actuator.torque_limit)
 
 
 def check_size(width: int, height: int) -> None:
@@ -266,6 +269,15 @@ class SceneRenderer:
                            width=EDGE_WIDTH_ON if on else EDGE_WIDTH_OFF)
         self._add_geom(mujoco.mjtGeom.mjGEOM_SPHERE, LEADER_RGBA, size=(LEADER_RADIUS, 0, 0), pos=self.leader_pos)
 
+    def _add_saturation(self, saturated: np.ndarray) -> None:
+        """A red ball on every joint (N, dof) whose motor clipped the law's torque at this row."""
+        import mujoco
+
+        for i, j in zip(*np.nonzero(saturated)):
+            anchor = self.data.xanchor[self.layout.joint_id[i, j]]
+            self._add_geom(mujoco.mjtGeom.mjGEOM_SPHERE, SATURATED_RGBA, size=(SATURATED_RADIUS * self.reach, 0, 0),
+                           pos=anchor)
+
     def render(self, state: FrameState, *, arms: bool = True, ghost: bool = True, network: bool = True,
                hud: bool = True, ghost_rgba=GHOST_RGBA) -> np.ndarray:
         """(height, width, 3) uint8 frame of ``state``; the flags leave layers out (for tests)."""
@@ -283,6 +295,8 @@ class SceneRenderer:
             self._add_ghost(np.asarray(state.x0, dtype=float), ghost_rgba)
         if network:
             self._add_network(np.asarray(state.links, dtype=bool))
+        if arms and state.saturated is not None:
+            self._add_saturation(np.asarray(state.saturated, dtype=bool))
         frame = self.renderer.render()
         if hud:
             self.draw_hud(frame, state, network=network)
@@ -314,7 +328,8 @@ class SceneRenderer:
                                      pad=pad)
         y += boxes["status"][3] + pad
         boxes["error"] = draw_label(frame, f"max |x_i - x0| = {state.error:.2e} rad", x, y, g, pad=pad)
-        fits = [t for t in LEGENDS if text_size(t, self.small)[0] + 2 * pad <= self.width - 2 * x]
+        legends = LEGENDS if state.saturated is None else tuple(f"{t}   red: torque clipped" for t in LEGENDS)
+        fits = [t for t in legends if text_size(t, self.small)[0] + 2 * pad <= self.width - 2 * x]
         legend = fits[0] if fits else ""
         h = self.small.height
         boxes["legend"] = draw_label(frame, legend, x, self.height - h - x - 2 * pad, self.small, pad=pad,

@@ -86,12 +86,15 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
     directions = [[index[d] for d in ((a, b), (b, a)) if d in index] for a, b in links]
     rows = np.clip(np.searchsorted(traj.t, np.asarray(times) + 1e-9, side="right") - 1, 0, len(traj) - 1)
     err = traj.position_error
+    # with a torque limit the log holds what the law asked for: a joint is saturated where the
+    # applied torque differs from it (the motor clipped it)
+    clipped = None if traj.tau_command is None else ~np.isclose(traj.tau, traj.tau_command, rtol=1e-12, atol=1e-12)
     out = []
     for r in rows:
         delivered = traj.delivered[r]
         on = np.array([bool(d) and bool(delivered[d].all()) for d in directions], dtype=bool)
         out.append(FrameState(float(traj.t[r]), traj.x[r], traj.x0[r], on, bool(traj.communicating[r]),
-                              float(err[r])))
+                              float(err[r]), None if clipped is None else clipped[r]))
     return out
 
 
