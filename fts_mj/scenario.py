@@ -93,6 +93,8 @@ SIG_DELTA = Range(">= 0, finite (0 = exact sig)", lambda v: math.isfinite(v) and
                   "must be >= 0 (0 = exact sig)")
 NON_NEGATIVE = Range(">= 0, finite", lambda v: math.isfinite(v) and v >= 0, "must be a finite number >= 0")
 REST_RATIO = Range("[0, 1)", lambda v: math.isfinite(v) and 0.0 <= v < 1.0, "must lie in [0, 1)", ScheduleError)
+LOSS_RATE = Range("[0, 1)", lambda v: math.isfinite(v) and 0.0 <= v < 1.0, "must lie in [0, 1)")
+BURST = Range(">= 1, finite", lambda v: math.isfinite(v) and v >= 1.0, "must be a number of messages >= 1")
 SECONDS = Range("> 0, finite", lambda v: math.isfinite(v) and v > 0,
                 "must be a positive number of seconds", ScheduleError)
 
@@ -295,6 +297,25 @@ class ScheduleConfig:
 
 
 @dataclass(frozen=True)
+class LinksConfig:
+    """[links]: networks as they are: per-link schedules and packet loss (off by default: the
+    paper's global schedule, every message delivered while it communicates)."""
+
+    schedule: Literal["global", "per_link"] = key(
+        "global", "global: the [schedule] opens and closes every link at once; per_link: each undirected link "
+        "i-j also gets its own schedule drawn from schedule.rest_ratio/rho/mu, seeded by (sim.seed, link), and "
+        "[schedule].rest_intervals stays the global one", label="link schedules")
+    loss: Literal["none", "bernoulli", "gilbert_elliott"] = key(
+        "none", "packet loss per link and message: none; bernoulli (independent); gilbert_elliott (bursts, "
+        "a Markov chain per link)", label="loss model")
+    loss_rate: float = key(0.0, "mean loss probability per message", range=LOSS_RATE, label="loss rate")
+    burst_length: float = key(1.0, "mean burst length of gilbert_elliott, in messages", range=BURST,
+                              rule=">= loss_rate / (1 - loss_rate)", label="mean burst length")
+    max_burst: int | None = key(None, "longest run of lost messages on a link; \"off\": no cap",
+                                range=AT_LEAST_1, none="off", label="longest burst")
+
+
+@dataclass(frozen=True)
 class GainsConfig:
     """[gains]: gains of the law (16)-(19), (25)."""
 
@@ -413,6 +434,7 @@ SECTIONS: dict[str, type] = {
     "initial": InitialConfig,
     "sim": SimConfig,
     "metrics": MetricsConfig,
+    "links": LinksConfig,
 }
 
 
@@ -435,6 +457,7 @@ class Scenario:
     initial: InitialConfig = field(default_factory=InitialConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    links: LinksConfig = field(default_factory=LinksConfig)
     source: str = field(default="<defaults>", compare=False)
 
     def __post_init__(self) -> None:
@@ -813,3 +836,11 @@ def _check_paper_inertia(pm, used_by: str) -> None:
             f"indefinite at q2 = 0 or pi (det M = a1 a2 - 4 a3^2 cos^2 q2 = {pm.a1 * pm.a2 - 4 * pm.a3 ** 2:.6g}); "
             f"{used_by} = 'paper' needs a1 a2 > 4 a3^2")
 
+    lk = s.links
+    if lk.loss == "gilbert_elliott" and lk.loss_rate > 0 and lk.burst_length < lk.loss_rate / (1 - lk.loss_rate):
+        raise ScenarioError(f"scenario key 'links.burst_length' = {lk.burst_length:g} is too short for links.loss_rate "
+                            f"= {lk.loss_rate:g}: Gilbert-Elliott needs burst_length >= loss_rate / (1 - loss_rate) "
+                            f"= {lk.loss_rate / (1 - lk.loss_rate):g}")
+    if lk.schedule == "per_link" and s.schedule.rest_ratio is None:
+        raise ScenarioError("links.schedule = 'per_link' draws each link's schedule from schedule.rest_ratio (and "
+                            "rho, mu): set schedule.rest_ratio")

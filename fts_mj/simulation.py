@@ -220,13 +220,37 @@ def setup(scenario: Scenario) -> Setup:
     graph = build_graph(scenario.network, seed=scenario.sim.seed)
     gb = estimator_graph(scenario.network, graph, seed=scenario.sim.seed)
     check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges))
-    schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt)
+    sched_cfg = scenario.schedule
+    if scenario.links.schedule == "per_link":  # the generator draws the links' schedules; the global one is listed
+        import dataclasses
+
+        sched_cfg = dataclasses.replace(sched_cfg, rest_ratio=None, rho=None, mu=None)
+    schedule = build_schedule(sched_cfg, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt)
     scene = compile_scene(scenario)
     plant = make_plant(scenario, scene)
     model = make_controller_model(scenario, plant, scene)
     x, xd, vhat = initial_state(scenario, scene.dof)
     Leader(scenario, scene.dof)  # its dimension is checked before anything runs
-    return Setup(scenario, graph, gb, schedule, IntermittentGate(schedule), plant, model, x, xd, vhat, scene)
+    return Setup(scenario, graph, gb, schedule, make_gate(scenario, schedule, graph, gb), plant, model, x, xd, vhat,
+                 scene)
+
+
+def links_default(scenario: Scenario) -> bool:
+    """True when [links] is the paper's network: one global schedule, no loss."""
+    lk = scenario.links
+    return lk.schedule == "global" and (lk.loss == "none" or lk.loss_rate == 0.0)
+
+
+def make_gate(scenario: Scenario, schedule: Schedule, graph: Graph, gb: Graph) -> Gate:
+    """The paper's :class:`IntermittentGate`, or a :class:`~fts_mj.network.links.LinkGate` when
+    [links] asks for per-link schedules or loss (on every link of G and G_B)."""
+    if links_default(scenario):
+        return IntermittentGate(schedule)
+    from fts_mj.network.links import build_link_gate
+
+    pairs = list(zip(graph.edges.send, graph.edges.recv)) + list(zip(gb.edges.send, gb.edges.recv))
+    return build_link_gate(scenario.links, scenario.schedule, schedule, pairs, t_final=scenario.sim.t_final,
+                           dt=scenario.sim.dt, seed=scenario.sim.seed)
 
 
 class _ReferenceTick:
@@ -238,7 +262,7 @@ class _ReferenceTick:
         self.ctrl = ctrl
         self.tau = None
 
-    def tick(self, t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row):
+    def tick(self, t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask=None):
         x, xd, M, h = xs[qidx], vs[didx], Ms[Midx], hs[didx]
         vhat = self.ctrl.vhat
         tau = self.ctrl.torque_at(t, x, xd, M, h, x0, xd0)
@@ -294,6 +318,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     same_links = eb is e  # G_B = G (the paper's reading): one gate query per tick serves both
     delivered = np.zeros((rows, len(e.send)), dtype=bool)
     delivered_b = delivered if same_links else np.zeros((rows, len(eb.send)), dtype=bool)
+    two = bool(getattr(st.gate, "two_exchanges", False))  # exchange 2 (s) may be delivered otherwise than 1
+    delivered_s = np.zeros((rows, len(e.send)), dtype=bool) if two else None
     law = LawParams.from_scenario(scenario)
     plant, gate, model = st.plant, st.gate, st.model
     plant.reset(st.x_init, st.xd_init)
@@ -357,7 +383,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
                     lead.at(t)
                     mask = gate.link_mask(e.send, e.recv, t)
                     bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
-                    peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, tick_log, 0)
+                    smask = gate.link_mask(e.send, e.recv, t, 1) if two else mask
+                    peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, tick_log, 0, smask)
                     if not peak <= limit:
                         error = _divergence(t, last_tau(), x, xd, limit)
                         if row >= 0:
@@ -381,6 +408,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
                     delivered[row] = mask
                     if not same_links:
                         delivered_b[row] = bmask
+                    if two:
+                        delivered_s[row] = smask
                     rows_written = row + 1
                 plant.apply(tau_out)
                 if alarms:
@@ -398,12 +427,15 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
             row = k // every if k % every == 0 else (rows - 1 if k == steps - 1 else -1)
             mask = gate.link_mask(e.send, e.recv, t)
             bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
+            smask = gate.link_mask(e.send, e.recv, t, 1) if two else mask
             if row >= 0:
                 delivered[row] = mask
                 if not same_links:
                     delivered_b[row] = bmask
+                if two:
+                    delivered_s[row] = smask
                 rows_written = row + 1
-            peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row)
+            peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask)
             if peak > peak_max:  # over every step, logged or not
                 peak_max = peak
             if not peak <= limit:
@@ -424,6 +456,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     logged = rows_written  # the failing tick's row is logged too when its state was sound
     traj = _trajectory(log[:logged], logged_k[:logged] * dt, lead, e, eb, delivered[:logged],
                        delivered_b[:logged])
+    if two:
+        traj.delivered_s = delivered_s[:logged]
     if general:
         if cmd_log is not None:
             traj.tau_command = cmd_log[:logged]

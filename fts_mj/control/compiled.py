@@ -29,12 +29,13 @@ _BACKWARD = int(PhiDot.BACKWARD)  # a compile-time constant for the kernel
 
 @njit(cache=True)
 def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_start,
-         mask, bmask, x0, xd0, P, work, heard_prev, log, row):
+         mask, bmask, smask, x0, xd0, P, work, heard_prev, log, row):
     """One control tick for all followers; returns max |tau| (NaN if any is not finite).
 
     xs, vs, Ms, hs: flat plant buffers (qpos, qvel, sparse M, C x' + G) and qidx, didx (N, dof),
     Midx (N, dof, dof) where each arm's entries sit in them (dof is read from qidx); x0, xd0 (dof,). g_*/b_*: links of G and G_B grouped
-    by receiver (g_start has N + 1 entries), sender 0 the leader. P: a LawParams. work:
+    by receiver (g_start has N + 1 entries), sender 0 the leader. mask, smask (E,): which links of G
+    delivered exchange 1 (the state) and exchange 2 (s); bmask (E_B,): links of G_B (exchange 1). P: a LawParams. work:
     (WORK_ROWS, N, dof) state and outputs; log: (rows, 7, N, dof), written at ``row`` when row >= 0."""
     n, dof = qidx.shape[0], qidx.shape[1]
     k1, k2, k3, k4 = P.k1, P.k2, P.k3, P.k4
@@ -90,7 +91,7 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
         for c in range(dof):
             psi = 0.0
             for e in range(g_start[i], g_start[i + 1]):
-                w = g_w[e] * mask[e]
+                w = g_w[e] * smask[e]
                 ds = S_[i + 1, c] - S_[g_send[e], c]
                 psi += w * (k3 * ds + k4 * _sig(ds, alpha, dl))
             psi = -psi
@@ -160,21 +161,25 @@ class CompiledFollowers:
     psi = property(lambda self: self.work[PSI].copy())
     tau = property(lambda self: self.work[TAU].copy())
 
-    def tick(self, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row) -> float:
-        """:func:`tick` on this team's links and state; returns max |tau| [N m] (NaN if not finite)."""
-        return tick(xs, vs, Ms, hs, qidx, didx, Midx, *self.g, *self.b, mask, bmask, x0, xd0,
+    def tick(self, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask=None) -> float:
+        """:func:`tick` on this team's links and state; returns max |tau| [N m] (NaN if not finite).
+
+        ``smask`` (E,): the links of G that delivered exchange 2 (s); None: the same as ``mask``."""
+        return tick(xs, vs, Ms, hs, qidx, didx, Midx, *self.g, *self.b, mask, bmask,
+                    mask if smask is None else smask, x0, xd0,
                     self.P, self.work, self.heard_prev, log, row)
 
-    def torque(self, x, xd, M, h, x0, xd0, mask, est_mask) -> np.ndarray:
+    def torque(self, x, xd, M, h, x0, xd0, mask, est_mask, s_mask=None) -> np.ndarray:
         """One tick from plain arrays, for any plant and for the equality tests: torques (N, dof) [N m].
 
         ``x``, ``xd`` (N, dof), ``M`` (N, dof, dof), ``h`` (N, dof), the leader's ``x0``, ``xd0`` (dof,), and
-        per-link delivery masks of G and G_B, (E,) and (E_B,) bool. Advances the estimators."""
+        per-link delivery masks of G and G_B, (E,) and (E_B,) bool, and ``s_mask`` (E,) of G's exchange 2
+        (None: ``mask``). Advances the estimators."""
         x, xd, h = (np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (x, xd, h))
         M = np.ascontiguousarray(M, dtype=float).reshape(-1)
         self.tick(x, xd, M, h, self._eye_q, self._eye_q, self._eye_M, np.asarray(x0, float),
                   np.asarray(xd0, float), np.asarray(mask, np.bool_), np.asarray(est_mask, np.bool_),
-                  self._nolog, -1)
+                  self._nolog, -1, None if s_mask is None else np.asarray(s_mask, np.bool_))
         return self.work[TAU].copy()
 
     def rates(self, x, xd, vhat, M, h, x0, xd0, mask, est_mask) -> tuple[np.ndarray, np.ndarray]:

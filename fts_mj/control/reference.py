@@ -179,6 +179,6 @@ class ReferenceFollowers:
         for ag in agents:
             for j in ag.weights:
                 msgs.append(leader_s_message(ag.id, t, ag.dof) if j == LEADER else agents[j - 1].s_message(ag.id, t))
-        inbox_s = route(self.gate, msgs)
+        inbox_s = route(self.gate, msgs, exchange=1)
         return np.array([ag.torque(xd[ag.id - 1], M[ag.id - 1], h[ag.id - 1], inbox_s.get(ag.id, []))
                          for ag in agents])

@@ -72,10 +72,14 @@ class OpenGate:
 OPEN = OpenGate()
 
 
-def route(gate: Gate, messages: Iterable[Message]) -> dict[int, list[Message]]:
-    """Inbox per receiver: only the messages the gate delivers (none at all during rest)."""
+def route(gate: Gate, messages: Iterable[Message], exchange: int = 0) -> dict[int, list[Message]]:
+    """Inbox per receiver: only the messages the gate delivers (none at all during rest).
+
+    ``exchange``: 0 the state, 1 the s of the tick; asked of gates whose exchanges differ
+    (``two_exchanges`` true, e.g. :class:`fts_mj.network.links.LinkGate` with loss)."""
     inbox: dict[int, list[Message]] = {}
+    two = exchange != 0 and getattr(gate, "two_exchanges", False)
     for m in messages:
-        if gate.delivers(m.sender, m.receiver, m.t):
+        if (gate.delivers(m.sender, m.receiver, m.t, exchange) if two else gate.delivers(m.sender, m.receiver, m.t)):
             inbox.setdefault(m.receiver, []).append(m)
     return inbox
