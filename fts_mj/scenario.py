@@ -821,6 +821,14 @@ def _check_ranges(s: Scenario) -> None:
                                 f"value per joint each, got lengths {lengths}")
     if s.plant.kind == "paper" or s.controller.model == "paper":
         _check_paper_inertia(s.paper_model, "plant.kind" if s.plant.kind == "paper" else "controller.model")
+    lk = s.links
+    if lk.loss == "gilbert_elliott" and lk.loss_rate > 0 and lk.burst_length < lk.loss_rate / (1 - lk.loss_rate):
+        raise ScenarioError(f"scenario key 'links.burst_length' = {lk.burst_length:g} is too short for links.loss_rate "
+                            f"= {lk.loss_rate:g}: Gilbert-Elliott needs burst_length >= loss_rate / (1 - loss_rate) "
+                            f"= {lk.loss_rate / (1 - lk.loss_rate):g}")
+    if lk.schedule == "per_link" and s.schedule.rest_ratio is None:
+        raise ScenarioError("links.schedule = 'per_link' draws each link's schedule from schedule.rest_ratio (and "
+                            "rho, mu): set schedule.rest_ratio")
 
 
 def _check_paper_inertia(pm, used_by: str) -> None:
@@ -836,11 +844,3 @@ def _check_paper_inertia(pm, used_by: str) -> None:
             f"indefinite at q2 = 0 or pi (det M = a1 a2 - 4 a3^2 cos^2 q2 = {pm.a1 * pm.a2 - 4 * pm.a3 ** 2:.6g}); "
             f"{used_by} = 'paper' needs a1 a2 > 4 a3^2")
 
-    lk = s.links
-    if lk.loss == "gilbert_elliott" and lk.loss_rate > 0 and lk.burst_length < lk.loss_rate / (1 - lk.loss_rate):
-        raise ScenarioError(f"scenario key 'links.burst_length' = {lk.burst_length:g} is too short for links.loss_rate "
-                            f"= {lk.loss_rate:g}: Gilbert-Elliott needs burst_length >= loss_rate / (1 - loss_rate) "
-                            f"= {lk.loss_rate / (1 - lk.loss_rate):g}")
-    if lk.schedule == "per_link" and s.schedule.rest_ratio is None:
-        raise ScenarioError("links.schedule = 'per_link' draws each link's schedule from schedule.rest_ratio (and "
-                            "rho, mu): set schedule.rest_ratio")

@@ -67,7 +67,44 @@ def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, st
         **saturation_metrics(scenario, traj),
         "peak_memory_mb": peak_memory_mb(),
         **theory_metrics(scenario, setup, theory),
+        **link_metrics(setup),
     }
+
+
+def _longest_false_run(up: np.ndarray) -> int:
+    """Length of the longest run of False in the 1-D bool ``up``."""
+    from fts_mj.network.links import bursts
+
+    b = bursts(~up)
+    return int(b.max()) if len(b) else 0
+
+
+def link_metrics(setup) -> dict:
+    """Per-link figures of a [links] run (empty for the paper's gate): for each undirected link
+    "i-j" (0 the leader) the delivered fraction of its message slots (both exchanges), the longest
+    outage [s] (no state delivered), the measured loss rate (lost among the slots its schedules let
+    through), the mean burst length [messages] of its loss process, and its own schedule's largest
+    rest ratio; ``rest_ratio_max_per_link`` is the worst of these (the global one if none)."""
+    from fts_mj.network.links import LinkGate, bursts
+
+    gate = setup.gate
+    if not isinstance(gate, LinkGate):
+        return {}
+    per = {}
+    for e, (i, j) in enumerate(gate.links):
+        lost, up = gate.lost[:, e, :].reshape(-1), np.repeat(gate.up[:, e], 2)
+        b = bursts(lost)
+        own = gate.link_schedules.get((i, j))
+        per[f"{i}-{j}"] = {
+            "delivered_fraction": float(gate.table[:, e, :].mean()),
+            "longest_outage_s": _longest_false_run(gate.table[:, e, 0]) * gate.dt,
+            "measured_loss_rate": float(lost[up].mean()) if up.any() else None,
+            "mean_burst_length": float(b.mean()) if len(b) else 0.0,
+            "longest_burst": int(b.max()) if len(b) else 0,
+            "rest_ratio_max": own.rest_ratio_max if own is not None else gate.schedule.rest_ratio_max,
+        }
+    worst = max((v["rest_ratio_max"] for v in per.values()), default=gate.schedule.rest_ratio_max)
+    return {"links": per, "rest_ratio_max_per_link": worst}
 
 
 def theory_report(scenario, setup):
@@ -92,6 +129,12 @@ def theory_warnings(th, scenario=None) -> list[str]:
         out.append(f"Theorem 2's conditions fail for these gains with l1 = {th.l1:g}, l2 = {th.l2:g} "
                    f"(no constant Gamma meets them; lambda_min(H) = {th.lambda_min_H:.5f}): "
                    "the paper guarantees nothing for this run")
+    if scenario is not None and scenario.links.schedule == "per_link":
+        out.append("links.schedule = 'per_link': Theorem 2 is stated for one global schedule; each link resting on "
+                   "its own is outside it (metrics report the worst per-link rest ratio)")
+    if scenario is not None and scenario.links.loss != "none" and scenario.links.loss_rate > 0:
+        out.append(f"links.loss = {scenario.links.loss!r} at rate {scenario.links.loss_rate:g}: Theorem 2 assumes every "
+                   "message is delivered while the schedule communicates; lost messages are outside it")
     if th.epsilon >= th.epsilon_tolerable:
         out.append(f"the schedule's maximum rest ratio {th.epsilon:.4f} exceeds the tolerable "
                    f"l1/(l1+l2) = {th.epsilon_tolerable:.4f} of Theorem 2")
