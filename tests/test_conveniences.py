@@ -91,7 +91,7 @@ def _bad(range_text: str) -> float:
 
 def _with_first_number(row, bad):
     default = row["default"]
-    if isinstance(default, str) and row["type"].startswith("number"):  # an optional number, now "off"/"auto"
+    if isinstance(default, str) and row["type"].startswith(("number", "integer")):  # an optional number, now "off"/"auto"
         return bad
     if isinstance(default, str):  # "random" / "zeros": a list of one pair per agent
         return [[bad, 0.0]] + [[0.0, 0.0]] * 3
