@@ -86,12 +86,12 @@ def _bad(range_text: str) -> float:
     """A number outside each range of the schema."""
     return {"> 0, finite": -1.0, "(0, 1)": 1.0, "[0, 1]": 1.5, "finite": math.nan, "integer >= 1": 0,
             "integer >= 0": -1, ">= 0, finite (0 = exact sig)": -0.1, ">= 0, finite": -0.5,
-            "[0, 1)": 1.0}[range_text]
+            "[0, 1)": 1.0, ">= 1, finite": 0.5}[range_text]
 
 
 def _with_first_number(row, bad):
     default = row["default"]
-    if isinstance(default, str) and row["type"].startswith("number"):  # an optional number, now "off"/"auto"
+    if isinstance(default, str) and row["type"].startswith(("number", "integer")):  # an optional number, now "off"/"auto"
         return bad
     if isinstance(default, str):  # "random" / "zeros": a list of one pair per agent
         return [[bad, 0.0]] + [[0.0, 0.0]] * 3
