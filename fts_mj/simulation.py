@@ -320,6 +320,14 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     delivered_b = delivered if same_links else np.zeros((rows, len(eb.send)), dtype=bool)
     two = bool(getattr(st.gate, "two_exchanges", False))  # exchange 2 (s) may be delivered otherwise than 1
     delivered_s = np.zeros((rows, len(e.send)), dtype=bool) if two else None
+
+    def record(row: int, mask: np.ndarray, bmask: np.ndarray, smask: np.ndarray) -> None:
+        """Log which links delivered at the logged ``row``: G's, G_B's and exchange 2's masks."""
+        delivered[row] = mask
+        if not same_links:
+            delivered_b[row] = bmask
+        if two:
+            delivered_s[row] = smask
     law = LawParams.from_scenario(scenario)
     plant, gate, model = st.plant, st.gate, st.model
     plant.reset(st.x_init, st.xd_init)
@@ -405,11 +413,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
                         cmd_log[row] = tau_cmd
                     if sensors is not None:
                         xm_log[row], xdm_log[row] = sensors.x, sensors.xd
-                    delivered[row] = mask
-                    if not same_links:
-                        delivered_b[row] = bmask
-                    if two:
-                        delivered_s[row] = smask
+                    record(row, mask, bmask, smask)
                     rows_written = row + 1
                 plant.apply(tau_out)
                 if alarms:
@@ -429,11 +433,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
             bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
             smask = gate.link_mask(e.send, e.recv, t, 1) if two else mask
             if row >= 0:
-                delivered[row] = mask
-                if not same_links:
-                    delivered_b[row] = bmask
-                if two:
-                    delivered_s[row] = smask
+                record(row, mask, bmask, smask)
                 rows_written = row + 1
             peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask)
             if peak > peak_max:  # over every step, logged or not

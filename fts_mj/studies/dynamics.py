@@ -515,6 +515,16 @@ def markdown(rep: dict) -> str:
     return "\n".join(L)
 
 
+def _write_states(rep: dict, out: Path) -> None:
+    """``out/states.npz``: the sampled states x, xd (n, dof) and every source's M, C x', G at them."""
+    with atomic_path(out / "states.npz") as tmp:
+        with open(tmp, "wb") as fh:
+            arrays = {"x": rep["_x"], "xd": rep["_xd"]}
+            for src, tr in rep["_terms"].items():
+                arrays.update({f"{src}_{t}": tr[k] for k, t in enumerate(TERMS)})
+            np.savez_compressed(fh, **arrays)
+
+
 def write_report(rep: dict, scenario, out, *, formats=("png",), dpi: int = 110) -> list[Path]:
     """Write report.md, report.json, states.npz, scenario.toml and the figures (PNG, which
     report.md embeds, plus any other of ``formats``) into ``out``."""
@@ -522,12 +532,7 @@ def write_report(rep: dict, scenario, out, *, formats=("png",), dpi: int = 110) 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if "analytic" in rep:  # any arm: MuJoCo against Pinocchio only, no analytic figures
-        with atomic_path(out / "states.npz") as tmp:
-            with open(tmp, "wb") as fh:
-                arrays = {"x": rep["_x"], "xd": rep["_xd"]}
-                for src, tr in rep["_terms"].items():
-                    arrays.update({f"{src}_{t}": tr[k] for k, t in enumerate(TERMS)})
-                np.savez_compressed(fh, **arrays)
+        _write_states(rep, out)
         write_json(out / "report.json", {k: v for k, v in rep.items() if not k.startswith("_")})
         write_text(out / "report.md", arm_markdown(rep))
         write_text(out / "scenario.toml", scenario.to_toml())
@@ -543,12 +548,7 @@ def write_report(rep: dict, scenario, out, *, formats=("png",), dpi: int = 110) 
         for stale in ("trajectory_difference", "mismatch"):
             for fmt in ("png", "pdf", "svg"):
                 (out / f"{stale}.{fmt}").unlink(missing_ok=True)
-    with atomic_path(out / "states.npz") as tmp:
-        with open(tmp, "wb") as fh:
-            arrays = {"x": rep["_x"], "xd": rep["_xd"]}
-            for src, tr in rep["_terms"].items():
-                arrays.update({f"{src}_{t}": tr[k] for k, t in enumerate(TERMS)})
-            np.savez_compressed(fh, **arrays)
+    _write_states(rep, out)
     written.append(out / "states.npz")
     write_json(out / "report.json", {k: v for k, v in rep.items() if not k.startswith("_")})
     write_text(out / "report.md", markdown(rep))
