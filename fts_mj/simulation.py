@@ -328,6 +328,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
             delivered_b[row] = bmask
         if two:
             delivered_s[row] = smask
+
     law = LawParams.from_scenario(scenario)
     plant, gate, model = st.plant, st.gate, st.model
     plant.reset(st.x_init, st.xd_init)

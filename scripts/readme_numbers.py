@@ -773,7 +773,7 @@ def _(c):
 def _(c):
     j = c.jaco
     return (f"{j['us_run']:.0f} µs per step for the four arms, against {j['us_raw']:.0f} µs of plain mj_step replaying "
-            f"the same torques ({j['us_run'] / j['us_raw']:.1f}x)")
+            f"the same torques ({j['us_run'] / j['us_raw']:.1f}×)")
 
 
 def _distinct(c) -> list[dict]:
