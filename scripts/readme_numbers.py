@@ -351,9 +351,22 @@ def _(c):
     return f"{c.base.controller.phi_dot_floor ** (c.base.gains.alpha - 1):.0f}"
 
 
-@span("res_lambda", "run")
-def _(c):
-    return f"{c.paper.metrics['lambda_min_H']:.5f}"
+def _metric_span(name: str, key: str, fmt: str, unit: str = "") -> None:
+    """A span that prints one number of the paper run's metrics.json, as ``fmt`` plus ``unit``."""
+    span(name, "run")(lambda c: f"{c.paper.metrics[key]:{fmt}}{unit}")
+
+
+def _settling_span(name: str, quantity: str, unit: str) -> None:
+    """'from <settling time>; final <error> <unit>' of the paper's run, for position or velocity."""
+    span(name, "run")(lambda c: f"from {settle(c.paper.metrics[f'settling_time_{quantity}'])}; "
+                                f"final {sci(c.paper.metrics[f'final_{quantity}_error'])} {unit}")
+
+
+_metric_span("res_lambda", "lambda_min_H", ".5f")
+_metric_span("res_eps_tolerable", "epsilon_tolerable", ".4f")
+_metric_span("res_torque", "max_abs_torque", ".0f", " N·m")
+_settling_span("res_position", "position", "rad")
+_settling_span("res_velocity", "velocity", "rad/s")
 
 
 @span("res_rest_ratios", "run")
@@ -363,33 +376,11 @@ def _(c):
             f"ρ = {m['rho']:g} s, μ = {m['mu']:g} s)")
 
 
-@span("res_eps_tolerable", "run")
-def _(c):
-    return f"{c.paper.metrics['epsilon_tolerable']:.4f}"
-
-
 @span("res_estimator", "run")
 def _(c):
     m = c.paper.metrics
     return (f"from {settle(m['settling_time_estimator'])} (bound T1 = {m['bound_T1']:.1f} s); "
             f"final {sci(m['final_estimator_error'])} rad/s")
-
-
-@span("res_position", "run")
-def _(c):
-    m = c.paper.metrics
-    return f"from {settle(m['settling_time_position'])}; final {sci(m['final_position_error'])} rad"
-
-
-@span("res_velocity", "run")
-def _(c):
-    m = c.paper.metrics
-    return f"from {settle(m['settling_time_velocity'])}; final {sci(m['final_velocity_error'])} rad/s"
-
-
-@span("res_torque", "run")
-def _(c):
-    return f"{c.paper.metrics['max_abs_torque']:.0f} N·m"
 
 
 @span("res_steps", "run")
