@@ -7,7 +7,7 @@ from fts_mj.media import glbackend as _glbackend  # noqa: E402
 
 _glbackend.choose()
 
-from fts_mj.errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError, TheoryWarning  # noqa: E402
+from fts_mj.errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError, TheoryWarning, ReferencePathWarning  # noqa: E402
 from fts_mj.scenario import Scenario, load_scenario, parse_override  # noqa: E402
 from fts_mj.version import __version__  # noqa: E402
 
@@ -29,4 +29,4 @@ def __getattr__(name: str):
 
 __all__ = ["Scenario", "load_scenario", "parse_override", "simulate", "Result", "Trajectory",
            "FtsMjError", "ScenarioError", "GraphError", "ScheduleError", "ModelError", "OutputError",
-           "DivergenceError", "TheoryWarning", "__version__"]
+           "DivergenceError", "TheoryWarning", "ReferencePathWarning", "__version__"]

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from fts_mj.analysis.metrics import compute_metrics, theory_report, theory_warnings
-from fts_mj.errors import ScenarioError, TheoryWarning
+from fts_mj.errors import ReferencePathWarning, ScenarioError, TheoryWarning
 from fts_mj.scenario import Scenario
-from fts_mj.simulation import run, setup
+from fts_mj.simulation import controller_path, run, setup
 from fts_mj.trajectory import Trajectory
 
 
@@ -65,9 +65,15 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     theory = theory_report(scenario, st)
     for note in theory_warnings(theory, scenario):  # legal, but outside what the paper proves
         _warnings.warn(TheoryWarning(note), stacklevel=2)
+    path, why = controller_path(scenario)
+    if why is not None:
+        _warnings.warn(ReferencePathWarning(why), stacklevel=2)
     out = run(st, progress=progress)
     metrics = compute_metrics(scenario, out.trajectory, st, wall_time_s=out.wall_time_s,
                               steps_done=out.steps_done, theory=theory, constraint_peak=out.constraint_peak)
+    metrics["controller_path"] = path
+    if why is not None:
+        metrics["controller_path_reason"] = why
     if out.complete:
         metrics["max_abs_torque"] = out.max_abs_torque
     metrics["complete"] = out.complete

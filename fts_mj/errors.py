@@ -45,3 +45,8 @@ class DivergenceError(FtsMjError):
 
 class TheoryWarning(UserWarning):
     """The run is legal but outside what the paper's theorems cover."""
+
+
+class ReferencePathWarning(UserWarning):
+    """The run uses the per-agent reference runtime although controller.implementation asks for
+    the compiled kernel (a feature only the reference has, e.g. links.delay or links.stale = "hold")."""

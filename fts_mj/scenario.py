@@ -296,6 +296,15 @@ class ScheduleConfig:
                             label="clip schedule to the run")
 
 
+class LinkIntervals(tuple):
+    """[links.rest_intervals]: ((\"i-j\", ((start, end), ...)), ...) sorted by link key, i < j
+    (0 the leader); a TOML table keyed \"i-j\" in files and in :meth:`Scenario.to_dict`."""
+
+    def as_dict(self) -> dict[str, list[list[float]]]:
+        """{"i-j": [[start, end], ...]} [s], as TOML writes it."""
+        return {k: [list(p) for p in v] for k, v in self}
+
+
 @dataclass(frozen=True)
 class LinksConfig:
     """[links]: networks as they are: per-link schedules and packet loss (off by default: the
@@ -313,6 +322,24 @@ class LinksConfig:
                               rule=">= loss_rate / (1 - loss_rate)", label="mean burst length")
     max_burst: int | None = key(None, "longest run of lost messages on a link; \"off\": no cap",
                                 range=AT_LEAST_1, none="off", label="longest burst")
+    # a message carries its send time and is used once it has arrived (send tick + delay
+    # steps); one arriving after a newer one was used is discarded
+    delay: Literal["none", "constant", "uniform"] = key(
+        "none", "delivery delay per message: none; constant (links.delay_min); uniform in [delay_min, delay_max] "
+        "in whole steps, drawn per (sim.seed, link, tick, exchange)", label="delay model")
+    delay_min: float = key(0.0, "the constant delay, or the shortest uniform one", unit="s", range=NON_NEGATIVE,
+                           rule="a whole number of steps of sim.dt", label="delay")
+    delay_max: float | None = key(None, "the longest uniform delay; \"same\": links.delay_min", unit="s",
+                                  range=NON_NEGATIVE, none="same",
+                                  rule="a whole number of steps of sim.dt, >= links.delay_min", label="longest delay")
+    stale: Literal["drop", "hold"] = key(
+        "drop", "a link with no new message at a tick: drop (its term vanishes, as in the paper's rest); hold "
+        "(the last message received is used again, its age logged)", label="stale data")
+    # explicit rest intervals of single links, combined with the global schedule (and the
+    # generated per-link ones): a link delivers only when all of its schedules are up
+    rest_intervals: LinkIntervals = key(
+        LinkIntervals(), "rest intervals of single links, a table keyed \"i-j\" (0 the leader) of [[start, end], ...]", unit="s",
+        rule="each key a link of G or G_B; intervals as schedule.rest_intervals", label="link rest intervals")
 
 
 @dataclass(frozen=True)
@@ -657,6 +684,8 @@ def _set_dotted(data: dict[str, dict[str, Any]], dotted: str, value: Any) -> Non
 
 
 def _plain(value: Any) -> Any:
+    if isinstance(value, LinkIntervals):
+        return value.as_dict()
     if isinstance(value, tuple):
         return [_plain(v) for v in value]
     return value
@@ -681,9 +710,33 @@ def _type_name(tp: Any, none: str | None = None) -> str:
         if all(a is float for a in args):
             return f"a list of {len(args)} numbers"
         return f"a list of {len(args)} integers" if all(a is int for a in args) else "a list"
+    if tp is LinkIntervals:
+        return 'a table of "i-j" = [[start, end], ...]'
     if tp is type(None):
         return f'"{none}"' if none else "absent"
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(tp, str(tp))
+
+
+def _link_intervals(value: Any, key: str) -> LinkIntervals:
+    """A TOML table {"i-j": [[start, end], ...]} as :class:`LinkIntervals` (keys as "low-high")."""
+    if isinstance(value, LinkIntervals):
+        return value
+    if not isinstance(value, Mapping):
+        raise ScenarioError(f"scenario key '{key}' must be a table of \"i-j\" = [[start, end], ...] "
+                            f"(e.g. [links.rest_intervals] \"1-2\" = [[2.0, 3.5]]), got {value!r}")
+    out = {}
+    for name, pairs in value.items():
+        a, sep, b = str(name).partition("-")
+        if not (sep and a.strip().isdigit() and b.strip().isdigit()) or int(a) == int(b):
+            raise ScenarioError(f"scenario key '{key}' has the key {name!r}: a link is \"i-j\", two different "
+                                "node numbers (0 the leader, 1..N the followers)")
+        i, j = sorted((int(a), int(b)))
+        pk = f"{key}.{name}"
+        conv = _convert(pairs, tuple[tuple[float, float], ...], pk)
+        if f"{i}-{j}" in out:
+            raise ScenarioError(f"scenario key '{key}' names link {i}-{j} twice")
+        out[f"{i}-{j}"] = conv
+    return LinkIntervals(sorted(out.items(), key=lambda kv: tuple(int(v) for v in kv[0].split("-"))))
 
 
 def _convert(value: Any, tp: Any, key: str, *, none: str | None = None) -> Any:
@@ -691,6 +744,8 @@ def _convert(value: Any, tp: Any, key: str, *, none: str | None = None) -> Any:
     ``none`` is the key's TOML word for None (e.g. "off")."""
     origin = typing.get_origin(tp)
     bad = ScenarioError(f"scenario key '{key}' must be {_type_name(tp, none)}, got {value!r}")
+    if tp is LinkIntervals:
+        return _link_intervals(value, key)
     if origin in (typing.Union, types.UnionType):
         for arg in typing.get_args(tp):
             if arg is type(None):
@@ -826,9 +881,39 @@ def _check_ranges(s: Scenario) -> None:
         raise ScenarioError(f"scenario key 'links.burst_length' = {lk.burst_length:g} is too short for links.loss_rate "
                             f"= {lk.loss_rate:g}: Gilbert-Elliott needs burst_length >= loss_rate / (1 - loss_rate) "
                             f"= {lk.loss_rate / (1 - lk.loss_rate):g}")
+    _check_delays(lk, s.sim.dt)
+    if lk.rest_intervals:
+        from fts_mj.network.schedule import schedule_from_intervals
+
+        for name, pairs in lk.rest_intervals:
+            schedule_from_intervals(pairs, s.sim.t_final, clip=s.schedule.clip_to_run, dt=s.sim.dt,
+                                    name=f"links.rest_intervals.{name}")
     if lk.schedule == "per_link" and s.schedule.rest_ratio is None:
         raise ScenarioError("links.schedule = 'per_link' draws each link's schedule from schedule.rest_ratio (and "
                             "rho, mu): set schedule.rest_ratio")
+
+
+def _check_delays(lk: LinksConfig, dt: float) -> None:
+    """links.delay_min and delay_max [s]: whole steps of ``dt`` [s], min <= max; a constant
+    delay has one value (delay_max "same" or equal to delay_min)."""
+    for name in ("delay_min", "delay_max"):
+        v = getattr(lk, name)
+        if v is None:
+            continue
+        k = v / dt
+        if abs(k - round(k)) > 1e-6 * max(1.0, k):
+            raise ScenarioError(f"scenario key 'links.{name}' = {v!r} s is not a whole number of steps of sim.dt = "
+                                f"{dt!r} s ({k:.6g} steps): messages arrive at ticks")
+    hi = lk.delay_min if lk.delay_max is None else lk.delay_max
+    if hi < lk.delay_min:
+        raise ScenarioError(f"scenario key 'links.delay_max' = {hi!r} s is below links.delay_min = {lk.delay_min!r} s: "
+                            "the uniform delay lies in [delay_min, delay_max]")
+    if lk.delay == "constant" and hi != lk.delay_min:
+        raise ScenarioError(f"links.delay = 'constant' takes one value, links.delay_min = {lk.delay_min!r} s, but "
+                            f"links.delay_max = {hi!r} s: set delay_max = \"same\", or links.delay = 'uniform'")
+    if lk.delay == "none" and (lk.delay_min or lk.delay_max):
+        raise ScenarioError(f"links.delay_min / delay_max are set ({lk.delay_min!r}, {lk.delay_max!r} s) but "
+                            "links.delay = 'none': choose links.delay = 'constant' or 'uniform'")
 
 
 def _check_paper_inertia(pm, used_by: str) -> None:

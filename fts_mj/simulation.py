@@ -180,9 +180,11 @@ def logged_rows(scenario: Scenario) -> int:
 
 
 def log_bytes(scenario: Scenario, *, n_links: int) -> int:
-    """Bytes [B] the run's log takes: 7 arrays of (rows, N, 2) floats and the delivered masks."""
+    """Bytes [B] the run's log takes: 7 arrays of (rows, N, 2) floats and the delivered masks,
+    and with a delay or held data the ages (rows, n_links, 2) of the data in use."""
     n = scenario.network.n_agents
-    return logged_rows(scenario) * (7 * n * 2 * 8 + 2 * n_links)
+    ages = 2 * 8 * n_links if links_channel(scenario) else 0
+    return logged_rows(scenario) * (7 * n * 2 * 8 + 2 * n_links + ages)
 
 
 def available_memory() -> int | None:
@@ -236,21 +238,45 @@ def setup(scenario: Scenario) -> Setup:
 
 
 def links_default(scenario: Scenario) -> bool:
-    """True when [links] is the paper's network: one global schedule, no loss."""
+    """True when [links] is the paper's network: one global schedule, no loss, no delay, no
+    held data, no link resting on its own."""
     lk = scenario.links
-    return lk.schedule == "global" and (lk.loss == "none" or lk.loss_rate == 0.0)
+    return (lk.schedule == "global" and (lk.loss == "none" or lk.loss_rate == 0.0) and not lk.rest_intervals
+            and not links_channel(scenario))
+
+
+def links_channel(scenario: Scenario) -> bool:
+    """True when messages go through the stateful channel (links.delay or links.stale = "hold")."""
+    lk = scenario.links
+    return lk.delay != "none" or lk.stale == "hold"
+
+
+def controller_path(scenario: Scenario) -> tuple[str, str | None]:
+    """(the implementation the run uses, why it is not ``controller.implementation``, or None).
+
+    The compiled kernel reads one delivery mask per exchange and tick; delayed or held
+    messages carry older data than the tick's, which only the per-agent reference handles."""
+    impl = scenario.controller.implementation
+    if impl == "compiled" and links_channel(scenario):
+        what = f"links.delay = {scenario.links.delay!r}" if scenario.links.delay != "none" else "links.stale = 'hold'"
+        return "reference", (f"{what} needs the per-agent reference runtime (the compiled kernel has no delayed or "
+                             "held messages); controller.implementation = 'compiled' ran as 'reference'")
+    return impl, None
 
 
 def make_gate(scenario: Scenario, schedule: Schedule, graph: Graph, gb: Graph) -> Gate:
     """The paper's :class:`IntermittentGate`, or a :class:`~fts_mj.network.links.LinkGate` when
-    [links] asks for per-link schedules or loss (on every link of G and G_B)."""
+    [links] asks for per-link schedules or loss (on every link of G and G_B), inside a
+    :class:`~fts_mj.network.channel.Channel` with a delay or held data."""
     if links_default(scenario):
         return IntermittentGate(schedule)
+    from fts_mj.network.channel import build_channel
     from fts_mj.network.links import build_link_gate
 
     pairs = list(zip(graph.edges.send, graph.edges.recv)) + list(zip(gb.edges.send, gb.edges.recv))
-    return build_link_gate(scenario.links, scenario.schedule, schedule, pairs, t_final=scenario.sim.t_final,
+    gate = build_link_gate(scenario.links, scenario.schedule, schedule, pairs, t_final=scenario.sim.t_final,
                            dt=scenario.sim.dt, seed=scenario.sim.seed)
+    return build_channel(scenario.links, gate, seed=scenario.sim.seed)
 
 
 class _ReferenceTick:
@@ -275,7 +301,7 @@ class _ReferenceTick:
 def make_controller(scenario: Scenario, st: Setup, law: LawParams):
     """(tick, last_tau, warm_up) of ``controller.implementation``: the compiled kernel, or the
     per-agent reference (warm_up None)."""
-    impl = scenario.controller.implementation
+    impl, _ = controller_path(scenario)
     if impl == "compiled":
         from fts_mj.control.compiled import TAU, CompiledFollowers
 
@@ -320,14 +346,19 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     delivered_b = delivered if same_links else np.zeros((rows, len(eb.send)), dtype=bool)
     two = bool(getattr(st.gate, "two_exchanges", False))  # exchange 2 (s) may be delivered otherwise than 1
     delivered_s = np.zeros((rows, len(e.send)), dtype=bool) if two else None
+    aged = hasattr(st.gate, "ages")  # delay or held data: the age of the data in use is logged
+    age = np.full((rows, len(e.send), 2), np.nan) if aged else None
 
-    def record(row: int, mask: np.ndarray, bmask: np.ndarray, smask: np.ndarray) -> None:
-        """Log which links delivered at the logged ``row``: G's, G_B's and exchange 2's masks."""
+    def record(row: int, mask: np.ndarray, bmask: np.ndarray, smask: np.ndarray, t: float = 0.0) -> None:
+        """Log which links delivered at the logged ``row`` (time t [s]): G's, G_B's and exchange 2's
+        masks, and the ages of the data in use."""
         delivered[row] = mask
         if not same_links:
             delivered_b[row] = bmask
         if two:
             delivered_s[row] = smask
+        if aged:
+            age[row] = st.gate.ages(e.send, e.recv, t)
 
     law = LawParams.from_scenario(scenario)
     plant, gate, model = st.plant, st.gate, st.model
@@ -414,7 +445,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
                         cmd_log[row] = tau_cmd
                     if sensors is not None:
                         xm_log[row], xdm_log[row] = sensors.x, sensors.xd
-                    record(row, mask, bmask, smask)
+                    record(row, mask, bmask, smask, t)
                     rows_written = row + 1
                 plant.apply(tau_out)
                 if alarms:
@@ -434,7 +465,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
             bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
             smask = gate.link_mask(e.send, e.recv, t, 1) if two else mask
             if row >= 0:
-                record(row, mask, bmask, smask)
+                record(row, mask, bmask, smask, t)
                 rows_written = row + 1
             peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask)
             if peak > peak_max:  # over every step, logged or not
@@ -459,6 +490,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
                        delivered_b[:logged])
     if two:
         traj.delivered_s = delivered_s[:logged]
+    if aged:
+        traj.age = age[:logged]
     if general:
         if cmd_log is not None:
             traj.tau_command = cmd_log[:logged]

@@ -37,6 +37,9 @@ class Trajectory:
     x_measured: np.ndarray | None = None  # (steps, N, dof) angles the controller measured [rad] ([sensor])
     xd_measured: np.ndarray | None = None  # (steps, N, dof) velocities the controller measured [rad/s]
     delivered_s: np.ndarray | None = None  # (steps, E) bool: link e of G delivered exchange 2 (s) ([links] loss)
+    # (steps, E, 2) [s]: age t - t_send of the data link e of G has in use, per exchange (state, s);
+    # NaN when none is in use (links.delay or links.stale = "hold")
+    age: np.ndarray | None = None
 
     @property
     def n_agents(self) -> int:
@@ -125,13 +128,14 @@ class Trajectory:
         traj._check_shapes(where)
         return traj
 
-    OPTIONAL = ("tau_command", "x_measured", "xd_measured", "delivered_s")  # saved only when the run has them
+    OPTIONAL = ("tau_command", "x_measured", "xd_measured", "delivered_s", "age")  # saved only when the run has them
 
     # each array's shape in symbols: rows (logged steps), n (agents), E and E_B (links of G, G_B)
     SHAPES = {"t": ("rows",), "communicating": ("rows",), "x0": ("rows", "dof"), "xd0": ("rows", "dof"),
               "links": ("E", 2), "link_weights": ("E",), "delivered": ("rows", "E"),
               "estimator_links": ("E_B", 2), "estimator_link_weights": ("E_B",),
-              "estimator_delivered": ("rows", "E_B"), "delivered_s": ("rows", "E")}  # the others: (rows, n, dof)
+              "estimator_delivered": ("rows", "E_B"), "delivered_s": ("rows", "E"),
+              "age": ("rows", "E", 2)}  # the others: (rows, n, dof)
 
     def _check_shapes(self, where: str) -> None:
         from fts_mj.errors import TrajectoryError

@@ -84,12 +84,19 @@ def link_metrics(setup) -> dict:
     "i-j" (0 the leader) the delivered fraction of its message slots (both exchanges), the longest
     outage [s] (no state delivered), the measured loss rate (lost among the slots its schedules let
     through), the mean burst length [messages] of its loss process, and its own schedule's largest
-    rest ratio; ``rest_ratio_max_per_link`` is the worst of these (the global one if none)."""
+    rest ratio; ``rest_ratio_max_per_link`` is the worst of these (the global one if none).
+
+    With a delay or held data (a :class:`~fts_mj.network.channel.Channel`) also, over every tick
+    and both exchanges: ``used_fraction`` (some message's data in use), ``arrived_fraction`` (a new
+    one arrived and was used), ``discarded`` (messages that got through but arrived after a newer
+    one, or during a rest), and ``mean_age_s``, ``max_age_s`` [s] of the data in use."""
     from fts_mj.network.links import LinkGate, bursts
 
-    gate = setup.gate
+    channel = setup.gate if hasattr(setup.gate, "link_gate") else None
+    gate = setup.gate.link_gate if channel is not None else setup.gate
     if not isinstance(gate, LinkGate):
         return {}
+    ages = channel.age_table() if channel is not None else None
     per = {}
     for e, (i, j) in enumerate(gate.links):
         lost, up = gate.lost[:, e, :].reshape(-1), np.repeat(gate.up[:, e], 2)
@@ -103,6 +110,16 @@ def link_metrics(setup) -> dict:
             "longest_burst": int(b.max()) if len(b) else 0,
             "rest_ratio_max": own.rest_ratio_max if own is not None else gate.schedule.rest_ratio_max,
         }
+        if channel is not None:
+            a = ages[:, e, :]
+            used = np.isfinite(a)
+            per[f"{i}-{j}"].update({
+                "used_fraction": float(used.mean()),
+                "arrived_fraction": float(channel.fresh[:, e, :].mean()),
+                "discarded": int(gate.table[:, e, :].sum() - channel.fresh[:, e, :].sum()),
+                "mean_age_s": float(a[used].mean()) if used.any() else None,
+                "max_age_s": float(a[used].max()) if used.any() else None,
+            })
     worst = max((v["rest_ratio_max"] for v in per.values()), default=gate.schedule.rest_ratio_max)
     return {"links": per, "rest_ratio_max_per_link": worst}
 
@@ -132,6 +149,15 @@ def theory_warnings(th, scenario=None) -> list[str]:
     if scenario is not None and scenario.links.schedule == "per_link":
         out.append("links.schedule = 'per_link': Theorem 2 is stated for one global schedule; each link resting on "
                    "its own is outside it (metrics report the worst per-link rest ratio)")
+    if scenario is not None and scenario.links.rest_intervals:
+        out.append("links.rest_intervals: Theorem 2 is stated for one global schedule; links resting on their own "
+                   "are outside it (metrics report the worst per-link rest ratio)")
+    if scenario is not None and scenario.links.delay != "none":
+        out.append(f"links.delay = {scenario.links.delay!r}: Theorem 2 assumes every message is used at the tick it "
+                   "is sent; delayed data is outside it")
+    if scenario is not None and scenario.links.stale == "hold":
+        out.append("links.stale = 'hold': Theorem 2 makes the coupling terms vanish during rest; held (stale) data "
+                   "keeps them on and is outside it")
     if scenario is not None and scenario.links.loss != "none" and scenario.links.loss_rate > 0:
         out.append(f"links.loss = {scenario.links.loss!r} at rate {scenario.links.loss_rate:g}: Theorem 2 assumes every "
                    "message is delivered while the schedule communicates; lost messages are outside it")

@@ -76,7 +76,14 @@ def route(gate: Gate, messages: Iterable[Message], exchange: int = 0) -> dict[in
     """Inbox per receiver: only the messages the gate delivers (none at all during rest).
 
     ``exchange``: 0 the state, 1 the s of the tick; asked of gates whose exchanges differ
-    (``two_exchanges`` true, e.g. :class:`fts_mj.network.links.LinkGate` with loss)."""
+    (``two_exchanges`` true, e.g. :class:`fts_mj.network.links.LinkGate` with loss). A stateful
+    gate (one with a ``route`` method: :class:`fts_mj.network.channel.Channel`, delay and stale
+    data) routes the messages itself; then each delivered Message may be an earlier one of the
+    same link, its ``t`` the send time of the data in use. Call once per exchange per tick, in
+    tick order."""
+    own = getattr(gate, "route", None)
+    if own is not None:
+        return own(messages, exchange)
     inbox: dict[int, list[Message]] = {}
     two = exchange != 0 and getattr(gate, "two_exchanges", False)
     for m in messages:

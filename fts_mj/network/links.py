@@ -31,11 +31,12 @@ import numpy as np
 
 from fts_mj.errors import ScheduleError
 from fts_mj.network.generator import generate_schedule
-from fts_mj.network.schedule import Schedule
+from fts_mj.network.schedule import Schedule, schedule_from_intervals
 
 LossModel = Literal["none", "bernoulli", "gilbert_elliott"]
 EXCHANGES = 2  # message slots per tick: the state (0), then s (1)
 _LINK_STREAM = 0x11A4  # separates the links' streams from every other use of sim.seed
+_DELAY_STREAM = 0xDE1A  # the links' delay streams, apart from their loss streams
 
 
 def link_key(i: int, j: int) -> tuple[int, int]:
@@ -52,6 +53,13 @@ def link_uniforms(seed: int, link: tuple[int, int], n: int) -> np.ndarray:
     """(n,) uniforms in [0, 1) of link ``link``: counter-based (Philox keyed by (seed, link)),
     so draw m is the same whoever asks and however many were asked before."""
     return np.random.Generator(np.random.Philox(key=link_seed(seed, link))).random(n)
+
+
+def link_delay_uniforms(seed: int, link: tuple[int, int], n: int) -> np.ndarray:
+    """(n,) uniforms in [0, 1) of link ``link``'s delay stream: a second Philox stream keyed by
+    (seed, link), independent of its loss stream; draw m is message slot m = 2 k + exchange."""
+    key = int(np.random.SeedSequence([int(seed), _DELAY_STREAM, *link]).generate_state(1, np.uint64)[0])
+    return np.random.Generator(np.random.Philox(key=key)).random(n)
 
 
 def ge_probabilities(loss_rate: float, burst_length: float) -> tuple[float, float]:
@@ -161,13 +169,34 @@ class LinkGate:
         return self.table[self._tick(t), cols, exchange]
 
 
+def merge_schedules(a: Schedule, b: Schedule) -> Schedule:
+    """The schedule that rests whenever ``a`` or ``b`` rests (the union of their rest intervals)."""
+    merged: list[list[float]] = []
+    for s, e in sorted(a.rest + b.rest):
+        if merged and s <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], e)
+        else:
+            merged.append([s, e])
+    return Schedule(tuple((s, e) for s, e in merged), a.t_final)
+
+
 def build_link_gate(links_cfg, schedule_cfg, schedule: Schedule, links, *, t_final: float, dt: float,
                     seed: int) -> LinkGate:
     """The :class:`LinkGate` of a ``LinksConfig`` (``links_cfg``) over the global ``schedule``;
     per-link schedules come from ``schedule_cfg``'s generator targets (rest_ratio, rho, mu),
-    each with the seed :func:`link_seed` (seed, link)."""
+    each with the seed :func:`link_seed` (seed, link), and from ``links.rest_intervals`` (a link
+    with both rests whenever either does). ``links.delay`` and ``links.stale`` are the
+    :func:`fts_mj.network.channel.build_channel` around it."""
     steps = int(round(t_final / dt))
     own = None
+    keys = sorted({link_key(int(i), int(j)) for i, j in links})
+    explicit = {}
+    for name, pairs in getattr(links_cfg, "rest_intervals", ()):
+        lk = tuple(int(v) for v in name.split("-"))
+        if lk not in keys:
+            raise ScheduleError(f"scenario key 'links.rest_intervals' names link {name!r}, which is not a link of the "
+                                f"graph (G or G_B; 0 the leader): links are {', '.join(f'{i}-{j}' for i, j in keys)}")
+        explicit[lk] = schedule_from_intervals(pairs, t_final, dt=dt, name=f"links.rest_intervals.{name}")
     if links_cfg.schedule == "per_link":
         if schedule_cfg.rest_ratio is None:
             raise ScheduleError("links.schedule = 'per_link' draws each link's schedule from schedule.rest_ratio "
@@ -176,5 +205,9 @@ def build_link_gate(links_cfg, schedule_cfg, schedule: Schedule, links, *, t_fin
         for lk in sorted({link_key(int(i), int(j)) for i, j in links}):
             own[lk] = generate_schedule(rest_ratio=schedule_cfg.rest_ratio, rho=schedule_cfg.rho, mu=schedule_cfg.mu,
                                         t_final=t_final, seed=link_seed(seed, lk) % 2**63, dt=dt)
+    if explicit:
+        own = dict(own or {})
+        for lk, sch in explicit.items():
+            own[lk] = sch if lk not in own else merge_schedules(own[lk], sch)
     return LinkGate(schedule, links, steps=steps, dt=dt, seed=seed, link_schedules=own, loss=links_cfg.loss,
                     loss_rate=links_cfg.loss_rate, burst_length=links_cfg.burst_length, max_burst=links_cfg.max_burst)

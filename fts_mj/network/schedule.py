@@ -71,17 +71,18 @@ def _fmt(x: float) -> str:
 
 
 def schedule_from_intervals(intervals, t_final: float, *, clip: bool = True,
-                            dt: float | None = None) -> Schedule:
+                            dt: float | None = None, name: str = "schedule.rest_intervals") -> Schedule:
     """Validate a list of rest intervals (each [start, end], seconds) into a Schedule.
 
     ``clip`` (the default): an interval reaching past ``t_final`` is cut there, one starting at
     or after it is dropped; ``clip=False`` refuses both. ``dt`` [s]: an interval the cut leaves
-    shorter than one step is dropped too (no step of the run would fall inside it)."""
+    shorter than one step is dropped too (no step of the run would fall inside it). ``name``: the
+    key the errors name."""
     rest = []
     prev_end = 0.0
     for k, pair in enumerate(intervals):
         s, e = float(pair[0]), float(pair[1])
-        where = f"schedule.rest_intervals[{k}] = [{_fmt(s)}, {_fmt(e)}]"
+        where = f"{name}[{k}] = [{_fmt(s)}, {_fmt(e)}]"
         if not (np.isfinite(s) and np.isfinite(e)):
             raise ScheduleError(f"{where} must be finite")
         if e <= s:
