@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fts_mj.errors import ExecutorError, ScenarioError, ScheduleError, TheoryWarning
+from fts_mj.errors import ExecutorError, ReferencePathWarning, ScenarioError, ScheduleError, TheoryWarning
 
 RUNS_DIR = "runs"
 RESULTS = "results.csv"
@@ -205,10 +205,14 @@ def _refused_toml(base, over: dict, exc) -> str:
 
 
 def _uses_seed(base, keys) -> bool:
-    """Whether sim.seed changes anything: drawn states, a generated schedule, a random graph."""
+    """Whether sim.seed changes anything: drawn states, a generated schedule, a random graph,
+    the links' losses or uniform delays (their Philox streams are keyed by the seed)."""
+    lk = base.links
+    links = ((lk.loss != "none" and lk.loss_rate > 0) or lk.delay == "uniform"
+             or any(k in keys for k in ("links.loss", "links.loss_rate", "links.delay")))
     return (base.initial.x == "random" or base.initial.xd == "random" or base.network.topology == "random"
             or base.schedule.rest_ratio is not None or "schedule.rest_ratio" in keys
-            or "network.topology" in keys or "initial.x" in keys or "initial.xd" in keys)
+            or "network.topology" in keys or "initial.x" in keys or "initial.xd" in keys or links)
 
 
 def _sort_key(v: Any):
@@ -241,6 +245,7 @@ def run_one(toml: str, tail: float) -> dict:
         scenario = scenario_from_dict(data, source="<sweep>")
         with warnings.catch_warnings():  # recorded in the metrics; the sweep reports them once
             warnings.simplefilter("ignore", TheoryWarning)
+            warnings.simplefilter("ignore", ReferencePathWarning)  # metrics say controller_path_reason
             result = simulate(scenario)
         metrics, traj = result.metrics, result.trajectory
     except DivergenceError as exc:
@@ -444,6 +449,9 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
     notes = sorted({w for rec in records.values() for w in rec.get("metrics", {}).get("warnings") or []})
     for note in notes:  # once per sweep, not once per run
         warnings.warn(TheoryWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
+    paths = sorted({r for rec in records.values() if (r := rec.get("metrics", {}).get("controller_path_reason"))})
+    for why in paths:
+        warnings.warn(ReferencePathWarning(f"{why} (in some runs of this sweep)"), stacklevel=2)
     result = SweepResult(specs, records, computed, reused, out)
     return result
 
