@@ -212,3 +212,45 @@ def test_bad_values_one_line_exit_2(capsys, args, words):
     rc = main(argv)
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and words in err, err
+
+
+def test_video_draws_each_link_in_its_own_state(paper):
+    """stale = hold and link 2-3 resting on its own over [0.1, 0.3): at t = 0.2 the frame's
+    link 2-3 (and only it) is held, blue, with the age 0.101 s of its data, the others gold;
+    during the global rest all are held (the leader's pin too); without ages nothing is blue."""
+    from fts_mj.media.render import SceneRenderer, graph_links, held_rgba, link_state
+    from fts_mj.media.video import frame_states
+
+    s = paper.replace({"sim.t_final": 0.7, "schedule.rest_intervals": [[0.5, 0.6]], "links.stale": "hold",
+                       "links.rest_intervals": {"2-3": [[0.1, 0.3]]}})
+    with pytest.warns(fts_mj.ReferencePathWarning):
+        traj = fts_mj.simulate(s).trajectory
+    links = graph_links(traj)
+    mid, rest = frame_states(s, traj, [0.2, 0.55], links=links)
+    states = [link_state(bool(on), float(a)) for on, a in zip(mid.links, mid.ages)]
+    assert states == ["held" if lk == (2, 3) else "delivering" for lk in links]
+    assert abs(mid.ages[links.index((2, 3))] - 0.101) < 1e-12
+    assert [link_state(bool(on), float(a)) for on, a in zip(rest.links, rest.ages)] == ["held"] * len(links)
+    assert held_rgba(0.0)[3] == 1.0 and held_rgba(5.0)[3] < 0.5  # fades with age
+
+    def blue(px):  # EDGE_HELD's hue, lit brighter or darker: blue well above red and green
+        p = px.astype(float)
+        return (p[..., 2] > 150) & (p[..., 2] - p[..., 0] > 100) & (p[..., 2] - p[..., 1] > 40)
+
+    with SceneRenderer(s, links=links, width=320, height=240) as r:
+        plain = dataclass_replace(rest, ages=None)  # no logged ages: nothing is drawn held
+        for state, want in ((mid, {(2, 3)}), (rest, set(links)), (plain, set())):
+            frame = r.render(state, hud=False)
+            for a, b in links:  # 7x7 windows at three points along the link (an arm may cover one)
+                pa, pb = r.node_position(a), r.node_position(b)
+                n = 0
+                for f in (0.35, 0.5, 0.65):
+                    u, v = np.rint(r.project(pa + f * (pb - pa))[0]).astype(int)
+                    n = max(n, blue(frame[v - 3:v + 4, u - 3:u + 4]).sum())
+                assert (n >= 5) == ((a, b) in want), ((a, b), n)
+
+
+def dataclass_replace(obj, **kw):
+    import dataclasses
+
+    return dataclasses.replace(obj, **kw)

@@ -6,8 +6,9 @@ framed for the picture's aspect ratio), ``mj_forward`` places the geoms, and MuJ
 ``Renderer`` draws them. The leader's pose ``x0(t)`` is a second ``MjData`` whose link geoms
 are added to the scene as translucent ghosts, so the ghost is where MuJoCo's own kinematics
 puts an arm at ``x0``; the communication graph is drawn as connector geoms between the arm
-bases (and from a leader marker to the pinned arms), bright while the gate delivers on that
-link and grey and thin while it does not.
+bases (and from a leader marker to the pinned arms), each link in its own state: gold while it
+delivers, grey and thin while nothing is in use, and (with links.delay or links.stale = "hold")
+blue, fading with age and labelled with the age of its data, while it uses held data.
 """
 from __future__ import annotations
 
@@ -26,6 +27,12 @@ EDGE_ON = (1.0, 0.72, 0.0, 1.0)
 EDGE_OFF = (0.55, 0.55, 0.58, 0.9)
 EDGE_WIDTH_ON = 0.03  # [m] connector radius while the link delivers
 EDGE_WIDTH_OFF = 0.008  # [m] while it does not
+# a link that got nothing new but uses held (or delayed) data: blue, fading as the data ages
+EDGE_HELD = (0.15, 0.45, 0.95)
+EDGE_WIDTH_HELD = 0.018  # [m]
+HELD_FADE_S = 1.0  # [s] age at which a held link has faded to its faintest
+HELD_ALPHA_MIN = 0.3
+AGE_TEXT = (20, 60, 150)
 EDGE_DEPTH = 0.25  # [m] edges and the leader marker sit behind the arms (+y, away from the camera)
 LEADER_RGBA = (0.12, 0.12, 0.14, 1.0)
 LEADER_RADIUS = 0.12  # [m]
@@ -41,6 +48,10 @@ MARGIN = 0.25  # [m] free space around what the camera frames
 LEGENDS = ("ghost: leader's pose x0(t) on every arm   gold link: delivering   grey link: rest",
            "ghost: leader's pose x0(t)   gold: delivering   grey: rest",
            "ghost = x0(t)  gold = on  grey = rest")
+# with links.delay or links.stale = "hold" (the trajectory logs the data's age)
+HELD_LEGENDS = ("ghost: leader's pose x0(t)   gold: delivering   blue: held (age of the data)   grey: nothing",
+                "ghost = x0(t)  gold = delivering  blue = held (age)  grey = nothing",
+                "gold = on  blue = held  grey = off")
 MSAA_CHOICES = (0, 1, 2, 4, 8)  # multisamples per pixel the off-screen buffer may take
 SATURATED_RGBA = (0.9, 0.05, 0.05, 1.0)  # the marker on a joint whose torque was clipped
 SATURATED_RADIUS = 0.09  # [m per m of the arms' reach]
@@ -61,7 +72,29 @@ class FrameState:
     communicating: bool  # the run's logged gate state (leader -> follower 1)
     error: float  # max over arms and joints of |x_i - x0| [rad]
     saturated: np.ndarray | None = None  # (N, dof) bool: the motor clipped the law's torque (actuator.torque_limit)
+    # (E,) [s]: age of the data link e uses (older of its directions), NaN when none is in use;
+    # None when the run logs no ages (no links.delay, no links.stale = "hold")
+    ages: np.ndarray | None = None
 
+
+def link_state(on: bool, age: float) -> str:
+    """How a drawn link looks: "delivering" (a new message arrived), "held" (no new one, older
+    data in use, age [s] finite), or "dropped" (nothing in use: rest, loss, nothing arrived)."""
+    if on:
+        return "delivering"
+    return "held" if age is not None and math.isfinite(age) else "dropped"
+
+
+def held_rgba(age: float) -> tuple[float, float, float, float]:
+    """Colour of a held link whose data is ``age`` [s] old: blue, fading linearly to
+    HELD_ALPHA_MIN at HELD_FADE_S."""
+    a = 1.0 - (1.0 - HELD_ALPHA_MIN) * min(max(age, 0.0) / HELD_FADE_S, 1.0)
+    return (*EDGE_HELD, a)
+
+
+def age_text(age: float) -> str:
+    """A data age [s] as a short label: "40 ms", "1.2 s"."""
+    return f"{age * 1e3:.0f} ms" if age < 1.0 else f"{age:.1f} s"
 
 def check_size(width: int, height: int) -> None:
     """Raise RenderError unless width, height [px] are even integers of at least 32."""
@@ -260,13 +293,16 @@ class SceneRenderer:
             g.transparent = rgba[3] < 1
             g.emission = 0.2
 
-    def _add_network(self, links: np.ndarray) -> None:
+    def _add_network(self, links: np.ndarray, ages: np.ndarray | None = None) -> None:
         import mujoco
 
         cap = mujoco.mjtGeom.mjGEOM_CAPSULE
-        for (a, b), on in zip(self.links, links):
-            self._add_geom(cap, EDGE_ON if on else EDGE_OFF, connect=(self.node_position(a), self.node_position(b)),
-                           width=EDGE_WIDTH_ON if on else EDGE_WIDTH_OFF)
+        for e, ((a, b), on) in enumerate(zip(self.links, links)):
+            state = link_state(bool(on), None if ages is None else float(ages[e]))
+            rgba, width = {"delivering": (EDGE_ON, EDGE_WIDTH_ON), "dropped": (EDGE_OFF, EDGE_WIDTH_OFF),
+                           "held": (held_rgba(float(ages[e])) if state == "held" else None, EDGE_WIDTH_HELD)}[state]
+            g = self._add_geom(cap, rgba, connect=(self.node_position(a), self.node_position(b)), width=width)
+            g.transparent = rgba[3] < 1
         self._add_geom(mujoco.mjtGeom.mjGEOM_SPHERE, LEADER_RGBA, size=(LEADER_RADIUS, 0, 0), pos=self.leader_pos)
 
     def _add_saturation(self, saturated: np.ndarray) -> None:
@@ -294,7 +330,7 @@ class SceneRenderer:
         if ghost:
             self._add_ghost(np.asarray(state.x0, dtype=float), ghost_rgba)
         if network:
-            self._add_network(np.asarray(state.links, dtype=bool))
+            self._add_network(np.asarray(state.links, dtype=bool), state.ages)
         if arms and state.saturated is not None:
             self._add_saturation(np.asarray(state.saturated, dtype=bool))
         frame = self.renderer.render()
@@ -317,6 +353,17 @@ class SceneRenderer:
                 else:
                     u, v = self.project(self.bases[node - 1] + [0, 0, -0.12])[0]
                 draw_label(frame, label, int(round(u - w / 2)) - 2, int(round(v)), s, opacity=0.45, pad=2)
+            if state.ages is not None:  # the age of the data every link uses but did not just receive
+                for e, (a, b) in enumerate(self.links):
+                    age = float(state.ages[e])
+                    if not math.isfinite(age) or (state.links[e] and age == 0.0):
+                        continue
+                    label = age_text(age)
+                    w, h = text_size(label, s)
+                    u, v = self.project((self.node_position(a) + self.node_position(b)) / 2)[0]
+                    draw_label(frame, label, int(round(u - w / 2)) - 2, int(round(v - h / 2)) - 2, s,
+                               color=AGE_TEXT if not state.links[e] else (110, 80, 0), background=(255, 255, 255),
+                               opacity=0.8, pad=2)
         g, pad = self.glyphs, self.hud_pad
         x = y = self.hud_margin
         boxes = {}
@@ -328,7 +375,8 @@ class SceneRenderer:
                                      pad=pad)
         y += boxes["status"][3] + pad
         boxes["error"] = draw_label(frame, f"max |x_i - x0| = {state.error:.2e} rad", x, y, g, pad=pad)
-        legends = LEGENDS if state.saturated is None else tuple(f"{t}   red: torque clipped" for t in LEGENDS)
+        legends = LEGENDS if state.ages is None else HELD_LEGENDS
+        legends = legends if state.saturated is None else tuple(f"{t}   red: torque clipped" for t in legends)
         fits = [t for t in legends if text_size(t, self.small)[0] + 2 * pad <= self.width - 2 * x]
         legend = fits[0] if fits else ""
         h = self.small.height

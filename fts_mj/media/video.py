@@ -75,10 +75,17 @@ def frame_times(t_start: float, t_end: float, *, fps: float, speed: float) -> np
     return t_start + np.arange(max(n, 1)) * (speed / fps)
 
 
+def _oldest(ages: np.ndarray) -> float:
+    """The largest finite age [s] of a link's directions; NaN when none has data in use."""
+    finite = ages[np.isfinite(ages)]
+    return float(finite.max()) if len(finite) else float("nan")
+
+
 def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
     """One :class:`FrameState` per time, from the logged row at or before it. ``links`` are the
     (a, b) node pairs to colour, each on when every logged direction of it delivered at that
-    row (``traj.delivered``): what the run's gate did, whatever gate it was."""
+    row (``traj.delivered``): what the run's gate did, whatever gate it was. With logged ages
+    (``traj.age``) each link also carries the age of the data it uses (see ``FrameState.ages``)."""
     if traj.n_agents != scenario.network.n_agents:
         raise RenderError(f"the trajectory has {traj.n_agents} arms but the scenario has "
                           f"network.n_agents = {scenario.network.n_agents}")
@@ -93,8 +100,11 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
     for r in rows:
         delivered = traj.delivered[r]
         on = np.array([bool(d) and bool(delivered[d].all()) for d in directions], dtype=bool)
+        ages = None
+        if traj.age is not None:  # the state's (exchange 1) age, the older direction; NaN: nothing in use
+            ages = np.array([_oldest(traj.age[r, d, 0]) for d in directions])
         out.append(FrameState(float(traj.t[r]), traj.x[r], traj.x0[r], on, bool(traj.communicating[r]),
-                              float(err[r]), None if clipped is None else clipped[r]))
+                              float(err[r]), None if clipped is None else clipped[r], ages))
     return out
 
 
