@@ -79,13 +79,20 @@ class Trajectory:
 
     def csv_columns(self) -> list[str]:
         """Column names of :meth:`to_csv`: ``t``, ``communicating``, ``x0[j]``, ``xd0[j]``, then
-        per-agent arrays as ``x[i][j]`` (agent i = 1..N, joint j = 1..dof, both 1-based)."""
+        per-agent arrays as ``x[i][j]`` (agent i = 1..N, joint j = 1..dof, both 1-based), then,
+        when logged, the data's ages as ``age[s-r][x]`` (link s -> r of G, exchange x = 1, 2) [s]."""
         joints = range(1, self.dof + 1)
         cols = ["t", "communicating"] + [f"{name}[{j}]" for name in ("x0", "xd0") for j in joints]
-        for f in fields(self):
-            if getattr(self, f.name) is not None and getattr(self, f.name).ndim == 3:
-                cols += [f"{f.name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
+        for f in self._per_agent():
+            cols += [f"{f.name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
+        if self.age is not None:
+            cols += [f"age[{s}-{r}][{x}]" for s, r in self.links for x in (1, 2)]
         return cols
+
+    def _per_agent(self) -> list:
+        """The fields of shape (rows, N, dof) that are present."""
+        return [f for f in fields(self) if getattr(self, f.name) is not None and f.name not in self.SHAPES
+                and getattr(self, f.name).ndim == 3]
 
     def to_csv(self) -> str:
         """One row per logged step, a header of :meth:`csv_columns`; floats as repr (exact),
@@ -93,8 +100,9 @@ class Trajectory:
         import io
 
         blocks = [self.t[:, None], self.communicating[:, None].astype(float), self.x0, self.xd0]
-        blocks += [getattr(self, f.name).reshape(len(self), -1) for f in fields(self)
-                   if getattr(self, f.name) is not None and getattr(self, f.name).ndim == 3]
+        blocks += [getattr(self, f.name).reshape(len(self), -1) for f in self._per_agent()]
+        if self.age is not None:
+            blocks.append(self.age.reshape(len(self), -1))
         table = np.hstack(blocks) if len(self) else np.zeros((0, len(self.csv_columns())))
         buf = io.StringIO()
         buf.write(",".join(self.csv_columns()) + "\n")

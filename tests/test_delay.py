@@ -254,3 +254,21 @@ def dataclass_replace(obj, **kw):
     import dataclasses
 
     return dataclasses.replace(obj, **kw)
+
+
+def test_age_in_csv_and_log_size(paper, tmp_path):
+    """The age array reaches the CSV as age[s-r][x] columns and the .npz round trip; the log-size
+    estimate counts it: (rows, links, 2) floats more than without."""
+    from fts_mj.simulation import log_bytes, logged_rows
+
+    s = _short(paper, links__stale="hold", **{"sim.t_final": 0.05})
+    with pytest.warns(fts_mj.ReferencePathWarning):
+        tr = fts_mj.simulate(s).trajectory
+    cols = tr.csv_columns()
+    assert "age[0-1][1]" in cols and "age[1-2][2]" in cols
+    lines = tr.to_csv().splitlines()
+    assert len(lines[1].split(",")) == len(cols) == len(lines[0].split(","))
+    tr.save(tmp_path / "t.npz")
+    np.testing.assert_array_equal(fts_mj.Trajectory.load(tmp_path / "t.npz").age, tr.age)
+    plain = s.replace({"links.stale": "drop"})
+    assert log_bytes(s, n_links=9) - log_bytes(plain, n_links=9) == logged_rows(s) * 9 * 2 * 8
