@@ -209,6 +209,7 @@ def main(argv=None) -> None:
     ap.add_argument("--figure", default=str(ROOT / "docs" / "links_study.png"))
     ap.add_argument("--json", default=None, help="also write every run's numbers here")
     ap.add_argument("--from-json", default=None, help="redraw the figure from a --json file, running nothing")
+    ap.add_argument("--delays", dest="delays_arg", default=None, help="comma-separated delays [s] instead of the mode's")
     a = ap.parse_args(argv)
     if a.from_json:
         figure(json.loads(Path(a.from_json).read_text()), Path(a.figure), 1e-2)
@@ -220,8 +221,10 @@ def main(argv=None) -> None:
         a.rates, a.delays, a.rest_ratios = [0, 0.3, 0.6], [0, 0.01, 0.05], [0.3, 0.7]
     else:
         a.rates = [0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]
-        a.delays = [0, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1]
+        a.delays = [0, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1]
         a.rest_ratios = [0.1, 0.3, 0.5, 0.6, 0.7, 0.8]
+    if a.delays_arg:
+        a.delays = [float(v) for v in a.delays_arg.split(",")]
     plan = cases(a)
     jobs, keys = [], []
     for study, series, x, label, over in plan:
