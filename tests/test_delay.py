@@ -134,7 +134,8 @@ def test_hold_uses_last_message_and_its_age_grows(paper):
 
 def test_drop_before_first_message_is_nan(paper):
     s = _short(paper, links__delay="constant", links__delay_min=5 * DT, links__stale="hold")
-    tr = fts_mj.simulate(s.replace({"sim.t_final": 0.02})).trajectory
+    with pytest.warns(fts_mj.ReferencePathWarning, match="links.delay = 'constant'"):
+        tr = fts_mj.simulate(s.replace({"sim.t_final": 0.02})).trajectory
     assert np.isnan(tr.age[:5]).all() and (tr.age[5:] == 5 * DT).all()
 
 
