@@ -71,6 +71,9 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     if out.complete:
         metrics["max_abs_torque"] = out.max_abs_torque
     metrics["complete"] = out.complete
+    metrics["loop"] = out.loop  # "fused" (fts_mj.fused) or "python"; loop_note says why not fused
+    if out.loop_note is not None:
+        metrics["loop_note"] = out.loop_note
     if out.error is not None:
         metrics["error"] = str(out.error)
     result = Result(scenario, out.trajectory, metrics, complete=out.complete, warnings=out.mujoco_warnings)

@@ -12,7 +12,7 @@ import math
 import os
 import time as _time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Literal
 
 import numpy as np
 
@@ -61,6 +61,8 @@ class Run:
     error: DivergenceError | None  # why the run stopped early; None when it reached t_final
     mujoco_warnings: list[str]
     constraint_peak: np.ndarray | None = None  # (N,) max |qfrc_constraint| on each arm's joints [N m]
+    loop: str = "python"  # which loop stepped it: "fused" (fts_mj.fused) or "python" (this module's)
+    loop_note: str | None = None  # why a compiled-controller run did not take the fused loop
 
     @property
     def complete(self) -> bool:
@@ -298,11 +300,16 @@ def control_steps(scenario: Scenario) -> int:
     return 1 if period is None else int(round(period / scenario.sim.dt))
 
 
-def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run:
+def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
+        loop: Literal["auto", "fused", "python"] = "auto") -> Run:
     """Step ``st`` to ``sim.t_final``, or until the state or torque stops being finite or
     bounded (then ``Run.error`` says where, and the trajectory ends at that step).
 
-    ``progress(k, steps)`` is called every 1000 steps."""
+    ``progress(k, steps)`` is called every 1000 steps. ``loop``: "auto" takes the fused loop
+    (:mod:`fts_mj.fused`, compiled, bitwise the same trajectory) when the run is eligible, else
+    this module's Python loop, with a :class:`~fts_mj.fused.FusedLoopWarning` saying why when
+    the compiled controller was asked for; "python" always this module's loop; "fused" raises
+    :class:`ScenarioError` when the run is not eligible."""
     scenario = st.scenario
     sim, leader = scenario.sim, scenario.leader
     dt, n = sim.dt, scenario.network.n_agents
@@ -364,7 +371,10 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
         xdm_log = np.zeros((rows, n, dof)) if sensors is not None else None
         mask = bmask = None
     error: DivergenceError | None = None
-    if warm_up is not None and direct:
+    fast, note = _fused(st, loop, model=model, sensors=sensors, law=law, lead=lead, log=log, delivered=delivered,
+                        delivered_b=delivered_b, delivered_s=delivered_s, every=every, rows=rows, steps=steps,
+                        hold=hold, tlim=tlim, cmd_log=cmd_log if general else None)
+    if warm_up is not None and direct and fast is None:
         warm_up(xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, gate.link_mask(e.send, e.recv, 0.0),
                 gate.link_mask(eb.send, eb.recv, 0.0), log, -1)
     # MuJoCo's warnings (a NaN or huge value in qacc, ctrl...) are caught as they are raised,
@@ -375,7 +385,10 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     peak_max = 0.0
     k = 0
     with (watch() if watch is not None else contextlib.nullcontext([])) as alarms:
-        for k in range(steps):
+        if fast is not None:  # the same steps, compiled; then the Python loop below runs zero times
+            error, k, rows_written, peak_max = fast.run(
+                progress, alarms, lambda t: _divergence(t, fast.last_tau(), *plant.state(), limit))
+        for k in (range(steps) if fast is None else ()):
             t = k * dt
             plant.prepare()
             if alarms:  # mj_step1 found a bad position or velocity: the state is not usable
@@ -465,7 +478,32 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
         if sensors is not None:
             traj.x_measured, traj.xd_measured = xm_log[:logged], xdm_log[:logged]
     peaks = getattr(plant, "constraint_peak", None)
-    return Run(traj, done, wall, float(peak_max), error, warnings, None if peaks is None else peaks.copy())
+    return Run(traj, done, wall, float(peak_max), error, warnings, None if peaks is None else peaks.copy(),
+               loop="python" if fast is None else "fused", loop_note=note)
+
+
+def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
+    """(the run's :class:`~fts_mj.fused.FusedLoop` or None, why not or None), as ``loop`` asks."""
+    if loop not in ("auto", "fused", "python"):
+        raise ScenarioError(f"run(loop={loop!r}): use 'auto', 'fused' or 'python'")
+    if loop == "python":
+        return None, None
+    from fts_mj.fused import FusedLoop, FusedLoopWarning, fallback_reason
+
+    why = fallback_reason(st, model=model, sensors=sensors)
+    if why is not None:
+        if loop == "fused":
+            raise ScenarioError(f"the fused loop does not cover this run: {why}")
+        if st.scenario.controller.implementation == "compiled":
+            import warnings
+
+            warnings.warn(FusedLoopWarning(f"this run takes the Python loop (same numbers, slower), not the fused "
+                                           f"loop: {why}"), stacklevel=3)
+        return None, why
+    from fts_mj.control.compiled import CompiledFollowers
+
+    ctrl = CompiledFollowers(arrays.pop("law"), st.graph.edges, st.estimator_graph.edges, st.vhat_init)
+    return FusedLoop(st, ctrl=ctrl, **arrays), None
 
 
 def _trajectory(log: np.ndarray, t: np.ndarray, lead: Leader, e: EdgeList, eb: EdgeList, delivered: np.ndarray,

@@ -20,7 +20,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("scenario", ("fts_mj.scenario",)),
     ("model", ("fts_mj.model",)),
     ("control", ("fts_mj.control",)),
-    ("simulation", ("fts_mj.trajectory", "fts_mj.simulation")),
+    ("simulation", ("fts_mj.trajectory", "fts_mj.simulation", "fts_mj.fused")),
     ("analysis", ("fts_mj.analysis",)),
     ("media", ("fts_mj.media",)),
     ("api", ("fts_mj.api", "fts_mj.outputs", "fts_mj")),  # fts_mj/__init__.py re-exports the api

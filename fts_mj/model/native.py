@@ -1,0 +1,67 @@
+"""MuJoCo's C API called from compiled (numba) code: ``mj_step1`` and ``mj_step2``.
+
+The fused loop (:mod:`fts_mj.fused`) steps the physics without returning to Python. It calls
+the very ``libmujoco.so`` the Python bindings loaded (same file, so the same process-wide
+state: the warning handler the bindings installed is the one MuJoCo calls), declared to
+numba as external functions: the symbols are resolved when the compiled code is linked, so
+the compiled loop can be cached on disk like any ``@njit(cache=True)`` function (a ctypes
+function pointer would bake an address into the code and defeat the cache).
+
+The model and data are passed as integer addresses (``MjModel._address``,
+``MjData._address``) and turned into pointers inside the compiled code by :func:`as_ptr`;
+every array the loop reads or writes is one of the bindings' numpy views of that data
+(``d.qpos``, ``d.M``, ``d.ctrl``, ``d.warning.number``...), so nothing is copied.
+"""
+from __future__ import annotations
+
+import os
+
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+
+def library_path() -> str:
+    """Path of the ``libmujoco.so.<version>`` that the installed bindings load."""
+    import mujoco
+
+    return os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")
+
+
+def available() -> str | None:
+    """None when the C API can be called from compiled code; else why not (one line)."""
+    path = library_path()
+    if not os.path.exists(path):
+        return f"MuJoCo's library {path} is not where the bindings keep it"
+    return None
+
+
+def _load() -> None:
+    import llvmlite.binding as llvm
+
+    if available() is None:
+        llvm.load_library_permanently(library_path())  # the bindings' own copy: dlopen returns it
+
+
+_load()
+
+#: ``void mj_step1(const mjModel* m, mjData* d)``: position and velocity stages (M, qfrc_bias...).
+mj_step1 = types.ExternalFunction("mj_step1", types.void(types.voidptr, types.voidptr))
+#: ``void mj_step2(const mjModel* m, mjData* d)``: forces from ctrl, acceleration, integration.
+mj_step2 = types.ExternalFunction("mj_step2", types.void(types.voidptr, types.voidptr))
+
+
+@intrinsic
+def as_ptr(typingctx, address):
+    """Inside compiled code: the integer ``address`` (an ``_address`` of the bindings) as ``void*``."""
+    sig = types.voidptr(address)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return sig, codegen
+
+
+def addresses(model, data) -> tuple[int, int]:
+    """(model address, data address) [integers] of an ``MjModel`` and its ``MjData``."""
+    return int(model._address), int(data._address)

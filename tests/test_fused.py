@@ -1,0 +1,168 @@
+"""The fused loop (fts_mj.fused) gives bitwise the trajectory of the Python loop, for every
+feature it covers; runs it does not cover fall back, saying why; Ctrl-C stops it cleanly."""
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+import fts_mj
+from fts_mj.errors import DivergenceError, ScenarioError
+from fts_mj.fused import FusedLoopWarning, fallback_reason
+from fts_mj.simulation import run, setup
+
+ARRAYS = ("t", "x", "xd", "x0", "xd0", "vhat", "tau", "phi", "psi", "s", "communicating", "delivered",
+          "estimator_delivered", "delivered_s", "tau_command")
+
+SHORT = {"sim.t_final": 0.6, "schedule.clip_to_run": True, "schedule.rest_intervals": [[0.1, 0.25], [0.4, 0.5]]}
+CASES = {
+    "paper": {},
+    "log_every": {"sim.log_every": 7},
+    "ring16_random_GB": {"network.n_agents": 16, "network.topology": "random", "network.pins": "first 2",
+                         "initial.x": "random", "initial.xd": "random",
+                         "network.estimator_edges": [[i, i + 1] for i in range(1, 16)],
+                         "network.estimator_pins": [1, 3]},
+    "backward_phi_dot": {"controller.phi_dot": "backward", "controller.sig_delta": 1e-2},
+    "three_joint_arm": {"model.arm": "arm3.xml", "initial.x": "random", "initial.xd": "random",
+                        "leader.position": [0.0, 0.0, 0.0], "leader.velocity": [0.2, 0.3, 0.1]},
+    "mixed_arms": {"model.arm": ["arm.xml", "arm_heavy.xml", "arm.xml", "arm_heavy.xml"], "model.spacing": 3.0,
+                   "model.base_height": 1.6},
+    "sine_leader": {"leader.kind": "sine", "leader.offset": [0.1, 0.2], "leader.amplitude": [0.5, 0.3],
+                    "leader.frequency": [0.4, 0.7], "leader.phase": [0.0, 1.0]},
+    "per_link_loss": {"links.schedule": "per_link", "schedule.rest_ratio": 0.4, "schedule.rest_intervals": [],
+                      "schedule.rho": 0.02, "schedule.mu": 0.1,
+                      "links.loss": "gilbert_elliott", "links.loss_rate": 0.2, "links.burst_length": 3.0},
+    "bernoulli_loss": {"links.loss": "bernoulli", "links.loss_rate": 0.3},
+    "zoh": {"control.period": 0.005},
+    "torque_limit": {"actuator.torque_limit": 40.0},
+    "zoh_limit_loss_log": {"control.period": 0.003, "actuator.torque_limit": [60.0, 20.0], "sim.log_every": 5,
+                           "links.loss": "bernoulli", "links.loss_rate": 0.2},
+    "bias_passive_damping": {"plant.compensate": "bias+passive", "plant.joint_damping": 0.3,
+                             "plant.frictionloss": 0.2, "plant.payload": 0.5},
+    "no_gravity": {"plant.gravity": "none"},
+}
+
+
+def both(s, **kw):
+    """(fused Run, Python-loop Run) of scenario ``s``."""
+    a = run(setup(s), loop="fused", **kw)
+    b = run(setup(s), loop="python", **kw)
+    return a, b
+
+
+def assert_same(a, b):
+    assert a.loop == "fused" and b.loop == "python"
+    for name in ARRAYS:
+        u, v = getattr(a.trajectory, name, None), getattr(b.trajectory, name, None)
+        assert (u is None) == (v is None), name
+        if u is not None:
+            assert u.shape == v.shape and np.array_equal(u, v), f"{name} differs"
+    assert a.steps_done == b.steps_done
+    assert a.max_abs_torque == b.max_abs_torque
+    assert (a.error is None) == (b.error is None)
+    if a.error is not None:
+        assert str(a.error) == str(b.error)
+    if b.constraint_peak is not None:
+        assert np.array_equal(a.constraint_peak, b.constraint_peak)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_fused_loop_is_bitwise_the_python_loop(paper, case):
+    """Every logged array, the steps, the torque peak and the constraint peak: bitwise equal."""
+    s = paper.replace({**SHORT, **CASES[case]})
+    a, b = both(s)
+    assert a.complete
+    assert_same(a, b)
+
+
+def test_jaco_scene_with_limits_and_friction_is_bitwise(paper):
+    """Six joints, armature, friction loss, joint limits, contacts (the constraint peak is tracked)."""
+    s = fts_mj.load_scenario("jaco").replace({"sim.t_final": 0.3, "schedule.clip_to_run": True})
+    a, b = both(s)
+    assert a.constraint_peak.max() > 0
+    assert_same(a, b)
+
+
+@pytest.mark.parametrize("over", [{"gains.k1": 1e4, "sim.dt": 0.01},  # |tau| past sim.max_torque
+                                  {"gains.a": 1e5, "sim.max_torque": 1e300, "sim.t_final": 1.0},  # MuJoCo's warning
+                                  {"gains.k1": 1e4, "sim.dt": 0.01, "control.period": 0.02,
+                                   "actuator.torque_limit": 1e9}])
+def test_divergence_stops_both_loops_at_the_same_step(paper, over):
+    a, b = both(paper.replace(over))
+    assert isinstance(a.error, DivergenceError) and a.error.time == b.error.time
+    assert a.error.quantity == b.error.quantity and a.error.agent == b.error.agent
+    assert_same(a, b)
+
+
+def test_fused_runs_are_identical_run_to_run(paper):
+    s = paper.replace({**SHORT, **CASES["per_link_loss"]})
+    a, b = run(setup(s)), run(setup(s))
+    assert a.loop == b.loop == "fused"
+    for name in ("x", "tau", "vhat", "delivered"):
+        assert np.array_equal(getattr(a.trajectory, name), getattr(b.trajectory, name))
+
+
+def test_paper_run_takes_the_fused_loop_and_says_so(paper):
+    r = fts_mj.simulate(paper.replace(SHORT))
+    assert r.metrics["loop"] == "fused"
+
+
+def test_progress_is_called_as_by_the_python_loop(paper):
+    s = paper.replace({"sim.t_final": 2.5})
+    calls = {"fused": [], "python": []}
+    for loop, seen in calls.items():
+        run(setup(s), loop=loop, progress=lambda k, n, seen=seen: seen.append((k, n)))
+    assert calls["fused"] == calls["python"] == [(0, 2500), (1000, 2500), (2000, 2500), (2500, 2500)]
+
+
+@pytest.mark.parametrize("over, why", [
+    ({"sensor.position_noise": 1e-3}, "sensor"),
+    ({"controller.model": "nominal"}, "controller.model"),
+    ({"plant.gravity": "paper"}, "plant.gravity"),
+    ({"plant.kind": "analytic"}, "plant.kind"),
+])
+def test_uncovered_runs_fall_back_with_a_warning(paper, over, why):
+    s = paper.replace({**SHORT, **over})
+    with pytest.warns(FusedLoopWarning, match=why):
+        r = run(setup(s))
+    assert r.loop == "python" and why in r.loop_note
+    with pytest.raises(ScenarioError, match=why):
+        run(setup(s), loop="fused")
+
+
+def test_the_reference_implementation_falls_back_silently(paper):
+    s = paper.replace({**SHORT, "controller.implementation": "reference"})
+    st = setup(s)
+    assert "reference" in fallback_reason(st, model=None, sensors=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FusedLoopWarning)
+        r = run(st)
+    assert r.loop == "python"
+
+
+def test_ctrl_c_stops_a_long_fused_run_and_keeps_the_old_outputs(tmp_path):
+    """SIGINT while the fused loop runs (a 10 min run of 64 arms): the process exits 130 with one
+    line, well before the run could have finished, and the folder's previous run is untouched."""
+    out = tmp_path / "run"
+    short = ["--no-video", "--no-figures", "--set", "sim.t_final=0.2", "--set", "schedule.clip_to_run=true"]
+    assert subprocess.run([sys.executable, "-m", "fts_mj", "run", "--out", str(out), *short],
+                          capture_output=True).returncode == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    p = subprocess.Popen([sys.executable, "-m", "fts_mj", "run", "--out", str(out), "--force", "--no-video",
+                          "--no-figures", "--set", "network.n_agents=64", "--set", "initial.x=random",
+                          "--set", "initial.xd=random", "--set", "sim.t_final=600", "--set", "sim.log_every=1000",
+                          "--set", "schedule.rest_intervals=[]"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    time.sleep(8.0)  # imports, set-up, the kernel loaded: the loop is running
+    assert p.poll() is None, p.stderr.read()
+    os.kill(p.pid, signal.SIGINT)
+    err = p.communicate(timeout=60)[1]
+    assert p.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "fts-mj run: interrupted"
+    after = {q.name: q.read_bytes() for q in out.iterdir() if q.is_file()}
+    assert {k: v for k, v in after.items() if not k.startswith(".")} == \
+        {k: v for k, v in before.items() if not k.startswith(".")}
