@@ -181,10 +181,17 @@ def logged_rows(scenario: Scenario) -> int:
     return -(-steps // every) + (1 if (steps - 1) % every else 0)
 
 
-def log_bytes(scenario: Scenario, *, n_links: int) -> int:
-    """Bytes [B] the run's log takes: 7 arrays of (rows, N, 2) floats and the delivered masks."""
+def log_bytes(scenario: Scenario, *, n_links: int, dof: int = 2) -> int:
+    """Bytes [B] the run's log takes: 7 arrays of (rows, N, dof) floats (x, xd, vhat, tau, phi,
+    psi, s), tau_command with a torque limit, x_measured and xd_measured with sensors, and the
+    delivered masks (rows, n_links) bools (twice with loss: exchange 2 is logged too); ``n_links``
+    counts the links of G and G_B."""
+    from fts_mj.model.sensors import sensors_on
+
     n = scenario.network.n_agents
-    return logged_rows(scenario) * (7 * n * 2 * 8 + 2 * n_links)
+    arrays = 7 + (scenario.actuator.torque_limit is not None) + 2 * sensors_on(scenario)
+    masks = n_links * (1 if links_default(scenario) else 2)
+    return logged_rows(scenario) * (arrays * n * dof * 8 + masks)
 
 
 def available_memory() -> int | None:
@@ -202,10 +209,10 @@ def available_memory() -> int | None:
         return None
 
 
-def check_log_fits(scenario: Scenario, *, n_links: int, fraction: float = 0.8) -> None:
-    """Refuse, before anything is built, a run whose log would not fit in ``fraction`` of the
-    available memory, and say which ``sim.log_every`` would make it fit."""
-    need = log_bytes(scenario, n_links=n_links)
+def check_log_fits(scenario: Scenario, *, n_links: int, dof: int = 2, fraction: float = 0.8) -> None:
+    """Refuse, before the plant and the log are built, a run whose log would not fit in
+    ``fraction`` of the available memory, and say which ``sim.log_every`` would make it fit."""
+    need = log_bytes(scenario, n_links=n_links, dof=dof)
     have = available_memory()
     if have is None or need <= fraction * have:
         return
@@ -221,7 +228,6 @@ def setup(scenario: Scenario) -> Setup:
 
     graph = build_graph(scenario.network, seed=scenario.sim.seed)
     gb = estimator_graph(scenario.network, graph, seed=scenario.sim.seed)
-    check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges))
     sched_cfg = scenario.schedule
     if scenario.links.schedule == "per_link":  # the generator draws the links' schedules; the global one is listed
         import dataclasses
@@ -229,6 +235,7 @@ def setup(scenario: Scenario) -> Setup:
         sched_cfg = dataclasses.replace(sched_cfg, rest_ratio=None, rho=None, mu=None)
     schedule = build_schedule(sched_cfg, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt)
     scene = compile_scene(scenario)
+    check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges), dof=scene.dof)  # before MjData, the log
     plant = make_plant(scenario, scene)
     model = make_controller_model(scenario, plant, scene)
     x, xd, vhat = initial_state(scenario, scene.dof)

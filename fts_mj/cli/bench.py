@@ -9,7 +9,7 @@ from fts_mj.studies.bench import run_benchmark
 def add_parser(sub, name):
     """The `fts-mj bench` subcommand's arguments."""
     p = sub.add_parser(name, help="benchmark fts-mj against raw MuJoCo stepping and scipy's RK45")
-    p.add_argument("--repeats", type=int, default=3, help="measurements per figure (median)")
+    p.add_argument("--repeats", type=int, default=3, help="measurements per figure (the best is kept)")
     p.add_argument("--quick", action="store_true", help="short horizons, for a smoke test")
     p.add_argument("--scipy-timeout", type=float, default=600.0, help="stop the RK45 baseline after this many seconds")
     p.set_defaults(func=main)

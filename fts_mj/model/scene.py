@@ -2,6 +2,7 @@
 dm_control.mjcf (names get the arm's prefix, ``arm1/shoulder``), on a grid in the x-z plane."""
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from dataclasses import dataclass
@@ -132,9 +133,9 @@ def arm_reach(path: Path) -> float:
     longest chain of body offsets plus the largest geom's bounding radius."""
     import mujoco
 
-    root = _load(path)
+    spec = _load_spec(path)  # MuJoCo's parser: no dm_control import on a run's path
     try:
-        m = mujoco.MjModel.from_xml_string(root.to_xml_string(), assets=root.get_assets())
+        m = spec.compile()
     except Exception as exc:
         raise ModelError(f"MJCF file {str(path)!r} does not compile: {exc}".replace("\n", " ")) from None
     d = mujoco.MjData(m)
@@ -208,14 +209,146 @@ def _frame_camera(scene, bases: np.ndarray, reach: float) -> None:
     cam = scene.find("camera", "front")
     if cam is None:
         return
+    cam.pos = _camera_position(cam.fovy, bases, reach)
+
+
+def _camera_position(fovy_deg, bases: np.ndarray, reach: float) -> tuple[float, float, float]:
+    """Where the front camera (field of view ``fovy_deg`` [deg], None = 45) frames every arm [m]."""
     lo = bases.min(axis=0) - reach - 0.2
     hi = bases.max(axis=0) + reach + 0.2
     lo[2] = max(lo[2], 0.0)
-    fovy = math.radians(cam.fovy if cam.fovy is not None else 45.0)
+    fovy = math.radians(fovy_deg if fovy_deg is not None else 45.0)
     aspect = 4.0 / 3.0
     half_h = max((hi[2] - lo[2]) / 2, (hi[0] - lo[0]) / 2 / aspect)
     dist = half_h / math.tan(fovy / 2)
-    cam.pos = ((lo[0] + hi[0]) / 2, -dist, (lo[2] + hi[2]) / 2)
+    return ((lo[0] + hi[0]) / 2, -dist, (lo[2] + hi[2]) / 2)
+
+
+def _load_spec(path: Path):
+    """``path`` parsed by MuJoCo's own MJCF parser into an ``MjSpec``; ModelError if it cannot be."""
+    import mujoco
+
+    if not path.exists():
+        raise ModelError(f"MJCF file {str(path)!r} does not exist (relative names are looked up in "
+                         f"{str(MODELS_DIR)!r}, then in the working directory)")
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:
+        raise ModelError(f"MJCF file {str(path)!r} could not be parsed: {exc}".replace("\n", " ")) from None
+
+
+def compose_spec(scenario, *, nominal: bool = False):
+    """The scene of :func:`compose` built with MuJoCo's ``MjSpec`` instead of dm_control.mjcf:
+    each arm file parsed once (in C), copied per agent, recoloured, given its motors and
+    payload, and attached under a body ``armN/`` at its base with the prefix ``armN/``. The
+    compiled model has the same numbers as :func:`compose`'s (tests/test_scene_speed.py
+    compares every array); it takes milliseconds an arm where dm_control takes tens (and its
+    attach grows with the arms already attached), so 1024 arms compose in about two seconds."""
+    cfg = scenario.model
+    n = scenario.network.n_agents
+    spec = _load_spec(model_path(cfg.scene))
+    files = arm_files(scenario)
+    parsed = {f: _load_spec(f) for f in dict.fromkeys(files)}  # fail before composing anything
+    bases = base_positions(n, cfg.spacing, cfg.base_height, layout=cfg.layout)
+    payloads = agent_values(scenario.plant.payload, n)
+    # MjSpec's attach costs time in proportion to what the target already holds: N arms
+    # attached to one spec cost O(N^2) (45 s for 1024). Groups of ~sqrt(N) arms, each composed
+    # in a spec of its own and then attached whole, cost O(N^1.5) (2 s); the compiled model,
+    # names and order included, is the same (tests/test_scene_speed.py)
+    size = max(16, math.ceil(math.sqrt(n)))
+    with _quiet_empty_prefix():
+        for g0 in range(0, n, size):
+            group = spec if size >= n else _empty_spec()
+            for i in range(g0, min(n, g0 + size)):
+                _attach_arm(group, parsed[files[i]].copy(), files[i], i, bases[i], payloads[i], nominal)
+            if group is not spec:
+                spec.attach(group, prefix="", frame=spec.worldbody.add_frame())
+    for arm in parsed.values():  # an arm's <option><flag .../> applies to the scene (as dm_control merges it)
+        spec.option.disableflags |= arm.option.disableflags
+        spec.option.enableflags |= arm.option.enableflags
+    spec.option.timestep = scenario.sim.dt
+    if scenario.plant.gravity != "physical":
+        spec.option.gravity = [0.0, 0.0, 0.0]
+    cam = spec.camera("front")
+    if cam is not None:
+        cam.pos = _camera_position(cam.fovy, bases, max(arm_reach(f) for f in dict.fromkeys(files)))
+    return spec
+
+
+def compile_spec(spec):
+    """``spec.compile()`` (the scene of :func:`compose_spec`) as an ``MjModel``; ModelError if
+    MuJoCo refuses it."""
+    try:
+        with _quiet_empty_prefix():
+            return spec.compile()
+    except Exception as exc:
+        raise ModelError(f"MuJoCo could not compile the scene: {exc}".replace("\n", " ")) from None
+
+
+def _empty_spec():
+    import mujoco
+
+    return mujoco.MjSpec()
+
+
+@contextlib.contextmanager
+def _quiet_empty_prefix():
+    """Attaching a group with the prefix "" makes MuJoCo warn (through its handler and as a
+    Python warning) that the spec may not save to XML correctly; it is compiled, never saved."""
+    import warnings
+
+    import mujoco
+
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda message: None)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Attaching a spec with an empty prefix")
+            yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+def _attach_arm(spec, arm, path, i: int, base, payload: float, nominal: bool) -> None:
+    """Agent i's arm (an ``MjSpec`` copy of ``path``): motors, colour, payload; then its mount
+    site and its body ``arm<i+1>/`` at ``base`` [m] in ``spec``, the arm attached under it."""
+    _spec_motors(arm, path)
+    link = arm.material("link")
+    if link is not None:
+        link.rgba = [*arm_color(i), 1.0]
+    else:  # an arm from elsewhere (the Jaco): its dark materials take the arm's colour
+        for mat in arm.materials:
+            if float(np.mean(mat.rgba[:3])) < 0.5:
+                mat.rgba = [*arm_color(i), float(mat.rgba[3])]
+    if payload > 0 and not nominal:
+        _spec_payload(arm, payload)
+    spec.worldbody.add_site(name=f"mount{i + 1}", pos=base, group=4)
+    frame = spec.worldbody.add_body(name=f"arm{i + 1}/", pos=base).add_frame()
+    spec.attach(arm, prefix=f"arm{i + 1}/", frame=frame)
+
+
+def _spec_motors(arm, path) -> None:
+    """:func:`_add_motors` on an ``MjSpec``: one motor per joint when the arm has none."""
+    import mujoco
+
+    if arm.actuators:
+        return
+    for j in arm.joints:
+        if not j.name:
+            raise ModelError(f"arm {str(path)!r} has an unnamed joint: name every joint so that its motor can be "
+                             "named motor_<joint>")
+        arm.add_actuator(name=f"motor_{j.name}", target=j.name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+
+
+def _spec_payload(arm, mass: float) -> None:
+    """:func:`_add_payload` on an ``MjSpec``: a point mass at site ``tip``, else the last body."""
+    tip = arm.site("tip")
+    if tip is not None:
+        body, pos = tip.parent, list(tip.pos)
+    else:
+        body, pos = arm.bodies[-1], [0.0, 0.0, 0.0]
+    body.add_body(name="payload", pos=pos, mass=mass, ipos=[0.0, 0.0, 0.0], inertia=[1e-12, 1e-12, 1e-12],
+                  explicitinertial=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -308,7 +441,7 @@ class CompiledScene:
     n_agents: int
     layout: ArmLayout
     M_index: np.ndarray  # (n, dof, dof) indices into MjData.M (sparse, lower CSR) of each arm's block
-    mjcf_root: object
+    mjcf_root: object  # the mujoco.MjSpec it was compiled from (compose_spec)
     arm_files: tuple  # (n,) the MJCF file of each agent's arm
 
     qpos_adr = property(lambda self: self.layout.qpos_adr)  # (n, dof)
@@ -343,11 +476,8 @@ def compile_scene(scenario, *, nominal: bool = False) -> CompiledScene:
     ``plant.frictionloss`` (added to every arm joint); ``plant.payload`` is composed in."""
     import mujoco
 
-    root = compose(scenario, nominal=nominal)
-    try:
-        model = mujoco.MjModel.from_xml_string(root.to_xml_string(), assets=root.get_assets())
-    except Exception as exc:
-        raise ModelError(f"MuJoCo could not compile the scene: {exc}".replace("\n", " ")) from None
+    root = compose_spec(scenario, nominal=nominal)
+    model = compile_spec(root)
     n = scenario.network.n_agents
     files = tuple(arm_files(scenario))
     layout = arm_layout(model, n, arms=[scenario.model.arm] * n if isinstance(scenario.model.arm, str)

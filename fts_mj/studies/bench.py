@@ -2,7 +2,7 @@
 
 Prints one JSON object (see :func:`run_benchmark`). Ratios are measured side by side in
 one process, interleaved and repeated, because shared machines are noisy: each figure is
-the median of ``repeats`` measurements.
+the best (least disturbed) of ``repeats`` measurements.
 """
 from __future__ import annotations
 
@@ -19,28 +19,41 @@ def _short(scenario, t_final: float, **over):
     return scenario.replace({"sim.t_final": t_final, "schedule.clip_to_run": True, **over})
 
 
-def raw_us_per_step(scenario, steps: int) -> float:
-    """mj_step1 + mj_step2 with constant controls on the scenario's scene [us/step]."""
+def native_us_per_step(st, steps: int) -> float:
+    """``mj_step(m, d, nstep=steps)`` on the set-up run ``st``'s scene [us/step]: MuJoCo's own
+    loop, the ceiling of any closed loop. It starts from the run's initial state with each
+    motor holding the torque that cancels qfrc_bias there (so the arms stay near where the
+    closed loop keeps them: contacts, limits and friction cost what they cost in the run)."""
     import mujoco
 
-    from fts_mj.model.scene import compile_scene
-
-    m = compile_scene(scenario).model
+    m, sc = st.plant.model, st.scene
     d = mujoco.MjData(m)
-    d.ctrl[:] = 0.1
+    d.qpos[sc.qpos_adr] = st.x_init
+    d.qvel[sc.dof_adr] = st.xd_init
+    mujoco.mj_forward(m, d)
+    d.ctrl[sc.actuator_id] = d.qfrc_bias[sc.dof_adr] / np.where(sc.gear == 0, 1.0, sc.gear)
     t0 = time.perf_counter()
-    for _ in range(steps):
-        mujoco.mj_step1(m, d)
-        mujoco.mj_step2(m, d)
+    mujoco.mj_step(m, d, nstep=steps)
     return (time.perf_counter() - t0) / steps * 1e6
 
 
-def closed_us_per_step(scenario) -> float:
-    """The full closed loop (controller, gate, logging) [us/step], loop only (no setup)."""
-    from fts_mj.api import simulate
+def closed_us_per_step(st, *, loop: str = "auto") -> float:
+    """The full closed loop of the set-up run ``st`` (controller, gate, logging, checks)
+    [us/step], loop only (no set-up); ``st`` is reused, so each repeat costs no compile."""
+    from fts_mj.simulation import run
 
-    r = simulate(scenario)
-    return r.metrics["wall_time_s"] / r.metrics["steps"] * 1e6
+    r = run(st, loop=loop)
+    return r.wall_time_s / r.steps_done * 1e6
+
+
+def side_by_side(st, steps: int, repeats: int) -> tuple[float, float]:
+    """(native, closed) [us/step]: the best of ``repeats`` interleaved measurements of each (the
+    least disturbed by other processes on a shared machine)."""
+    native, closed = [], []
+    for _ in range(repeats):
+        native.append(native_us_per_step(st, steps))
+        closed.append(closed_us_per_step(st))
+    return min(native), min(closed)
 
 
 def ring_scenario(base, n: int, t_final: float):
@@ -105,50 +118,105 @@ def peak_memory_subprocess(n: int, t_final: float) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256), scipy_timeout_s: float = 600.0,
+def _sweep_job(toml: str) -> float:
+    """One run of a sweep's worker: wall time [s] of the whole run (set-up included)."""
+    from fts_mj.studies.sweep import run_one
+
+    t0 = time.perf_counter()
+    run_one(toml, 0.5)
+    return time.perf_counter() - t0
+
+
+def sweep_efficiency(scenario, *, runs: int, workers: int) -> dict:
+    """Runs per second of the sweep's process pool on ``workers`` workers over ``workers`` times
+    the runs per second of one worker, for ``runs`` runs of ``scenario`` (seeds differ). The
+    pools are started and warmed up (imports, the compiled kernel loaded) before timing."""
+    from fts_mj.studies.sweep import LocalPool
+
+    tomls = [scenario.replace({"sim.seed": k}).to_toml() for k in range(runs)]
+    rate = {}
+    for k in sorted({1, workers}):
+        pool = LocalPool(k)
+        try:
+            for f in [pool.submit(_sweep_job, tomls[0]) for _ in range(k)]:
+                f.result()  # every worker warm
+            t0 = time.perf_counter()
+            for f in [pool.submit(_sweep_job, t) for t in tomls]:
+                f.result()
+            rate[k] = runs / (time.perf_counter() - t0)
+        finally:
+            pool.close()
+    return {"workers": workers, "runs": runs, "runs_per_s_one_worker": rate[1], "runs_per_s_all_workers": rate[workers],
+            "efficiency": rate[workers] / (workers * rate[1])}
+
+
+def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeout_s: float = 600.0,
                   quick: bool = False) -> dict:
-    """The benchmark as a JSON-ready dict: raw and closed-loop steps/s, scaling [us/arm step], RK45 [s], memory."""
+    """The benchmark as a JSON-ready dict: native and closed-loop steps/s on the paper's scene,
+    per-arm-step [us] for N arms and for the Jaco scene, sweep efficiency, RK45 [s], memory.
+
+    Every ratio is of two figures measured side by side in this process, interleaved, each the
+    best of ``repeats``; scenes are set up once per size (composition is not timed)."""
     from fts_mj.scenario import load_scenario
+    from fts_mj.simulation import setup
     from fts_mj.api import simulate
 
     paper = load_scenario()
     steps = int(round(paper.sim.t_final / paper.sim.dt))
-    simulate(_short(paper, 0.01))  # load the compiled kernel before timing
-    raw, closed = [], []
-    for _ in range(repeats):
-        raw.append(raw_us_per_step(paper, steps))
-        closed.append(closed_us_per_step(paper))
-    raw_us, closed_us = statistics.median(raw), statistics.median(closed)
+    simulate(_short(paper, 0.01))  # load the compiled kernels before timing
+    st = setup(paper)
+    native_us, closed_us = side_by_side(st, steps, repeats)
+    python_us = min(closed_us_per_step(st, loop="python") for _ in range(repeats))
     out = {
         "machine": {"python": sys.version.split()[0], "cpus": _cpus()},
         "paper_steps": steps,
-        "raw_steps_per_s": 1e6 / raw_us,
+        "native_steps_per_s": 1e6 / native_us,
         "closed_loop_steps_per_s": 1e6 / closed_us,
-        "closed_over_raw_throughput": raw_us / closed_us,
+        "closed_over_native": native_us / closed_us,
+        "python_loop_steps_per_s": 1e6 / python_us,
+        "loop": setup_loop(st),
         "scaling": {},
     }
-    t_scale = 0.5 if quick else 2.0
+    t_scale = 0.2 if quick else 1.0
     for n in sizes:
         s = ring_scenario(paper, n, t_scale)
+        t0 = time.perf_counter()
+        sn = setup(s)
+        setup_s = time.perf_counter() - t0
         k = int(round(t_scale / paper.sim.dt))
-        r, c = [], []
-        for _ in range(repeats):
-            r.append(raw_us_per_step(s, k) / n)
-            c.append(closed_us_per_step(s) / n)
-        out["scaling"][str(n)] = {"raw_us_per_arm_step": statistics.median(r),
-                                  "closed_loop_us_per_arm_step": statistics.median(c)}
+        r, c = side_by_side(sn, k, repeats)
+        out["scaling"][str(n)] = {"raw_us_per_arm_step": r / n, "closed_loop_us_per_arm_step": c / n,
+                                  "closed_over_raw": c / r, "setup_s": setup_s}
+        del sn
     lo, hi = str(min(sizes)), str(max(sizes))
     out["closed_us_per_arm_step_ratio_largest_to_smallest"] = (
         out["scaling"][hi]["closed_loop_us_per_arm_step"] / out["scaling"][lo]["closed_loop_us_per_arm_step"])
+    jaco = _short(load_scenario("jaco"), 0.2 if quick else 1.0)
+    sj = setup(jaco)
+    r, c = side_by_side(sj, int(round(jaco.sim.t_final / jaco.sim.dt)), repeats)
+    out["jaco"] = {"n_agents": jaco.network.n_agents, "raw_us_per_arm_step": r / jaco.network.n_agents,
+                   "closed_loop_us_per_arm_step": c / jaco.network.n_agents, "raw_over_closed": r / c}
+    workers = _cpus()
+    out["sweep_efficiency"] = sweep_efficiency(_short(paper, 1.0 if quick else 3.0), runs=2 * workers if quick
+                                               else 4 * workers, workers=workers)
     horizon = 1.0 if quick else 8.0
-    fts = statistics.median(closed_us_per_step(_short(paper, horizon)) * horizon / paper.sim.dt * 1e-6
-                            for _ in range(repeats))
+    sh = setup(_short(paper, horizon))
+    fts = min(closed_us_per_step(sh) * horizon / paper.sim.dt * 1e-6 for _ in range(repeats))
     sec, finished, calls = scipy_rk45_seconds(_short(paper, horizon), horizon, scipy_timeout_s)
     out.update({"horizon_s": horizon, "fts_mj_s": fts, "scipy_rk45_s": sec, "scipy_rk45_finished": finished,
                 "scipy_rk45_rhs_calls": calls, "scipy_over_fts_mj": sec / fts})
-    mem = peak_memory_subprocess(max(sizes), 1.0 if quick else paper.sim.t_final)
-    out["peak_memory"] = {"n_agents": max(sizes), **mem}
+    mem_n = 256 if max(sizes) >= 256 else max(sizes)
+    mem = peak_memory_subprocess(mem_n, 1.0 if quick else paper.sim.t_final)
+    out["peak_memory"] = {"n_agents": mem_n, **mem}
     return out
+
+
+def setup_loop(st) -> str:
+    """Which loop the set-up run ``st`` takes: "fused" or "python" (then why)."""
+    from fts_mj.fused import fallback_reason
+
+    why = fallback_reason(st, model=st.model, sensors=None)
+    return "fused" if why is None else f"python ({why})"
 
 
 def _cpus() -> int:
