@@ -86,7 +86,7 @@ def delivery_table(gate, steps: int, dt: float, e, eb) -> tuple[np.ndarray, np.n
         cols = np.array([gate.index[link_key(int(s), int(r))] for s, r in zip(e.send, e.recv)], dtype=np.int64)
         bcols = np.array([gate.index[link_key(int(s), int(r))] for s, r in zip(eb.send, eb.recv)], dtype=np.int64)
         return np.ascontiguousarray(gate.table), cols, bcols
-    on = np.fromiter((gate.schedule.communicating(k * dt) for k in range(steps)), dtype=bool, count=steps)
+    on = gate.schedule.communicating_at(np.arange(steps) * dt)  # t = k dt, as the Python loop computes it
     table = np.repeat(on[:, None, None], 2, axis=2)
     return table, np.zeros(len(e.send), dtype=np.int64), np.zeros(len(eb.send), dtype=np.int64)
 

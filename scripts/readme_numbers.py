@@ -612,21 +612,28 @@ def _(c):
     b = c.bench
     sc = b["scaling"]
     ns = list(sc)
-    mem = b["peak_memory"]
+    mem, jaco, sw = b["peak_memory"], b["jaco"], b["sweep_efficiency"]
     rows = [
-        ("raw stepping, paper's 4-arm scene (`mj_step1` + `mj_step2`)", f"{thousands(b['raw_steps_per_s'])} steps/s", ""),
-        ("closed loop, paper's scenario (controller, gate, logging)", f"{thousands(b['closed_loop_steps_per_s'], 2)} steps/s", ""),
-        ("closed loop / raw throughput", f"**{b['closed_over_raw_throughput']:.2f}**", "≥ 0.25"),
-        (f"µs per arm-step, N = {' / '.join(ns)}, raw", " / ".join(f"{sc[n]['raw_us_per_arm_step']:.2f}" for n in ns), ""),
+        ("native stepping, paper's 4-arm scene (`mj_step(m, d, nstep)`)", f"{thousands(b['native_steps_per_s'])} steps/s", ""),
+        ("closed loop, paper's scenario (fused loop: controller, gate, logging, checks)",
+         f"{thousands(b['closed_loop_steps_per_s'], 2)} steps/s", ""),
+        ("the same on the Python loop (`run(..., loop=\"python\")`)", f"{thousands(b['python_loop_steps_per_s'], 2)} steps/s", ""),
+        ("closed loop / native throughput", f"**{b['closed_over_native']:.2f}**", "≥ 0.7"),
+        (f"µs per arm-step, N = {' / '.join(ns)}, native", " / ".join(f"{sc[n]['raw_us_per_arm_step']:.2f}" for n in ns), ""),
         (f"µs per arm-step, N = {' / '.join(ns)}, closed loop",
          " / ".join(f"{sc[n]['closed_loop_us_per_arm_step']:.2f}" for n in ns), ""),
-        (f"closed-loop µs per arm-step, N = {ns[-1]} over N = {ns[0]}",
-         f"**{b['closed_us_per_arm_step_ratio_largest_to_smallest']:.2f}**", "≤ 2"),
+        (f"N = {ns[-1]}: closed loop / native, per arm-step", f"**{sc[ns[-1]]['closed_over_raw']:.2f}**", "≤ 1.3"),
+        (f"N = {ns[-1]}: setting the run up (scene composed and compiled, graph, schedule)",
+         f"{sc[ns[-1]]['setup_s']:.1f} s", ""),
+        (f"Jaco scene ({jaco['n_agents']} arms): µs per arm-step, native replay of the same motion / closed loop",
+         f"{jaco['raw_us_per_arm_step']:.2f} / {jaco['closed_loop_us_per_arm_step']:.2f}", ""),
+        ("Jaco: native / closed loop", f"**{jaco['raw_over_closed']:.2f}**", "≥ 0.8"),
+        (f"sweep: runs/s on {sw['workers']} workers / ({sw['workers']} × one worker)", f"**{sw['efficiency']:.2f}**", "≥ 0.8"),
         (f"paper's closed loop for {b['horizon_s']:g} s: scipy `solve_ivp` RK45 (rtol 1e-6, atol 1e-8, consistent "
          "analytic model, same law)", f"{b['scipy_rk45_s']:.1f} s ({thousands(b['scipy_rk45_rhs_calls'], 6)} right-hand sides)"
          + ("" if b["scipy_rk45_finished"] else ", stopped unfinished"), ""),
         ("the same with fts-mj", f"{b['fts_mj_s']:.2g} s", ""),
-        ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 100×"),
+        ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 1000×"),
         (f"N = {mem['n_agents']}, {mem['steps'] * c.base.sim.dt:g} s at dt = {c.base.sim.dt * 1e3:g} ms: peak memory (fresh process)",
          f"**{mem['peak_memory_mb']:.0f} MiB** ({mem['wall_time_s']:.1f} s wall)", "≤ 4 GiB"),
     ]

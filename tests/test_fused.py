@@ -166,3 +166,16 @@ def test_ctrl_c_stops_a_long_fused_run_and_keeps_the_old_outputs(tmp_path):
     after = {q.name: q.read_bytes() for q in out.iterdir() if q.is_file()}
     assert {k: v for k, v in after.items() if not k.startswith(".")} == \
         {k: v for k, v in before.items() if not k.startswith(".")}
+
+
+def test_schedule_tabulated_per_step_is_the_schedule():
+    """Schedule.communicating_at (the fused loop's per-step table) answers as communicating(t)
+    does, at the loop's times and on both sides of every interval end."""
+    from fts_mj.network.schedule import Schedule
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        pts = np.sort(rng.uniform(0, 10, 2 * rng.integers(0, 6)))
+        s = Schedule(tuple((pts[i], pts[i + 1]) for i in range(0, len(pts), 2)), 10.0)
+        t = np.concatenate([np.arange(10000) * 1e-3, pts, np.nextafter(pts, 0), np.nextafter(pts, 20)])
+        assert np.array_equal(s.communicating_at(t), np.array([s.communicating(v) for v in t]))

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 
-from numba import types
+from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
@@ -50,6 +50,9 @@ mj_step1 = types.ExternalFunction("mj_step1", types.void(types.voidptr, types.vo
 #: ``void mj_step2(const mjModel* m, mjData* d)``: forces from ctrl, acceleration, integration.
 mj_step2 = types.ExternalFunction("mj_step2", types.void(types.voidptr, types.voidptr))
 
+#: ``void mj_step(const mjModel* m, mjData* d)``: one whole step.
+mj_step = types.ExternalFunction("mj_step", types.void(types.voidptr, types.voidptr))
+
 
 @intrinsic
 def as_ptr(typingctx, address):
@@ -65,3 +68,22 @@ def as_ptr(typingctx, address):
 def addresses(model, data) -> tuple[int, int]:
     """(model address, data address) [integers] of an ``MjModel`` and its ``MjData``."""
     return int(model._address), int(data._address)
+
+
+@njit(cache=True)
+def _replay(ma, da, controls, ctrl):
+    m = as_ptr(ma)
+    d = as_ptr(da)
+    for k in range(controls.shape[0]):
+        for a in range(ctrl.shape[0]):
+            ctrl[a] = controls[k, a]
+        mj_step(m, d)
+
+
+def replay(model, data, controls) -> None:
+    """Step ``data`` once per row of ``controls`` (steps, nu), each row written to ``data.ctrl``
+    first: MuJoCo's own stepping through a given control sequence, from compiled code (no
+    Python per step; the benchmark's native figure for a motion)."""
+    import numpy as np
+
+    _replay(*addresses(model, data), np.ascontiguousarray(controls, dtype=float), data.ctrl)

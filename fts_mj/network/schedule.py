@@ -29,6 +29,17 @@ class Schedule:
         k = bisect.bisect_right(self._starts, t) - 1
         return not (k >= 0 and t < self.rest[k][1])
 
+    def communicating_at(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`communicating` at each of the times ``t`` (steps,) [s] at once: (steps,) bool,
+        the same comparisons (so the same answers) without a Python call per time."""
+        t = np.asarray(t, dtype=float)
+        if not self.rest:
+            return np.ones(t.shape, dtype=bool)
+        starts = np.array(self._starts, dtype=float)
+        ends = np.array([e for _, e in self.rest], dtype=float)
+        k = np.searchsorted(starts, t, side="right") - 1  # bisect_right - 1
+        return ~((k >= 0) & (t < ends[np.maximum(k, 0)]))
+
     @cached_property
     def cycles(self) -> list[tuple[float, float, float]]:
         """(t_m, s_m, t_{m+1}) for each complete cycle (one per rest interval)."""

@@ -7,12 +7,14 @@ the best (least disturbed) of ``repeats`` measurements.
 from __future__ import annotations
 
 import json
-import statistics
 import subprocess
 import sys
 import time
 
 import numpy as np
+from numba import njit
+
+from fts_mj.control.compiled import tick
 
 
 def _short(scenario, t_final: float, **over):
@@ -37,6 +39,63 @@ def native_us_per_step(st, steps: int) -> float:
     return (time.perf_counter() - t0) / steps * 1e6
 
 
+def replay_us_per_step(st, tau: np.ndarray) -> float:
+    """MuJoCo's own ``mj_step`` (called from compiled code, no Python per step) through the
+    motion of a closed-loop run: from the run's initial state, with the torques ``tau``
+    (steps, N, dof) [N m] it applied at each step [us/step]. The fair native figure where the
+    cost of a step depends on the motion (contacts, friction loss and limits: the Jaco),
+    which a held pose does not show."""
+    import mujoco
+
+    from fts_mj.model.native import replay
+
+    m, sc = st.plant.model, st.scene
+    ctrl = np.zeros((len(tau), m.nu))
+    ctrl[:, sc.actuator_id.ravel()] = tau.reshape(len(tau), -1) / np.where(sc.gear == 0, 1.0, sc.gear).ravel()
+    d = mujoco.MjData(m)
+    d.qpos[sc.qpos_adr] = st.x_init
+    d.qvel[sc.dof_adr] = st.xd_init
+    replay(m, d, ctrl[:2])  # load the compiled loop before timing
+    mujoco.mj_resetData(m, d)
+    d.qpos[sc.qpos_adr] = st.x_init
+    d.qvel[sc.dof_adr] = st.xd_init
+    t0 = time.perf_counter()
+    replay(m, d, ctrl)
+    return (time.perf_counter() - t0) / len(tau) * 1e6
+
+
+@njit(cache=True)
+def _ticks(count, xs, vs, Ms, hs, qidx, didx, Midx, g, b, mask, x0, xd0, P, work, heard, log):
+    for _ in range(count):
+        tick(xs, vs, Ms, hs, qidx, didx, Midx, g[0], g[1], g[2], b[0], b[1], b[2], mask, mask, mask, x0, xd0, P,
+             work, heard, log, -1)
+
+
+def law_us_per_tick(st, ticks: int) -> float:
+    """The control law alone: :func:`fts_mj.control.compiled.tick` called ``ticks`` times from
+    compiled code on the plant's buffers at the initial state, every link up [us/tick]. With
+    :func:`native_us_per_step` it splits a closed-loop step into physics, law and the rest."""
+    from fts_mj.control.compiled import CompiledFollowers
+    from fts_mj.control.params import LawParams
+
+    st.plant.reset(st.x_init, st.xd_init)
+    st.plant.prepare()
+    e, eb = st.graph.edges, st.estimator_graph.edges
+    c = CompiledFollowers(LawParams.from_scenario(st.scenario), e, eb, st.vhat_init)
+    xs, vs, Ms, hs, qidx, didx, Midx = st.plant.buffers()
+    qidx, didx, Midx = (np.ascontiguousarray(a, dtype=np.int64) for a in (qidx, didx, Midx))
+    if len(eb.send) != len(e.send):
+        raise ValueError("law_us_per_tick: G_B must be G (one mask serves both)")
+    mask = np.ones(len(e.send), dtype=np.bool_)
+    lead = np.zeros(st.dof), np.full(st.dof, 0.1)
+    args = (xs, vs, Ms, hs, qidx, didx, Midx, c.g, c.b, mask, *lead, c.P, c.work, c.heard_prev,
+            np.zeros((1, 7, st.x_init.shape[0], st.dof)))
+    _ticks(1, *args)
+    t0 = time.perf_counter()
+    _ticks(ticks, *args)
+    return (time.perf_counter() - t0) / ticks * 1e6
+
+
 def closed_us_per_step(st, *, loop: str = "auto") -> float:
     """The full closed loop of the set-up run ``st`` (controller, gate, logging, checks)
     [us/step], loop only (no set-up); ``st`` is reused, so each repeat costs no compile."""
@@ -46,14 +105,25 @@ def closed_us_per_step(st, *, loop: str = "auto") -> float:
     return r.wall_time_s / r.steps_done * 1e6
 
 
-def side_by_side(st, steps: int, repeats: int) -> tuple[float, float]:
+def side_by_side(st, steps: int, repeats: int, law: list | None = None) -> tuple[float, float]:
     """(native, closed) [us/step]: the best of ``repeats`` interleaved measurements of each (the
-    least disturbed by other processes on a shared machine)."""
-    native, closed = [], []
+    least disturbed by other processes on a shared machine). ``law``: a list that receives the
+    best :func:`law_us_per_tick`, measured between them."""
+    native, closed, ticks = [], [], []
     for _ in range(repeats):
         native.append(native_us_per_step(st, steps))
+        if law is not None:
+            ticks.append(law_us_per_tick(st, steps))
         closed.append(closed_us_per_step(st))
+    if law is not None:
+        law.append(min(ticks))
     return min(native), min(closed)
+
+
+def profile(native: float, law: float, closed: float) -> dict:
+    """A closed-loop step [us] split into MuJoCo's step, the law's tick and the rest (the
+    fused loop's own work: masks, log, checks, ctrl; and the step1/step2 split)."""
+    return {"native_us": native, "law_us": law, "rest_us": closed - native - law, "closed_us": closed}
 
 
 def ring_scenario(base, n: int, t_final: float):
@@ -158,14 +228,15 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
     Every ratio is of two figures measured side by side in this process, interleaved, each the
     best of ``repeats``; scenes are set up once per size (composition is not timed)."""
     from fts_mj.scenario import load_scenario
-    from fts_mj.simulation import setup
+    from fts_mj.simulation import run, setup
     from fts_mj.api import simulate
 
     paper = load_scenario()
     steps = int(round(paper.sim.t_final / paper.sim.dt))
     simulate(_short(paper, 0.01))  # load the compiled kernels before timing
     st = setup(paper)
-    native_us, closed_us = side_by_side(st, steps, repeats)
+    law = []
+    native_us, closed_us = side_by_side(st, steps, repeats, law)
     python_us = min(closed_us_per_step(st, loop="python") for _ in range(repeats))
     out = {
         "machine": {"python": sys.version.split()[0], "cpus": _cpus()},
@@ -175,6 +246,7 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
         "closed_over_native": native_us / closed_us,
         "python_loop_steps_per_s": 1e6 / python_us,
         "loop": setup_loop(st),
+        "profile_us_per_step": profile(native_us, law[0], closed_us),
         "scaling": {},
     }
     t_scale = 0.2 if quick else 1.0
@@ -184,18 +256,27 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
         sn = setup(s)
         setup_s = time.perf_counter() - t0
         k = int(round(t_scale / paper.sim.dt))
-        r, c = side_by_side(sn, k, repeats)
+        law = []
+        r, c = side_by_side(sn, k, repeats, law)
         out["scaling"][str(n)] = {"raw_us_per_arm_step": r / n, "closed_loop_us_per_arm_step": c / n,
-                                  "closed_over_raw": c / r, "setup_s": setup_s}
+                                  "law_us_per_arm_step": law[0] / n, "closed_over_raw": c / r, "setup_s": setup_s}
         del sn
     lo, hi = str(min(sizes)), str(max(sizes))
     out["closed_us_per_arm_step_ratio_largest_to_smallest"] = (
         out["scaling"][hi]["closed_loop_us_per_arm_step"] / out["scaling"][lo]["closed_loop_us_per_arm_step"])
-    jaco = _short(load_scenario("jaco"), 0.2 if quick else 1.0)
+    jaco = _short(load_scenario("jaco"), 0.2 if quick else 1.0, **{"sim.log_every": 1})
     sj = setup(jaco)
-    r, c = side_by_side(sj, int(round(jaco.sim.t_final / jaco.sim.dt)), repeats)
-    out["jaco"] = {"n_agents": jaco.network.n_agents, "raw_us_per_arm_step": r / jaco.network.n_agents,
-                   "closed_loop_us_per_arm_step": c / jaco.network.n_agents, "raw_over_closed": r / c}
+    tau = run(sj).trajectory.tau  # the motion to replay
+    replay, held, closed, ticks = [], [], [], []
+    for _ in range(repeats):
+        replay.append(replay_us_per_step(sj, tau))
+        held.append(native_us_per_step(sj, len(tau)))
+        ticks.append(law_us_per_tick(sj, len(tau)))
+        closed.append(closed_us_per_step(sj))
+    nj = jaco.network.n_agents
+    out["jaco"] = {"n_agents": nj, "raw_us_per_arm_step": min(replay) / nj, "held_us_per_arm_step": min(held) / nj,
+                   "closed_loop_us_per_arm_step": min(closed) / nj, "raw_over_closed": min(replay) / min(closed),
+                   "profile_us_per_step": profile(min(replay), min(ticks), min(closed))}
     workers = _cpus()
     out["sweep_efficiency"] = sweep_efficiency(_short(paper, 1.0 if quick else 3.0), runs=2 * workers if quick
                                                else 4 * workers, workers=workers)
@@ -220,6 +301,6 @@ def setup_loop(st) -> str:
 
 
 def _cpus() -> int:
-    import os
+    from fts_mj.studies.sweep import usable_cores
 
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return usable_cores()

@@ -286,6 +286,12 @@ def _json_safe(v):
 
 # -- executors ------------------------------------------------------------------------------------
 
+def usable_cores() -> int:
+    """Cores this process may run on (its CPU affinity, which os.cpu_count() ignores): the
+    pool's default size, so a sweep uses every core it is given."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 class LocalPool:
     """A process pool in the spawn context (no fork of a process holding MuJoCo state).
 
@@ -298,7 +304,7 @@ class LocalPool:
 
         from fts_mj.runfolder import watch_parent
 
-        self.workers = workers or os.cpu_count() or 1
+        self.workers = workers or usable_cores()
         self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
                                         initializer=watch_parent, initargs=(os.getpid(),))
 
