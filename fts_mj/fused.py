@@ -106,7 +106,6 @@ def _warned(warn, base):
     return s != base
 
 
-@njit(cache=True)
 def _chunk(ma, da, k0, k1, steps, every, rows, hold, dt, limit, rows_written,
            qpos, qvel, Mv, bias, passive, h, subtract_passive, ctrl, act, gear, warn,
            qidx, didx, Midx, g, b, table, cols, bcols, sx, two, same_links,
@@ -209,6 +208,27 @@ def _chunk(ma, da, k0, k1, steps, every, rows, hold, dt, limit, rows_written,
         if _warned(warn, base):  # a bad control or acceleration at this step
             return WARNED_STEP2, k, rows_written
     return DONE, k1 - 1, rows_written
+
+
+def _callees_digest() -> str:
+    """A digest of the modules whose compiled functions the chunk calls. numba's disk cache
+    checks the caller's own file only: a chunk compiled with an older ``tick`` inlined would
+    be loaded again after ``tick`` changed. The digest in the cached function's name gives
+    each version of the callees a cache entry of its own."""
+    import hashlib
+    from pathlib import Path
+
+    from fts_mj.control import compiled, params, sig
+    from fts_mj.model import native
+
+    h = hashlib.sha256()
+    for mod in (compiled, params, sig, native):
+        h.update(Path(mod.__file__).read_bytes())
+    return h.hexdigest()[:12]
+
+
+_chunk.__qualname__ = f"_chunk_{_callees_digest()}"
+_chunk = njit(cache=True)(_chunk)
 
 
 class FusedLoop:

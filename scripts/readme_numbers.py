@@ -242,6 +242,15 @@ class Ctx:
             return run_benchmark(repeats=3)
 
     @cached_property
+    def batch_vs_pool(self) -> dict:
+        """The JSON of scripts/batch_vs_pool.py: mujoco.batch.Batch against the process pool."""
+        import json
+
+        out = subprocess.run([sys.executable, str(ROOT / "scripts" / "batch_vs_pool.py")],
+                             check=True, capture_output=True, text=True).stdout
+        return json.loads(out)
+
+    @cached_property
     def bench_video(self) -> list[tuple[str, float]]:
         """(variant, frames/s) from scripts/bench_video.py --repeat 3."""
         out = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_video.py"), "--repeat", "3"],
@@ -638,6 +647,39 @@ def _(c):
          f"**{mem['peak_memory_mb']:.0f} MiB** ({mem['wall_time_s']:.1f} s wall)", "≤ 4 GiB"),
     ]
     return "\n".join(["| figure | value | target |", "|---|---|---|"] + [f"| {a} | {v} | {t} |" for a, v, t in rows])
+
+
+@span("bench_profile", "bench", TIMING)
+def _(c):
+    b = c.bench
+    p, j = b["profile_us_per_step"], b["jaco"]["profile_us_per_step"]
+    n = list(b["scaling"])[-1]
+    big = b["scaling"][n]
+    rows = [
+        ("paper's scene, 4 arms, µs per step", p["native_us"], p["law_us"], p["rest_us"], p["closed_us"]),
+        (f"ring of {n} arms, µs per arm-step", big["raw_us_per_arm_step"], big["law_us_per_arm_step"],
+         big["closed_loop_us_per_arm_step"] - big["raw_us_per_arm_step"] - big["law_us_per_arm_step"],
+         big["closed_loop_us_per_arm_step"]),
+        (f"Jaco scene, {b['jaco']['n_agents']} arms, µs per step", j["native_us"], j["law_us"], j["rest_us"], j["closed_us"]),
+    ]
+    return "\n".join(["| scene | MuJoCo's step | the law (`tick` alone) | the rest | closed loop |", "|---|---|---|---|---|"]
+                     + [f"| {r[0]} | {r[1]:.2f} | {r[2]:.2f} | {r[3]:.2f} | {r[4]:.2f} |" for r in rows])
+
+
+@span("batch_table", "bench", TIMING)
+def _(c):
+    v = c.batch_vs_pool
+    k = str(v["cpus"])
+    rows = [
+        (f"`Batch.step(nstep)`, {v['sims']} simulations, constant controls: µs per simulation-step on 1 / {k} threads",
+         f"{v['batch_free_us_per_sim_step']['1']:.2f} / {v['batch_free_us_per_sim_step'][k]:.2f}"),
+        (f"`Batch.step(nstep=1, stage=VEL)` once per step (the least a law outside MuJoCo needs): 1 / {k} threads",
+         f"{v['batch_closed_us_per_sim_step']['1']:.2f} / {v['batch_closed_us_per_sim_step'][k]:.2f}"),
+        ("the fused loop, one process, law included: µs per step", f"{v['fused_us_per_step']:.2f}"),
+        (f"process pool: runs/s on 1 / {k} workers (efficiency)",
+         f"{v['pool_runs_per_s']['1']:.1f} / {v['pool_runs_per_s'][k]:.1f} ({v['pool_efficiency']:.2f})"),
+    ]
+    return "\n".join(["| figure | value |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows])
 
 
 @span("bench_video_table", "bench", TIMING)

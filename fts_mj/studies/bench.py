@@ -64,7 +64,7 @@ def replay_us_per_step(st, tau: np.ndarray) -> float:
     return (time.perf_counter() - t0) / len(tau) * 1e6
 
 
-@njit(cache=True)
+@njit  # not cached: numba's cache would not see a change of tick, which lives in another file
 def _ticks(count, xs, vs, Ms, hs, qidx, didx, Midx, g, b, mask, x0, xd0, P, work, heard, log):
     for _ in range(count):
         tick(xs, vs, Ms, hs, qidx, didx, Midx, g[0], g[1], g[2], b[0], b[1], b[2], mask, mask, mask, x0, xd0, P,

@@ -230,6 +230,7 @@ def run_one(toml: str, tail: float) -> dict:
     from fts_mj.network.build import build_schedule
     from fts_mj.api import simulate
     from fts_mj.analysis.theory import analyse
+    from fts_mj.fused import FusedLoopWarning
 
     record: dict[str, Any] = {"key": scenario_key(toml), "tail_s": tail, "error": None,
                               "code": code_fingerprint()}
@@ -241,6 +242,7 @@ def run_one(toml: str, tail: float) -> dict:
         scenario = scenario_from_dict(data, source="<sweep>")
         with warnings.catch_warnings():  # recorded in the metrics; the sweep reports them once
             warnings.simplefilter("ignore", TheoryWarning)
+            warnings.simplefilter("ignore", FusedLoopWarning)  # metrics["loop_note"] says why
             result = simulate(scenario)
         metrics, traj = result.metrics, result.trajectory
     except DivergenceError as exc:
