@@ -239,7 +239,7 @@ class Ctx:
     def bench(self) -> dict:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", fts_mj.TheoryWarning)
-            return run_benchmark(repeats=3)
+            return run_benchmark(repeats=5)  # the best of 5: other jobs share this machine
 
     @cached_property
     def batch_vs_pool(self) -> dict:
@@ -967,7 +967,17 @@ def _rest_ratio_figure(c: Ctx, out: Path) -> Path:
 
 
 # docs/<file> -> (group, function writing it into a folder and returning its path there)
+def _bench_json(ctx: Ctx, tmp: Path) -> Path:
+    """docs/bench.json: the whole `fts-mj bench` object the bench tables were made from."""
+    import json
+
+    out = tmp / "bench.json"
+    out.write_text(json.dumps(ctx.bench, indent=2) + "\n", encoding="utf-8")
+    return out
+
+
 FIGURES: dict[str, tuple[str, Callable[[Ctx, Path], Path]]] = {
+    "bench.json": ("bench", _bench_json),
     "fig3_estimator.png": ("run", _paper_figure("fig3_estimator.png")),
     "fig4_position.png": ("run", _paper_figure("fig4_position.png")),
     "fig5_velocity.png": ("run", _paper_figure("fig5_velocity.png")),
