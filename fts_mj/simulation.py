@@ -12,7 +12,7 @@ import math
 import os
 import time as _time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Literal
 
 import numpy as np
 
@@ -61,6 +61,8 @@ class Run:
     error: DivergenceError | None  # why the run stopped early; None when it reached t_final
     mujoco_warnings: list[str]
     constraint_peak: np.ndarray | None = None  # (N,) max |qfrc_constraint| on each arm's joints [N m]
+    loop: str = "python"  # which loop stepped it: "fused" (fts_mj.fused) or "python" (this module's)
+    loop_note: str | None = None  # why a compiled-controller run did not take the fused loop
 
     @property
     def complete(self) -> bool:
@@ -179,12 +181,21 @@ def logged_rows(scenario: Scenario) -> int:
     return -(-steps // every) + (1 if (steps - 1) % every else 0)
 
 
-def log_bytes(scenario: Scenario, *, n_links: int) -> int:
-    """Bytes [B] the run's log takes: 7 arrays of (rows, N, 2) floats and the delivered masks,
-    and with a delay or held data the ages (rows, n_links, 2) of the data in use."""
+def log_bytes(scenario: Scenario, *, n_links: int, dof: int = 2) -> int:
+    """Bytes [B] the run's log takes: 7 arrays of (rows, N, dof) floats (x, xd, vhat, tau, phi,
+    psi, s), tau_command with a torque limit, x_measured and xd_measured with sensors, the
+    delivered masks (rows, n_links) bools (twice with loss or uniform delays: exchange 2 is logged too), and with a
+    delay or held data the ages (rows, n_links, 2) floats of the data in use; ``n_links`` counts
+    the links of G and G_B."""
+    from fts_mj.model.sensors import sensors_on
+
     n = scenario.network.n_agents
+    arrays = 7 + (scenario.actuator.torque_limit is not None) + 2 * sensors_on(scenario)
+    lk = scenario.links
+    two = (lk.loss != "none" and lk.loss_rate > 0.0) or lk.delay == "uniform"  # exchange 2 may differ
+    masks = n_links * (2 if two else 1)
     ages = 2 * 8 * n_links if links_channel(scenario) else 0
-    return logged_rows(scenario) * (7 * n * 2 * 8 + 2 * n_links + ages)
+    return logged_rows(scenario) * (arrays * n * dof * 8 + masks + ages)
 
 
 def available_memory() -> int | None:
@@ -202,10 +213,10 @@ def available_memory() -> int | None:
         return None
 
 
-def check_log_fits(scenario: Scenario, *, n_links: int, fraction: float = 0.8) -> None:
-    """Refuse, before anything is built, a run whose log would not fit in ``fraction`` of the
-    available memory, and say which ``sim.log_every`` would make it fit."""
-    need = log_bytes(scenario, n_links=n_links)
+def check_log_fits(scenario: Scenario, *, n_links: int, dof: int = 2, fraction: float = 0.8) -> None:
+    """Refuse, before the plant and the log are built, a run whose log would not fit in
+    ``fraction`` of the available memory, and say which ``sim.log_every`` would make it fit."""
+    need = log_bytes(scenario, n_links=n_links, dof=dof)
     have = available_memory()
     if have is None or need <= fraction * have:
         return
@@ -221,7 +232,6 @@ def setup(scenario: Scenario) -> Setup:
 
     graph = build_graph(scenario.network, seed=scenario.sim.seed)
     gb = estimator_graph(scenario.network, graph, seed=scenario.sim.seed)
-    check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges))
     sched_cfg = scenario.schedule
     if scenario.links.schedule == "per_link":  # the generator draws the links' schedules; the global one is listed
         import dataclasses
@@ -229,6 +239,7 @@ def setup(scenario: Scenario) -> Setup:
         sched_cfg = dataclasses.replace(sched_cfg, rest_ratio=None, rho=None, mu=None)
     schedule = build_schedule(sched_cfg, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt)
     scene = compile_scene(scenario)
+    check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges), dof=scene.dof)  # before MjData, the log
     plant = make_plant(scenario, scene)
     model = make_controller_model(scenario, plant, scene)
     x, xd, vhat = initial_state(scenario, scene.dof)
@@ -324,11 +335,16 @@ def control_steps(scenario: Scenario) -> int:
     return 1 if period is None else int(round(period / scenario.sim.dt))
 
 
-def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run:
+def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
+        loop: Literal["auto", "fused", "python"] = "auto") -> Run:
     """Step ``st`` to ``sim.t_final``, or until the state or torque stops being finite or
     bounded (then ``Run.error`` says where, and the trajectory ends at that step).
 
-    ``progress(k, steps)`` is called every 1000 steps."""
+    ``progress(k, steps)`` is called every 1000 steps. ``loop``: "auto" takes the fused loop
+    (:mod:`fts_mj.fused`, compiled, bitwise the same trajectory) when the run is eligible, else
+    this module's Python loop, with a :class:`~fts_mj.fused.FusedLoopWarning` saying why when
+    the compiled controller was asked for; "python" always this module's loop; "fused" raises
+    :class:`ScenarioError` when the run is not eligible."""
     scenario = st.scenario
     sim, leader = scenario.sim, scenario.leader
     dt, n = sim.dt, scenario.network.n_agents
@@ -395,7 +411,10 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
         xdm_log = np.zeros((rows, n, dof)) if sensors is not None else None
         mask = bmask = None
     error: DivergenceError | None = None
-    if warm_up is not None and direct:
+    fast, note = _fused(st, loop, model=model, sensors=sensors, law=law, lead=lead, log=log, delivered=delivered,
+                        delivered_b=delivered_b, delivered_s=delivered_s, every=every, rows=rows, steps=steps,
+                        hold=hold, tlim=tlim, cmd_log=cmd_log if general else None)
+    if warm_up is not None and direct and fast is None:
         warm_up(xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, gate.link_mask(e.send, e.recv, 0.0),
                 gate.link_mask(eb.send, eb.recv, 0.0), log, -1)
     # MuJoCo's warnings (a NaN or huge value in qacc, ctrl...) are caught as they are raised,
@@ -406,7 +425,10 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     peak_max = 0.0
     k = 0
     with (watch() if watch is not None else contextlib.nullcontext([])) as alarms:
-        for k in range(steps):
+        if fast is not None:  # the same steps, compiled; then the Python loop below runs zero times
+            error, k, rows_written, peak_max = fast.run(
+                progress, alarms, lambda t: _divergence(t, fast.last_tau(), *plant.state(), limit))
+        for k in (range(steps) if fast is None else ()):
             t = k * dt
             plant.prepare()
             if alarms:  # mj_step1 found a bad position or velocity: the state is not usable
@@ -498,7 +520,33 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
         if sensors is not None:
             traj.x_measured, traj.xd_measured = xm_log[:logged], xdm_log[:logged]
     peaks = getattr(plant, "constraint_peak", None)
-    return Run(traj, done, wall, float(peak_max), error, warnings, None if peaks is None else peaks.copy())
+    return Run(traj, done, wall, float(peak_max), error, warnings, None if peaks is None else peaks.copy(),
+               loop="python" if fast is None else "fused", loop_note=note)
+
+
+def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
+    """(the run's :class:`~fts_mj.fused.FusedLoop` or None, why not or None), as ``loop`` asks."""
+    if loop not in ("auto", "fused", "python"):
+        raise ScenarioError(f"run(loop={loop!r}): use 'auto', 'fused' or 'python'")
+    if loop == "python":
+        return None, None
+    from fts_mj.fused import FusedLoop, FusedLoopWarning, fallback_reason
+
+    impl, moved = controller_path(st.scenario)
+    why = fallback_reason(st, model=model, sensors=sensors) if moved is None else moved
+    if why is not None:
+        if loop == "fused":
+            raise ScenarioError(f"the fused loop does not cover this run: {why}")
+        if impl == "compiled":  # the reference is slow on purpose; a moved run has its own warning
+            import warnings
+
+            warnings.warn(FusedLoopWarning(f"this run takes the Python loop (same numbers, slower), not the fused "
+                                           f"loop: {why}"), stacklevel=3)
+        return None, why
+    from fts_mj.control.compiled import CompiledFollowers
+
+    ctrl = CompiledFollowers(arrays.pop("law"), st.graph.edges, st.estimator_graph.edges, st.vhat_init)
+    return FusedLoop(st, ctrl=ctrl, **arrays), None
 
 
 def _trajectory(log: np.ndarray, t: np.ndarray, lead: Leader, e: EdgeList, eb: EdgeList, delivered: np.ndarray,

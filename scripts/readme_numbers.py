@@ -239,7 +239,16 @@ class Ctx:
     def bench(self) -> dict:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", fts_mj.TheoryWarning)
-            return run_benchmark(repeats=3)
+            return run_benchmark(repeats=5)  # the best of 5: other jobs share this machine
+
+    @cached_property
+    def batch_vs_pool(self) -> dict:
+        """The JSON of scripts/batch_vs_pool.py: mujoco.batch.Batch against the process pool."""
+        import json
+
+        out = subprocess.run([sys.executable, str(ROOT / "scripts" / "batch_vs_pool.py")],
+                             check=True, capture_output=True, text=True).stdout
+        return json.loads(out)
 
     @cached_property
     def bench_video(self) -> list[tuple[str, float]]:
@@ -612,25 +621,65 @@ def _(c):
     b = c.bench
     sc = b["scaling"]
     ns = list(sc)
-    mem = b["peak_memory"]
+    mem, jaco, sw = b["peak_memory"], b["jaco"], b["sweep_efficiency"]
     rows = [
-        ("raw stepping, paper's 4-arm scene (`mj_step1` + `mj_step2`)", f"{thousands(b['raw_steps_per_s'])} steps/s", ""),
-        ("closed loop, paper's scenario (controller, gate, logging)", f"{thousands(b['closed_loop_steps_per_s'], 2)} steps/s", ""),
-        ("closed loop / raw throughput", f"**{b['closed_over_raw_throughput']:.2f}**", "≥ 0.25"),
-        (f"µs per arm-step, N = {' / '.join(ns)}, raw", " / ".join(f"{sc[n]['raw_us_per_arm_step']:.2f}" for n in ns), ""),
+        ("native stepping, paper's 4-arm scene (`mj_step(m, d, nstep)`)", f"{thousands(b['native_steps_per_s'])} steps/s", ""),
+        ("closed loop, paper's scenario (fused loop: controller, gate, logging, checks)",
+         f"{thousands(b['closed_loop_steps_per_s'], 2)} steps/s", ""),
+        ("the same on the Python loop (`run(..., loop=\"python\")`)", f"{thousands(b['python_loop_steps_per_s'], 2)} steps/s", ""),
+        ("closed loop / native throughput", f"**{b['closed_over_native']:.2f}**", "≥ 0.7"),
+        (f"µs per arm-step, N = {' / '.join(ns)}, native", " / ".join(f"{sc[n]['raw_us_per_arm_step']:.2f}" for n in ns), ""),
         (f"µs per arm-step, N = {' / '.join(ns)}, closed loop",
          " / ".join(f"{sc[n]['closed_loop_us_per_arm_step']:.2f}" for n in ns), ""),
-        (f"closed-loop µs per arm-step, N = {ns[-1]} over N = {ns[0]}",
-         f"**{b['closed_us_per_arm_step_ratio_largest_to_smallest']:.2f}**", "≤ 2"),
+        (f"N = {ns[-1]}: closed loop / native, per arm-step", f"**{sc[ns[-1]]['closed_over_raw']:.2f}**", "≤ 1.3"),
+        (f"N = {ns[-1]}: setting the run up (scene composed and compiled, graph, schedule)",
+         f"{sc[ns[-1]]['setup_s']:.1f} s", ""),
+        (f"Jaco scene ({jaco['n_agents']} arms): µs per arm-step, native replay of the same motion / closed loop",
+         f"{jaco['raw_us_per_arm_step']:.2f} / {jaco['closed_loop_us_per_arm_step']:.2f}", ""),
+        ("Jaco: native / closed loop", f"**{jaco['raw_over_closed']:.2f}**", "≥ 0.8"),
+        (f"sweep: runs/s on {sw['workers']} workers / ({sw['workers']} × one worker)", f"**{sw['efficiency']:.2f}**", "≥ 0.8"),
         (f"paper's closed loop for {b['horizon_s']:g} s: scipy `solve_ivp` RK45 (rtol 1e-6, atol 1e-8, consistent "
          "analytic model, same law)", f"{b['scipy_rk45_s']:.1f} s ({thousands(b['scipy_rk45_rhs_calls'], 6)} right-hand sides)"
          + ("" if b["scipy_rk45_finished"] else ", stopped unfinished"), ""),
         ("the same with fts-mj", f"{b['fts_mj_s']:.2g} s", ""),
-        ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 100×"),
+        ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 1000×"),
         (f"N = {mem['n_agents']}, {mem['steps'] * c.base.sim.dt:g} s at dt = {c.base.sim.dt * 1e3:g} ms: peak memory (fresh process)",
          f"**{mem['peak_memory_mb']:.0f} MiB** ({mem['wall_time_s']:.1f} s wall)", "≤ 4 GiB"),
     ]
     return "\n".join(["| figure | value | target |", "|---|---|---|"] + [f"| {a} | {v} | {t} |" for a, v, t in rows])
+
+
+@span("bench_profile", "bench", TIMING)
+def _(c):
+    b = c.bench
+    p, j = b["profile_us_per_step"], b["jaco"]["profile_us_per_step"]
+    n = list(b["scaling"])[-1]
+    big = b["scaling"][n]
+    rows = [
+        ("paper's scene, 4 arms, µs per step", p["native_us"], p["law_us"], p["rest_us"], p["closed_us"]),
+        (f"ring of {n} arms, µs per arm-step", big["raw_us_per_arm_step"], big["law_us_per_arm_step"],
+         big["closed_loop_us_per_arm_step"] - big["raw_us_per_arm_step"] - big["law_us_per_arm_step"],
+         big["closed_loop_us_per_arm_step"]),
+        (f"Jaco scene, {b['jaco']['n_agents']} arms, µs per step", j["native_us"], j["law_us"], j["rest_us"], j["closed_us"]),
+    ]
+    return "\n".join(["| scene | MuJoCo's step | the law (`tick` alone) | the rest | closed loop |", "|---|---|---|---|---|"]
+                     + [f"| {r[0]} | {r[1]:.2f} | {r[2]:.2f} | {r[3]:.2f} | {r[4]:.2f} |" for r in rows])
+
+
+@span("batch_table", "bench", TIMING)
+def _(c):
+    v = c.batch_vs_pool
+    k = str(v["cpus"])
+    rows = [
+        (f"`Batch.step(nstep)`, {v['sims']} simulations, constant controls: µs per simulation-step on 1 / {k} threads",
+         f"{v['batch_free_us_per_sim_step']['1']:.2f} / {v['batch_free_us_per_sim_step'][k]:.2f}"),
+        (f"`Batch.step(nstep=1, stage=VEL)` once per step (the least a law outside MuJoCo needs): 1 / {k} threads",
+         f"{v['batch_closed_us_per_sim_step']['1']:.2f} / {v['batch_closed_us_per_sim_step'][k]:.2f}"),
+        ("the fused loop, one process, law included: µs per step", f"{v['fused_us_per_step']:.2f}"),
+        (f"process pool: runs/s on 1 / {k} workers (efficiency)",
+         f"{v['pool_runs_per_s']['1']:.1f} / {v['pool_runs_per_s'][k]:.1f} ({v['pool_efficiency']:.2f})"),
+    ]
+    return "\n".join(["| figure | value |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows])
 
 
 @span("bench_video_table", "bench", TIMING)
@@ -918,7 +967,17 @@ def _rest_ratio_figure(c: Ctx, out: Path) -> Path:
 
 
 # docs/<file> -> (group, function writing it into a folder and returning its path there)
+def _bench_json(ctx: Ctx, tmp: Path) -> Path:
+    """docs/bench.json: the whole `fts-mj bench` object the bench tables were made from."""
+    import json
+
+    out = tmp / "bench.json"
+    out.write_text(json.dumps(ctx.bench, indent=2) + "\n", encoding="utf-8")
+    return out
+
+
 FIGURES: dict[str, tuple[str, Callable[[Ctx, Path], Path]]] = {
+    "bench.json": ("bench", _bench_json),
     "fig3_estimator.png": ("run", _paper_figure("fig3_estimator.png")),
     "fig4_position.png": ("run", _paper_figure("fig4_position.png")),
     "fig5_velocity.png": ("run", _paper_figure("fig5_velocity.png")),

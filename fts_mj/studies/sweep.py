@@ -234,6 +234,7 @@ def run_one(toml: str, tail: float) -> dict:
     from fts_mj.network.build import build_schedule
     from fts_mj.api import simulate
     from fts_mj.analysis.theory import analyse
+    from fts_mj.fused import FusedLoopWarning
 
     record: dict[str, Any] = {"key": scenario_key(toml), "tail_s": tail, "error": None,
                               "code": code_fingerprint()}
@@ -246,6 +247,7 @@ def run_one(toml: str, tail: float) -> dict:
         with warnings.catch_warnings():  # recorded in the metrics; the sweep reports them once
             warnings.simplefilter("ignore", TheoryWarning)
             warnings.simplefilter("ignore", ReferencePathWarning)  # metrics say controller_path_reason
+            warnings.simplefilter("ignore", FusedLoopWarning)  # metrics["loop_note"] says why
             result = simulate(scenario)
         metrics, traj = result.metrics, result.trajectory
     except DivergenceError as exc:
@@ -291,6 +293,12 @@ def _json_safe(v):
 
 # -- executors ------------------------------------------------------------------------------------
 
+def usable_cores() -> int:
+    """Cores this process may run on (its CPU affinity, which os.cpu_count() ignores): the
+    pool's default size, so a sweep uses every core it is given."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 class LocalPool:
     """A process pool in the spawn context (no fork of a process holding MuJoCo state).
 
@@ -303,7 +311,7 @@ class LocalPool:
 
         from fts_mj.runfolder import watch_parent
 
-        self.workers = workers or os.cpu_count() or 1
+        self.workers = workers or usable_cores()
         self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
                                         initializer=watch_parent, initargs=(os.getpid(),))
 
