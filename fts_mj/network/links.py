@@ -138,12 +138,12 @@ class LinkGate:
         self.index = {lk: e for e, lk in enumerate(self.links)}
         self.link_schedules = link_schedules or {}
         t = np.arange(self.steps) * self.dt
-        glob = np.array([schedule.communicating(v) for v in t], dtype=bool)
+        glob = schedule.communicating_at(t)  # the same comparisons, without a Python call per step
         self.up = np.empty((self.steps, len(self.links)), dtype=bool)  # schedules only, (steps, L)
         self.lost = np.empty((self.steps, len(self.links), EXCHANGES), dtype=bool)  # loss process
         for e, lk in enumerate(self.links):
             own = self.link_schedules.get(lk)
-            self.up[:, e] = glob if own is None else glob & np.array([own.communicating(v) for v in t], dtype=bool)
+            self.up[:, e] = glob if own is None else glob & own.communicating_at(t)
             u = link_uniforms(seed, lk, self.steps * EXCHANGES)
             self.lost[:, e, :] = losses(u, loss, loss_rate, burst_length, max_burst).reshape(self.steps, EXCHANGES)
         self.table = self.up[:, :, None] & ~self.lost  # (steps, L, 2): delivered
