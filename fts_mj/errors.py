@@ -17,6 +17,11 @@ class ScheduleError(ScenarioError):
     """The rest intervals are malformed (overlapping, unsorted, empty, past the end)."""
 
 
+class LawError(ScenarioError):
+    """``controller.law`` cannot be used: missing, not a law, a bad parameter, or it raised or
+    returned a bad torque during the run (the message names the law, the agent and the time)."""
+
+
 class ModelError(FtsMjError):
     """An MJCF file is missing or MuJoCo refused it."""
 

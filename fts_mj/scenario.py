@@ -49,6 +49,41 @@ def scenario_file(config: str | Path) -> Path:
 Pair = tuple[float, float]
 
 
+class Table(Mapping):
+    """A free-form TOML table, frozen and hashable (``[controller.params]``): names to numbers,
+    strings, booleans or lists of them. Its keys are checked by whoever reads it (the law)."""
+
+    def __init__(self, data: Mapping[str, Any] | None = None):
+        self._d = {str(k): _frozen(v) for k, v in sorted(dict(data or {}).items())}
+
+    def __getitem__(self, name: str) -> Any:
+        return self._d[name]
+
+    def __iter__(self):
+        return iter(self._d)
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def __hash__(self) -> int:
+        return hash(tuple(self._d.items()))
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Mapping) and dict(self._d) == dict(other)
+
+    def __repr__(self) -> str:
+        return f"Table({self._d!r})"
+
+
+def _frozen(v: Any) -> Any:
+    """Lists as tuples, tables as :class:`Table`: a value a frozen dataclass can hash."""
+    if isinstance(v, (list, tuple)):
+        return tuple(_frozen(x) for x in v)
+    if isinstance(v, Mapping):
+        return Table(v)
+    return v
+
+
 # -- the schema: ranges and key metadata -------------------------------------------------------
 
 def _all_at_least(value: Any, low: float, *, strict: bool = False) -> bool:
@@ -360,6 +395,12 @@ class ControllerConfig:
         "analytic", "φ' in (25): analytic one-sided derivative, or a backward difference of φ", label="φ' treatment")
     phi_dot_floor: float = key(1e-3, "floor on |z| in the analytic φ' (the exact α|z|^(α-1) is singular at 0)",
                                unit="rad", range=POSITIVE, label="φ' floor")
+    # which law the followers run (fts_mj.control.law): resolved and checked when a run is set up
+    law: str = key("paper", "the followers' law: paper (16)-(19), (25); a shipped baseline (linear, mei_ren_ma); "
+                   "FILE.py:CLASS or MODULE:CLASS, a subclass of fts_mj.control.law.Law", label="law")
+    params: Table = key(Table(), "the law's own parameters, a table [controller.params] (NAME = value); each "
+                        "law declares its names and types (the paper's law reads [gains] instead)",
+                        rule="names and types the law declares", label="law parameters")
 
 
 @dataclass(frozen=True)
@@ -652,11 +693,21 @@ def _set_dotted(data: dict[str, dict[str, Any]], dotted: str, value: Any) -> Non
     section, sep, key = dotted.partition(".")
     if not sep:
         raise ScenarioError(f"scenario key {dotted!r} must be SECTION.KEY (e.g. gains.k1)")
+    name, sub, param = key.partition(".")
+    if section == "controller" and name == "params" and sub:  # one entry of the free-form table
+        if not param:
+            raise ScenarioError(f"scenario key {dotted!r} must be controller.params.NAME (e.g. controller.params.kp)")
+        table = dict(data.setdefault(section, {}).get("params") or {})
+        table[param] = value
+        data[section]["params"] = table
+        return
     _check_key(section, key)
     data.setdefault(section, {})[key] = value
 
 
 def _plain(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
     if isinstance(value, tuple):
         return [_plain(v) for v in value]
     return value
@@ -681,6 +732,8 @@ def _type_name(tp: Any, none: str | None = None) -> str:
         if all(a is float for a in args):
             return f"a list of {len(args)} numbers"
         return f"a list of {len(args)} integers" if all(a is int for a in args) else "a list"
+    if tp is Table:
+        return "a table"
     if tp is type(None):
         return f'"{none}"' if none else "absent"
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(tp, str(tp))
@@ -736,6 +789,10 @@ def _convert(value: Any, tp: Any, key: str, *, none: str | None = None) -> Any:
         if not isinstance(value, bool):
             raise bad
         return value
+    if tp is Table:
+        if not isinstance(value, Mapping):
+            raise bad
+        return Table(value)
     raise bad  # pragma: no cover - an annotation this converter does not know
 
 

@@ -274,7 +274,12 @@ class _ReferenceTick:
 
 def make_controller(scenario: Scenario, st: Setup, law: LawParams):
     """(tick, last_tau, warm_up) of ``controller.implementation``: the compiled kernel, or the
-    per-agent reference (warm_up None)."""
+    per-agent reference (warm_up None); for a ``controller.law`` other than "paper", the law's
+    fast path or the plug-in runtime (:mod:`fts_mj.control.runtime`)."""
+    if scenario.controller.law != "paper":
+        from fts_mj.control.runtime import plug_in_controller
+
+        return plug_in_controller(scenario, st.graph, st.estimator_graph, st.gate, st.vhat_init, law)
     impl = scenario.controller.implementation
     if impl == "compiled":
         from fts_mj.control.compiled import TAU, CompiledFollowers
@@ -335,6 +340,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
     lead = Leader(scenario, dof)
     x0, xd0 = lead.x0, lead.xd0  # updated in place every tick
     control, last_tau, warm_up = make_controller(scenario, st, law)
+    extras = getattr(control, "extras", None)  # a plug-in law's logged quantities (N, names, dof), last tick
+    extra_log = None if extras is None else np.zeros((rows, *extras.shape))
     # the compiled tick gathers straight from the plant's buffers when it has them
     direct = model is None and hasattr(plant, "buffers")
     if direct:
@@ -409,6 +416,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
                         peak_max = applied_peak
                 if row >= 0:
                     log[row] = tick_log[0]  # vhat, phi, psi, s of the last tick (held)
+                    if extra_log is not None:
+                        extra_log[row] = extras
                     log[row, 0], log[row, 1], log[row, 3] = x, xd, tau_out  # true state, applied torque
                     if cmd_log is not None:
                         cmd_log[row] = tau_cmd
@@ -437,6 +446,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
                 record(row, mask, bmask, smask)
                 rows_written = row + 1
             peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask)
+            if extra_log is not None and row >= 0:
+                extra_log[row] = extras
             if peak > peak_max:  # over every step, logged or not
                 peak_max = peak
             if not peak <= limit:
@@ -459,6 +470,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None) -> Run
                        delivered_b[:logged])
     if two:
         traj.delivered_s = delivered_s[:logged]
+    if extra_log is not None:
+        traj.law = {f"law_{name}": extra_log[:logged, :, c] for c, name in enumerate(control.log_names)}
     if general:
         if cmd_log is not None:
             traj.tau_command = cmd_log[:logged]

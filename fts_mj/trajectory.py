@@ -37,6 +37,8 @@ class Trajectory:
     x_measured: np.ndarray | None = None  # (steps, N, dof) angles the controller measured [rad] ([sensor])
     xd_measured: np.ndarray | None = None  # (steps, N, dof) velocities the controller measured [rad/s]
     delivered_s: np.ndarray | None = None  # (steps, E) bool: link e of G delivered exchange 2 (s) ([links] loss)
+    # a plug-in law's named quantities (controller.law, Law.log): "law_<name>" -> (steps, N, dof)
+    law: dict[str, np.ndarray] | None = None
 
     @property
     def n_agents(self) -> int:
@@ -53,7 +55,13 @@ class Trajectory:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Every array by name, as saved (the optional ones only when present)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+        out = {f.name: getattr(self, f.name) for f in self._array_fields() if getattr(self, f.name) is not None}
+        return {**out, **(self.law or {})}
+
+    @classmethod
+    def _array_fields(cls):
+        """The dataclass fields that are arrays (all but ``law``, a dict of them)."""
+        return [f for f in fields(cls) if f.name != "law"]
 
     def save(self, path) -> None:
         """Write the trajectory; the suffix picks the format: ``.npz`` (every array, exact,
@@ -79,9 +87,11 @@ class Trajectory:
         per-agent arrays as ``x[i][j]`` (agent i = 1..N, joint j = 1..dof, both 1-based)."""
         joints = range(1, self.dof + 1)
         cols = ["t", "communicating"] + [f"{name}[{j}]" for name in ("x0", "xd0") for j in joints]
-        for f in fields(self):
+        for f in self._array_fields():
             if getattr(self, f.name) is not None and getattr(self, f.name).ndim == 3:
                 cols += [f"{f.name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
+        for name in self.law or {}:
+            cols += [f"{name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
         return cols
 
     def to_csv(self) -> str:
@@ -90,8 +100,9 @@ class Trajectory:
         import io
 
         blocks = [self.t[:, None], self.communicating[:, None].astype(float), self.x0, self.xd0]
-        blocks += [getattr(self, f.name).reshape(len(self), -1) for f in fields(self)
+        blocks += [getattr(self, f.name).reshape(len(self), -1) for f in self._array_fields()
                    if getattr(self, f.name) is not None and getattr(self, f.name).ndim == 3]
+        blocks += [arr.reshape(len(self), -1) for arr in (self.law or {}).values()]
         table = np.hstack(blocks) if len(self) else np.zeros((0, len(self.csv_columns())))
         buf = io.StringIO()
         buf.write(",".join(self.csv_columns()) + "\n")
@@ -114,10 +125,12 @@ class Trajectory:
             with np.load(path, allow_pickle=False) as data:
                 if not hasattr(data, "files"):
                     raise TrajectoryError(f"{where} is a single array, not an .npz archive written by fts-mj")
-                missing = [f.name for f in fields(cls) if f.name not in data.files and f.name not in cls.OPTIONAL]
+                missing = [f.name for f in cls._array_fields() if f.name not in data.files and f.name not in cls.OPTIONAL]
                 if missing:
                     raise TrajectoryError(f"{where} is incomplete: it lacks {', '.join(missing)}")
-                traj = cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data.files})
+                traj = cls(**{f.name: data[f.name] for f in cls._array_fields() if f.name in data.files})
+                law = {k: data[k] for k in data.files if k.startswith("law_")}
+                traj.law = law or None
         except FileNotFoundError:
             raise TrajectoryError(f"{where} does not exist") from None
         except (zipfile.BadZipFile, EOFError, ValueError, OSError, KeyError) as exc:
@@ -142,13 +155,13 @@ class Trajectory:
                  "E": self.links.shape[0] if self.links.ndim == 2 else -1,
                  "E_B": self.estimator_links.shape[0] if self.estimator_links.ndim == 2 else -1}
         bad = []
-        for f in fields(self):
-            arr = getattr(self, f.name)
+        named = [(f.name, getattr(self, f.name)) for f in self._array_fields()] + list((self.law or {}).items())
+        for name, arr in named:
             if arr is None:
                 continue
-            shape = tuple(sizes.get(d, d) for d in self.SHAPES.get(f.name, ("rows", "n", "dof")))
+            shape = tuple(sizes.get(d, d) for d in self.SHAPES.get(name, ("rows", "n", "dof")))
             if min(sizes.values()) < 0 or arr.shape != shape:
-                bad.append(f"{f.name} {arr.shape}")
+                bad.append(f"{name} {arr.shape}")
         if bad:
             expected = ", ".join(f"{k} ({', '.join(map(str, v))})" for k, v in self.SHAPES.items())
             raise TrajectoryError(f"{where} has inconsistent arrays: {', '.join(bad)} (expected {expected}, "

@@ -153,3 +153,12 @@ def test_the_checks_catch_what_they_claim(tmp_path):
 @pytest.mark.parametrize("sub", ["model", "network", "control", "analysis", "media", "studies", "cli"])
 def test_subpackage_exists(sub):
     assert (PACKAGE / sub / "__init__.py").exists()
+
+
+def test_plug_in_law_modules_sit_in_their_layers():
+    """The law interface, its runtime and the baselines are control (below the loop that runs
+    them); the comparison is a study, its command a cli module."""
+    for name in ("fts_mj.control.law", "fts_mj.control.runtime", "fts_mj.control.baselines"):
+        assert name in modules() and LAYERS[layer_of(name)][0] == "control"
+    assert LAYERS[layer_of("fts_mj.studies.compare")][0] == "studies"
+    assert LAYERS[layer_of("fts_mj.cli.compare")][0] == "cli"

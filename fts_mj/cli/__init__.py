@@ -17,6 +17,7 @@ COMMANDS = {
     "bench": "fts_mj.cli.bench",
     "theory": "fts_mj.cli.theory",
     "sweep": "fts_mj.cli.sweep",
+    "compare": "fts_mj.cli.compare",
     "video": "fts_mj.cli.video",
     "snapshot": "fts_mj.cli.video",
     "keys": "fts_mj.cli.keys",
@@ -30,6 +31,8 @@ EXAMPLES = {
     "bench": "fts-mj bench --quick --repeats 1",
     "theory": "fts-mj theory --set schedule.rest_ratio=0.3 --json",
     "sweep": "fts-mj sweep --vary schedule.rest_ratio=0.1:0.8:15 --seeds 20 --out runs/rest-ratio",
+    "compare": "fts-mj compare --laws paper,linear,mei_ren_ma --vary schedule.rest_ratio=0.1:0.8:8 --seeds 5 "
+               "--out runs/compare",
     "video": "fts-mj video --from runs/paper --out runs/paper/sync.mp4 --speed 0.5",
     "snapshot": "fts-mj snapshot --from runs/paper --t 3.0 --out frame.png",
     "keys": "fts-mj keys --section gains        (or: fts-mj keys --json)",

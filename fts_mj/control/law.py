@@ -1,0 +1,312 @@
+"""The public law interface: write a follower's controller as one :class:`Law` subclass.
+
+One object per follower. It sees its own state only (:class:`State`: t, dt, x, ẋ, its M and
+h = C ẋ + G) and, of the others, only what the gate delivered to it. A tick has one or two
+exchanges (:attr:`Law.exchanges`, each over G, G_B or both); in exchange k every follower's
+:meth:`Law.send` says what it sends to the followers that listen to it, the leader's
+:meth:`Law.leader_send` what the leader sends; then :meth:`Law.torque` returns the torque.
+Named extra quantities (:attr:`Law.log`) land in ``trajectory.npz`` as ``law_<name>``,
+parameters come from the scenario's ``[controller.params]`` table (:attr:`Law.params`).
+
+A law that supplies :meth:`Law.fast_path` (an object with the compiled kernel's ``tick``) runs
+on it when ``controller.implementation = "compiled"``; otherwise, and always with
+``"reference"``, it runs on :class:`fts_mj.control.runtime.LawRuntime`, which routes every
+message through :func:`fts_mj.network.gate.route`.
+
+``controller.law`` names a law: a shipped one (:data:`SHIPPED`), ``path/to/file.py:Class`` or
+``package.module:Class`` (:func:`resolve_law`). Every way it can fail is a one-line
+:class:`~fts_mj.errors.LawError` naming ``controller.law``.
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType, SimpleNamespace
+from typing import Any, ClassVar, Literal, Mapping
+
+import numpy as np
+
+from fts_mj.errors import LawError
+from fts_mj.network.gate import LEADER, Message
+
+__all__ = ["Law", "Param", "Exchange", "AgentInfo", "State", "Message", "LEADER", "resolve_law", "bind_params",
+           "SHIPPED"]
+
+# the laws shipped with the testbed, by their controller.law name: "module:Class" in fts_mj.control
+SHIPPED: dict[str, str] = {
+    "paper": "fts_mj.control.baselines:PaperLaw",
+    "linear": "fts_mj.control.baselines:LinearLaw",
+    "mei_ren_ma": "fts_mj.control.baselines:MeiRenMa",
+}
+
+GraphName = Literal["G", "G_B", "G+G_B"]
+
+
+@dataclass(frozen=True)
+class Exchange:
+    """One exchange of a tick: which graph carries it. ``"G"``: agent i hears its neighbours of
+    G (a_ij > 0, the leader when pinned); ``"G_B"``: those of the estimator graph (b_ij > 0);
+    ``"G+G_B"``: both. Exchange k is routed as the gate's exchange k (0 the state, 1 the s of
+    the paper's tick)."""
+
+    graph: GraphName = "G"
+    name: str = ""  # for messages and the README only
+
+
+@dataclass(frozen=True)
+class Param:
+    """A law parameter read from ``[controller.params]``: its default, one line of meaning (with
+    its unit), and optionally its type (default: the default's type; an int is accepted for a
+    float) and inclusive bounds."""
+
+    default: Any
+    doc: str = ""
+    type: type | None = None
+    low: float | None = None
+    high: float | None = None
+
+    def kind(self) -> type:
+        """The declared type: ``type``, else the default's (float, int, bool, str or tuple)."""
+        if self.type is not None:
+            return self.type
+        return tuple if isinstance(self.default, (list, tuple)) else type(self.default)
+
+
+@dataclass(frozen=True)
+class AgentInfo:
+    """What a follower knows of itself when it is built: its id (1..N), joints per arm, the
+    control period dt [s], its weights a_ij of G and b_ij of G_B by sender (0 the leader; only
+    the links it has), its initial estimate ``vhat0`` (dof,) [rad/s] (``initial.vhat``) and the
+    scenario (read-only; the paper's law reads its [gains])."""
+
+    id: int
+    dof: int
+    dt: float
+    weights: Mapping[int, float]  # a_ij of G by sender j, 0 the leader
+    estimator_weights: Mapping[int, float]  # b_ij of G_B by sender j
+    vhat0: np.ndarray  # (dof,) [rad/s]
+    scenario: Any
+
+
+@dataclass(frozen=True)
+class State:
+    """A follower's own state at a control tick: time t [s], control period dt [s], x (dof,)
+    [rad], ẋ (dof,) [rad/s], M (dof, dof) [kg m²] and h = C ẋ + G (dof,) [N m] of its model."""
+
+    t: float
+    dt: float
+    x: np.ndarray
+    xd: np.ndarray
+    M: np.ndarray
+    h: np.ndarray
+
+
+class Law:
+    """Base class of a follower's control law; subclass it, one object per follower.
+
+    Class attributes to set:
+
+    - ``exchanges``: one or two :class:`Exchange`; default one exchange over G.
+    - ``params``: {name: :class:`Param` or a bare default}; the values, checked, are
+      ``self.p.<name>``.
+    - ``log``: names of attributes, each a (dof,) array after :meth:`torque`, saved as
+      ``law_<name>`` (rows, N, dof). Attributes ``vhat``, ``phi``, ``psi``, ``s`` (dof,), when a
+      law has them, fill the trajectory's columns of those names (zeros otherwise).
+    - ``name``: how messages name the law (default: the class name).
+
+    Methods: :meth:`send` (every exchange), :meth:`torque`; optional :meth:`setup`,
+    :meth:`leader_send`, :meth:`fast_path`. An inbox is a list of :class:`Message` with
+    ``sender`` (0 the leader), ``t`` (the send time [s]: with a delaying gate it may be earlier
+    than now) and ``payload`` (whatever the sender's :meth:`send` returned, copied and frozen).
+    A payload of None sends nothing."""
+
+    exchanges: ClassVar[tuple[Exchange, ...]] = (Exchange("G"),)
+    params: ClassVar[Mapping[str, Any]] = {}
+    log: ClassVar[tuple[str, ...]] = ()
+    name: ClassVar[str | None] = None
+
+    def __init__(self, agent: AgentInfo, params: SimpleNamespace):
+        self.agent = agent  # AgentInfo: id, dof, dt, weights, estimator_weights, vhat0, scenario
+        self.p = params  # the checked [controller.params], as attributes
+        self.setup()
+
+    def setup(self) -> None:
+        """Called once when the agent is built (``self.agent``, ``self.p`` are set): make state here."""
+
+    def send(self, exchange: int, state: State, inbox: list[list[Message]]) -> Any:
+        """The payload this follower sends in ``exchange`` (0-based) to every follower listening
+        to it; ``inbox[k]`` holds the messages delivered in the earlier exchanges k < exchange."""
+        raise NotImplementedError
+
+    @classmethod
+    def leader_send(cls, exchange: int, t: float, x0: np.ndarray, xd0: np.ndarray, params: SimpleNamespace) -> Any:
+        """What the leader sends in ``exchange`` at t [s] from x0 (dof,) [rad], ẋ0 (dof,) [rad/s];
+        default: ``{"x": x0, "xd": xd0}`` in exchange 0, nothing (None) in exchange 1."""
+        return {"x": x0, "xd": xd0} if exchange == 0 else None
+
+    def torque(self, state: State, inbox: list[list[Message]]) -> np.ndarray:
+        """The joint torque (dof,) [N m] from this tick's delivered messages, ``inbox[k]`` those of
+        exchange k; advance the law's own memory (estimators) here."""
+        raise NotImplementedError
+
+    @classmethod
+    def fast_path(cls, scenario, params: SimpleNamespace, edges, estimator_edges, vhat0: np.ndarray):
+        """A compiled replacement for all followers at once, or None (the default: the reference
+        runtime). It must offer ``tick(xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log,
+        row, smask)`` -> max |τ| and ``tau`` (N, dof) as :class:`fts_mj.control.compiled.CompiledFollowers`."""
+        return None
+
+
+# -- resolving controller.law -------------------------------------------------------------------
+
+_FILE_MODULES: dict[tuple[str, int, int], Any] = {}  # a law file imported once per content
+
+
+def resolve_law(spec: str) -> type:
+    """The :class:`Law` class ``controller.law = spec`` names, checked against the interface.
+
+    ``spec``: a name of :data:`SHIPPED`, ``path/to/file.py:Class`` (relative to the working
+    directory) or ``package.module:Class``. Raises :class:`LawError` (one line) otherwise."""
+    where = f"controller.law = {spec!r}"
+    if not isinstance(spec, str) or not spec.strip():
+        raise LawError(f"{where}: give a shipped law ({', '.join(SHIPPED)}), FILE.py:CLASS or MODULE:CLASS")
+    target = SHIPPED.get(spec, spec)
+    source, sep, cls_name = target.rpartition(":")
+    if not sep or not source or not cls_name:
+        raise LawError(f"{where} is not a shipped law ({', '.join(SHIPPED)}) nor FILE.py:CLASS nor MODULE:CLASS")
+    if source.endswith(".py") or "/" in source or "\\" in source:
+        module = _import_file(source, where)
+    else:
+        try:
+            module = importlib.import_module(source)
+        except ModuleNotFoundError as exc:
+            raise LawError(f"{where}: no module {exc.name!r} can be imported (is the package installed, or did you "
+                           "mean FILE.py:CLASS?)") from None
+        except Exception as exc:  # the module itself raised while importing
+            raise LawError(f"{where}: importing module {source!r} raised {_one_line(exc)}") from None
+    cls = getattr(module, cls_name, None)
+    if cls is None:
+        found = sorted(n for n, v in vars(module).items() if inspect.isclass(v) and issubclass(v, Law) and v is not Law)
+        raise LawError(f"{where}: {source} has no class {cls_name!r}"
+                       + (f"; its laws: {', '.join(found)}" if found else "; it defines no Law subclass"))
+    check_interface(cls, where)
+    return cls
+
+
+def _import_file(path: str, where: str):
+    p = Path(path)
+    if not p.is_file():
+        raise LawError(f"{where}: no file {path!r} (a path relative to the working directory {str(Path.cwd())!r})")
+    st = p.resolve().stat()
+    key = (str(p.resolve()), st.st_mtime_ns, st.st_size)
+    if key in _FILE_MODULES:
+        return _FILE_MODULES[key]
+    name = f"fts_mj_law_{abs(hash(key[0])):x}"
+    spec = importlib.util.spec_from_file_location(name, p.resolve())
+    if spec is None or spec.loader is None:
+        raise LawError(f"{where}: {path!r} cannot be imported as a Python file")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses and pickling look a class's module up here
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:
+        sys.modules.pop(name, None)
+        raise LawError(f"{where}: importing {path!r} raised {_one_line(exc)}") from None
+    _FILE_MODULES[key] = module
+    return module
+
+
+def check_interface(cls, where: str) -> None:
+    """Raise :class:`LawError` unless ``cls`` is a :class:`Law` subclass that overrides send() and
+    torque(), with one or two valid exchanges, a params table and log names that are identifiers."""
+    if not inspect.isclass(cls) or not issubclass(cls, Law):
+        raise LawError(f"{where}: {getattr(cls, '__name__', repr(cls))} is not a law: subclass fts_mj.control.law.Law")
+    missing = [m for m in ("send", "torque") if getattr(cls, m) is getattr(Law, m)]
+    if missing:
+        raise LawError(f"{where}: {cls.__name__} does not meet the law interface: it lacks "
+                       f"{' and '.join(m + '()' for m in missing)}")
+    ex = cls.exchanges
+    if not isinstance(ex, tuple) or not 1 <= len(ex) <= 2 or not all(isinstance(e, Exchange) for e in ex):
+        raise LawError(f"{where}: {cls.__name__}.exchanges must be a tuple of one or two Exchange(...), got {ex!r}")
+    for e in ex:
+        if e.graph not in ("G", "G_B", "G+G_B"):
+            raise LawError(f"{where}: {cls.__name__}.exchanges: graph {e.graph!r} is not one of 'G', 'G_B', 'G+G_B'")
+    if not isinstance(cls.params, Mapping):
+        raise LawError(f"{where}: {cls.__name__}.params must be a dict {{name: Param(...)}}, got {cls.params!r}")
+    log = cls.log
+    if not isinstance(log, tuple) or not all(isinstance(n, str) and n.isidentifier() for n in log) \
+            or len(set(log)) != len(log):
+        raise LawError(f"{where}: {cls.__name__}.log must be a tuple of distinct attribute names, got {log!r}")
+
+
+def law_name(cls) -> str:
+    """How messages name a law class: its ``name``, else the class name."""
+    return cls.name or cls.__name__
+
+
+def bind_params(cls, table: Mapping[str, Any], where: str) -> SimpleNamespace:
+    """``[controller.params]`` checked against ``cls.params``: every name declared, each value of
+    the declared type and within bounds; undeclared names take their defaults. One-line
+    :class:`LawError` naming ``controller.params.<name>`` otherwise."""
+    declared = {k: v if isinstance(v, Param) else Param(v) for k, v in cls.params.items()}
+    name = law_name(cls)
+    for key in table:
+        if key not in declared:
+            import difflib
+
+            close = difflib.get_close_matches(key, list(declared), n=1, cutoff=0.5)
+            known = f"its parameters: {', '.join(declared)}" if declared else "it takes none"
+            hint = f"did you mean {close[0]!r}? ({known})" if close else known
+            raise LawError(f"controller.params.{key} is not a parameter of {where} ({name}); {hint}")
+    values = {}
+    for key, par in declared.items():
+        value = table.get(key, par.default)
+        values[key] = _typed(value, par, f"controller.params.{key}", f"{where} ({name})")
+    return SimpleNamespace(**values)
+
+
+def _typed(value, par: Param, key: str, law: str):
+    kind = par.kind()
+    words = {float: "a number", int: "an integer", bool: "true or false", str: "a string", tuple: "a list"}
+    bad = LawError(f"{key} = {value!r} must be {words.get(kind, kind.__name__)} for {law}")
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise bad
+        value = float(value)
+    elif kind is int:
+        if isinstance(value, bool) or not (isinstance(value, int) or isinstance(value, float) and value.is_integer()):
+            raise bad
+        value = int(value)
+    elif kind is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise bad
+        value = tuple(value)
+    elif not isinstance(value, kind):
+        raise bad
+    if par.low is not None and not value >= par.low or par.high is not None and not value <= par.high:
+        span = f"[{par.low if par.low is not None else '-inf'}, {par.high if par.high is not None else 'inf'}]"
+        raise LawError(f"{key} = {value!r} must lie in {span} for {law}")
+    return value
+
+
+def _one_line(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}".replace("\n", " ").strip()
+
+
+def frozen_payload(p):
+    """A copy of a payload no later change of the sender's arrays can reach: arrays copied and
+    made read-only, dicts, lists and tuples copied element-wise; anything else as is."""
+    if isinstance(p, np.ndarray):
+        c = p.copy()
+        c.flags.writeable = False
+        return c
+    if isinstance(p, dict):
+        return MappingProxyType({k: frozen_payload(v) for k, v in p.items()})
+    if isinstance(p, (list, tuple)) and not hasattr(p, "_fields"):
+        return tuple(frozen_payload(v) for v in p)
+    return p

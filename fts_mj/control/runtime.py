@@ -1,0 +1,189 @@
+"""The reference runtime of a plug-in :class:`~fts_mj.control.law.Law`: one object per follower,
+every message through the gate.
+
+Per tick, for each of the law's exchanges k: every follower's ``send(k, ...)`` and the leader's
+``leader_send(k, ...)`` give payloads; one :class:`~fts_mj.network.gate.Message` per link of the
+exchange's graph (receiver i <- sender j, stamped with the send time t) goes through
+``route(gate, msgs, exchange=k)``, once per exchange; then every follower's ``torque``. The
+runtime checks what comes back: a law that raises, or returns a torque of the wrong shape or a
+non-finite one from a finite state, is a one-line :class:`~fts_mj.errors.LawError` naming
+``controller.law``, the agent and the time.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from fts_mj.control.law import AgentInfo, Law, State, bind_params, frozen_payload, law_name, resolve_law
+from fts_mj.errors import FtsMjError, LawError
+from fts_mj.network.gate import LEADER, Gate, Message, route
+
+# columns of the trajectory a law fills from its attributes of these names (zeros when absent)
+STANDARD = ("vhat", "phi", "psi", "s")
+
+
+class LawRuntime:
+    """Every follower as its own ``law_cls`` object; messages routed through ``gate``.
+
+    ``graph`` G and ``estimator_graph`` G_B (:class:`fts_mj.network.graph.Graph`), ``vhat0``
+    (N, dof) [rad/s] the initial estimates, ``dt`` [s] the control period; ``spec`` the
+    controller.law text, for messages."""
+
+    def __init__(self, law_cls: type[Law], params, scenario, graph, estimator_graph, gate: Gate,
+                 vhat0: np.ndarray, dt: float, *, spec: str | None = None):
+        self.cls, self.params, self.gate, self.dt = law_cls, params, gate, dt
+        self.where = f"controller.law = {spec or law_name(law_cls)!r}"
+        self.name = law_name(law_cls)
+        vhat0 = np.asarray(vhat0, dtype=float)
+        self.n, self.dof = vhat0.shape
+        self.agents: list[Law] = []
+        self.listen: list[list[list[int]]] = []  # [exchange][receiver index] -> senders, in id order
+        per_graph = {}
+        for i in range(1, graph.n + 1):
+            w = {j: graph.weight(i, j) for j in [0, *graph.neighbours(i)] if graph.weight(i, j) > 0}
+            wb = {j: estimator_graph.weight(i, j) for j in [0, *estimator_graph.neighbours(i)]
+                  if estimator_graph.weight(i, j) > 0}
+            per_graph.setdefault("G", []).append(sorted(w))
+            per_graph.setdefault("G_B", []).append(sorted(wb))
+            per_graph.setdefault("G+G_B", []).append(sorted(set(w) | set(wb)))
+            info = AgentInfo(i, self.dof, dt, w, wb, vhat0[i - 1].copy(), scenario)
+            self.agents.append(self._call(i, 0.0, "__init__", law_cls, info, params))
+        self.listen = [per_graph[e.graph] for e in law_cls.exchanges]
+        self.log_names = tuple(law_cls.log)
+        self.extras = np.zeros((self.n, len(self.log_names), self.dof)) if self.log_names else None
+        self.last_inbox: list[dict[int, list[Message]]] = []
+
+    def _call(self, agent: int, t: float, what: str, fn, *args):
+        """``fn(*args)``, a law's exception turned into one line naming the law, agent and time."""
+        try:
+            return fn(*args)
+        except FtsMjError:
+            raise
+        except Exception as exc:
+            text = f"{type(exc).__name__}: {exc}".replace("\n", " ").strip()
+            raise LawError(f"{self.where}: {self.name}.{what}() of agent {agent} raised at t = {t:.4f} s: "
+                           f"{text}") from None
+
+    def _stack(self, name: str) -> np.ndarray:
+        out = np.zeros((self.n, self.dof))
+        for k, ag in enumerate(self.agents):
+            v = getattr(ag, name, None)
+            if v is not None:
+                out[k] = v
+        return out
+
+    vhat = property(lambda self: self._stack("vhat"))
+    phi = property(lambda self: self._stack("phi"))
+    phi_dot = property(lambda self: self._stack("phi_dot"))
+    psi = property(lambda self: self._stack("psi"))
+    s = property(lambda self: self._stack("s"))
+
+    def torque_at(self, t: float, x: np.ndarray, xd: np.ndarray, M: np.ndarray, h: np.ndarray,
+                  x0: np.ndarray, xd0: np.ndarray) -> np.ndarray:
+        """One control tick at t [s]: the law's exchanges, then the torques (N, dof) [N m].
+
+        ``x``, ``xd``, ``h`` (N, dof), ``M`` (N, dof, dof); the leader's ``x0``, ``xd0`` (dof,)."""
+        agents, dof = self.agents, self.dof
+        states = [State(t, self.dt, x[k], xd[k], M[k], h[k]) for k in range(self.n)]
+        inbox: list[list[list[Message]]] = [[] for _ in agents]
+        self.last_inbox = []
+        for k in range(len(self.cls.exchanges)):
+            sent = [frozen_payload(self._call(ag.agent.id, t, "send", ag.send, k, states[n], inbox[n]))
+                    for n, ag in enumerate(agents)]
+            lead = frozen_payload(self._call(0, t, "leader_send", self.cls.leader_send, k, t, x0.copy(), xd0.copy(),
+                                             self.params))
+            msgs = []
+            for n, senders in enumerate(self.listen[k]):
+                for j in senders:
+                    payload = lead if j == LEADER else sent[j - 1]
+                    if payload is not None:
+                        msgs.append(Message(j, n + 1, t, payload))
+            routed = route(self.gate, msgs, exchange=k)
+            self.last_inbox.append(routed)
+            for n in range(self.n):
+                inbox[n].append(routed.get(n + 1, []))
+        tau = np.empty((self.n, dof))
+        for n, ag in enumerate(agents):
+            out = self._call(ag.agent.id, t, "torque", ag.torque, states[n], inbox[n])
+            arr = np.asarray(out, dtype=float) if _numeric(out) else None
+            if arr is None or arr.shape != (dof,):
+                shape = "not an array of numbers" if arr is None else f"shape {arr.shape}"
+                raise LawError(f"{self.where}: {self.name}.torque() of agent {ag.agent.id} returned {shape} at "
+                               f"t = {t:.4f} s; expected ({dof},), one torque per joint [N m]")
+            if not np.isfinite(arr).all() and all(np.isfinite(a).all() for a in (x[n], xd[n], M[n], h[n])):
+                raise LawError(f"{self.where}: {self.name}.torque() of agent {ag.agent.id} returned a non-finite "
+                               f"torque {arr.tolist()} at t = {t:.4f} s from a finite state")
+            tau[n] = arr
+            for c, name in enumerate(self.log_names):
+                v = getattr(ag, name, None)
+                va = np.asarray(v, dtype=float) if _numeric(v) else None
+                if va is None or va.shape != (dof,):
+                    raise LawError(f"{self.where}: {self.name}.log names {name!r}, but agent {ag.agent.id}'s "
+                                   f".{name} at t = {t:.4f} s is {'missing' if v is None else repr(v)}; expected "
+                                   f"an array of shape ({dof},)")
+                self.extras[n, c] = va
+        return tau
+
+
+def _numeric(v) -> bool:
+    try:
+        return v is not None and np.asarray(v).dtype.kind in "fiub"
+    except (TypeError, ValueError):
+        return False
+
+
+class LawTick:
+    """A plug-in law as the loop's controller: ``__call__`` has the compiled kernel's tick
+    arguments and returns max |τ| [N m] (NaN when not finite); :attr:`tau` (N, dof) the last
+    torques; :attr:`extras` (N, len(log_names), dof) the last tick's logged quantities, or None."""
+
+    def __init__(self, runtime: LawRuntime):
+        self.runtime = runtime
+        self.tau = np.zeros((runtime.n, runtime.dof))
+        self.extras = runtime.extras
+        self.log_names = runtime.log_names
+
+    def __call__(self, t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask=None):
+        """One tick from the plant's flat buffers (the masks are only logged by the loop)."""
+        x, xd, M, h = xs[qidx], vs[didx], Ms[Midx], hs[didx]
+        r = self.runtime
+        vhat = r.vhat
+        tau = r.torque_at(t, x, xd, M, h, x0, xd0)
+        self.tau = tau
+        if row >= 0:
+            log[row] = (x, xd, vhat, tau, r.phi, r.psi, r.s)
+        return np.abs(tau).max() if np.isfinite(tau).all() else np.nan
+
+
+class FastTick:
+    """A law's own compiled path (:meth:`Law.fast_path`) as the loop's controller."""
+
+    def __init__(self, fast):
+        self.fast = fast
+        self.extras = None
+        self.log_names = ()
+
+    def __call__(self, t, *a):
+        """The fast path's ``tick`` (without t)."""
+        return self.fast.tick(*a)
+
+    @property
+    def tau(self) -> np.ndarray:
+        """(N, dof) [N m] the last torques."""
+        return self.fast.tau
+
+
+def plug_in_controller(scenario, graph, estimator_graph, gate, vhat0, law_params):
+    """(tick, last_tau, warm_up) of ``controller.law`` for the simulation loop: the law's fast
+    path when it has one and ``controller.implementation = "compiled"``, else :class:`LawRuntime`.
+    ``law_params`` is the scenario's :class:`~fts_mj.control.params.LawParams` (its dt is the
+    control period)."""
+    spec = scenario.controller.law
+    cls = resolve_law(spec)
+    params = bind_params(cls, scenario.controller.params, f"controller.law = {spec!r}")
+    if scenario.controller.implementation == "compiled":
+        fast = cls.fast_path(scenario, params, graph.edges, estimator_graph.edges, vhat0)
+        if fast is not None:
+            ctrl = FastTick(fast)
+            return ctrl, (lambda: ctrl.tau), None
+    ctrl = LawTick(LawRuntime(cls, params, scenario, graph, estimator_graph, gate, vhat0, law_params.dt, spec=spec))
+    return ctrl, (lambda: ctrl.tau), None
