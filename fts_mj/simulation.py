@@ -280,6 +280,11 @@ def make_controller(scenario: Scenario, st: Setup, law: LawParams):
         from fts_mj.control.runtime import plug_in_controller
 
         return plug_in_controller(scenario, st.graph, st.estimator_graph, st.gate, st.vhat_init, law)
+    if len(scenario.controller.params):  # the paper's law reads [gains]: a table for it is a mistake
+        from fts_mj.errors import LawError
+
+        raise LawError(f"controller.params {dict(scenario.controller.params)} are not parameters of controller.law = "
+                       "'paper' (its gains are [gains]); set controller.law to the law they belong to")
     impl = scenario.controller.implementation
     if impl == "compiled":
         from fts_mj.control.compiled import TAU, CompiledFollowers

@@ -299,6 +299,23 @@ def test_law_parameters_are_checked_in_one_line(tmp_path, capsys, setting, words
         assert "did you mean 'kp'?" in err
 
 
+def test_the_paper_law_refuses_a_params_table(tmp_path, capsys):
+    rc = main(["run", "--set", "controller.params.kp=3", "--set", "sim.t_final=0.05", "--out", str(tmp_path / "r"),
+               "--no-video", "--no-figures"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "not parameters of controller.law = 'paper'" in err, err
+
+
+def test_a_law_parameter_can_be_varied(paper):
+    """--vary controller.params.NAME=... plans one run per value; the law reads each."""
+    from fts_mj.studies.sweep import parse_vary, plan
+
+    v = parse_vary("controller.params.gamma=1.2,5")
+    specs = plan(paper.replace({"controller.law": "mei_ren_ma"}), [v])
+    assert [s.values for s in specs] == [(1.2,), (5,)]
+    assert "gamma = 5" in specs[1].toml
+
+
 def test_params_from_a_scenario_table_reach_the_law(paper, tmp_path):
     """[controller.params] in a TOML file, and --set controller.params.NAME, set self.p."""
     f = tmp_path / "s.toml"
@@ -341,6 +358,8 @@ def test_compare_two_laws_three_values_gives_six_rows_on_pool_and_dask(paper, tm
     assert len(rows) == 7 and rows[0].startswith("law,schedule.rest_ratio,seed,t_final,settling_time_position,")
     assert [r.split(",")[0] for r in rows[1:]] == ["paper"] * 3 + [PD] * 3
     assert all(r.split(",")[-2] == "True" for r in rows[1:])  # complete
+    rms = rows[0].split(",").index("rms_torque")
+    assert all(float(r.split(",")[rms]) > 1.0 for r in rows[1:])  # gravity alone needs a few N m
     table = (tmp_path / "local" / "compare.md").read_text().splitlines()
     assert sum(line.startswith("| paper |") or line.startswith(f"| {PD} |") for line in table) == 6
     assert (tmp_path / "local" / "compare.png").stat().st_size > 1000

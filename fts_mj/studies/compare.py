@@ -5,7 +5,7 @@ axis: planned, run on a local pool or a Dask cluster and resumed from ``OUT/runs
 one. Each law is resolved and its parameters checked before any run. A law from a file is
 keyed by the file's content too (a comment in the run's TOML), so editing the file recomputes
 its runs. Outputs: ``compare.csv`` (one row per run), ``compare.md`` (medians per law and value)
-and ``compare.png`` (settling time and largest torque against the first varied key, one curve
+and ``compare.png`` (settling time and RMS torque against the first varied key, one curve
 per law, min-max over seeds).
 """
 from __future__ import annotations
@@ -25,7 +25,7 @@ FIGURE = "compare.png"
 # the metrics of compare.csv, after law, the varied values and the seed
 COLUMNS = ("settling_time_position", "settling_time_velocity", "settling_time_estimator",
            "final_position_error", "final_velocity_error", "tail_velocity_error", "max_abs_torque",
-           "tail_max_abs_torque",
+           "tail_max_abs_torque", "rms_torque",
            "rest_ratio_max", "rest_fraction", "complete", "error")
 
 
@@ -85,7 +85,8 @@ def compare_rows(result: SweepResult, axes: list[Vary]) -> list[dict]:
     rows = []
     for r in results_rows(result, axes):
         row = {"law": r[LAW_KEY], **{v.key: r[v.key] for v in axes[1:]}, "seed": r["seed"], "t_final": r["t_final"]}
-        row.update({c: r.get(c) for c in COLUMNS})
+        metrics = result.records[r["run"]].get("metrics", {})
+        row.update({c: r[c] if c in r else metrics.get(c) for c in COLUMNS})
         rows.append(row)
     order = {law: k for k, law in enumerate(axes[0].values)}  # the order of --laws, not alphabetical
     return sorted(rows, key=lambda r: order[r["law"]])  # stable: values and seeds stay sorted
@@ -93,14 +94,15 @@ def compare_rows(result: SweepResult, axes: list[Vary]) -> list[dict]:
 
 def median_table(rows: list[dict], axes: list[Vary]) -> str:
     """compare.md: per law and varied value, the runs, how many completed and settled, and the
-    medians over seeds of the settling times [s], final errors and largest torque [N m]. A run
+    medians over seeds of the settling times [s], final errors, largest and RMS torque [N m]. A run
     that never settled counts as +inf in a median ("never")."""
     keys = [v.key for v in axes[1:]]
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
         groups.setdefault((row["law"], *(repr(row[k]) for k in keys)), []).append(row)
     head = ["law", *keys, "runs", "complete", "settled", "settling position [s]", "settling velocity [s]",
-            "final position error [rad]", "final velocity error [rad/s]", "max abs torque [N m]"]
+            "final position error [rad]", "final velocity error [rad/s]", "max abs torque [N m]",
+            "rms torque [N m]"]
     lines = ["# Laws compared: medians over seeds", "",
              "Each cell is the median over the seeds of one law at one value; a run that never settled (or "
              "diverged) counts as never.", "",
@@ -111,7 +113,7 @@ def median_table(rows: list[dict], axes: list[Vary]) -> str:
         cells = [law, *vals, str(len(grp)), str(sum(bool(r["complete"]) for r in grp)), str(settled)]
         for col, fmt in (("settling_time_position", "{:.3f}"), ("settling_time_velocity", "{:.3f}"),
                          ("final_position_error", "{:.2e}"), ("final_velocity_error", "{:.2e}"),
-                         ("max_abs_torque", "{:.1f}")):
+                         ("max_abs_torque", "{:.1f}"), ("rms_torque", "{:.2f}")):
             med = _stats([r[col] for r in grp])[0]
             cells.append("never" if col.startswith("settling") and not math.isfinite(med) else
                          "-" if not math.isfinite(med) else fmt.format(med))
@@ -120,7 +122,7 @@ def median_table(rows: list[dict], axes: list[Vary]) -> str:
 
 
 def compare_figure(rows: list[dict], axes: list[Vary], path: Path, *, formats=("png",), dpi: int = 110):
-    """compare.png: settling time of the position error [s] (left) and the largest |τ| [N m]
+    """compare.png: settling time of the position error [s] (left) and the RMS torque [N m]
     (right) against the first varied key, one curve per law (and per value of any further
     varied key): median over seeds, min-max shaded; runs whose median never settles are marked
     at the top. Returns the paths written."""
@@ -147,10 +149,10 @@ def compare_figure(rows: list[dict], axes: list[Vary], path: Path, *, formats=("
     t_end = max(float(r["t_final"]) for r in rows)
     for n, (label, points) in enumerate(series.items()):
         col = colours[n % len(colours)]
-        name = label[0] + "".join(f", {axis_label(k).split(' [')[0]} = {v}" for k, v in label[1:])
+        name = law_label(label[0]) + "".join(f", {axis_label(k).split(' [')[0]} = {v}" for k, v in label[1:])
         pts = list(points.values())
         xs = np.array([xpos(p[0]) for p in pts])
-        for ax, metric, style in ((ax_t, "settling_time_position", "-o"), (ax_tau, "max_abs_torque", "-s")):
+        for ax, metric, style in ((ax_t, "settling_time_position", "-o"), (ax_tau, "rms_torque", "-s")):
             st = np.array([_stats([r[metric] for r in p[1]]) for p in pts])
             med = np.where(np.isfinite(st[:, 0]), st[:, 0], np.nan)
             ax.plot(xs, med, style, color=col, ms=4, label=name)
@@ -161,8 +163,7 @@ def compare_figure(rows: list[dict], axes: list[Vary], path: Path, *, formats=("
     ax_t.axhline(t_end, color="0.5", lw=1)
     ax_t.set_ylabel("settling time of the position error [s]")
     ax_t.set_title(f"grey line: end of the run ({t_end:g} s); x: the median run never settles", fontsize=8)
-    ax_tau.set_ylabel("largest |τ| over the run [N m]")
-    ax_tau.set_yscale("log")
+    ax_tau.set_ylabel("RMS torque over the run, joints and arms [N m]")
     for ax in (ax_t, ax_tau):
         ax.set_xlabel(axis_label(key))
         if not numeric:
@@ -171,6 +172,12 @@ def compare_figure(rows: list[dict], axes: list[Vary], path: Path, *, formats=("
     outside_legend(ax_tau, fontsize=8)
     fig.suptitle(f"laws compared: median and min-max over {_seeds_text(rows)}", fontsize=10)
     return save_figure(fig, path, formats=formats, dpi=dpi)
+
+
+def law_label(law: str) -> str:
+    """A law's name for legends: a FILE.py:CLASS law as file name and class (no folders)."""
+    source, sep, cls = law.rpartition(":")
+    return f"{Path(source).name}:{cls}" if sep and (source.endswith(".py") or "/" in source) else law
 
 
 def write_compare(result: SweepResult, axes: list[Vary], *, plots: bool = True, formats=("png",),

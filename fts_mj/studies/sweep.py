@@ -124,6 +124,8 @@ def _check_types(text: str, key: str, values: tuple) -> None:
     from fts_mj.scenario import SECTIONS, _check_key, _convert
 
     section, _, name = key.partition(".")
+    if section == "controller" and name.startswith("params.") and len(name) > 7:
+        return  # one entry of the law's free-form table: the law checks its type when the run is set up
     _check_key(section, name)
     hint = typing.get_type_hints(SECTIONS[section])[name]
     for v in values:
@@ -256,6 +258,7 @@ def run_one(toml: str, tail: float) -> dict:
         metrics["tail_position_error"] = float(traj.position_error[win].max())
         metrics["tail_velocity_error"] = float(traj.velocity_error[win].max())
         metrics["tail_max_abs_torque"] = float(np.abs(traj.tau[win]).max())
+        metrics["rms_torque"] = float(np.sqrt(np.mean(traj.tau ** 2)))  # effort over the run, joints and arms
     try:
         if scenario is not None:
             schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed,
