@@ -37,6 +37,9 @@ class Trajectory:
     x_measured: np.ndarray | None = None  # (steps, N, dof) angles the controller measured [rad] ([sensor])
     xd_measured: np.ndarray | None = None  # (steps, N, dof) velocities the controller measured [rad/s]
     delivered_s: np.ndarray | None = None  # (steps, E) bool: link e of G delivered exchange 2 (s) ([links] loss)
+    # (steps, E, 2) [s]: age t - t_send of the data link e of G has in use, per exchange (state, s);
+    # NaN when none is in use (links.delay or links.stale = "hold")
+    age: np.ndarray | None = None
     # a plug-in law's named quantities (controller.law, Law.log): "law_<name>" -> (steps, N, dof)
     law: dict[str, np.ndarray] | None = None
 
@@ -84,15 +87,22 @@ class Trajectory:
 
     def csv_columns(self) -> list[str]:
         """Column names of :meth:`to_csv`: ``t``, ``communicating``, ``x0[j]``, ``xd0[j]``, then
-        per-agent arrays as ``x[i][j]`` (agent i = 1..N, joint j = 1..dof, both 1-based)."""
+        per-agent arrays as ``x[i][j]`` (agent i = 1..N, joint j = 1..dof, both 1-based), then,
+        when logged, the data's ages as ``age[s-r][x]`` (link s -> r of G, exchange x = 1, 2) [s]."""
         joints = range(1, self.dof + 1)
         cols = ["t", "communicating"] + [f"{name}[{j}]" for name in ("x0", "xd0") for j in joints]
-        for f in self._array_fields():
-            if getattr(self, f.name) is not None and getattr(self, f.name).ndim == 3:
-                cols += [f"{f.name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
+        for f in self._per_agent():
+            cols += [f"{f.name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
+        if self.age is not None:
+            cols += [f"age[{s}-{r}][{x}]" for s, r in self.links for x in (1, 2)]
         for name in self.law or {}:
             cols += [f"{name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
         return cols
+
+    def _per_agent(self) -> list:
+        """The fields of shape (rows, N, dof) that are present."""
+        return [f for f in self._array_fields() if getattr(self, f.name) is not None and f.name not in self.SHAPES
+                and getattr(self, f.name).ndim == 3]
 
     def to_csv(self) -> str:
         """One row per logged step, a header of :meth:`csv_columns`; floats as repr (exact),
@@ -100,8 +110,9 @@ class Trajectory:
         import io
 
         blocks = [self.t[:, None], self.communicating[:, None].astype(float), self.x0, self.xd0]
-        blocks += [getattr(self, f.name).reshape(len(self), -1) for f in self._array_fields()
-                   if getattr(self, f.name) is not None and getattr(self, f.name).ndim == 3]
+        blocks += [getattr(self, f.name).reshape(len(self), -1) for f in self._per_agent()]
+        if self.age is not None:
+            blocks.append(self.age.reshape(len(self), -1))
         blocks += [arr.reshape(len(self), -1) for arr in (self.law or {}).values()]
         table = np.hstack(blocks) if len(self) else np.zeros((0, len(self.csv_columns())))
         buf = io.StringIO()
@@ -138,13 +149,14 @@ class Trajectory:
         traj._check_shapes(where)
         return traj
 
-    OPTIONAL = ("tau_command", "x_measured", "xd_measured", "delivered_s")  # saved only when the run has them
+    OPTIONAL = ("tau_command", "x_measured", "xd_measured", "delivered_s", "age")  # saved only when the run has them
 
     # each array's shape in symbols: rows (logged steps), n (agents), E and E_B (links of G, G_B)
     SHAPES = {"t": ("rows",), "communicating": ("rows",), "x0": ("rows", "dof"), "xd0": ("rows", "dof"),
               "links": ("E", 2), "link_weights": ("E",), "delivered": ("rows", "E"),
               "estimator_links": ("E_B", 2), "estimator_link_weights": ("E_B",),
-              "estimator_delivered": ("rows", "E_B"), "delivered_s": ("rows", "E")}  # the others: (rows, n, dof)
+              "estimator_delivered": ("rows", "E_B"), "delivered_s": ("rows", "E"),
+              "age": ("rows", "E", 2)}  # the others: (rows, n, dof)
 
     def _check_shapes(self, where: str) -> None:
         from fts_mj.errors import TrajectoryError

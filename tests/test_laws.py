@@ -190,6 +190,45 @@ def test_baselines_synchronize_with_continuous_communication(paper, law):
     assert m["final_position_error"] < 1e-3 and m["final_velocity_error"] < 2e-4
 
 
+AGE_LAW = textwrap.dedent('''
+    import numpy as np
+    from fts_mj.control.law import Law
+
+    class Ages(Law):
+        """PD-like law that logs the age t - m.t of the oldest message it was handed."""
+        log = ("age",)
+        def send(self, exchange, state, inbox):
+            return {"x": state.x, "xd": state.xd}
+        def torque(self, state, inbox):
+            ages = [state.t - m.t for m in inbox[0]]
+            self.age = np.full(self.agent.dof, max(ages) if ages else -1.0)
+            u = -sum(self.agent.weights[m.sender] * (20 * (state.x - m.payload["x"]) + 10 * (state.xd - m.payload["xd"]))
+                     for m in inbox[0]) if inbox[0] else np.zeros(self.agent.dof)
+            return state.M @ u + state.h
+''')
+
+
+@pytest.mark.parametrize("law", ["ages", "linear"])
+def test_with_a_delaying_gate_a_law_gets_messages_stamped_with_their_send_time(paper, tmp_path, law):
+    """links.delay = constant 5 ms: a plug-in law is handed messages whose t is 5 ms old (logged as
+    law_age); a law with a fast path (linear) runs on the reference runtime instead: the compiled
+    request gives the reference run's trajectory (1e-12), and it differs from the undelayed run."""
+    (tmp_path / "ages.py").write_text(AGE_LAW)
+    spec = f"{tmp_path / 'ages.py'}:Ages" if law == "ages" else "linear"
+    s = paper.replace({"controller.law": spec, "links.delay": "constant", "links.delay_min": 0.005,
+                       "sim.t_final": 0.5, **CONTINUOUS})
+    with pytest.warns(UserWarning):  # the compiled kernel cannot delay: the run says it used the reference
+        r = fts_mj.simulate(s)
+    if law == "ages":
+        age = r.trajectory.law["law_age"]
+        assert np.allclose(age[100:], 0.005, atol=1e-9)  # every tick after the first 5 ms
+    else:
+        undelayed = fts_mj.simulate(s.replace({"links.delay": "none", "links.delay_min": 0.0})).trajectory
+        reference = fts_mj.simulate(s.replace({"controller.implementation": "reference"})).trajectory
+        np.testing.assert_allclose(r.trajectory.x, reference.x, atol=1e-12, rtol=0)
+        assert np.abs(r.trajectory.x - undelayed.x).max() > 1e-6
+
+
 def test_law_arrays_round_trip_through_npz_and_csv(paper, tmp_path):
     r = fts_mj.simulate(paper.replace({"controller.law": PD, "sim.t_final": 0.05}))
     r.trajectory.save(tmp_path / "t.npz")

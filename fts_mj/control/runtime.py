@@ -172,15 +172,17 @@ class FastTick:
         return self.fast.tau
 
 
-def plug_in_controller(scenario, graph, estimator_graph, gate, vhat0, law_params):
+def plug_in_controller(scenario, graph, estimator_graph, gate, vhat0, law_params, *,
+                       implementation: str | None = None):
     """(tick, last_tau, warm_up) of ``controller.law`` for the simulation loop: the law's fast
-    path when it has one and ``controller.implementation = "compiled"``, else :class:`LawRuntime`.
-    ``law_params`` is the scenario's :class:`~fts_mj.control.params.LawParams` (its dt is the
-    control period)."""
+    path when it has one and the run is compiled, else :class:`LawRuntime`. ``law_params`` is the
+    scenario's :class:`~fts_mj.control.params.LawParams` (its dt is the control period);
+    ``implementation`` the one the run uses ("compiled" or "reference"; None:
+    ``controller.implementation``), "reference" when the gate delays or holds messages."""
     spec = scenario.controller.law
     cls = resolve_law(spec)
     params = bind_params(cls, scenario.controller.params, f"controller.law = {spec!r}")
-    if scenario.controller.implementation == "compiled":
+    if (implementation or scenario.controller.implementation) == "compiled":
         fast = cls.fast_path(scenario, params, graph.edges, estimator_graph.edges, vhat0)
         if fast is not None:
             ctrl = FastTick(fast)
