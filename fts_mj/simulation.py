@@ -424,7 +424,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
         xdm_log = np.zeros((rows, n, dof)) if sensors is not None else None
         mask = bmask = None
     error: DivergenceError | None = None
-    fast, note = _fused(st, loop, model=model, sensors=sensors, law=law, lead=lead, log=log, delivered=delivered,
+    fast, note = _fused(st, loop, model=model, sensors=sensors, law=kernel_law(scenario, control, law), lead=lead, log=log, delivered=delivered,
                         delivered_b=delivered_b, delivered_s=delivered_s, every=every, rows=rows, steps=steps,
                         hold=hold, tlim=tlim, cmd_log=cmd_log if general else None)
     if warm_up is not None and direct and fast is None:
@@ -543,6 +543,18 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
                loop="python" if fast is None else "fused", loop_note=note)
 
 
+def kernel_law(scenario: Scenario, control, law: LawParams) -> LawParams | None:
+    """The constants the compiled kernel runs this controller with: ``law`` for the paper's law,
+    a plug-in law's own when its fast path is the kernel (e.g. ``linear``), else None (the law
+    is not the kernel's arithmetic, so the fused loop cannot run it)."""
+    if scenario.controller.law == "paper":
+        return law
+    from fts_mj.control.compiled import CompiledFollowers
+
+    fast = getattr(control, "fast", None)
+    return fast.P if isinstance(fast, CompiledFollowers) else None
+
+
 def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
     """(the run's :class:`~fts_mj.fused.FusedLoop` or None, why not or None), as ``loop`` asks."""
     if loop not in ("auto", "fused", "python"):
@@ -553,6 +565,9 @@ def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
 
     impl, moved = controller_path(st.scenario)
     why = fallback_reason(st, model=model, sensors=sensors) if moved is None else moved
+    if why is None and arrays["law"] is None:  # a plug-in law without the kernel as its fast path
+        why = (f"controller.law = {st.scenario.controller.law!r} has no compiled fast path (it runs on the "
+               "per-agent law runtime)")
     if why is not None:
         if loop == "fused":
             raise ScenarioError(f"the fused loop does not cover this run: {why}")

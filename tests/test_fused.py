@@ -44,6 +44,7 @@ CASES = {
     "bias_passive_damping": {"plant.compensate": "bias+passive", "plant.joint_damping": 0.3,
                              "plant.frictionloss": 0.2, "plant.payload": 0.5},
     "no_gravity": {"plant.gravity": "none"},
+    "linear_law": {"controller.law": "linear"},  # a plug-in law whose fast path is the kernel, its own constants
 }
 
 
@@ -124,6 +125,7 @@ def test_progress_is_called_as_by_the_python_loop(paper):
     ({"controller.model": "nominal"}, "controller.model"),
     ({"plant.gravity": "paper"}, "plant.gravity"),
     ({"plant.kind": "analytic"}, "plant.kind"),
+    ({"controller.law": "mei_ren_ma"}, "controller.law"),  # no compiled fast path: never the paper's kernel
 ])
 def test_uncovered_runs_fall_back_with_a_warning(paper, over, why):
     s = paper.replace({**SHORT, **over})
