@@ -360,6 +360,12 @@ class ControllerConfig:
         "analytic", "φ' in (25): analytic one-sided derivative, or a backward difference of φ", label="φ' treatment")
     phi_dot_floor: float = key(1e-3, "floor on |z| in the analytic φ' (the exact α|z|^(α-1) is singular at 0)",
                                unit="rad", range=POSITIVE, label="φ' floor")
+    # explicit: every sig term at the current sample (the law as printed); implicit: the
+    # estimator, s and φ of each agent by backward Euler, neighbours held, one scalar equation
+    # per joint (docs/discretization.md); phi_dot is then unused
+    discretization: Literal["explicit", "implicit"] = key(
+        "explicit", "explicit: the law sampled as printed (forward Euler); implicit: backward Euler of the "
+        "estimator (19), s (17)-(18) and φ (16) of each agent, neighbours held", label="discretization")
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,10 @@ def _masks(rng, g, gb, same):
 PHI_DOT = [{"controller.phi_dot": "analytic"},
            {"controller.phi_dot": "analytic", "controller.sig_delta": 1e-2, "controller.estimator_sig_delta": 1e-3},
            {"controller.phi_dot": "backward"},
-           {"controller.phi_dot": "backward", "controller.sig_delta": 1e-2}]
+           {"controller.phi_dot": "backward", "controller.sig_delta": 1e-2},
+           {"controller.discretization": "implicit"},
+           {"controller.discretization": "implicit", "controller.sig_delta": 1e-2,
+            "controller.estimator_sig_delta": 1e-3}]
 GB = {"G_B = G": lambda n: {},  # G_B a path over the followers, pinned at 1 and 3
       "G_B != G": lambda n: {"network.estimator_edges": [[i, i + 1] for i in range(1, n)],
                              "network.estimator_pins": [1, 3]}}
@@ -104,12 +107,21 @@ def test_rates_are_the_tick_without_memory(paper):
                                                                                   np.ones(2), mask, mask)
 
 
-def test_simulation_paths_agree(paper):
-    s = paper.replace({"sim.t_final": 1.0, "schedule.rest_intervals": [[0.3, 0.6]], "controller.sig_delta": 1e-2})
+@pytest.mark.parametrize("variant, tau_tol, x_tol", [
+    ({"controller.sig_delta": 1e-2}, 1e-9, 1e-12),
+    # implicit: the two paths sum in different orders and solve the scalar equations by
+    # iteration, so the runs are not bit for bit equal; they separate by rounding that the
+    # resumption of communication at 0.6 s amplifies (1e-11 rad before it, 2e-9 after), and the
+    # torque, M (x⁺ - x - dt x') / dt², shows a position difference of 1e-11 rad as ~1e-5 N m
+    ({"controller.discretization": "implicit"}, 1e-4, 1e-8)], ids=["explicit-delta", "implicit"])
+def test_simulation_paths_agree(paper, variant, tau_tol, x_tol):
+    """A 1 s run with a rest interval: the compiled and the reference path give the same
+    torques [N m] and positions [rad] to the stated tolerances."""
+    s = paper.replace({"sim.t_final": 1.0, "schedule.rest_intervals": [[0.3, 0.6]], **variant})
     a = fts_mj.simulate(s).trajectory
     b = fts_mj.simulate(s.replace({"controller.implementation": "reference"})).trajectory
-    np.testing.assert_allclose(a.tau, b.tau, atol=1e-9, rtol=0)
-    np.testing.assert_allclose(a.x, b.x, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(a.tau, b.tau, atol=tau_tol, rtol=0)
+    np.testing.assert_allclose(a.x, b.x, atol=x_tol, rtol=0)
     np.testing.assert_array_equal(a.communicating, b.communicating)
     np.testing.assert_array_equal(a.delivered, b.delivered)
 

@@ -179,6 +179,7 @@ def scenarios(draw):
         "initial.xd": draw(st.lists(pair, min_size=n, max_size=n)),
         "controller.phi_dot": draw(st.sampled_from(["analytic", "backward"])),
         "controller.sig_delta": draw(st.sampled_from([0.0, 1e-2])),
+        "controller.discretization": draw(st.sampled_from(["explicit", "implicit"])),
     }
     bad = {
         "k1": ("gains.k1", st.floats(-1, 0)),

@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from fts_mj.control.params import LawParams, PhiDot
+from fts_mj.control.implicit import solve as _solve
+from fts_mj.control.params import Discretization, LawParams, PhiDot
 from fts_mj.control.sig import dsig as _dsig
 from fts_mj.control.sig import sig as _sig
 
@@ -25,6 +26,7 @@ WORK_ROWS = 9
 # columns of the log array (rows, 7, N, dof)
 LOG_FIELDS = ("x", "xd", "vhat", "tau", "phi", "psi", "s")
 _BACKWARD = int(PhiDot.BACKWARD)  # a compile-time constant for the kernel
+_IMPLICIT = int(Discretization.IMPLICIT)
 
 
 @njit(cache=True)
@@ -42,6 +44,7 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
     a_, y, y1, u, alpha = P.a, P.y, P.y1, P.u, P.alpha
     dl, dle, floor, dt = P.sig_delta, P.estimator_sig_delta, P.phi_dot_floor, P.dt
     backward = P.phi_dot == _BACKWARD
+    implicit = P.discretization == _IMPLICIT
     X = np.empty((n + 1, dof))
     V = np.empty((n + 1, dof))
     S_ = np.zeros((n + 1, dof))
@@ -87,8 +90,17 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
     # exchange 2: psi (17), tau (25), estimator (19)
     peak = 0.0
     finite = True
+    deg = 1  # scratch for the weights and offsets of one implicit equation (control/implicit.py)
+    if implicit:
+        for i in range(n):
+            deg = max(deg, g_start[i + 1] - g_start[i])
+    cw = np.empty(deg)
+    co = np.empty(deg)
     for i in range(n):
-        for c in range(dof):
+        if implicit:
+            _implicit_agent(i, dof, X, V, S_, g_send, g_w, g_start, b_send, b_w, b_start, mask, bmask, smask,
+                            xd0, P, work, vv, cw, co)
+        for c in range(0 if implicit else dof):  # the explicit law, as printed
             psi = 0.0
             for e in range(g_start[i], g_start[i + 1]):
                 w = g_w[e] * smask[e]
@@ -187,9 +199,96 @@ class CompiledFollowers:
         [rad/s^2] at the estimate ``vhat`` (N, dof), without advancing any state (analytic φ̇)."""
         if self.P.phi_dot == _BACKWARD:
             raise ValueError("rates() needs controller.phi_dot = 'analytic': a backward difference has memory")
+        if self.P.discretization == _IMPLICIT:
+            raise ValueError("rates() needs controller.discretization = 'explicit': the implicit law is a map, "
+                             "not a vector field")
         self.work[VHAT] = vhat
         tau = self.torque(x, xd, M, h, x0, xd0, mask, est_mask)
         return tau, self.work[VHAT_RATE].copy()
+
+
+@njit(cache=True)
+def _implicit_agent(i, dof, X, V, S_, g_send, g_w, g_start, b_send, b_w, b_start, mask, bmask, smask, xd0, P,
+                    work, vv, cw, co):
+    """Agent i's part of exchange 2 under ``controller.discretization = "implicit"``: v̂⁺ from
+    (19), s⁺ from (17)-(18) and x⁺ from (16), each by backward Euler with the neighbours held
+    (docs/discretization.md); writes v̂⁺, d v̂/dt, ψ(s⁺), Δφ/dt into ``work`` and the bracket of
+    (25) into ``vv`` (dof,). ``cw``, ``co``: scratch of at least agent i's in-degree."""
+    k1, k2, k3, k4, a_, y, y1, u, alpha = P.k1, P.k2, P.k3, P.k4, P.a, P.y, P.y1, P.u, P.alpha
+    dl, dle, dt = P.sig_delta, P.estimator_sig_delta, P.dt
+    for c in range(dof):
+        vh = work[VHAT, i, c]
+        si = S_[i + 1, c]
+        # (19): W + dt y1 B sig(W)^u = z, W the disagreement at v̂⁺, B the sum of delivered b_ij
+        z = 0.0
+        bsum = 0.0
+        for e in range(b_start[i], b_start[i + 1]):
+            j = b_send[e]
+            vj = xd0[c] if j == 0 else work[VHAT, j - 1, c]
+            wb = b_w[e] * bmask[e]
+            z += wb * (vh - vj)
+            bsum += wb
+        sz = 0.0
+        if bsum > 0.0:
+            cw[0] = dt * y1 * bsum
+            co[0] = 0.0
+            sz = _sig(_solve(1.0, cw, co, 1, u, dle, z), u, dle)
+        work[VHAT_RATE, i, c] = -y1 * sz
+        dvh = -dt * y1 * sz
+        work[VHAT_NEXT, i, c] = vh + dvh
+        # (17)-(18): s⁺ = s + dt (psi(s⁺) - (a + y) s⁺) - (v̂⁺ - v̂), the neighbours' s_j held;
+        # unknown ds = s⁺ - s_i, offsets s_j - s_i
+        m = 0
+        asum = 0.0
+        rhs = -dvh - dt * (a_ + y) * si
+        for e in range(g_start[i], g_start[i + 1]):
+            w = g_w[e] * smask[e]
+            if w > 0.0:
+                o = S_[g_send[e], c] - si
+                cw[m] = dt * k4 * w
+                co[m] = o
+                asum += w
+                rhs += dt * k3 * w * o
+                m += 1
+        ds = _solve(1.0 + dt * (a_ + y + k3 * asum), cw, co, m, alpha, dl, rhs)
+        psi = 0.0
+        for e in range(g_start[i], g_start[i + 1]):
+            w = g_w[e] * smask[e]
+            if w > 0.0:
+                d = ds - (S_[g_send[e], c] - si)
+                psi += w * (k3 * d + k4 * _sig(d, alpha, dl))
+        work[PSI, i, c] = -psi
+        # (16): x⁺ = x + dt x'⁺ with x'⁺ = v̂⁺ + s⁺ + phi(x⁺), the neighbours' next positions
+        # predicted as x_j + dt x'_j; unknown eta = x⁺ - x_i - dt x'_i = dt² x''_i, offsets
+        # o_j = x_j - x_i + dt (x'_j - x'_i)
+        # right side dt (ds + dv̂ - phi_i + k1 sum_j a_ij o_j), its k1 (x_j - x_i) parts cancelled
+        # by hand: they are O(1) where the right side is O(dt²) x'', and tau is eta / dt²
+        m = 0
+        asum = 0.0
+        acc = ds + dvh
+        for e in range(g_start[i], g_start[i + 1]):
+            w = g_w[e] * mask[e]
+            if w > 0.0:
+                j = g_send[e]
+                dx = X[i + 1, c] - X[j, c]
+                dv = V[j, c] - V[i + 1, c]
+                cw[m] = dt * k2 * w
+                co[m] = dt * dv - dx
+                asum += w
+                acc += w * (k2 * _sig(dx, alpha, dl) + dt * k1 * dv)
+                m += 1
+        rhs = dt * acc
+        eta = _solve(1.0 + dt * k1 * asum, cw, co, m, alpha, dl, rhs)
+        phi1 = 0.0
+        m = 0
+        for e in range(g_start[i], g_start[i + 1]):
+            w = g_w[e] * mask[e]
+            if w > 0.0:
+                d = eta - co[m]
+                phi1 += w * (k1 * d + k2 * _sig(d, alpha, dl))
+                m += 1
+        work[PHI_DOT, i, c] = (-phi1 - work[PHI, i, c]) / dt  # the increment of phi the step applies
+        vv[c] = eta / (dt * dt)
 
 
 def _starts(edges) -> np.ndarray:

@@ -22,6 +22,18 @@ class PhiDot(IntEnum):
         return cls[name.upper()]
 
 
+class Discretization(IntEnum):
+    """How the sig terms of (16), (17), (19) are sampled (``controller.discretization``)."""
+
+    EXPLICIT = 0  # forward Euler: every term at the current sample (the paper's law as written)
+    IMPLICIT = 1  # backward Euler of the terms an agent owns, neighbours held (docs/discretization.md)
+
+    @classmethod
+    def parse(cls, name: str) -> "Discretization":
+        """The member named ``name`` ("explicit" or "implicit", any case)."""
+        return cls[name.upper()]
+
+
 class LawParams(NamedTuple):
     """Gains and options of the paper's law, as the scenario sets them."""
 
@@ -38,6 +50,7 @@ class LawParams(NamedTuple):
     estimator_sig_delta: float  # boundary layer of sig in (19); 0 = exact
     phi_dot: int  # a PhiDot value
     phi_dot_floor: float  # floor on |z| in the analytic φ̇
+    discretization: int  # a Discretization value
     dt: float  # [s] control period: the estimator's Euler step and the backward difference
 
     @classmethod
@@ -48,4 +61,5 @@ class LawParams(NamedTuple):
         period = scenario.sim.dt if scenario.control.period is None else scenario.control.period
         return cls(k1=g.k1, k2=g.k2, k3=g.k3, k4=g.k4, a=g.a, y=g.y, y1=g.y1, u=g.u, alpha=g.alpha,
                    sig_delta=c.sig_delta, estimator_sig_delta=c.estimator_sig_delta,
-                   phi_dot=int(PhiDot.parse(c.phi_dot)), phi_dot_floor=c.phi_dot_floor, dt=period)
+                   phi_dot=int(PhiDot.parse(c.phi_dot)), phi_dot_floor=c.phi_dot_floor,
+                   discretization=int(Discretization.parse(c.discretization)), dt=period)

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fts_mj.control.params import LawParams, PhiDot
+from fts_mj.control.implicit import solve
+from fts_mj.control.params import Discretization, LawParams, PhiDot
 from fts_mj.control.sig import dsig, sig
 from fts_mj.network.gate import LEADER, Gate, Message, route
 
@@ -72,24 +73,29 @@ class FollowerAgent:
         phi = np.zeros(self.dof)
         phi_dot = np.zeros(self.dof)
         self._est_sum = np.zeros(self.dof)
+        self._est_weight = 0.0  # sum of the delivered b_ij, for the implicit estimator
         self._heard = False
+        self._neighbours = []  # (a_ij, x_j, x'_j) delivered, for the implicit phi
         for m in inbox:
             p: StatePayload = m.payload
             a = self.weights.get(m.sender, 0.0)
             if a:
                 self._heard = True
+                self._neighbours.append((a, p.x, p.xd))
                 dx, dv = x - p.x, xd - p.xd
                 phi -= a * (law.k1 * dx + law.k2 * sig(dx, law.alpha, law.sig_delta))
                 phi_dot -= a * (law.k1 * dv + law.k2 * dsig(dx, law.alpha, law.sig_delta, law.phi_dot_floor) * dv)
             b = self.estimator_weights.get(m.sender, 0.0)
             if b:
                 self._est_sum += b * (self.vhat - p.vhat)
+                self._est_weight += b
         if law.phi_dot == PhiDot.BACKWARD:
             # one-sided difference; phi jumps when communication resumes, so the first
             # tick of an interval has no usable previous value
             phi_dot = (phi - self._prev_phi) / law.dt if (self._heard and self._prev_phi is not None) else np.zeros(self.dof)
         self._prev_phi = phi.copy() if self._heard else None
         self.phi, self.phi_dot = phi, phi_dot
+        self._x = np.array(x, dtype=float)  # own position, for the implicit phi
         self.s = xd - self.vhat - phi
         return self.s
 
@@ -100,8 +106,11 @@ class FollowerAgent:
     def torque(self, xd: np.ndarray, M: np.ndarray, h: np.ndarray, inbox: list[Message]) -> np.ndarray:
         """psi_i (17), tau_i (25) [N m] (dof,), then one Euler step of the estimator (19).
 
-        ``xd`` (dof,) [rad/s], ``M`` (dof, dof) and ``h`` = C ẋ + G (dof,) at the current state."""
+        ``xd`` (dof,) [rad/s], ``M`` (dof, dof) and ``h`` = C ẋ + G (dof,) at the current state.
+        Under ``controller.discretization = "implicit"``: :meth:`implicit_torque`."""
         law = self.law
+        if law.discretization == Discretization.IMPLICIT:
+            return self.implicit_torque(xd, M, h, inbox)
         psi = np.zeros(self.dof)
         for m in inbox:
             a = self.weights.get(m.sender, 0.0)
@@ -113,6 +122,50 @@ class FollowerAgent:
         tau = M @ v + h
         self.vhat = self.vhat - law.dt * law.y1 * sig(self._est_sum, law.u, law.estimator_sig_delta)
         return tau
+
+
+    def implicit_torque(self, xd: np.ndarray, M: np.ndarray, h: np.ndarray, inbox: list[Message]) -> np.ndarray:
+        """tau_i (25) [N m] (dof,) by backward Euler (docs/discretization.md), then v̂ ← v̂⁺.
+
+        Per joint, with the neighbours' values held: the estimate v̂⁺ solves (19) at v̂⁺, the
+        virtual error s⁺ solves ``s⁺ = s + dt (psi(s⁺) - (a + y) s⁺) - (v̂⁺ - v̂)``, and the next
+        position x⁺ = x + dt x'⁺ solves ``x'⁺ = v̂⁺ + s⁺ + phi(x⁺)`` with the neighbours at
+        x_j + dt x'_j; the torque is the one that gives that x'⁺. Arguments as :meth:`torque`."""
+        law, dt = self.law, self.law.dt
+        one = np.ones(1)
+        a_s = np.array([self.weights.get(m.sender, 0.0) for m in inbox])
+        s_j = np.array([m.payload.s for m in inbox]).reshape(len(inbox), self.dof)
+        s_j, a_s = s_j[a_s > 0], a_s[a_s > 0]
+        a_x = np.array([a for a, _, _ in self._neighbours])
+        vnext, psi, phi_next, v = (np.zeros(self.dof) for _ in range(4))
+        for c in range(self.dof):
+            rate = 0.0
+            if self._est_weight > 0.0:
+                W = solve(1.0, one * (dt * law.y1 * self._est_weight), np.zeros(1), 1, law.u,
+                          law.estimator_sig_delta, self._est_sum[c])
+                rate = -law.y1 * sig(W, law.u, law.estimator_sig_delta)
+            dvh = dt * rate
+            vnext[c] = self.vhat[c] + dvh
+            # s⁺ - s_i, with offsets s_j - s_i
+            o_s = s_j[:, c] - self.s[c]
+            rhs = -dvh - dt * (law.a + law.y) * self.s[c] + dt * law.k3 * float(np.sum(a_s * o_s))
+            ds = solve(1.0 + dt * (law.a + law.y + law.k3 * a_s.sum()), dt * law.k4 * a_s, o_s, len(a_s),
+                       law.alpha, law.sig_delta, rhs)
+            psi[c] = -np.sum(a_s * (law.k3 * (ds - o_s) + law.k4 * sig(ds - o_s, law.alpha, law.sig_delta)))
+            # eta = x⁺ - x_i - dt x'_i, with offsets x_j + dt x'_j - (x_i + dt x'_i)
+            dx = np.array([self._x[c] - xj[c] for _, xj, _ in self._neighbours])
+            dv = np.array([xdj[c] - xd[c] for _, _, xdj in self._neighbours])
+            o_x = dt * dv - dx
+            # dt (ds + dv̂ - phi_i + k1 sum_j a_ij o_j) with the O(1) k1 (x_j - x_i) parts cancelled
+            rhs = dt * (ds + dvh + float(np.sum(a_x * (law.k2 * sig(dx, law.alpha, law.sig_delta) + dt * law.k1 * dv))))
+            eta = solve(1.0 + dt * law.k1 * a_x.sum(), dt * law.k2 * a_x, o_x, len(a_x), law.alpha,
+                        law.sig_delta, rhs)
+            phi_next[c] = -np.sum(a_x * (law.k1 * (eta - o_x) + law.k2 * sig(eta - o_x, law.alpha, law.sig_delta)))
+            v[c] = eta / (dt * dt)
+        self.psi = psi
+        self.phi_dot = (phi_next - self.phi) / dt  # the increment of phi the step applies
+        self.vhat = vnext
+        return M @ v + h
 
 
 def leader_state_message(receiver: int, t: float, x0: np.ndarray, xd0: np.ndarray) -> Message:

@@ -1,0 +1,198 @@
+"""The scalar equations of the implicit (backward-Euler) discretization of the law, and their solver.
+
+``controller.discretization = "implicit"`` evaluates every sig term an agent owns at the *next*
+sample instead of the current one (Acary & Brogliato 2010; Polyakov, Efimov & Brogliato 2019).
+With the neighbours' values held, each such update is one scalar equation per joint,
+
+    lin * w + sum_k c_k sig(w - o_k)^p = rhs,      lin > 0, c_k >= 0,                      (*)
+
+whose left side is continuous and strictly increasing in w, so it has exactly one root. The
+three instances (docs/discretization.md derives them):
+
+- the estimator (19): w = sum_j b_ij (v̂_i⁺ - v̂_j), lin = 1, one term c = dt y1 sum_j b_ij, o = 0;
+- the virtual error (17), (18): w = s_i⁺ - s_i, lin = 1 + dt (a + y + k3 sum_j a_ij),
+  c_j = dt k4 a_ij, o_j = s_j - s_i;
+- the position term (16): w = x_i⁺ - x_i - dt ẋ_i = dt² ẍ_i, lin = 1 + dt k1 sum_j a_ij,
+  c_j = dt k2 a_ij, o_j = x_j - x_i + dt (ẋ_j - ẋ_i) (the neighbour's predicted next position,
+  relative to agent i's inertial one).
+
+The unknowns are increments, so that the relative tolerance applies to what the torque is made
+of and not to the (much larger) states.
+
+:func:`solve` finds the root by a safeguarded Newton iteration: a bracket from the offsets and the
+linear part, Newton steps while they stay inside it and halve it at least every second step,
+bisection otherwise. It stops when the bracket [lo, hi] holding the root is at most
+``tol(w) = TOL_REL * m / lin + TOL_ABS`` wide (m: the size of the terms of (*) at w, see
+:func:`tolerance`), so the returned w is within tol of the root
+(and exact when the residual is exactly zero). Written once, with numba, for both the per-agent
+reference and the compiled kernel.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+TOL_REL = 1e-14  # relative tolerance on the root of (*)
+TOL_ABS = 1e-30  # absolute floor (in the unknown's unit: rad/s or rad), far below rounding of any state
+MAX_ITER = 300  # bisection alone from a bracket of width 1e3 to TOL_ABS takes ~110 halvings
+
+
+@njit(cache=True, inline="always")
+def _sig(z, p, delta):
+    """sig(z)^p of :func:`fts_mj.control.sig.sig`, as a plain scalar function (a ufunc called on
+    scalars inside a loop of thousands of calls per tick costs several times the arithmetic)."""
+    a = abs(z)
+    if delta > 0.0 and a < delta:
+        return z * delta ** (p - 1.0)
+    return np.sign(z) * a ** p
+
+
+@njit(cache=True, inline="always")
+def _dsig(z, p, delta):
+    """d sig(z)^p / dz, unfloored: inf at z = 0 outside a boundary layer."""
+    a = abs(z)
+    if delta > 0.0 and a < delta:
+        return delta ** (p - 1.0)
+    if a == 0.0:
+        return np.inf
+    return p * a ** (p - 1.0)
+
+
+@njit(cache=True)
+def residual(w, lin, c, o, n, p, delta, rhs):
+    """lin w + sum_{k < n} c[k] sig(w - o[k])^p - rhs: the residual of (*) at w (float).
+
+    ``c``, ``o`` (>= n,): weights and offsets; ``delta`` the boundary layer of sig (0 exact)."""
+    g = lin * w - rhs
+    for k in range(n):
+        g += c[k] * _sig(w - o[k], p, delta)
+    return g
+
+
+@njit(cache=True)
+def _evaluate(w, lin, c, o, n, p, delta, rhs):
+    """(residual, slope, size) at w in one pass: the residual of (*), its derivative (inf at an
+    offset, where sig^p is vertical) and m = lin |w| + |rhs| + sum_k c_k |sig(w - o_k)^p|."""
+    g = lin * w - rhs
+    d = lin
+    m = lin * abs(w) + abs(rhs)
+    for k in range(n):
+        z = w - o[k]
+        t = c[k] * _sig(z, p, delta)
+        g += t
+        m += abs(t)
+        d += c[k] * _dsig(z, p, delta)
+    return g, d, m
+
+
+@njit(cache=True)
+def tolerance(w, lin, c, o, n, p, delta, rhs):
+    """The stopping width of :func:`solve` near w: TOL_REL * m / lin + TOL_ABS, with
+    m = lin |w| + |rhs| + sum_k c_k |sig(w - o_k)^p| the size of the terms of (*), the scale of
+    the residual's rounding (the slope is at least lin, so the residual changes sign across the
+    root by more than its rounding)."""
+    return TOL_REL * _evaluate(w, lin, c, o, n, p, delta, rhs)[2] / lin + TOL_ABS
+
+
+@njit(cache=True)
+def solve_counted(lin, c, o, n, p, delta, rhs):
+    """(w, iterations): the root of (*) and the number of evaluations after the bracket.
+
+    ``lin`` > 0, ``c`` (>= n,) >= 0, ``o`` (>= n,), exponent ``p`` in (0, 1], boundary layer
+    ``delta`` >= 0 (0: the exact sig)."""
+    if n == 0:
+        return rhs / lin, 0
+    # bracket: the residual at every offset; the root lies between the two that straddle zero,
+    # or beyond the extreme ones, where sig(w - o_k) has one sign and lin w bounds the root
+    lo, hi = -np.inf, np.inf
+    glo, ghi = -np.inf, np.inf
+    for k in range(n):
+        g = residual(o[k], lin, c, o, n, p, delta, rhs)
+        if g == 0.0:
+            return o[k], 0
+        if g < 0.0 and o[k] > lo:
+            lo, glo = o[k], g
+        elif g > 0.0 and o[k] < hi:
+            hi, ghi = o[k], g
+    csum = 0.0
+    for k in range(n):
+        csum += c[k]
+    if hi == np.inf:
+        # root w = lo + e above every offset: every sig(w - o_k) >= sig(e), so
+        # lin e + csum sig(e) <= R = -residual(lo), hence e <= min(R / lin, (R / csum)^(1/p))
+        r = -glo
+        e = r / lin
+        if csum > 0.0 and delta == 0.0:
+            e = min(e, (r / csum) ** (1.0 / p))
+        hi = lo + e
+        ghi = residual(hi, lin, c, o, n, p, delta, rhs)
+        step = max(e, 1e-15 * abs(lo), TOL_ABS)
+        while ghi < 0.0:  # rounding only: widen, doubling the step
+            hi = hi + step
+            step *= 2.0
+            ghi = residual(hi, lin, c, o, n, p, delta, rhs)
+    if lo == -np.inf:  # the mirror image: root below every offset
+        r = ghi
+        e = r / lin
+        if csum > 0.0 and delta == 0.0:
+            e = min(e, (r / csum) ** (1.0 / p))
+        lo = hi - e
+        glo = residual(lo, lin, c, o, n, p, delta, rhs)
+        step = max(e, 1e-15 * abs(hi), TOL_ABS)
+        while glo > 0.0:
+            lo = lo - step
+            step *= 2.0
+            glo = residual(lo, lin, c, o, n, p, delta, rhs)
+    if glo == 0.0:
+        return lo, 0
+    if ghi == 0.0:
+        return hi, 0
+    # Newton from the end with the smaller residual, safeguarded by the bracket: a step that
+    # leaves it, or one after a step that did not halve |residual|, is replaced by bisection
+    w = lo if -glo < ghi else hi
+    g, d, m = _evaluate(w, lin, c, o, n, p, delta, rhs)
+    it = 1
+    bisect = False
+    while it < MAX_ITER:
+        tol = TOL_REL * m / lin + TOL_ABS
+        if hi - lo <= tol:
+            break
+        probing = False
+        if bisect or not np.isfinite(d):
+            wn = 0.5 * (lo + hi)
+        else:
+            dx = g / d
+            if abs(dx) <= tol:
+                # Newton has converged to within tol: probe one tol beyond w, toward the root,
+                # so that the bracket closes around it
+                wn = w - tol if g > 0.0 else w + tol
+                probing = True
+            else:
+                wn = w - dx
+            if not (lo < wn < hi):
+                wn = 0.5 * (lo + hi)
+        gn, dn, mn = _evaluate(wn, lin, c, o, n, p, delta, rhs)
+        it += 1
+        if gn == 0.0:
+            return wn, it
+        if gn < 0.0:
+            lo = wn
+        else:
+            hi = wn
+        bisect = (not probing) and abs(gn) > 0.5 * abs(g)
+        w, g, d, m = wn, gn, dn, mn
+    # a last Newton step inside the closed bracket takes w from within tol of the root to
+    # within rounding of it, so that two callers that sum the same terms in different orders
+    # get the same root to far better than tol
+    if np.isfinite(d) and d > 0.0:
+        wp = w - g / d
+        if lo <= wp <= hi:
+            w = wp
+    return w, it
+
+
+@njit(cache=True)
+def solve(lin, c, o, n, p, delta, rhs):
+    """The root w of (*), within :func:`tolerance` (see the module docstring for the arguments)."""
+    return solve_counted(lin, c, o, n, p, delta, rhs)[0]
