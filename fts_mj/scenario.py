@@ -362,7 +362,9 @@ class ControllerConfig:
                                unit="rad", range=POSITIVE, label="φ' floor")
     # explicit: every sig term at the current sample (the law as printed); implicit: the
     # estimator, s and φ of each agent by backward Euler, neighbours held, one scalar equation
-    # per joint (docs/discretization.md); phi_dot is then unused
+    # per joint (docs/discretization.md); phi_dot is then unused. Implicit removes the
+    # chattering on the paper's ring but fails on dense graphs and with uncancelled friction
+    # (README, "The exact law without chattering")
     discretization: Literal["explicit", "implicit"] = key(
         "explicit", "explicit: the law sampled as printed (forward Euler); implicit: backward Euler of the "
         "estimator (19), s (17)-(18) and φ (16) of each agent, neighbours held", label="discretization")

@@ -16,8 +16,9 @@ and prints a Markdown table of, over the last 3 s:
 * the largest |τ| [N·m];
 
 plus the position settling time [s] and the run's wall time [s]; then, for the implicit law at
-1 ms run to 25 s, what its residual is made of (see :func:`orbit`). With ``--figure PATH`` it
-draws the first three against dt.
+1 ms run to 25 s, what its residual is made of (see :func:`orbit`), and both laws where the
+implicit one's prediction is poor (:func:`elsewhere`). With ``--figure PATH`` it draws the
+first three against dt.
 
     python scripts/chattering.py [--dts 0.25,0.5,1,2,4] [--figure docs/chattering.png] [--json out.json]
 """
@@ -130,6 +131,29 @@ def orbit(base, dt: float = 1e-3, t_final: float = 25.0) -> str:
             f"|x_1 - x_2| up to {np.abs(d).max():.2g} rad")
 
 
+def elsewhere() -> list[str]:
+    """Explicit against implicit where the held-neighbour prediction is poor: 16 arms on a
+    random graph (degrees 3-9, two pins) and the four Jacos (friction loss the law does not
+    cancel): position settling [s] and final position error [rad]."""
+    cases = (("16 arms, random graph, seed 3", None,
+              {"network.n_agents": 16, "network.topology": "random", "network.pins": "first 2",
+               "initial.x": "random", "initial.xd": "random", "sim.seed": 3}),
+             ("four Jacos", "jaco", {}))
+    out = []
+    for name, config, over in cases:
+        base = fts_mj.load_scenario(config)
+        cells = []
+        for disc in ("explicit", "implicit"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", fts_mj.TheoryWarning)
+                m = fts_mj.simulate(base.replace({**over, "controller.discretization": disc})).metrics
+            st = m["settling_time_position"]
+            cells.append(f"{disc}: settles {'never' if st is None else f'{st:.2f} s'}, "
+                         f"final position error {m['final_position_error']:.2g} rad")
+        out.append(f"{name}: " + "; ".join(cells))
+    return out
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dts", default="0.25,0.5,1,2,4", help="steps [ms], comma-separated")
@@ -146,6 +170,8 @@ def main(argv=None) -> None:
             print(f"# {name}, dt = {dt * 1e3:g} ms: " + json.dumps(m), flush=True)
     print(table(results, dts))
     print(orbit(base))
+    for line in elsewhere():
+        print(line)
     if a.figure:
         figure(results, dts, a.figure)
     if a.json:

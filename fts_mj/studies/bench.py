@@ -56,14 +56,15 @@ def scipy_rk45_seconds(scenario, t_final: float, timeout_s: float) -> tuple[floa
     from scipy.integrate import solve_ivp
 
     from fts_mj.control.compiled import CompiledFollowers
-    from fts_mj.control.params import LawParams
+    from fts_mj.control.params import Discretization, LawParams
     from fts_mj.model.analytic import make_dynamics_model
     from fts_mj.simulation import initial_state, setup
 
     st = setup(scenario)
     model = make_dynamics_model("consistent", scenario, None)
     n = scenario.network.n_agents
-    law = LawParams.from_scenario(scenario)
+    # the continuous-time law is the same whatever controller.discretization samples it with
+    law = LawParams.from_scenario(scenario)._replace(discretization=int(Discretization.EXPLICIT))
     ctrl = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, np.zeros((n, 2)))
     Q, p0 = np.array(scenario.leader.velocity), np.array(scenario.leader.position)
     e, eb = st.graph.edges, st.estimator_graph.edges
