@@ -565,13 +565,16 @@ def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
 
     impl, moved = controller_path(st.scenario)
     why = fallback_reason(st, model=model, sensors=sensors) if moved is None else moved
-    if why is None and arrays["law"] is None:  # a plug-in law without the kernel as its fast path
+    if why is None and arrays["law"] is None:  # a plug-in law in Python: the user chose it, no warning
+        impl = "law runtime"
         why = (f"controller.law = {st.scenario.controller.law!r} has no compiled fast path (it runs on the "
                "per-agent law runtime)")
     if why is not None:
         if loop == "fused":
             raise ScenarioError(f"the fused loop does not cover this run: {why}")
-        if impl == "compiled":  # the reference is slow on purpose; a moved run has its own warning
+        # the reference is slow on purpose, a moved run has its own warning, and an analytic plant
+        # is not MuJoCo at all: only a run that could have been fast hears about it
+        if impl == "compiled" and st.scenario.plant.kind == "mujoco":
             import warnings
 
             warnings.warn(FusedLoopWarning(f"this run takes the Python loop (same numbers, slower), not the fused "

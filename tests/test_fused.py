@@ -44,7 +44,10 @@ CASES = {
     "bias_passive_damping": {"plant.compensate": "bias+passive", "plant.joint_damping": 0.3,
                              "plant.frictionloss": 0.2, "plant.payload": 0.5},
     "no_gravity": {"plant.gravity": "none"},
-    "linear_law": {"controller.law": "linear"},  # a plug-in law whose fast path is the kernel, its own constants
+    "linear_law": {"controller.law": "linear"},
+    "implicit": {"controller.discretization": "implicit"},
+    "implicit_linear_zoh": {"controller.law": "linear", "controller.discretization": "implicit",
+                            "control.period": 0.002},  # a plug-in law whose fast path is the kernel, its own constants
 }
 
 
@@ -124,8 +127,6 @@ def test_progress_is_called_as_by_the_python_loop(paper):
     ({"sensor.position_noise": 1e-3}, "sensor"),
     ({"controller.model": "nominal"}, "controller.model"),
     ({"plant.gravity": "paper"}, "plant.gravity"),
-    ({"plant.kind": "analytic"}, "plant.kind"),
-    ({"controller.law": "mei_ren_ma"}, "controller.law"),  # no compiled fast path: never the paper's kernel
 ])
 def test_uncovered_runs_fall_back_with_a_warning(paper, over, why):
     s = paper.replace({**SHORT, **over})
@@ -133,6 +134,25 @@ def test_uncovered_runs_fall_back_with_a_warning(paper, over, why):
         r = run(setup(s))
     assert r.loop == "python" and why in r.loop_note
     with pytest.raises(ScenarioError, match=why):
+        run(setup(s), loop="fused")
+
+
+def test_an_analytic_plant_takes_the_python_loop_silently(paper):
+    s = paper.replace({**SHORT, "plant.kind": "analytic"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FusedLoopWarning)
+        r = run(setup(s))
+    assert r.loop == "python" and "plant.kind" in r.loop_note
+
+
+def test_a_python_law_takes_the_python_loop_silently(paper):
+    """A law without the kernel as its fast path is never run with the paper's kernel."""
+    s = paper.replace({**SHORT, "controller.law": "mei_ren_ma"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FusedLoopWarning)
+        r = run(setup(s))
+    assert r.loop == "python" and "no compiled fast path" in r.loop_note
+    with pytest.raises(ScenarioError, match="controller.law"):
         run(setup(s), loop="fused")
 
 

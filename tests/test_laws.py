@@ -412,3 +412,13 @@ def test_compare_refuses_a_bad_law_before_running(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "controller.law = 'nope'" in err, err
     assert not (tmp_path / "c" / "runs").exists()
+
+
+def test_a_law_without_an_implicit_form_refuses_implicit(tmp_path, capsys):
+    """mei_ren_ma is not the paper's arithmetic: asking it for the implicit discretization is a
+    one-line error, not a silently explicit run."""
+    rc = main(["run", "--set", "controller.law=mei_ren_ma", "--set", "controller.discretization=implicit",
+               "--set", "sim.t_final=0.05", "--out", str(tmp_path / "r"), "--no-video", "--no-figures"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "controller.discretization = 'implicit' is not implemented by controller.law = 'mei_ren_ma'" in err, err

@@ -28,6 +28,7 @@ class PaperLaw(Law):
 
     exchanges = (Exchange("G+G_B", "state x, ẋ, v̂"), Exchange("G", "virtual error s"))
     name = "paper"
+    discretizations = ("explicit", "implicit")  # FollowerAgent and the kernel implement both
 
     @classmethod
     def law_params(cls, scenario) -> LawParams:

@@ -129,6 +129,9 @@ class Law:
     params: ClassVar[Mapping[str, Any]] = {}
     log: ClassVar[tuple[str, ...]] = ()
     name: ClassVar[str | None] = None
+    # the values of controller.discretization the law implements (a law that is not the paper's
+    # arithmetic has no implicit form unless it supplies one)
+    discretizations: ClassVar[tuple[str, ...]] = ("explicit",)
 
     def __init__(self, agent: AgentInfo, params: SimpleNamespace):
         self.agent = agent  # AgentInfo: id, dof, dt, weights, estimator_weights, vhat0, scenario

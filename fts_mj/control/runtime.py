@@ -182,6 +182,10 @@ def plug_in_controller(scenario, graph, estimator_graph, gate, vhat0, law_params
     spec = scenario.controller.law
     cls = resolve_law(spec)
     params = bind_params(cls, scenario.controller.params, f"controller.law = {spec!r}")
+    disc = scenario.controller.discretization
+    if disc not in cls.discretizations:
+        raise LawError(f"controller.discretization = {disc!r} is not implemented by controller.law = {spec!r} "
+                       f"(it offers {', '.join(map(repr, cls.discretizations))})")
     if (implementation or scenario.controller.implementation) == "compiled":
         fast = cls.fast_path(scenario, params, graph.edges, estimator_graph.edges, vhat0)
         if fast is not None:
