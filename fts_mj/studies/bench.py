@@ -198,27 +198,34 @@ def _sweep_job(toml: str) -> float:
     return time.perf_counter() - t0
 
 
-def sweep_efficiency(scenario, *, runs: int, workers: int) -> dict:
+def sweep_efficiency(scenario, *, runs: int, workers: int, repeats: int = 3) -> dict:
     """Runs per second of the sweep's process pool on ``workers`` workers over ``workers`` times
-    the runs per second of one worker, for ``runs`` runs of ``scenario`` (seeds differ). The
-    pools are started and warmed up (imports, the compiled kernel loaded) before timing."""
+    the runs per second of one worker, for ``runs`` runs of ``scenario`` (seeds differ). Both
+    pools are started and warmed up (imports, the compiled kernel loaded) before timing, and the
+    two are timed in turn ``repeats`` times, each rate the best of its repeats: on a shared
+    machine one batch of short runs is easily disturbed, and interleaving gives both the same
+    chances."""
     from fts_mj.studies.sweep import LocalPool
 
     tomls = [scenario.replace({"sim.seed": k}).to_toml() for k in range(runs)]
-    rate = {}
-    for k in sorted({1, workers}):
-        pool = LocalPool(k)
-        try:
+    sizes = sorted({1, workers})
+    pools = {k: LocalPool(k) for k in sizes}
+    best = {k: 0.0 for k in sizes}
+    try:
+        for k, pool in pools.items():
             for f in [pool.submit(_sweep_job, tomls[0]) for _ in range(k)]:
                 f.result()  # every worker warm
-            t0 = time.perf_counter()
-            for f in [pool.submit(_sweep_job, t) for t in tomls]:
-                f.result()
-            rate[k] = runs / (time.perf_counter() - t0)
-        finally:
+        for _ in range(repeats):
+            for k, pool in pools.items():
+                t0 = time.perf_counter()
+                for f in [pool.submit(_sweep_job, t) for t in tomls]:
+                    f.result()
+                best[k] = max(best[k], runs / (time.perf_counter() - t0))
+    finally:
+        for pool in pools.values():
             pool.close()
-    return {"workers": workers, "runs": runs, "runs_per_s_one_worker": rate[1], "runs_per_s_all_workers": rate[workers],
-            "efficiency": rate[workers] / (workers * rate[1])}
+    return {"workers": workers, "runs": runs, "repeats": repeats, "runs_per_s_one_worker": best[1],
+            "runs_per_s_all_workers": best[workers], "efficiency": best[workers] / (workers * best[1])}
 
 
 def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeout_s: float = 600.0,
@@ -280,10 +287,11 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
                    "profile_us_per_step": profile(min(replay), min(ticks), min(closed))}
     workers = _cpus()
     out["sweep_efficiency"] = sweep_efficiency(_short(paper, 1.0 if quick else 3.0), runs=2 * workers if quick
-                                               else 4 * workers, workers=workers)
+                                               else 4 * workers, workers=workers, repeats=repeats)
     horizon = 1.0 if quick else 8.0
     sh = setup(_short(paper, horizon))
-    fts = min(closed_us_per_step(sh) * horizon / paper.sim.dt * 1e-6 for _ in range(repeats))
+    # one 8 s run is ~50 ms: its best of a few is easily disturbed, and more repeats cost little
+    fts = min(closed_us_per_step(sh) * horizon / paper.sim.dt * 1e-6 for _ in range(max(repeats, 20)))
     sec, finished, calls = scipy_rk45_seconds(_short(paper, horizon), horizon, scipy_timeout_s)
     out.update({"horizon_s": horizon, "fts_mj_s": fts, "scipy_rk45_s": sec, "scipy_rk45_finished": finished,
                 "scipy_rk45_rhs_calls": calls, "scipy_over_fts_mj": sec / fts})
