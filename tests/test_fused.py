@@ -37,6 +37,7 @@ CASES = {
                       "schedule.rho": 0.02, "schedule.mu": 0.1,
                       "links.loss": "gilbert_elliott", "links.loss_rate": 0.2, "links.burst_length": 3.0},
     "bernoulli_loss": {"links.loss": "bernoulli", "links.loss_rate": 0.3},
+    "link_rest_intervals": {"links.rest_intervals": {"2-1": [[0.05, 0.2]], "0-1": [[0.3, 0.45]]}},
     "zoh": {"control.period": 0.005},
     "torque_limit": {"actuator.torque_limit": 40.0},
     "zoh_limit_loss_log": {"control.period": 0.003, "actuator.torque_limit": [60.0, 20.0], "sim.log_every": 5,
