@@ -200,12 +200,19 @@ def gravity_realisability(scenario, params) -> dict:
 # -- closed loop ---------------------------------------------------------------------------
 
 def _run(scenario):
-    """simulate(), keeping the partial result of a diverged run."""
+    """simulate(), keeping the partial result of a diverged run. The study compares models on
+    purpose (the printed gravity, analytic controller models), so the fused loop's notice that
+    such a run takes the Python loop is not shown; metrics["loop_note"] keeps it."""
+    import warnings
+
     from fts_mj.errors import DivergenceError
     from fts_mj.api import simulate
+    from fts_mj.fused import FusedLoopWarning
 
     try:
-        return simulate(scenario)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FusedLoopWarning)
+            return simulate(scenario)
     except DivergenceError as exc:
         return exc.result
 
