@@ -946,7 +946,7 @@ def _check_ranges(s: Scenario) -> None:
         raise ScenarioError(f"scenario key 'links.burst_length' = {lk.burst_length:g} is too short for links.loss_rate "
                             f"= {lk.loss_rate:g}: Gilbert-Elliott needs burst_length >= loss_rate / (1 - loss_rate) "
                             f"= {lk.loss_rate / (1 - lk.loss_rate):g}")
-    _check_delays(lk, s.sim.dt)
+    _check_delays(lk, s.sim.dt, s.sim.t_final)
     if lk.rest_intervals:
         from fts_mj.network.schedule import schedule_from_intervals
 
@@ -958,9 +958,10 @@ def _check_ranges(s: Scenario) -> None:
                             "rho, mu): set schedule.rest_ratio")
 
 
-def _check_delays(lk: LinksConfig, dt: float) -> None:
+def _check_delays(lk: LinksConfig, dt: float, t_final: float) -> None:
     """links.delay_min and delay_max [s]: whole steps of ``dt`` [s], min <= max; a constant
-    delay has one value (delay_max "same" or equal to delay_min)."""
+    delay has one value (delay_max "same" or equal to delay_min); and the shortest delay is
+    shorter than the run ``t_final`` [s], or no message could ever arrive."""
     for name in ("delay_min", "delay_max"):
         v = getattr(lk, name)
         if v is None:
@@ -976,6 +977,9 @@ def _check_delays(lk: LinksConfig, dt: float) -> None:
     if lk.delay == "constant" and hi != lk.delay_min:
         raise ScenarioError(f"links.delay = 'constant' takes one value, links.delay_min = {lk.delay_min!r} s, but "
                             f"links.delay_max = {hi!r} s: set delay_max = \"same\", or links.delay = 'uniform'")
+    if lk.delay != "none" and lk.delay_min >= t_final:
+        raise ScenarioError(f"scenario key 'links.delay_min' = {lk.delay_min!r} s is not shorter than sim.t_final = "
+                            f"{t_final!r} s: no message would arrive before the run ends")
     if lk.delay == "none" and (lk.delay_min or lk.delay_max):
         raise ScenarioError(f"links.delay_min / delay_max are set ({lk.delay_min!r}, {lk.delay_max!r} s) but "
                             "links.delay = 'none': choose links.delay = 'constant' or 'uniform'")

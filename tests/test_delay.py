@@ -200,6 +200,7 @@ def test_per_link_rest_intervals_measured(paper):
     (["links.delay=uniform", "links.delay_min=0.01", "links.delay_max=0.005"], "below links.delay_min"),
     (["links.delay=constant", "links.delay_min=0.01", "links.delay_max=0.02"], "constant"),
     (["links.delay_min=0.01"], "links.delay = 'none'"),
+    (["links.delay=constant", "links.delay_min=5"], "no message would arrive"),
     (["links.stale=keep"], "links.stale"),
     (['links.rest_intervals={"1-3"=[[1,2]]}'], "not a link of the graph"),
     (['links.rest_intervals={"1-2"=[[2,1]]}'], "links.rest_intervals.1-2[0]"),

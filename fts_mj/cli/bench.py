@@ -8,10 +8,16 @@ from fts_mj.studies.bench import run_benchmark
 
 def add_parser(sub, name):
     """The `fts-mj bench` subcommand's arguments."""
-    p = sub.add_parser(name, help="benchmark fts-mj against raw MuJoCo stepping and scipy's RK45")
-    p.add_argument("--repeats", type=int, default=3, help="measurements per figure (the best is kept)")
+    p = sub.add_parser(name, help="benchmark fts-mj against raw MuJoCo stepping and scipy's RK45",
+                       description="Benchmark the closed loop against MuJoCo's own stepping (paper's scene, rings of "
+                                   "4 to 1024 arms, the Jaco), the sweep pool's efficiency, scipy's RK45 and peak "
+                                   "memory; prints one JSON object. A full run takes a few minutes on 2 cores "
+                                   "(--quick: about a minute).")
+    p.add_argument("--repeats", type=int, default=3,
+                   help="measurements per figure, interleaved; the best is kept (default: 3)")
     p.add_argument("--quick", action="store_true", help="short horizons, for a smoke test")
-    p.add_argument("--scipy-timeout", type=float, default=600.0, help="stop the RK45 baseline after this many seconds")
+    p.add_argument("--scipy-timeout", type=float, default=600.0,
+                   help="stop the RK45 baseline after this many seconds (default: 600)")
     p.set_defaults(func=main)
 
 
@@ -22,7 +28,7 @@ def main(args) -> int:
     from fts_mj.errors import ScenarioError, TheoryWarning
 
     if args.repeats < 1:
-        raise ScenarioError(f"--repeats must be at least 1 (the figures are medians of that many), got {args.repeats}")
+        raise ScenarioError(f"--repeats must be at least 1 (each figure is the best of that many), got {args.repeats}")
     if not args.scipy_timeout > 0:
         raise ScenarioError(f"--scipy-timeout must be a positive number of seconds, got {args.scipy_timeout}")
     warnings.simplefilter("ignore", TheoryWarning)  # the scaling rings are outside Theorem 2; not news here
