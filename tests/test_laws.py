@@ -177,6 +177,10 @@ def test_example_law_from_the_cli_as_the_readme_writes_it(tmp_path, monkeypatch,
     assert traj.law["law_u"].shape == traj.x.shape
     m = json.loads((tmp_path / "pd" / "metrics.json").read_text())
     assert m["final_position_error"] < 5e-3 and m["final_velocity_error"] < 5e-3
+    # PD has no estimator: no estimator figures (not the error of a zero estimate, |ẋ0|)
+    assert m["estimator"] is False and m["final_estimator_error"] is None
+    assert np.isnan(traj.vhat).all()
+    assert "estimator: none" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("law", ["linear", "mei_ren_ma"])

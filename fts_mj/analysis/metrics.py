@@ -60,6 +60,7 @@ def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, st
         "final_position_error": last(pos),
         "final_velocity_error": last(vel),
         "final_estimator_error": last(est),
+        "estimator": bool(len(traj) == 0 or np.isfinite(traj.vhat[-1]).any()),  # False: the law has no v̂
         "max_abs_torque": _finite(np.abs(traj.tau).max()) if len(traj) else None,
         "dof": int(traj.x.shape[2]),
         "max_abs_torque_per_joint": (np.abs(traj.tau).max(axis=(0, 1)).tolist() if len(traj) else None),
@@ -245,4 +246,7 @@ def summarize(metrics: dict) -> str:
             metrics["final_position_error"] or 0.0, metrics["final_velocity_error"] or 0.0,
             metrics["final_estimator_error"] or 0.0, metrics["max_abs_torque"] or 0.0),
     ]
+    if metrics.get("estimator") is False:  # a law without v̂: its estimator figures mean nothing
+        lines[2] = lines[2].rsplit(", estimator", 1)[0] + ", estimator: none (the law has no v̂)"
+        lines[3] = lines[3].replace(", estimator 0.000e+00 rad/s", "")
     return "\n".join(lines)

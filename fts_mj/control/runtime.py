@@ -64,7 +64,9 @@ class LawRuntime:
                            f"{text}") from None
 
     def _stack(self, name: str) -> np.ndarray:
-        out = np.zeros((self.n, self.dof))
+        # a law without an estimate logs NaN as its v̂ (no estimate, not a zero one: the metrics
+        # then report no estimator instead of an error of |ẋ0|); φ, ψ, s it lacks are zeros
+        out = np.full((self.n, self.dof), np.nan if name == "vhat" else 0.0)
         for k, ag in enumerate(self.agents):
             v = getattr(ag, name, None)
             if v is not None:
