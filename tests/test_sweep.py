@@ -121,3 +121,16 @@ def test_sweep_command_takes_generator_targets_with_the_varied_rest_ratio(tmp_pa
     assert rc == 0, capsys.readouterr().err
     row = (tmp_path / "results.csv").read_text().splitlines()[1].split(",")
     assert row[0] == "0.5" and "1 computed" in capsys.readouterr().out
+
+
+def test_warnings_that_differ_only_in_numbers_are_reported_once():
+    """A warning repeated at every varied value (e.g. each loss rate) is one line, which says how
+    many it stands for; different warnings stay apart."""
+    from fts_mj.studies.sweep import _one_per_kind
+
+    notes = ["loss at rate 0.1: outside Theorem 2", "loss at rate 0.25: outside Theorem 2",
+             "loss at rate 3e-05: outside Theorem 2", "delay: outside Theorem 2"]
+    out = _one_per_kind(sorted(notes))
+    assert len(out) == 2
+    assert "delay: outside Theorem 2" in out
+    assert any(o.startswith("loss at rate") and o.endswith("(and 2 more like it at other values)") for o in out)

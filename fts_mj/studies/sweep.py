@@ -409,6 +409,18 @@ def code_fingerprint() -> str:
     return h.hexdigest()[:16]
 
 
+def _one_per_kind(notes: list[str]) -> list[str]:
+    """``notes`` with those that differ only in their numbers (the same warning at each varied
+    value) merged into the first of them, which then says how many it stands for."""
+    import re
+
+    groups: dict[str, list[str]] = {}
+    for note in notes:
+        groups.setdefault(re.sub(r"\d+(?:\.\d+)?(?:e[-+]?\d+)?", "#", note), []).append(note)
+    return [g[0] if len(g) == 1 else f"{g[0]} (and {len(g) - 1} more like it at other values)"
+            for g in groups.values()]
+
+
 def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = None, tail: float = 3.0,
               progress: bool = True) -> SweepResult:
     """Compute the runs of ``specs`` not already in ``out/runs``; write results and plots."""
@@ -458,7 +470,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
             bar.close()
             backend.close() if finished else backend.abort()
     notes = sorted({w for rec in records.values() for w in rec.get("metrics", {}).get("warnings") or []})
-    for note in notes:  # once per sweep, not once per run
+    for note in _one_per_kind(notes):  # once per sweep, not once per run or per varied value
         warnings.warn(TheoryWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
     paths = sorted({r for rec in records.values() if (r := rec.get("metrics", {}).get("controller_path_reason"))})
     for why in paths:
