@@ -28,6 +28,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
+from numba import njit
 
 from fts_mj.errors import ScheduleError
 from fts_mj.network.generator import generate_schedule
@@ -89,10 +90,18 @@ def losses(u: np.ndarray, model: LossModel, loss_rate: float, burst_length: floa
         return lost
     p, r = ge_probabilities(loss_rate, burst_length)
     cap = n + 1 if max_burst is None else int(max_burst)
-    lost = np.empty(n, dtype=bool)
-    bad = bool(u[0] < loss_rate)
+    return _gilbert_chain(np.ascontiguousarray(u, dtype=np.float64), p, r, float(loss_rate), cap)
+
+
+# Markov chains are sequential: compiled, a 15 s run's 30 000 slots cost ~0.1 ms per link
+# instead of ~10 ms, which matters for a 1024-arm team (2048 links)
+@njit(cache=True)
+def _gilbert_chain(u, p, r, loss_rate, cap):
+    n = u.shape[0]
+    lost = np.empty(n, dtype=np.bool_)
+    bad = u[0] < loss_rate
     run = 0
-    for m in range(n):  # Markov: sequential, once per run (15 000 ticks x 2 slots per link: ~10 ms)
+    for m in range(n):
         if m > 0:
             bad = (u[m] >= r) if bad else (u[m] < p)
         if bad and run >= cap:
@@ -104,9 +113,14 @@ def losses(u: np.ndarray, model: LossModel, loss_rate: float, burst_length: floa
 
 def _cap_bursts(lost: np.ndarray, cap: int) -> np.ndarray:
     """``lost`` with every run of losses cut after ``cap`` (the next one delivered)."""
+    return _cap_runs(np.ascontiguousarray(lost, dtype=np.bool_), int(cap))
+
+
+@njit(cache=True)
+def _cap_runs(lost, cap):
     out = lost.copy()
     run = 0
-    for m in range(len(out)):
+    for m in range(out.shape[0]):
         if out[m]:
             if run >= cap:
                 out[m] = False
