@@ -218,11 +218,11 @@ def _callees_digest() -> str:
     import hashlib
     from pathlib import Path
 
-    from fts_mj.control import compiled, params, sig
+    from fts_mj.control import compiled, implicit, params, sig
     from fts_mj.model import native
 
     h = hashlib.sha256()
-    for mod in (compiled, params, sig, native):
+    for mod in (compiled, params, sig, implicit, native):
         h.update(Path(mod.__file__).read_bytes())
     return h.hexdigest()[:12]
 

@@ -947,6 +947,13 @@ def _check_ranges(s: Scenario) -> None:
                             f"= {lk.loss_rate:g}: Gilbert-Elliott needs burst_length >= loss_rate / (1 - loss_rate) "
                             f"= {lk.loss_rate / (1 - lk.loss_rate):g}")
     _check_delays(lk, s.sim.dt, s.sim.t_final)
+    if (lk.delay != "none" or lk.stale == "hold") and s.control.period is not None \
+            and int(round(s.control.period / s.sim.dt)) > 1:
+        # the channel tabulates a message per link and physics step; with a slower control
+        # period messages leave at ticks only, which it does not model yet: refuse, not guess
+        what = f"links.delay = {lk.delay!r}" if lk.delay != "none" else "links.stale = 'hold'"
+        raise ScenarioError(f"{what} needs control.period = \"step\" (a tick every sim.dt), got control.period = "
+                            f"{s.control.period!r} s: delayed and held messages are modelled per step only")
     if lk.rest_intervals:
         from fts_mj.network.schedule import schedule_from_intervals
 

@@ -565,7 +565,7 @@ def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
 
     impl, moved = controller_path(st.scenario)
     why = fallback_reason(st, model=model, sensors=sensors) if moved is None else moved
-    if why is None and arrays["law"] is None:  # a plug-in law in Python: the user chose it, no warning
+    if moved is None and arrays["law"] is None:  # a plug-in law in Python: the user chose it, no warning
         impl = "law runtime"
         why = (f"controller.law = {st.scenario.controller.law!r} has no compiled fast path (it runs on the "
                "per-agent law runtime)")

@@ -426,3 +426,29 @@ def test_a_law_without_an_implicit_form_refuses_implicit(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1, err
     assert "controller.discretization = 'implicit' is not implemented by controller.law = 'mei_ren_ma'" in err, err
+
+
+def test_compare_refuses_a_discretization_a_law_lacks_before_running(tmp_path, capsys):
+    rc = main(["compare", "--laws", "paper,mei_ren_ma", "--vary", "gains.k1=8,9", "--out", str(tmp_path / "c"),
+               "--set", "sim.t_final=0.5", "--set", "controller.discretization=implicit"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "controller.discretization = 'implicit' is not implemented by controller.law = 'mei_ren_ma'" in err, err
+    assert not (tmp_path / "c" / "runs").exists()
+
+
+class _MyPaper(PaperLaw):
+    """A user's variant of the paper's law: its own torque (here 1.5 times the paper's)."""
+
+    def torque(self, state, inbox):
+        return 1.5 * super().torque(state, inbox)
+
+
+def test_a_subclass_that_changes_the_law_does_not_inherit_the_kernel(paper):
+    """PaperLaw's compiled fast path is the paper's arithmetic: a subclass overriding torque()
+    (or logging names) must run its own code; one that only changes law_params keeps it."""
+    e = build_graph(paper.network, seed=0).edges
+    vhat0 = np.zeros((paper.network.n_agents, 2))
+    assert _MyPaper.fast_path(paper, None, e, e, vhat0) is None
+    assert isinstance(LinearLaw.fast_path(paper, None, e, e, vhat0), CompiledFollowers)
+    assert isinstance(PaperLaw.fast_path(paper, None, e, e, vhat0), CompiledFollowers)

@@ -67,9 +67,16 @@ class PaperLaw(Law):
 
     @classmethod
     def fast_path(cls, scenario, params, edges, estimator_edges, vhat0):
-        """The compiled kernel (:class:`fts_mj.control.compiled.CompiledFollowers`) with these constants."""
+        """The compiled kernel (:class:`fts_mj.control.compiled.CompiledFollowers`) with these constants;
+        None for a subclass that changes what the law computes or logs (its own Python code must
+        run, not the kernel), so only a subclass that changes :meth:`law_params` keeps it."""
         from fts_mj.control.compiled import CompiledFollowers
 
+        def owner(name: str) -> type:  # the class whose definition of ``name`` cls uses
+            return next(k for k in cls.__mro__ if name in k.__dict__)
+
+        if cls.log or any(owner(name) not in PaperLaw.__mro__ for name in ("setup", "send", "torque", "leader_send")):
+            return None
         return CompiledFollowers(cls.law_params(scenario), edges, estimator_edges, vhat0)
 
 

@@ -170,6 +170,14 @@ class Law:
 _FILE_MODULES: dict[tuple[str, int, int], Any] = {}  # a law file imported once per content
 
 
+def check_discretization(cls: type, spec: str, discretization: str) -> None:
+    """Refuse, in one line naming ``controller.law``, a ``controller.discretization`` the law
+    ``cls`` (named ``spec``) does not implement (:attr:`Law.discretizations`)."""
+    if discretization not in getattr(cls, "discretizations", ("explicit",)):
+        raise LawError(f"controller.discretization = {discretization!r} is not implemented by controller.law = "
+                       f"{spec!r} (it offers {', '.join(map(repr, cls.discretizations))})")
+
+
 def resolve_law(spec: str) -> type:
     """The :class:`Law` class ``controller.law = spec`` names, checked against the interface.
 

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fts_mj.control.law import AgentInfo, Law, State, bind_params, frozen_payload, law_name, resolve_law
+from fts_mj.control.law import (AgentInfo, Law, State, bind_params, check_discretization, frozen_payload,
+                                law_name, resolve_law)
 from fts_mj.errors import FtsMjError, LawError
 from fts_mj.network.gate import LEADER, Gate, Message, route
 
@@ -184,10 +185,7 @@ def plug_in_controller(scenario, graph, estimator_graph, gate, vhat0, law_params
     spec = scenario.controller.law
     cls = resolve_law(spec)
     params = bind_params(cls, scenario.controller.params, f"controller.law = {spec!r}")
-    disc = scenario.controller.discretization
-    if disc not in cls.discretizations:
-        raise LawError(f"controller.discretization = {disc!r} is not implemented by controller.law = {spec!r} "
-                       f"(it offers {', '.join(map(repr, cls.discretizations))})")
+    check_discretization(cls, spec, scenario.controller.discretization)
     if (implementation or scenario.controller.implementation) == "compiled":
         fast = cls.fast_path(scenario, params, graph.edges, estimator_graph.edges, vhat0)
         if fast is not None:

@@ -40,11 +40,13 @@ def parse_laws(text: str) -> tuple[str, ...]:
 
 
 def check_laws(base, laws) -> None:
-    """Resolve every law and check the base scenario's ``[controller.params]`` against each
-    (one-line :class:`LawError` naming ``controller.law``), before anything runs."""
-    from fts_mj.control.law import bind_params, resolve_law
+    """Resolve every law and check the base scenario's ``[controller.params]`` and
+    ``controller.discretization`` against each (one-line :class:`LawError` naming
+    ``controller.law``), before anything runs."""
+    from fts_mj.control.law import bind_params, check_discretization, resolve_law
 
     for law in laws:
+        check_discretization(resolve_law(law), law, base.controller.discretization)
         if law == "paper":  # the paper's law reads [gains]; it takes no parameters
             if len(base.controller.params):
                 raise LawError(f"controller.params {dict(base.controller.params)} are not parameters of "
