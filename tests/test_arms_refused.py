@@ -99,3 +99,11 @@ def test_printed_inertia_must_be_positive_definite(paper, a1, a2, a3):
             with pytest.raises(ScenarioError, match="printed inertia"):
                 paper.replace({**over, **used})
     paper.replace(over)  # the printed model unused (plant and controller on MuJoCo): not checked
+
+
+def test_an_arm_file_with_a_conflicting_option_is_refused(tmp_path, paper):
+    """The scene sets the integrator for every arm; an arm file asking for another one was
+    silently compiled with the scene's (Euler): now it is one line naming the file and option."""
+    arm = _sub(ARM, '<mujoco model="arm">', '<mujoco model="arm">\n  <option integrator="implicitfast"/>')
+    with pytest.raises(ModelError, match=r"<option integrator=\.\.\.> is 3 but the scene's is 0"):
+        compile_scene(_variant(tmp_path, paper, arm=arm))

@@ -237,6 +237,23 @@ def _load_spec(path: Path):
         raise ModelError(f"MJCF file {str(path)!r} could not be parsed: {exc}".replace("\n", " ")) from None
 
 
+_SCENE_SET = ("disableflags", "enableflags", "timestep", "gravity")  # set by the scene and the scenario
+
+
+def _merge_options(spec, arm, arm_file) -> None:
+    """Refuse, in one line, an arm file whose other <option> attributes differ from the scene's
+    (``spec``): dm_control's compose refused such conflicts, and the scene keeps its own value,
+    so accepting them would silently run another integrator or solver than the file asks for."""
+    for name in dir(spec.option):
+        if name.startswith("_") or name in _SCENE_SET or callable(getattr(spec.option, name)):
+            continue
+        a, sc = np.asarray(getattr(arm.option, name)), np.asarray(getattr(spec.option, name))
+        if not np.array_equal(a, sc):
+            raise ModelError(f"arm file {arm_file}: <option {name}=...> is {a.tolist()} but the scene's is "
+                             f"{sc.tolist()}: conflicting options; remove it from the arm file (the scene sets "
+                             "the integrator and solver for every arm)")
+
+
 def compose_spec(scenario, *, nominal: bool = False):
     """The scene of :func:`compose` built with MuJoCo's ``MjSpec`` instead of dm_control.mjcf:
     each arm file parsed once (in C), copied per agent, recoloured, given its motors and
@@ -263,9 +280,10 @@ def compose_spec(scenario, *, nominal: bool = False):
                 _attach_arm(group, parsed[files[i]].copy(), files[i], i, bases[i], payloads[i], nominal)
             if group is not spec:
                 spec.attach(group, prefix="", frame=spec.worldbody.add_frame())
-    for arm in parsed.values():  # an arm's <option><flag .../> applies to the scene (as dm_control merges it)
+    for f, arm in parsed.items():  # an arm's <option><flag .../> applies to the scene (as dm_control merges it)
         spec.option.disableflags |= arm.option.disableflags
         spec.option.enableflags |= arm.option.enableflags
+        _merge_options(spec, arm, f)
     spec.option.timestep = scenario.sim.dt
     if scenario.plant.gravity != "physical":
         spec.option.gravity = [0.0, 0.0, 0.0]
