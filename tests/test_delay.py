@@ -132,7 +132,8 @@ def test_hold_uses_last_message_and_its_age_grows(paper):
     assert abs(r.metrics["links"]["1-2"]["max_age_s"] - 0.1) < 1e-12
 
 
-def test_drop_before_first_message_is_nan(paper):
+def test_age_is_nan_before_the_first_message_arrives(paper):
+    """With a 5-step delay (hold) nothing is in use for the first 5 ticks: age NaN, then 5 dt."""
     s = _short(paper, links__delay="constant", links__delay_min=5 * DT, links__stale="hold")
     with pytest.warns(fts_mj.ReferencePathWarning, match="links.delay = 'constant'"):
         tr = fts_mj.simulate(s.replace({"sim.t_final": 0.02})).trajectory
