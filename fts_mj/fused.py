@@ -106,6 +106,26 @@ def _warned(warn, base):
     return s != base
 
 
+@njit(cache=True)
+def _read_masks(table, k, cols, bcols, sx, mask, bmask, smask):
+    """Step k's masks from the delivery table: G's exchange 1 and 2 (column sx), G_B's."""
+    for e in range(mask.shape[0]):
+        mask[e] = table[k, cols[e], 0]
+        smask[e] = table[k, cols[e], sx]
+    for e in range(bmask.shape[0]):
+        bmask[e] = table[k, bcols[e], 0]
+
+
+@njit(cache=True)
+def _record(row, mask, bmask, smask, delivered, delivered_b, delivered_s, same_links, two):
+    """Log the masks at ``row``, as the Python loop's record() does."""
+    delivered[row, :] = mask
+    if not same_links:
+        delivered_b[row, :] = bmask
+    if two:
+        delivered_s[row, :] = smask
+
+
 def _chunk(ma, da, k0, k1, steps, every, rows, hold, dt, limit, rows_written,
            qpos, qvel, Mv, bias, passive, h, subtract_passive, ctrl, act, gear, warn,
            qidx, didx, Midx, g, b, table, cols, bcols, sx, two, same_links,
@@ -130,17 +150,9 @@ def _chunk(ma, da, k0, k1, steps, every, rows, hold, dt, limit, rows_written,
         row = _row_of(k, every, steps, rows)
         r = k - k0
         if not general:  # the paper's loop: a tick every step, the kernel logs its own row
-            for e in range(mask.shape[0]):
-                mask[e] = table[k, cols[e], 0]
-                smask[e] = table[k, cols[e], sx]
-            for e in range(bmask.shape[0]):
-                bmask[e] = table[k, bcols[e], 0]
+            _read_masks(table, k, cols, bcols, sx, mask, bmask, smask)
             if row >= 0:
-                delivered[row, :] = mask
-                if not same_links:
-                    delivered_b[row, :] = bmask
-                if two:
-                    delivered_s[row, :] = smask
+                _record(row, mask, bmask, smask, delivered, delivered_b, delivered_s, same_links, two)
                 rows_written = row + 1
             peak = tick(qpos, qvel, Mv, h, qidx, didx, Midx, g[0], g[1], g[2], b[0], b[1], b[2],
                         mask, bmask, smask, x0s[r], xd0s[r], P, work, heard_prev, log, row)
@@ -154,11 +166,7 @@ def _chunk(ma, da, k0, k1, steps, every, rows, hold, dt, limit, rows_written,
                     ctrl[act[a]] = work[TAU, i, c] if gear.shape[0] == 0 else work[TAU, i, c] / gear[a]
         else:  # the arm as it is: a tick every ``hold`` steps, torque held and clipped
             if k % hold == 0:
-                for e in range(mask.shape[0]):
-                    mask[e] = table[k, cols[e], 0]
-                    smask[e] = table[k, cols[e], sx]
-                for e in range(bmask.shape[0]):
-                    bmask[e] = table[k, bcols[e], 0]
+                _read_masks(table, k, cols, bcols, sx, mask, bmask, smask)
                 peak = tick(qpos, qvel, Mv, h, qidx, didx, Midx, g[0], g[1], g[2], b[0], b[1], b[2],
                             mask, bmask, smask, x0s[r], xd0s[r], P, work, heard_prev, tick_log, 0)
                 if not peak <= limit:
@@ -188,11 +196,7 @@ def _chunk(ma, da, k0, k1, steps, every, rows, hold, dt, limit, rows_written,
                         log[row, 3, i, c] = tau_out[i, c]
                 if clip:
                     cmd_log[row, :, :] = tau_cmd
-                delivered[row, :] = mask
-                if not same_links:
-                    delivered_b[row, :] = bmask
-                if two:
-                    delivered_s[row, :] = smask
+                _record(row, mask, bmask, smask, delivered, delivered_b, delivered_s, same_links, two)
                 rows_written = row + 1
             for i in range(n):
                 for c in range(dof):

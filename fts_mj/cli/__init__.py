@@ -55,6 +55,18 @@ def scenario_from_args(args):
     return load_scenario(args.config, overrides)
 
 
+def add_grid_args(p: argparse.ArgumentParser, *, vary_help: str) -> None:
+    """The run-grid options ``sweep`` and ``compare`` share: --vary, --seeds, --out, --dask,
+    --workers, --tail."""
+    p.add_argument("--vary", action="append", required=True, metavar="KEY=a:b:n|KEY=v1,v2,...", help=vary_help)
+    p.add_argument("--seeds", type=int, default=1, help="seeds per point: sim.seed + 0 .. K-1 (default 1)")
+    p.add_argument("--out", required=True, help="output folder; its runs/ holds finished runs, so a rerun resumes")
+    p.add_argument("--dask", metavar="ADDRESS", help="run on this Dask scheduler (e.g. tcp://host:8786)")
+    p.add_argument("--workers", type=int, help="runs at once (default: all cores, or the cluster's threads)")
+    p.add_argument("--tail", type=float, default=3.0,
+                   help="seconds at the end of each run over which the residual errors are taken (default 3)")
+
+
 def add_figure_args(p: argparse.ArgumentParser, *, dpi: int) -> None:
     """--figure-format and --dpi, shared by every command that draws figures."""
     from fts_mj.analysis.figures import parse_formats

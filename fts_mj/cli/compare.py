@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fts_mj.cli import add_figure_args, add_scenario_args
+from fts_mj.cli import add_figure_args, add_grid_args, add_scenario_args
 
 
 def add_parser(sub, name):
@@ -14,15 +14,8 @@ def add_parser(sub, name):
     p.add_argument("--laws", required=True, metavar="LAW[,LAW...]",
                    help="laws to compare, each a controller.law: paper, linear, mei_ren_ma, FILE.py:CLASS or "
                         "MODULE:CLASS")
-    p.add_argument("--vary", action="append", required=True, metavar="KEY=a:b:n|KEY=v1,v2,...",
-                   help="a scenario key over count values from a to b, or over listed values (repeatable; the "
-                        "first is the figure's x axis)")
-    p.add_argument("--seeds", type=int, default=1, help="seeds per point: sim.seed + 0 .. K-1 (default 1)")
-    p.add_argument("--out", required=True, help="output folder; its runs/ holds finished runs, so a rerun resumes")
-    p.add_argument("--dask", metavar="ADDRESS", help="run on this Dask scheduler (e.g. tcp://host:8786)")
-    p.add_argument("--workers", type=int, help="runs at once (default: all cores, or the cluster's threads)")
-    p.add_argument("--tail", type=float, default=3.0,
-                   help="seconds at the end of each run over which the residual errors are taken (default 3)")
+    add_grid_args(p, vary_help="a scenario key over count values from a to b, or over listed values (repeatable; "
+                               "the first is the figure's x axis)")
     p.add_argument("--no-plots", action="store_true", help="skip compare.png")
     add_figure_args(p, dpi=110)
     p.set_defaults(func=main)

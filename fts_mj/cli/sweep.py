@@ -3,22 +3,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fts_mj.cli import add_figure_args, add_scenario_args
+from fts_mj.cli import add_figure_args, add_grid_args, add_scenario_args
 
 
 def add_parser(sub, name):
     """The `fts-mj sweep` subcommand's arguments."""
     p = sub.add_parser(name, help="run a scenario over varied values and seeds; results.csv and plots")
     add_scenario_args(p)
-    p.add_argument("--vary", action="append", required=True, metavar="KEY=a:b:n|KEY=v1,v2,...",
-                   help="a scenario key over count values from a to b, or over listed values (repeatable: "
-                        "the sweep is their product; the first is the plots' x axis)")
-    p.add_argument("--seeds", type=int, default=1, help="seeds per point: sim.seed + 0 .. K-1 (default 1)")
-    p.add_argument("--out", required=True, help="output folder; its runs/ holds finished runs, so a rerun resumes")
-    p.add_argument("--dask", metavar="ADDRESS", help="run on this Dask scheduler (e.g. tcp://host:8786)")
-    p.add_argument("--workers", type=int, help="runs at once (default: all cores, or the cluster's threads)")
-    p.add_argument("--tail", type=float, default=3.0,
-                   help="seconds at the end of each run over which the residual errors are taken (default 3)")
+    add_grid_args(p, vary_help="a scenario key over count values from a to b, or over listed values (repeatable: "
+                               "the sweep is their product; the first is the plots' x axis)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures settling_time and residual")
     add_figure_args(p, dpi=110)
     p.set_defaults(func=main)
