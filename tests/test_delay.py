@@ -193,6 +193,9 @@ def test_per_link_rest_intervals_measured(paper):
         np.testing.assert_allclose(got, want.get(lk, [0.4 / 4.4]), atol=1e-9, err_msg=str(lk))
     assert abs(m["links"]["1-2"]["rest_ratio_max"] - 0.5 / 1.5) < 1e-12
     assert abs(m["rest_ratio_max_per_link"] - 0.5 / 1.5) < 1e-12
+    from fts_mj.analysis.metrics import summarize
+
+    assert "per link: worst rest ratio 0.333" in summarize(m)  # not only the global schedule's ratio
 
 
 @pytest.mark.parametrize("args, words", [

@@ -246,6 +246,9 @@ def summarize(metrics: dict) -> str:
             metrics["final_position_error"] or 0.0, metrics["final_velocity_error"] or 0.0,
             metrics["final_estimator_error"] or 0.0, metrics["max_abs_torque"] or 0.0),
     ]
+    if metrics.get("rest_ratio_max_per_link") is not None and metrics.get("links"):
+        # per-link schedules: the global schedule's ratio alone would hide the links' own rests
+        lines[1] += f"; per link: worst rest ratio {metrics['rest_ratio_max_per_link']:.3f}"
     if metrics.get("estimator") is False:  # a law without v̂: its estimator figures mean nothing
         lines[2] = lines[2].rsplit(", estimator", 1)[0] + ", estimator: none (the law has no v̂)"
         lines[3] = lines[3].replace(", estimator 0.000e+00 rad/s", "")
