@@ -94,24 +94,17 @@ class Channel:
         self.table = self.fresh  # what "delivered" means downstream: a message arrived and was used
         self.two_exchanges = bool((self.in_use[:, :, 0] != self.in_use[:, :, 1]).any())
         self._store: dict[tuple[int, int, int], dict[int, Message]] = {}
-        self._cols: dict[bytes, np.ndarray] = {}
 
     # -- what a gate offers ---------------------------------------------------------------------
     def _tick(self, t: float) -> int:
-        k = int(round(t / self.dt))
-        return min(max(k, 0), self.steps - 1)
+        return self.link_gate.tick_of(t)  # the same ticks as the link model it wraps
 
     def delivers(self, sender: int, receiver: int, t: float, exchange: int = 0) -> bool:
         """Whether a new message sender -> receiver arrives (and is used) at t [s] in ``exchange``."""
         return bool(self.fresh[self._tick(t), self.index[link_key(sender, receiver)], exchange])
 
     def _columns(self, senders: np.ndarray, receivers: np.ndarray) -> np.ndarray:
-        tag = senders.tobytes() + b"|" + receivers.tobytes()
-        cols = self._cols.get(tag)
-        if cols is None:
-            cols = np.array([self.index[link_key(int(s), int(r))] for s, r in zip(senders, receivers)], dtype=np.intp)
-            self._cols[tag] = cols
-        return cols
+        return self.link_gate.columns(senders, receivers)
 
     def link_mask(self, senders: np.ndarray, receivers: np.ndarray, t: float, exchange: int = 0) -> np.ndarray:
         """(E,) bool: a new message arrives on link e (senders[e] -> receivers[e]) at t [s]."""

@@ -165,22 +165,27 @@ class LinkGate:
         self.two_exchanges = loss != "none" and loss_rate > 0.0  # exchange 2 may differ from exchange 1
         self._cols: dict[bytes, np.ndarray] = {}
 
-    def _tick(self, t: float) -> int:
+    def tick_of(self, t: float) -> int:
+        """The tick k of time t [s] (t = k dt), clamped to the run's ticks."""
         k = int(round(t / self.dt))
         return min(max(k, 0), self.steps - 1)
 
-    def delivers(self, sender: int, receiver: int, t: float, exchange: int = 0) -> bool:
-        """Whether the message sender -> receiver sent at t [s] in ``exchange`` (0, 1) is delivered."""
-        return bool(self.table[self._tick(t), self.index[link_key(sender, receiver)], exchange])
-
-    def link_mask(self, senders: np.ndarray, receivers: np.ndarray, t: float, exchange: int = 0) -> np.ndarray:
-        """(E,) bool: whether link e (senders[e] -> receivers[e]) delivers at t [s] in ``exchange``."""
+    def columns(self, senders: np.ndarray, receivers: np.ndarray) -> np.ndarray:
+        """(E,) the table column of each link senders[e] -> receivers[e] (cached per edge list)."""
         tag = senders.tobytes() + b"|" + receivers.tobytes()
         cols = self._cols.get(tag)
         if cols is None:
             cols = np.array([self.index[link_key(int(s), int(r))] for s, r in zip(senders, receivers)], dtype=np.intp)
             self._cols[tag] = cols
-        return self.table[self._tick(t), cols, exchange]
+        return cols
+
+    def delivers(self, sender: int, receiver: int, t: float, exchange: int = 0) -> bool:
+        """Whether the message sender -> receiver sent at t [s] in ``exchange`` (0, 1) is delivered."""
+        return bool(self.table[self.tick_of(t), self.index[link_key(sender, receiver)], exchange])
+
+    def link_mask(self, senders: np.ndarray, receivers: np.ndarray, t: float, exchange: int = 0) -> np.ndarray:
+        """(E,) bool: whether link e (senders[e] -> receivers[e]) delivers at t [s] in ``exchange``."""
+        return self.table[self.tick_of(t), self.columns(senders, receivers), exchange]
 
 
 def merge_schedules(a: Schedule, b: Schedule) -> Schedule:
