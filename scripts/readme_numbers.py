@@ -74,21 +74,22 @@ SIZE_REL = 0.5
 @dataclass(frozen=True)
 class Tol:
     kind: str  # "exact" | "timing" | "size"
-    abs_floor: float = 0.0  # exact: numbers this close are equal (rounding-level quantities)
+    abs_floor: float = 0.0  # numbers this close are equal (exact: rounding-level quantities; timing:
+    # differences of timings, whose noise is that of the terms, not a fraction of the difference)
 
     def ok(self, said: str, new: str) -> bool:
         a, b = _value(said), _value(new)
         if a == b:
             return True
         if self.kind == "timing":
-            return a > 0 and b > 0 and max(a, b) / min(a, b) <= TIMING_FACTOR
+            return (a > 0 and b > 0 and max(a, b) / min(a, b) <= TIMING_FACTOR) or abs(a - b) <= self.abs_floor
         if self.kind == "size":
             return abs(a - b) <= SIZE_REL * abs(b)
         return abs(a - b) <= max(EXACT_REL * abs(b), _last_digit(said), _last_digit(new), self.abs_floor)
 
     def __str__(self) -> str:
         if self.kind == "timing":
-            return f"within a factor {TIMING_FACTOR:g}"
+            return f"within a factor {TIMING_FACTOR:g}" + (f" or absolute {self.abs_floor:g}" if self.abs_floor else "")
         if self.kind == "size":
             return f"within ±{SIZE_REL:.0%}"
         return f"relative {EXACT_REL:g} or one unit in the last digit" + (
@@ -649,7 +650,9 @@ def _(c):
     return "\n".join(["| figure | value | target |", "|---|---|---|"] + [f"| {a} | {v} | {t} |" for a, v, t in rows])
 
 
-@span("bench_profile", "bench", TIMING)
+# "the rest" is closed loop - MuJoCo's step - the law, each measured on its own: a difference of
+# three noisy timings, so it is checked to 0.5 µs rather than to a factor of itself
+@span("bench_profile", "bench", Tol("timing", abs_floor=0.5))
 def _(c):
     b = c.bench
     p, j = b["profile_us_per_step"], b["jaco"]["profile_us_per_step"]
