@@ -214,8 +214,10 @@ def test_per_link_rest_intervals_measured(paper):
     (['links.rest_intervals={"1-1"=[[1,2]]}'], "two different node numbers"),
     (['links.rest_intervals=[[1,2]]'], "table"),
 ])
-def test_bad_values_one_line_exit_2(capsys, args, words):
-    argv = ["run", "--no-video", "--set", "sim.t_final=0.1"]
+def test_bad_values_one_line_exit_2(capsys, tmp_path, args, words):
+    # an --out of its own: the default runs/paper may hold the user's run (then a folder refusal
+    # would come first), and a value refused only at set-up must not touch it
+    argv = ["run", "--no-video", "--set", "sim.t_final=0.1", "--out", str(tmp_path / "run")]
     for a in args:
         argv += ["--set", a]
     rc = main(argv)
