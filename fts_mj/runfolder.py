@@ -88,9 +88,11 @@ class FolderLock:
         folder = self.folder
         if folder.exists() and not folder.is_dir():
             raise OutputError(f"{self.option} {str(folder)!r} exists and is not a folder")
+        from fts_mj.atomic import open_lock
+
         try:
             folder.mkdir(parents=True, exist_ok=True)
-            fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+            fd = open_lock(folder / LOCK)  # never through a link: it would truncate the file linked to
         except OSError as exc:
             raise OutputError(f"{self.option} {str(folder)!r} cannot be used: {exc.strerror}") from None
         try:
@@ -136,14 +138,21 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def write_manifest(folder, names) -> Path:
-    """``folder/manifest.json`` listing ``names`` (files in ``folder``) with bytes and SHA-256."""
+def _entry(path: Path) -> dict:
+    """A manifest's line for the file ``path``: its bytes and SHA-256."""
+    return {"bytes": path.stat().st_size, "sha256": _sha256(path)}
+
+
+def write_manifest(folder, names, *, kept_in=None, kept=()) -> Path:
+    """``folder/manifest.json`` listing ``names`` (files in ``folder``) and ``kept`` (files in
+    the folder ``kept_in``, staying where they are) with bytes and SHA-256."""
     from fts_mj.version import __version__
     from fts_mj.atomic import write_json
 
     folder = Path(folder)
-    files = {n: {"bytes": (folder / n).stat().st_size, "sha256": _sha256(folder / n)} for n in sorted(names)}
-    write_json(folder / MANIFEST, {"fts_mj": __version__, "files": files})
+    files = {n: _entry(folder / n) for n in names}
+    files.update({n: _entry(Path(kept_in) / n) for n in kept})
+    write_json(folder / MANIFEST, {"fts_mj": __version__, "files": dict(sorted(files.items()))})
     return folder / MANIFEST
 
 
@@ -154,27 +163,21 @@ def read_manifest(folder) -> dict | None:
         m = json.loads((folder / MANIFEST).read_text())
         files = m["files"]
         ok = all((folder / n).stat().st_size == f["bytes"] for n, f in files.items())
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
     return m if ok else None
-
-
-def add_to_manifest(folder, name: str) -> None:
-    """Record ``name``, just written into ``folder``, in its manifest (if the folder has one)."""
-    m = read_manifest(folder)
-    if m is not None:
-        write_manifest(folder, {*m["files"], name})
 
 
 def folder_state(folder) -> tuple[str, list[str]]:
     """("empty" | "complete" | "incomplete", the run files present).
 
-    complete: a manifest whose files are all there; incomplete: run files without one."""
+    complete: a manifest whose files are all there (the files it lists); incomplete: run files
+    without one (a link of a run file's name counts as present, whatever it points to)."""
     folder = Path(folder)
     m = read_manifest(folder)
     if m is not None:
         return "complete", sorted(m["files"])
-    present = [f for f in RUN_FILES if (folder / f).exists()]
+    present = [f for f in RUN_FILES if os.path.lexists(folder / f)]
     return ("incomplete" if present else "empty"), present
 
 
@@ -196,12 +199,14 @@ def recover(folder) -> None:
 
 
 def _move_in(staging: Path, folder: Path) -> None:
-    """Move the staged files into ``folder``, the manifest last."""
+    """Move the staged files into ``folder`` through the writer, the manifest last."""
+    from fts_mj.atomic import move_in
+
     names = sorted(p.name for p in staging.iterdir() if p.name != MANIFEST)
     for n in names:
-        os.replace(staging / n, folder / n)
+        move_in(staging / n, folder / n)
     if (staging / MANIFEST).exists():
-        os.replace(staging / MANIFEST, folder / MANIFEST)
+        move_in(staging / MANIFEST, folder / MANIFEST)
 
 
 # -- a run folder ----------------------------------------------------------------------------------
@@ -213,15 +218,26 @@ class RunFolder:
     leftovers and refuses (OutputError) a folder holding a run of another scenario unless
     ``force``; the outputs go to ``f.staging``; ``f.publish()`` moves them in. Leaving the block
     without ``publish()`` (an error, Ctrl-C, SIGTERM) deletes the staging folder: the folder keeps
-    what it held."""
+    what it held.
 
-    def __init__(self, out, scenario_toml: str, *, force: bool = False):
+    Refused whatever ``force`` says, since they are not fts-mj's to replace: run-file names that
+    are links, FIFOs or devices; run files with neither a manifest nor a scenario.toml (a user's
+    own ``sync.mp4`` in ``--out .``); beside a complete run, a file its manifest does not list
+    of a name the new set writes.
+
+    ``adding=True`` (a video added to its run): when the folder holds a complete run of the same
+    scenario, the staged files join that run's set, whose other files stay; otherwise (an empty
+    folder, or ``force`` over another run) the set is the staged files and the scenario.toml."""
+
+    def __init__(self, out, scenario_toml: str, *, force: bool = False, adding: bool = False):
         self.out = Path(out)
         self.toml = scenario_toml
         self.force = force
+        self.adding = adding
         self.lock = FolderLock(self.out)
         self.staging = self.out / f"{STAGING}{os.getpid()}"
         self.state = "empty"
+        self.same = False  # the folder holds a run of this scenario
         self.published = False
 
     def __enter__(self) -> "RunFolder":
@@ -237,16 +253,31 @@ class RunFolder:
         return self
 
     def _check(self, present: list[str]) -> None:
-        if self.state == "empty" or self.force:
-            return
+        from fts_mj.atomic import check_replaceable
+
+        for n in (MANIFEST, *present):  # a link or a FIFO of a run file's name is not ours to replace
+            check_replaceable(self.out / n)
         old = self.out / "scenario.toml"
-        same = old.is_file() and old.read_text() == self.toml
+        self.same = old.is_file() and old.read_text() == self.toml
         if self.state == "incomplete" and not old.is_file():
-            return  # a set cut before its scenario.toml: nothing that names a run to protect
-        if not same:
-            what = "a different run" if self.state == "complete" else "an incomplete set of a different run"
-            raise OutputError(f"--out {str(self.out)!r} holds {what} ({', '.join(present)}); "
-                              "choose another folder or pass --force to overwrite it")
+            raise OutputError(f"--out {str(self.out)!r} holds {', '.join(present)}, which fts-mj did not write as a "
+                              "run (no manifest.json, no scenario.toml); move them away or choose another folder")
+        if self.state == "complete":
+            self._refuse_strangers(["trajectory.npz", "metrics.json", "scenario.toml"], present)
+        if self.state == "empty" or self.force or self.same:
+            return
+        what = "a different run" if self.state == "complete" else "an incomplete set of a different run"
+        todo = (f"film it with --from {str(self.out)!r}, choose another --out, or pass --force to replace its run"
+                if self.adding else "choose another folder or pass --force to overwrite it")
+        raise OutputError(f"--out {str(self.out)!r} holds {what} ({', '.join(present)}); {todo}")
+
+    def _refuse_strangers(self, names, listed) -> None:
+        """Refuse when a file of ``names`` is in the folder but not among ``listed`` (its run's files)."""
+        strangers = [n for n in names if n not in listed and os.path.lexists(self.out / n)]
+        if strangers:
+            raise OutputError(f"--out {str(self.out)!r} holds {', '.join(strangers)}, which the run there does not "
+                              f"list in its {MANIFEST}; move {'it' if len(strangers) == 1 else 'them'} away or "
+                              "choose another folder")
 
     @property
     def holds_complete_run(self) -> bool:
@@ -255,22 +286,31 @@ class RunFolder:
 
     def publish(self) -> list[Path]:
         """Move the staged outputs in as one set, replacing the old run's files; return their paths."""
+        from fts_mj.atomic import write_text
+
+        state, present = folder_state(self.out)
+        old_set = set(present)  # complete: the manifest's files; incomplete: the run files there
         names = sorted(p.name for p in self.staging.iterdir() if p.name != MANIFEST)
-        write_manifest(self.staging, names)
+        self._refuse_strangers(names, old_set)
+        keep = sorted(old_set - set(names)) if self.adding and self.same and state == "complete" else []
+        if "scenario.toml" not in names and "scenario.toml" not in keep:
+            write_text(self.staging / "scenario.toml", self.toml)  # every set names its scenario
+            names.append("scenario.toml")
+        write_manifest(self.staging, names, kept_in=self.out, kept=keep)
         old_dir = self.out / f"{OLD}{os.getpid()}"
         with _signals_held():
-            replaced = set(folder_state(self.out)[1]) | {n for n in names if (self.out / n).exists()}
+            replaced = (old_set | {n for n in names if os.path.lexists(self.out / n)}) - set(keep)
             old_dir.mkdir()
             if (self.out / MANIFEST).exists():  # first: the old set stops being complete
                 os.replace(self.out / MANIFEST, old_dir / MANIFEST)
             for n in sorted(replaced - {MANIFEST}):
-                if (self.out / n).exists():
+                if os.path.lexists(self.out / n):
                     os.replace(self.out / n, old_dir / n)
             _move_in(self.staging, self.out)
             self.staging.rmdir()
             shutil.rmtree(old_dir, ignore_errors=True)
         self.published = True
-        return [self.out / n for n in names] + [self.out / MANIFEST]
+        return [self.out / n for n in [*names, *keep]] + [self.out / MANIFEST]
 
     def shown(self, text: str) -> str:
         """``text`` with the staging folder's name replaced by the folder's (for messages)."""
@@ -285,19 +325,6 @@ class RunFolder:
         if isinstance(exc, OutputError) and str(self.staging) in str(exc):
             raise OutputError(self.shown(str(exc))) from None  # name the file as the user knows it
         return False
-
-
-@contextlib.contextmanager
-def writing_into(folder):
-    """Lock ``folder`` while a file is written into it, if it is a run folder (else do nothing);
-    the file is then added to the folder's manifest. Yields a callback ``added(name)``."""
-    folder = Path(folder)
-    if not is_run_folder(folder):
-        yield lambda name: None
-        return
-    with FolderLock(folder):
-        recover(folder)
-        yield lambda name: add_to_manifest(folder, name)
 
 
 # -- worker processes -------------------------------------------------------------------------------
@@ -317,7 +344,7 @@ def watch_parent(parent_pid: int, *, interval: float = 0.5) -> None:
     threading.Thread(target=watch, name="fts-mj-watch-parent", daemon=True).start()
 
 
-__all__ = ["FolderLock", "RunFolder", "Terminated", "handle_sigterm", "writing_into", "watch_parent",
+__all__ = ["FolderLock", "RunFolder", "Terminated", "handle_sigterm", "watch_parent",
            "folder_state", "read_manifest", "write_manifest", "recover", "is_run_folder",
            "LOCK", "MANIFEST", "RUN_FILES"]
 

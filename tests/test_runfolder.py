@@ -164,7 +164,11 @@ def test_an_incomplete_set_is_completed_by_the_same_scenario(tmp_path, capsys):
     assert "incomplete set of a different run" in capsys.readouterr().err
     assert main(["run", "--out", str(out), *SHORT]) == 0 and folder_state(out)[0] == "complete"
     (out / MANIFEST).unlink()
-    (out / "scenario.toml").unlink()  # cut before scenario.toml: nothing names the run
+    (out / "scenario.toml").unlink()  # nothing names a run: as likely a user's own files, refused
+    kept = snapshot(out)
+    assert main(["run", "--out", str(out), *SHORT, "--force"]) == 2
+    assert "did not write as a run" in capsys.readouterr().err and snapshot(out) == kept
+    (out / "scenario.toml").write_text(toml)  # named again: the same scenario completes it
     assert main(["run", "--out", str(out), *SHORT]) == 0
     assert (out / "scenario.toml").read_text() == toml and folder_state(out)[0] == "complete"
 

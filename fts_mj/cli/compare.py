@@ -28,7 +28,8 @@ def main(args) -> int:
     from fts_mj.errors import ScenarioError
     from fts_mj.runfolder import FolderLock, handle_sigterm
     from fts_mj.scenario import load_scenario, parse_override
-    from fts_mj.studies.compare import parse_laws, plan_compare, write_compare
+    from fts_mj.atomic import check_replaceable
+    from fts_mj.studies.compare import CSV, FIGURE, TABLE, parse_laws, plan_compare, write_compare
     from fts_mj.studies.sweep import MAX_RUNS, parse_vary, run_sweep
 
     handle_sigterm()
@@ -49,6 +50,8 @@ def main(args) -> int:
     axes, specs = plan_compare(base, laws, varies, args.seeds)
     out = Path(args.out)
     with FolderLock(out):
+        for name in (CSV, TABLE, FIGURE):  # a link or FIFO there: refused before the runs, not after
+            check_replaceable(out / name)
         result = run_sweep(specs, out, dask=args.dask, workers=args.workers, tail=args.tail)
         written = write_compare(result, axes, plots=not args.no_plots, formats=args.figure_formats, dpi=args.dpi)
     failed = sum(1 for s in specs if result.records[s.key].get("error"))

@@ -18,13 +18,14 @@ def main(args) -> int:
     """Run the subcommand; returns the exit status."""
     import mujoco
 
-    from fts_mj.atomic import write_text
+    from fts_mj.atomic import check_replaceable, write_text
     from fts_mj.errors import ModelError
     from fts_mj.model.scene import compose
 
     out = Path(args.out)
-    if out.is_dir() or args.out.endswith(("/", "\\")):
+    if args.out.endswith(("/", "\\")) or (out.is_dir() and not out.is_symlink()):
         raise ModelError(f"--out {args.out!r} is a folder; give a file name, e.g. {str(out / 'scene.xml')!r}")
+    check_replaceable(out)  # a link, FIFO or device: refused before the scene is built
     scenario = scenario_from_args(args)
     root = compose(scenario)
     if root.get_assets():  # mesh arms (the Jaco): the XML and its mesh files, side by side
@@ -43,13 +44,17 @@ def _export_with_assets(root, out, scenario) -> int:
     """Write the scene and the files it references (meshes) into ``out``'s folder, and check
     that MuJoCo loads the written file on its own."""
     import mujoco
-    from dm_control import mjcf
 
+    from fts_mj.atomic import check_replaceable, write_bytes, write_text
     from fts_mj.errors import ModelError
 
     folder = out.parent if str(out.parent) else Path(".")
-    folder.mkdir(parents=True, exist_ok=True)
-    mjcf.export_with_assets(root, str(folder), out.name)
+    assets = root.get_assets()  # {file name: bytes}, what mjcf.export_with_assets writes
+    for name in [*assets, out.name]:  # every file checked before the first is written
+        check_replaceable(folder / name)
+    for name, data in assets.items():
+        write_bytes(folder / name, data if isinstance(data, bytes) else str(data).encode())
+    write_text(out, root.to_xml_string())
     try:
         mujoco.MjModel.from_xml_path(str(out))
     except Exception as exc:  # pragma: no cover - compose already compiled in tests

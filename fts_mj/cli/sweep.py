@@ -24,7 +24,8 @@ def main(args) -> int:
     from fts_mj.errors import ScenarioError
     from fts_mj.runfolder import FolderLock, handle_sigterm
     from fts_mj.scenario import load_scenario, parse_override
-    from fts_mj.studies.sweep import MAX_RUNS, parse_vary, plan, run_sweep, write_results
+    from fts_mj.atomic import check_replaceable
+    from fts_mj.studies.sweep import MAX_RUNS, RESULTS, parse_vary, plan, run_sweep, write_results
 
     handle_sigterm()  # like Ctrl-C: the pool's workers are ended, finished runs stay on disk
     if args.workers is not None and args.workers < 1:
@@ -44,6 +45,7 @@ def main(args) -> int:
     specs = plan(base, varies, args.seeds)
     out = Path(args.out)
     with FolderLock(out):  # one sweep per folder: two would compute the same runs twice
+        check_replaceable(out / RESULTS)  # a link or FIFO there: refused before the runs, not after
         result = run_sweep(specs, out, dask=args.dask, workers=args.workers, tail=args.tail)
         written = write_results(result, varies, plots=not args.no_plots,
                                 formats=args.figure_formats, dpi=args.dpi)

@@ -11,6 +11,8 @@ from pathlib import Path
 from fts_mj.cli import add_scenario_args, scenario_from_args
 from fts_mj.media.video import VIDEO_DEFAULTS
 
+VIDEO_NAME = "sync.mp4"  # a run folder's video: part of the run's set
+
 
 
 def add_parser(sub, name):
@@ -30,7 +32,8 @@ def add_parser(sub, name):
         p.add_argument("--workers", type=int, default=1,
                        help="processes rendering frames in parallel (default 1: Mesa already uses every core)")
         p.add_argument("--force", action="store_true",
-                       help="write into a run folder even if it holds a different scenario")
+                       help="--out DIR/sync.mp4 of a folder holding a run of another scenario: replace that run "
+                            "by this video and its scenario.toml")
     add_scenario_args(p)
     p.add_argument("--from", dest="run_dir", metavar="RUN_DIR",
                    help="use the trajectory.npz and scenario.toml of a folder written by 'fts-mj run'")
@@ -41,18 +44,17 @@ def add_parser(sub, name):
     p.set_defaults(func=main)
 
 
-def load_run(args):
-    """(scenario, trajectory): from --from RUN_DIR, or simulated from --config / --set."""
-    from fts_mj.errors import DivergenceError, OutputError, ScenarioError
-    from fts_mj.scenario import load_scenario
+def load_run(args, scenario=None):
+    """(scenario, trajectory): from --from RUN_DIR, or simulated from --config / --set
+    (``scenario``: that scenario, already read by :func:`_scenario`)."""
+    from fts_mj.errors import DivergenceError, OutputError
     from fts_mj.trajectory import Trajectory
 
+    scenario = _scenario(args) if scenario is None else scenario
     if args.run_dir is None:
         from fts_mj.api import simulate
 
-        scenario = scenario_from_args(args)
         _check_times(args, scenario.sim.t_final)  # before a simulation that would be wasted
-        _check_run_folder(args, scenario)
         print(f"simulating {scenario.sim.t_final:g} s ...", file=sys.stderr)
         try:
             return scenario, simulate(scenario).trajectory
@@ -62,29 +64,14 @@ def load_run(args):
                 raise
             print(f"warning: {exc}; rendering the {partial.trajectory.t[-1]:.3f} s before it", file=sys.stderr)
             return scenario, partial.trajectory
-    if args.config or args.overrides:
-        raise ScenarioError("--from takes the run's own scenario.toml; leave out --config and --set")
     run = Path(args.run_dir)
-    missing = [f for f in ("trajectory.npz", "scenario.toml") if not (run / f).is_file()]
-    if missing:
-        raise OutputError(f"--from {str(run)!r} lacks {', '.join(missing)}: give a folder written by 'fts-mj run'")
+    if not (run / "trajectory.npz").is_file():
+        raise OutputError(f"--from {str(run)!r} lacks trajectory.npz: give a folder written by 'fts-mj run'")
     traj = Trajectory.load(run / "trajectory.npz")
     if args.command == "video" and len(traj) < 2:
         raise OutputError(f"--from {str(run)!r}: its trajectory.npz holds {len(traj)} logged row(s); a video needs "
                           "at least two (a run of more than sim.log_every steps); 'fts-mj snapshot' renders one frame")
-    return load_scenario(run / "scenario.toml"), traj
-
-
-def _check_run_folder(args, scenario) -> None:
-    """A video written into a folder of 'fts-mj run' must be of that run's scenario."""
-    from fts_mj.errors import OutputError
-
-    if args.command != "video" or args.force:
-        return
-    sibling = Path(args.out).parent / "scenario.toml"
-    if sibling.is_file() and sibling.read_text() != scenario.to_toml():
-        raise OutputError(f"{str(Path(args.out).parent)!r} holds a run of a different scenario: film it with "
-                          f"--from {str(Path(args.out).parent)!r}, choose another --out, or pass --force")
+    return scenario, traj
 
 
 def _check_times(args, t_final: float) -> None:
@@ -121,24 +108,62 @@ def main(args) -> int:
         from fts_mj.media.render import RenderError
 
         raise RenderError(f"--workers {args.workers} must be at least 1")
-    from fts_mj.runfolder import writing_into
-
-    # into a run folder: its lock is held from the check of its scenario to the manifest's update
-    with writing_into(Path(args.out).parent) as added:
-        message = _render(args)
-        added(Path(args.out).name)
-    print(message)
+    out = Path(args.out)
+    if args.command == "video" and out.name == VIDEO_NAME:
+        return _into_run_folder(args, out)
+    _refuse_run_file(args, out)
+    print(_render(args, load_run(args), out))
     return 0
 
 
-def _render(args) -> str:
+def _refuse_run_file(args, out: Path) -> None:
+    """A file of another name than a run's video, but named as one of a run's files, in a run
+    folder: it would replace a file of that run's set with a render."""
+    from fts_mj.errors import OutputError
+    from fts_mj.runfolder import RUN_FILES, is_run_folder
+
+    if out.name in RUN_FILES and is_run_folder(out.parent):
+        raise OutputError(f"--out {str(out)!r} would replace the run's own {out.name} in {str(out.parent)!r}; "
+                          "choose another file name")
+
+
+def _into_run_folder(args, out: Path) -> int:
+    """``--out DIR/sync.mp4``: the video joins the run of DIR when it is of the same scenario, or
+    makes DIR a set of its own (the video and its scenario.toml; with --force over another run,
+    that run's files go): never a mixed set, and the manifest always true."""
+    from fts_mj.runfolder import RunFolder
+
+    scenario = _scenario(args)
+    with RunFolder(out.parent, scenario.to_toml(), force=args.force, adding=True) as folder:
+        message = _render(args, load_run(args, scenario), folder.staging / out.name)
+        folder.publish()
+    print(folder.shown(message))
+    return 0
+
+
+def _scenario(args):
+    """The scenario a video shows: the --from folder's scenario.toml, else --config / --set."""
+    from fts_mj.errors import OutputError, ScenarioError
+    from fts_mj.scenario import load_scenario
+
+    if args.run_dir is None:
+        return scenario_from_args(args)
+    if args.config or args.overrides:
+        raise ScenarioError("--from takes the run's own scenario.toml; leave out --config and --set")
+    toml = Path(args.run_dir) / "scenario.toml"
+    if not toml.is_file():
+        raise OutputError(f"--from {args.run_dir!r} lacks scenario.toml: give a folder written by 'fts-mj run'")
+    return load_scenario(toml)
+
+
+def _render(args, run, out: Path) -> str:
     from fts_mj.media.video import snapshot, write_video
 
-    scenario, traj = load_run(args)
+    scenario, traj = run
     if args.command == "snapshot":
-        path = snapshot(scenario, traj, args.t, args.out, width=args.width, height=args.height, samples=args.msaa)
+        path = snapshot(scenario, traj, args.t, out, width=args.width, height=args.height, samples=args.msaa)
         return f"wrote {path}"
-    info = write_video(scenario, traj, args.out, fps=args.fps, width=args.width, height=args.height,
+    info = write_video(scenario, traj, out, fps=args.fps, width=args.width, height=args.height,
                        speed=args.speed, samples=args.msaa, t_start=args.start, t_end=args.end,
                        workers=args.workers)
     return info.describe()
