@@ -57,8 +57,9 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
 
     Legal runs outside what the paper proves warn once (:class:`~fts_mj.errors.TheoryWarning`).
     Raises :class:`~fts_mj.errors.DivergenceError` if the state or torque stops being finite
-    or bounded; the partial result (trajectory up to that step, ``complete = False``) is in
-    the error's ``.result``. ``progress(k, steps)`` is called every 1000 steps."""
+    or bounded, :class:`~fts_mj.errors.LawError` if a plug-in law raises, exits or returns a
+    non-finite value mid-run; either way the partial result (trajectory up to that step,
+    ``complete = False``) is in the error's ``.result``. ``progress(k, steps)`` is called every 1000 steps."""
     if not isinstance(scenario, Scenario):
         raise ScenarioError(f"simulate() takes a Scenario (see fts_mj.load_scenario), got {type(scenario).__name__}")
     st = setup(scenario)

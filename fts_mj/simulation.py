@@ -17,7 +17,7 @@ from typing import Callable, Literal
 import numpy as np
 
 from fts_mj.control.reference import ReferenceFollowers
-from fts_mj.errors import DivergenceError, ModelError, ScenarioError
+from fts_mj.errors import DivergenceError, LawError, ModelError, ScenarioError
 from fts_mj.model.plant import Plant
 from fts_mj.network.build import build_schedule
 from fts_mj.network.gate import Gate, IntermittentGate
@@ -58,7 +58,7 @@ class Run:
     steps_done: int  # steps whose torque was applied
     wall_time_s: float  # [s] of the stepping loop alone
     max_abs_torque: float  # [N m] over every step, logged or not
-    error: DivergenceError | None  # why the run stopped early; None when it reached t_final
+    error: DivergenceError | LawError | None  # why the run stopped early; None when it reached t_final
     mujoco_warnings: list[str]
     constraint_peak: np.ndarray | None = None  # (N,) max |qfrc_constraint| on each arm's joints [N m]
     loop: str = "python"  # which loop stepped it: "fused" (fts_mj.fused) or "python" (this module's)
@@ -423,7 +423,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
         xm_log = np.zeros((rows, n, dof)) if sensors is not None else None
         xdm_log = np.zeros((rows, n, dof)) if sensors is not None else None
         mask = bmask = None
-    error: DivergenceError | None = None
+    error: DivergenceError | LawError | None = None
     fast, note = _fused(st, loop, model=model, sensors=sensors, law=kernel_law(scenario, control, law), lead=lead, log=log, delivered=delivered,
                         delivered_b=delivered_b, delivered_s=delivered_s, every=every, rows=rows, steps=steps,
                         hold=hold, tlim=tlim, cmd_log=cmd_log if general else None)
@@ -519,6 +519,9 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
                 break
             if progress is not None and k % 1000 == 0:
                 progress(k, steps)
+    failure = getattr(control, "failure", None)
+    if failure is not None:  # a plug-in law raised, exited or returned NaN: its message, its partial run
+        error = failure
     warnings: list[str] = list(alarms)
     wall = _time.perf_counter() - wall0
     if progress is not None:

@@ -324,7 +324,12 @@ def test_every_law_error_is_one_line_and_exit_2(bad_file, tmp_path, capsys, law,
                "--out", str(tmp_path / "run"), "--no-video", "--no-figures"])
     err = capsys.readouterr().err.strip()
     assert rc == 2
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    lines = err.splitlines()
+    mid_run = "raised at t" in words or "returned" in words or "log names" in words
+    # a law failing at a tick keeps the run up to it, as a divergence does, and says so first
+    assert len(lines) == 1 + mid_run and "Traceback" not in err, err
+    assert not mid_run or lines[0].startswith("partial trajectory saved in "), err
+    err = lines[-1]
     assert err.startswith("fts-mj run: error: controller.law = ") and words in err, err
 
 

@@ -142,6 +142,12 @@ def main(argv: list[str] | None = None) -> int:
         where = f" ({exc.filename})" if exc.filename else ""
         print(f"fts-mj {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
+    except SystemExit as exc:  # raised by user code a command ran (a plug-in law): a failure, not our exit
+        if args.debug:
+            raise
+        print(f"fts-mj {args.command}: error: code the command ran (a plug-in law?) called sys.exit({exc.code!r}); "
+              "the command did not finish", file=sys.stderr)
+        return 2
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM where a command turns it into this
         status = getattr(exc, "exit_status", 130)
         print(f"fts-mj {args.command}: {'terminated' if status != 130 else 'interrupted'}", file=sys.stderr)

@@ -45,7 +45,7 @@ def main(args) -> int:
     """Run the subcommand; returns the exit status."""
     from fts_mj.analysis.metrics import summarize
     from fts_mj.api import simulate
-    from fts_mj.errors import DivergenceError
+    from fts_mj.errors import DivergenceError, LawError
     from fts_mj.outputs import write_outputs
     from fts_mj.runfolder import RunFolder, handle_sigterm
 
@@ -58,11 +58,12 @@ def main(args) -> int:
         bar = _Progress(scenario.sim.t_final)
         try:
             result = simulate(scenario, progress=bar)
-        except DivergenceError as exc:
+        except (DivergenceError, LawError) as exc:  # diverged, or a law failed mid-run: keep what ran
             bar.close()
             partial = getattr(exc, "result", None)
             if partial is not None and folder.holds_complete_run:
-                print(f"the run in {out} is kept (the new one diverged)", file=sys.stderr)
+                how = "diverged" if isinstance(exc, DivergenceError) else "failed"
+                print(f"the run in {out} is kept (the new one {how})", file=sys.stderr)
             elif partial is not None:
                 write_outputs(folder.staging, partial, figures=not args.no_figures, csv=args.csv,
                               formats=args.figure_formats, dpi=args.dpi)

@@ -198,7 +198,7 @@ def resolve_law(spec: str) -> type:
         except ModuleNotFoundError as exc:
             raise LawError(f"{where}: no module {exc.name!r} can be imported (is the package installed, or did you "
                            "mean FILE.py:CLASS?)") from None
-        except Exception as exc:  # the module itself raised while importing
+        except (Exception, SystemExit) as exc:  # the module itself raised (or exited) while importing
             raise LawError(f"{where}: importing module {source!r} raised {_one_line(exc)}") from None
     cls = getattr(module, cls_name, None)
     if cls is None:
@@ -225,7 +225,7 @@ def _import_file(path: str, where: str):
     sys.modules[name] = module  # dataclasses and pickling look a class's module up here
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:  # a sys.exit() in the file is its import's failure, not ours
         sys.modules.pop(name, None)
         raise LawError(f"{where}: importing {path!r} raised {_one_line(exc)}") from None
     _FILE_MODULES[key] = module
@@ -306,6 +306,9 @@ def _typed(value, par: Param, key: str, law: str):
 
 
 def _one_line(exc: BaseException) -> str:
+    """``exc`` as one line: its class and message; a SystemExit as the ``sys.exit(code)`` it was."""
+    if isinstance(exc, SystemExit):
+        return f"sys.exit({exc.code!r}) (a law's exit is its run's failure)"
     return f"{type(exc).__name__}: {exc}".replace("\n", " ").strip()
 
 

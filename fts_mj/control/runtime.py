@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fts_mj.control.law import (AgentInfo, Law, State, bind_params, check_discretization, frozen_payload,
-                                law_name, resolve_law)
+from fts_mj.control.law import (AgentInfo, Law, State, _one_line, bind_params, check_discretization,
+                                frozen_payload, law_name, resolve_law)
 from fts_mj.errors import FtsMjError, LawError
 from fts_mj.network.gate import LEADER, Gate, Message, route
 
@@ -59,10 +59,9 @@ class LawRuntime:
             return fn(*args)
         except FtsMjError:
             raise
-        except Exception as exc:
-            text = f"{type(exc).__name__}: {exc}".replace("\n", " ").strip()
+        except (Exception, SystemExit) as exc:  # sys.exit() in a law ends its run, not the process
             raise LawError(f"{self.where}: {self.name}.{what}() of agent {agent} raised at t = {t:.4f} s: "
-                           f"{text}") from None
+                           f"{_one_line(exc)}") from None
 
     def _stack(self, name: str) -> np.ndarray:
         # a law without an estimate logs NaN as its v̂ (no estimate, not a zero one: the metrics
@@ -86,6 +85,9 @@ class LawRuntime:
 
         ``x``, ``xd``, ``h`` (N, dof), ``M`` (N, dof, dof); the leader's ``x0``, ``xd0`` (dof,)."""
         agents, dof = self.agents, self.dof
+        # a law gets read-only copies: writing into its state must neither move the plant nor
+        # rewrite the log row the loop fills from the same arrays
+        x, xd, M, h = (_read_only(a) for a in (x, xd, M, h))
         states = [State(t, self.dt, x[k], xd[k], M[k], h[k]) for k in range(self.n)]
         inbox: list[list[list[Message]]] = [[] for _ in agents]
         self.last_inbox = []
@@ -116,6 +118,13 @@ class LawRuntime:
                 raise LawError(f"{self.where}: {self.name}.torque() of agent {ag.agent.id} returned a non-finite "
                                f"torque {arr.tolist()} at t = {t:.4f} s from a finite state")
             tau[n] = arr
+            sound = all(np.isfinite(a).all() for a in (x[n], xd[n], M[n], h[n]))
+            for name in STANDARD:  # a NaN estimate would turn the estimator's metrics into None, unsaid
+                v = getattr(ag, name, None)
+                if v is not None and sound and _numeric(v) and not np.isfinite(np.asarray(v, dtype=float)).all():
+                    raise LawError(f"{self.where}: agent {ag.agent.id}'s .{name} is not finite at t = {t:.4f} s "
+                                   f"({np.asarray(v, dtype=float).tolist()}) from a finite state; a law without "
+                                   f"{'an estimate' if name == 'vhat' else 'this quantity'} leaves .{name} unset")
             for c, name in enumerate(self.log_names):
                 v = getattr(ag, name, None)
                 va = np.asarray(v, dtype=float) if _numeric(v) else None
@@ -125,6 +134,13 @@ class LawRuntime:
                                    f"an array of shape ({dof},)")
                 self.extras[n, c] = va
         return tau
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only copy of ``a`` (its views, handed to a law, cannot be made writable)."""
+    c = np.array(a, dtype=float, copy=True)
+    c.flags.writeable = False
+    return c
 
 
 def _numeric(v) -> bool:
@@ -144,13 +160,20 @@ class LawTick:
         self.tau = np.zeros((runtime.n, runtime.dof))
         self.extras = runtime.extras
         self.log_names = runtime.log_names
+        self.failure: LawError | None = None  # why the law stopped the run (it raised, exited, returned NaN)
 
     def __call__(self, t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask=None):
-        """One tick from the plant's flat buffers (the masks are only logged by the loop)."""
+        """One tick from the plant's flat buffers (the masks are only logged by the loop). A law's
+        failure (:class:`LawError`) is kept in :attr:`failure` and returned as a NaN peak: the loop
+        then stops as for a divergence, and the trajectory up to this tick is kept."""
         x, xd, M, h = xs[qidx], vs[didx], Ms[Midx], hs[didx]
         r = self.runtime
         vhat = r.vhat
-        tau = r.torque_at(t, x, xd, M, h, x0, xd0)
+        try:
+            tau = r.torque_at(t, x, xd, M, h, x0, xd0)
+        except LawError as exc:
+            self.failure = exc
+            tau = np.full((r.n, r.dof), np.nan)  # no torque came: the row logs the state it failed in
         self.tau = tau
         if row >= 0:
             log[row] = (x, xd, vhat, tau, r.phi, r.psi, r.s)
@@ -160,19 +183,29 @@ class LawTick:
 class FastTick:
     """A law's own compiled path (:meth:`Law.fast_path`) as the loop's controller."""
 
-    def __init__(self, fast):
+    def __init__(self, fast, where: str = "controller.law"):
         self.fast = fast
         self.extras = None
         self.log_names = ()
+        self.where = where
+        self.failure: LawError | None = None
 
     def __call__(self, t, *a):
-        """The fast path's ``tick`` (without t)."""
-        return self.fast.tick(*a)
+        """The fast path's ``tick`` (without t); a failure of it is kept in :attr:`failure` and
+        returned as a NaN peak, as :class:`LawTick` does."""
+        try:
+            return self.fast.tick(*a)
+        except FtsMjError:
+            raise
+        except (Exception, SystemExit) as exc:
+            self.failure = LawError(f"{self.where}: its fast path's tick raised at t = {t:.4f} s: {_one_line(exc)}")
+            return np.nan
 
     @property
     def tau(self) -> np.ndarray:
-        """(N, dof) [N m] the last torques."""
-        return self.fast.tau
+        """(N, dof) [N m] the last torques (NaN after a failed tick: no torque came)."""
+        tau = self.fast.tau
+        return tau if self.failure is None else np.full(np.shape(tau), np.nan)
 
 
 def plug_in_controller(scenario, graph, estimator_graph, gate, vhat0, law_params, *,
@@ -187,9 +220,15 @@ def plug_in_controller(scenario, graph, estimator_graph, gate, vhat0, law_params
     params = bind_params(cls, scenario.controller.params, f"controller.law = {spec!r}")
     check_discretization(cls, spec, scenario.controller.discretization)
     if (implementation or scenario.controller.implementation) == "compiled":
-        fast = cls.fast_path(scenario, params, graph.edges, estimator_graph.edges, vhat0)
+        where = f"controller.law = {spec!r}"
+        try:  # a copy of vhat0: a fast path that keeps it as its state must not change the run's
+            fast = cls.fast_path(scenario, params, graph.edges, estimator_graph.edges, np.array(vhat0, dtype=float))
+        except FtsMjError:
+            raise
+        except (Exception, SystemExit) as exc:
+            raise LawError(f"{where}: {law_name(cls)}.fast_path() raised {_one_line(exc)}") from None
         if fast is not None:
-            ctrl = FastTick(fast)
+            ctrl = FastTick(fast, where)
             return ctrl, (lambda: ctrl.tau), None
     ctrl = LawTick(LawRuntime(cls, params, scenario, graph, estimator_graph, gate, vhat0, law_params.dt, spec=spec))
     return ctrl, (lambda: ctrl.tau), None

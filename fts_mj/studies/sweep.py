@@ -231,7 +231,8 @@ def run_one(toml: str, tail: float) -> dict:
     an exception: a sweep maps where things fail, and one failed run never stops it."""
     import numpy as np
 
-    from fts_mj.errors import DivergenceError, FtsMjError
+    from fts_mj.atomic import json_safe
+    from fts_mj.errors import FtsMjError
     from fts_mj.scenario import scenario_from_dict, tomllib
     from fts_mj.network.build import build_schedule
     from fts_mj.api import simulate
@@ -252,13 +253,13 @@ def run_one(toml: str, tail: float) -> dict:
             warnings.simplefilter("ignore", FusedLoopWarning)  # metrics["loop_note"] says why
             result = simulate(scenario)
         metrics, traj = result.metrics, result.trajectory
-    except DivergenceError as exc:
+    except FtsMjError as exc:  # diverged, a law failed mid-run (both with the partial run), or refused
         partial = getattr(exc, "result", None)
         metrics = dict(partial.metrics) if partial is not None else {}
         traj = partial.trajectory if partial is not None else None
         record["error"] = str(exc)
-    except FtsMjError as exc:
-        record["error"] = str(exc)
+    except SystemExit as exc:  # user code the run called (a law's module) exited: this run failed
+        record["error"] = f"the run's code called sys.exit({exc.code!r}); the run did not finish"
     if traj is not None and len(traj) and record["error"] is None:
         # residual chattering: the largest errors and torque over the last ``tail`` seconds
         win = traj.t >= traj.t[-1] - tail
@@ -282,16 +283,10 @@ def run_one(toml: str, tail: float) -> dict:
             record["error"] = str(exc)
     metrics["complete"] = record["error"] is None
     metrics.pop("rest_intervals", None)
-    record["metrics"] = {k: _json_safe(v) for k, v in metrics.items()}
-    return record
-
-
-def _json_safe(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, list):
-        return [_json_safe(x) for x in v]
-    return v
+    record["metrics"] = metrics
+    # as it will be on disk (a non-finite number null, named under "non_finite"): a resumed
+    # sweep reads the same record a fresh one made
+    return json_safe(record)
 
 
 # -- executors ------------------------------------------------------------------------------------

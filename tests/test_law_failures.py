@@ -1,0 +1,175 @@
+"""A plug-in law's failures are failures of its run (issue 20, items 13, 14 and 19): a law that
+calls sys.exit, raises, returns NaN or sets a NaN estimate mid-run stops its run with one line
+naming the law, the agent and the time, and the trajectory up to that tick is kept, as for a
+divergence; in a sweep or a comparison it is a failed record and the other runs are kept. What a
+law is given is read-only: it cannot rewrite the saved trajectory."""
+import csv
+import json
+import textwrap
+
+import numpy as np
+import pytest
+
+import fts_mj
+from fts_mj.cli import main
+from fts_mj.errors import LawError
+
+T_FAIL = 0.1  # [s] when the laws below misbehave (on agent 2)
+LAWS = textwrap.dedent(f'''
+    import sys
+
+    import numpy as np
+
+    from fts_mj.control.law import Law
+
+
+    class Base(Law):
+        """Linear PD consensus until t = {T_FAIL} s, then ``fail`` on agent 2."""
+
+        def setup(self):
+            self.vhat = np.zeros(self.agent.dof)
+
+        def send(self, exchange, state, inbox):
+            return {{"x": state.x, "xd": state.xd}}
+
+        def torque(self, state, inbox):
+            u = np.zeros(self.agent.dof)
+            for m in inbox[0]:
+                a = self.agent.weights[m.sender]
+                u -= a * (20.0 * (state.x - m.payload["x"]) + 10.0 * (state.xd - m.payload["xd"]))
+            tau = state.M @ u + state.h
+            if state.t >= {T_FAIL} - 1e-9 and self.agent.id == 2:
+                return self.fail(tau)
+            return tau
+
+        def fail(self, tau):
+            return tau
+
+
+    class Exit0(Base):
+        def fail(self, tau):
+            sys.exit(0)
+
+
+    class Exit3(Base):
+        def fail(self, tau):
+            sys.exit(3)
+
+
+    class Raise(Base):
+        def fail(self, tau):
+            raise RuntimeError("boom")
+
+
+    class NaNTorque(Base):
+        def fail(self, tau):
+            return np.full_like(tau, np.nan)
+
+
+    class NaNVhat(Base):
+        def fail(self, tau):
+            self.vhat = np.full_like(tau, np.nan)
+            return tau
+
+
+    class Write(Base):
+        def torque(self, state, inbox):
+            state.x[:] = 99.0
+            return super().torque(state, inbox)
+
+
+    class Exiting:
+        tau = np.zeros((4, 2))  # the paper's 4 two-link arms
+
+        def tick(self, *a):
+            sys.exit(0)
+
+
+    class FastExit(Base):
+        @classmethod
+        def fast_path(cls, scenario, params, edges, estimator_edges, vhat0):
+            return Exiting()
+''')
+SHORT = {"sim.t_final": 0.3, "schedule.clip_to_run": True}
+
+
+@pytest.fixture(scope="module")
+def laws(tmp_path_factory):
+    path = tmp_path_factory.mktemp("laws") / "laws.py"
+    path.write_text(LAWS)
+    return path
+
+
+def failing(laws, name, **over):
+    """The LawError of running law ``name``, with its partial result."""
+    scenario = fts_mj.load_scenario(None, {**SHORT, "controller.law": f"{laws}:{name}", **over})
+    with pytest.raises(LawError) as err:
+        fts_mj.simulate(scenario)
+    return err.value
+
+
+@pytest.mark.parametrize("name, says", [("Exit0", "sys.exit(0)"), ("Exit3", "sys.exit(3)"),
+                                        ("Raise", "RuntimeError: boom"), ("NaNTorque", "non-finite torque"),
+                                        ("NaNVhat", ".vhat is not finite")])
+def test_a_law_failing_mid_run_is_named_and_keeps_its_partial_trajectory(laws, name, says):
+    exc = failing(laws, name)
+    text = str(exc)
+    assert says in text and "agent 2" in text and f"t = {T_FAIL:.4f} s" in text and name in text, text
+    assert "\n" not in text
+    partial = exc.result
+    assert partial.complete is False and partial.metrics["complete"] is False and partial.metrics["error"] == text
+    t = partial.trajectory.t
+    assert abs(t[-1] - T_FAIL) < 1e-9 and len(t) > 50  # every logged row up to the failing tick
+    x = partial.trajectory.x
+    assert np.isfinite(x).all() and np.abs(x[-1]).max() > 0  # the state it failed in, not a zero row
+    # the same trajectory as the sound law up to the tick before the failure
+    sound = fts_mj.simulate(fts_mj.load_scenario(None, {**SHORT, "controller.law": f"{laws}:Base",
+                                                        "sim.t_final": T_FAIL - 0.01}))
+    n = len(sound.trajectory.t)
+    np.testing.assert_array_equal(partial.trajectory.x[:n], sound.trajectory.x)
+
+
+def test_a_fast_path_that_exits_is_a_failed_run(laws):
+    exc = failing(laws, "FastExit", **{"controller.implementation": "compiled"})
+    assert "sys.exit(0)" in str(exc) and "fast path" in str(exc) and "t = 0.0000 s" in str(exc)
+    assert exc.result.complete is False
+
+
+def test_what_a_law_is_given_is_read_only(laws):
+    exc = failing(laws, "Write")
+    assert "read-only" in str(exc) and "agent 1" in str(exc)
+    assert not (exc.result.trajectory.x == 99.0).any()  # the log was not rewritten
+
+
+@pytest.mark.parametrize("name, code", [("Exit0", 0), ("Exit3", 3)])
+def test_run_of_a_law_calling_sys_exit_exits_2_with_one_line_and_keeps_the_partial_run(laws, tmp_path, capsys,
+                                                                                       name, code):
+    out = tmp_path / "r"
+    rc = main(["run", "--out", str(out), "--no-video", "--no-figures", "--set", "sim.t_final=0.3",
+               "--set", f"controller.law={laws}:{name}"])
+    assert rc == 2
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if "error:" in ln]
+    assert len(err) == 1 and f"sys.exit({code})" in err[0] and "agent 2" in err[0], err
+    assert abs(np.load(out / "trajectory.npz")["t"][-1] - T_FAIL) < 1e-9
+    assert json.loads((out / "metrics.json").read_text())["complete"] is False
+
+
+def test_a_sweep_record_of_a_law_calling_sys_exit_is_a_failed_record(laws):
+    from fts_mj.studies.sweep import run_one
+
+    toml = fts_mj.load_scenario(None, {**SHORT, "controller.law": f"{laws}:Exit3"}).to_toml()
+    rec = run_one(toml, 3.0)
+    assert "sys.exit(3)" in rec["error"] and rec["metrics"]["complete"] is False
+    assert rec["metrics"]["steps"] == round(T_FAIL / 1e-3)  # the partial run's metrics are kept
+    json.dumps(rec, allow_nan=False)
+
+
+def test_compare_keeps_the_paper_laws_rows_when_another_law_exits(laws, tmp_path, capsys):
+    out = tmp_path / "c"
+    assert main(["compare", "--set", "sim.t_final=0.3", "--laws", f"paper,{laws}:Exit0", "--vary", "gains.k1=6,8",
+                 "--workers", "1", "--no-plots", "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "compare.csv").open()))
+    paper = [r for r in rows if r["law"] == "paper"]
+    exited = [r for r in rows if r["law"] != "paper"]
+    assert len(paper) == 2 and all(r["complete"] == "True" and r["error"] == "" for r in paper), paper
+    assert len(exited) == 2 and all("sys.exit(0)" in r["error"] for r in exited), exited
