@@ -14,6 +14,11 @@ A folder written by ``fts-mj run`` (or ``video``, ``sweep``) holds:
 The moves of a publish take milliseconds, with SIGINT and SIGTERM held back; a SIGKILL in
 between is repaired by the next writer (the staged set is complete, so it is moved in).
 Whatever a killed writer left (staging folders, ``.part`` files) is removed by the next one.
+
+Only the set's own files are ever replaced: run-file names with neither a manifest nor a
+scenario.toml (a user's own files), a file a complete run's manifest does not list, and links,
+FIFOs or devices of a run file's name are refused in one line (:class:`RunFolder`). Every file
+moves in through the one writer, :mod:`fts_mj.atomic`.
 """
 from __future__ import annotations
 

@@ -137,7 +137,10 @@ def run_case(case: dict) -> dict:
             last = lines[-1] if lines else ""
             if "message" in case and not re.search(case["message"], last):
                 return verdict("UNCLEAR", f"last line {last!r} does not match {case['message']!r}")
-            errors = [ln for ln in lines if ln.startswith("fts-mj") or "error" in ln.lower()]
+            # a warning the CLI printed on its own line ("fts-mj run: warning: ...") is not a
+            # second error message; more than one error line is
+            errors = [ln for ln in lines if (ln.startswith("fts-mj") or "error" in ln.lower())
+                      and not re.match(r"fts-mj [\w-]+: warning: ", ln)]
             if len(errors) > 1:
                 return verdict("UNCLEAR", f"{len(errors)} error lines: {errors[:3]}")
         for cmd in case.get("check", []):
