@@ -8,12 +8,14 @@ from fts_mj.media import glbackend as _glbackend  # noqa: E402
 _glbackend.choose()
 
 from fts_mj.errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError, TheoryWarning, ReferencePathWarning  # noqa: E402
-from fts_mj.scenario import Scenario, load_scenario, parse_override  # noqa: E402
 from fts_mj.version import __version__  # noqa: E402
 
 # the simulation stack (mujoco, numba: about a second to import) is loaded on first use, so
-# that `fts-mj --version`, `--help` and `keys` answer at once
-_LAZY = {"simulate": "fts_mj.api", "Result": "fts_mj.api", "Trajectory": "fts_mj.trajectory"}
+# that `fts-mj --version`, `--help` and `keys` answer at once; the scenario schema too
+# (numpy, half a second on a loaded machine), so that the CLI's entry point holds Ctrl-C
+# back (fts_mj.interrupts) before anything heavy is imported
+_LAZY = {"simulate": "fts_mj.api", "Result": "fts_mj.api", "Trajectory": "fts_mj.trajectory",
+         "Scenario": "fts_mj.scenario", "load_scenario": "fts_mj.scenario", "parse_override": "fts_mj.scenario"}
 
 
 def __getattr__(name: str):

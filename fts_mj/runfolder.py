@@ -88,6 +88,7 @@ class FolderLock:
         folder = self.folder
         if folder.exists() and not folder.is_dir():
             raise OutputError(f"{self.option} {str(folder)!r} exists and is not a folder")
+        self.made = not folder.exists()  # made here: removed again if nothing was put in it
         try:
             folder.mkdir(parents=True, exist_ok=True)
             fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
@@ -110,6 +111,11 @@ class FolderLock:
         if self.fd is not None:
             with contextlib.suppress(OSError):
                 os.ftruncate(self.fd, 0)  # no pid of a finished writer left behind
+            if getattr(self, "made", False) and [p.name for p in self.folder.iterdir()] == [LOCK]:
+                # a writer interrupted or refused before it wrote anything leaves no folder it made
+                with contextlib.suppress(OSError):
+                    (self.folder / LOCK).unlink()
+                    self.folder.rmdir()
             os.close(self.fd)  # the kernel releases the flock
             self.fd = None
 

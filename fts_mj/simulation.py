@@ -18,6 +18,7 @@ import numpy as np
 
 from fts_mj.control.reference import ReferenceFollowers
 from fts_mj.errors import DivergenceError, ModelError, ScenarioError
+from fts_mj.interrupts import deferred
 from fts_mj.model.plant import Plant
 from fts_mj.network.build import build_schedule
 from fts_mj.network.gate import Gate, IntermittentGate
@@ -226,6 +227,7 @@ def check_log_fits(scenario: Scenario, *, n_links: int, dof: int = 2, fraction: 
                         f"available; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
 
 
+@deferred()  # the scene, MjData, the gate: Ctrl-C is held back to the end (fts_mj.interrupts)
 def setup(scenario: Scenario) -> Setup:
     """Build the graphs, schedule, gate, plant and initial state of ``scenario``."""
     from fts_mj.model.scene import compile_scene

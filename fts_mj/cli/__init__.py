@@ -117,34 +117,53 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# the modules a command's run imports (mujoco, dm_control, numba under them): imported while
+# Ctrl-C is held back (fts_mj.interrupts), since one landing inside an extension's
+# initialisation comes out as an ImportError or a TypeError, not as an interruption
+PRELOAD = {name: ("fts_mj.api", "fts_mj.model.scene") for name in COMMANDS if name != "keys"}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run `fts-mj` on ``argv`` (default: sys.argv[1:]); returns the exit status."""
-    from fts_mj.errors import FtsMjError
+    # first of all, before the heavy imports: SIGTERM ends a command like Ctrl-C (its cleanup
+    # runs), and both are held back until the imports are done
+    from fts_mj.interrupts import deferred
+    from fts_mj.runfolder import handle_sigterm
 
+    handle_sigterm()
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line, not only before the command
     argv = [a for a in argv if a != "--debug"]
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    args.debug = debug
-    if not debug:
-        one_line_warnings(f"fts-mj {args.command}")
+    command = next((a for a in argv if a in COMMANDS), None)  # for the messages, until parsed
     try:
-        return int(args.func(args) or 0)
-    except FtsMjError as exc:
-        if args.debug:
-            raise
-        print(f"fts-mj {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # an output path that cannot be written, a full disk...
-        if args.debug:
-            raise
-        where = f" ({exc.filename})" if exc.filename else ""
-        print(f"fts-mj {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM where a command turns it into this
+        with deferred():
+            from fts_mj.errors import FtsMjError
+
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            command = args.command
+            for module in PRELOAD.get(command, ()):
+                importlib.import_module(module)
+        args.debug = debug
+        if not debug:
+            one_line_warnings(f"fts-mj {args.command}")
+        try:
+            return int(args.func(args) or 0)
+        except FtsMjError as exc:
+            if args.debug:
+                raise
+            print(f"fts-mj {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+        except OSError as exc:  # an output path that cannot be written, a full disk...
+            if args.debug:
+                raise
+            where = f" ({exc.filename})" if exc.filename else ""
+            print(f"fts-mj {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM turned into this (runfolder.Terminated)
         status = getattr(exc, "exit_status", 130)
-        print(f"fts-mj {args.command}: {'terminated' if status != 130 else 'interrupted'}", file=sys.stderr)
+        prog = f"fts-mj {command}" if command else "fts-mj"
+        print(f"{prog}: {'terminated' if status != 130 else 'interrupted'}", file=sys.stderr)
         return status
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from fts_mj.errors import ModelError
+from fts_mj.interrupts import deferred
 from fts_mj.network.graph import grid_cell, grid_columns
 
 def _models_dir() -> Path:
@@ -170,6 +171,7 @@ def _add_payload(arm, mass: float) -> None:
     b.add("inertial", pos=(0.0, 0.0, 0.0), mass=mass, diaginertia=(1e-12, 1e-12, 1e-12))
 
 
+@deferred()  # Ctrl-C inside MjSpec / mjcf calls comes out as a TypeError: held back to the end
 def compose(scenario, *, nominal: bool = False):
     """The scene as an ``mjcf.RootElement`` (n_agents arms, camera framing them). With
     ``plant.payload`` set, each arm carries its point mass at the tip unless ``nominal``
@@ -254,6 +256,7 @@ def _merge_options(spec, arm, arm_file) -> None:
                              "the integrator and solver for every arm)")
 
 
+@deferred()  # Ctrl-C inside MjSpec / mjcf calls comes out as a TypeError: held back to the end
 def compose_spec(scenario, *, nominal: bool = False):
     """The scene of :func:`compose` built with MuJoCo's ``MjSpec`` instead of dm_control.mjcf:
     each arm file parsed once (in C), copied per agent, recoloured, given its motors and
@@ -483,6 +486,7 @@ class CompiledScene:
                          for i in range(self.n_agents)])
 
 
+@deferred()  # Ctrl-C inside MjSpec / mjcf calls comes out as a TypeError: held back to the end
 def compile_scene(scenario, *, nominal: bool = False) -> CompiledScene:
     """Compose and compile the scenario's scene, read each arm's layout and check that the
     controller can drive it (:func:`check_drivable`). Raises :class:`ModelError`.

@@ -1,0 +1,88 @@
+"""Ctrl-C and SIGTERM at any moment of a command's start-up give "interrupted" (130) or
+"terminated" (143), one line, and leave the folder as it was (issue 20 item 12).
+
+A KeyboardInterrupt landing inside an extension's initialisation or call is not one any
+more by the time it reaches Python (ImportError, TypeError, swallowed); fts_mj.interrupts
+holds the signal back through the imports and the scene build and raises it after."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from fts_mj.interrupts import deferred
+from fts_mj.runfolder import Terminated, handle_sigterm
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def test_a_signal_inside_the_block_is_raised_at_its_end():
+    reached = []
+    with pytest.raises(KeyboardInterrupt):
+        with deferred():
+            with deferred():  # nested: only the outermost end raises
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)  # the signal is handled by now (main thread, between bytecodes)
+                reached.append("inner")
+            reached.append("outer")
+    assert reached == ["inner", "outer"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_sigterm_raises_terminated_at_the_end_and_ignored_signals_stay_ignored():
+    old_term, old_int = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    try:
+        handle_sigterm()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a pool worker's Ctrl-C
+        with pytest.raises(Terminated):
+            with deferred():
+                os.kill(os.getpid(), signal.SIGINT)  # ignored, not deferred
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        with deferred():  # nothing received: nothing raised
+            pass
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
+
+
+def _interrupt_when_mapped(tmp_path, library: str, sig=signal.SIGINT) -> tuple[subprocess.CompletedProcess, Path]:
+    """Start `fts-mj run` and send ``sig`` the moment ``library`` appears among its mapped
+    files (its import has begun): a start-up moment hit on purpose, not by a timer."""
+    out = tmp_path / "i"
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
+    p = subprocess.Popen([sys.executable, "-m", "fts_mj", "run", "--set", "sim.t_final=2", "--no-video",
+                          "--no-figures", "--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    maps = Path(f"/proc/{p.pid}/maps")
+    deadline = time.monotonic() + 120
+    try:
+        while p.poll() is None and time.monotonic() < deadline:
+            try:
+                if library in maps.read_text():
+                    break
+            except OSError:
+                pass
+            time.sleep(0.001)
+        assert p.poll() is None, f"the run ended before {library} was loaded"
+        p.send_signal(sig)
+        stdout, stderr = p.communicate(timeout=120)
+    finally:
+        p.kill()
+    return subprocess.CompletedProcess(p.args, p.returncode, stdout, stderr), out
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc")
+@pytest.mark.parametrize("library", ["mujoco/_specs", "libllvmlite"])
+def test_ctrl_c_while_the_extensions_load_is_an_interruption(tmp_path, library):
+    p, out = _interrupt_when_mapped(tmp_path, library)
+    assert "Traceback" not in p.stderr and "Fatal Python error" not in p.stderr, p.stderr
+    assert p.returncode == 130, p.stderr
+    assert p.stderr.strip().splitlines()[-1] == "fts-mj run: interrupted"
+    assert not out.exists()  # the folder as it was: there was none
