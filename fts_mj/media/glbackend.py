@@ -37,18 +37,38 @@ def choose(environ: MutableMapping[str, str] | None = None,
 
     Unset: ``egl`` if libEGL is installed, else ``osmesa`` if libOSMesa is, else ``disable``.
     Set by the user: kept (normalised: case and surrounding spaces dropped, " EGL " -> "egl"),
-    unless it names egl or osmesa and that library is missing.
+    unless it names egl or osmesa and that library is missing. ``PYOPENGL_PLATFORM``, when
+    set, must name the same backend (unset ``MUJOCO_GL``: it picks egl or osmesa), else
+    ``disable``, with the reason in :data:`problem` and the fix in :data:`hint`.
     """
     global problem, hint
     problem = hint = None
     env = os.environ if environ is None else environ
     chosen = env.get("MUJOCO_GL", "").strip().lower()
+    # PyOpenGL's platform must agree: mujoco's and dm_control's EGL and OSMesa modules raise an
+    # ImportError at import for any other (dm_control's even for " EGL "), which would take
+    # simulation down with rendering
+    raw_platform = env.get("PYOPENGL_PLATFORM", "")
+    platform = raw_platform.strip().lower()
+    if platform in LIBRARIES:
+        env["PYOPENGL_PLATFORM"] = platform
+    by = "MUJOCO_GL"  # which of the two variables made the choice, for the messages
+    if platform and (chosen in LIBRARIES or not chosen):
+        if not chosen and platform in LIBRARIES:
+            chosen, by = platform, "PYOPENGL_PLATFORM"  # it picks the backend, if its library is there
+        if platform != chosen:
+            problem = (f"MUJOCO_GL={chosen} but PYOPENGL_PLATFORM={raw_platform}" if chosen else
+                       f"PYOPENGL_PLATFORM={raw_platform} is not an off-screen platform (egl, osmesa)")
+            hint = (f"unset PYOPENGL_PLATFORM, or set it to {chosen}" if chosen else
+                    "unset PYOPENGL_PLATFORM, or set it to egl or osmesa")
+            env["MUJOCO_GL"] = "disable"
+            return "disable"
     if chosen:
         # mujoco compares the raw value: " EGL " would be refused at import, so pass it on normalised
         env["MUJOCO_GL"] = chosen
         lib = LIBRARIES.get(chosen)
         if lib is not None and not find_library(lib):
-            problem = f"MUJOCO_GL={chosen} but lib{lib} is not installed"
+            problem = f"{by}={chosen} but lib{lib} is not installed"
             env["MUJOCO_GL"] = "disable"
         elif chosen in DISABLED:
             problem, hint = f"MUJOCO_GL={chosen} disables OpenGL", SETTING_HINT
