@@ -687,10 +687,24 @@ def axis_label(dotted: str) -> str:
     return f"{label} [{f.metadata['unit']}]" if f.metadata["unit"] else label
 
 
+# the most a scenario file may hold [B]: a scenario is a few KiB of TOML (listed states and
+# rest intervals of a thousand arms stay well under this); more is a wrong file, or an endless
+# one (/dev/zero, a pipe), which would otherwise be read until memory runs out
+MAX_CONFIG_BYTES = 4 * 2**20
+_CHUNK = 2**16  # read in pieces: Ctrl-C and SIGTERM are seen between them
+
+
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        with open(path, "rb") as fh:  # a FIFO blocks here until written to; a signal still ends it
+            chunks, size = [], 0
+            while size <= MAX_CONFIG_BYTES and (chunk := fh.read(_CHUNK)):
+                chunks.append(chunk)
+                size += len(chunk)
+        if size > MAX_CONFIG_BYTES:
+            raise ScenarioError(f"scenario file {str(path)!r} holds more than {MAX_CONFIG_BYTES // 2**20} MiB (or never "
+                                "ends, as /dev/zero or a pipe): a scenario is a few KiB of TOML; give a scenario file")
+        return tomllib.loads(b"".join(chunks).decode("utf-8"))
     except FileNotFoundError:
         raise ScenarioError(f"scenario file {str(path)!r} does not exist") from None
     except tomllib.TOMLDecodeError as exc:

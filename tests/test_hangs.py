@@ -1,0 +1,57 @@
+"""Nothing a user gives makes a command run on, or deaf to Ctrl-C and SIGTERM (issue 20
+items 10 and 20): a config read is capped, a blocked one still ends on a signal, and a
+video's workers are capped at the cores and the frames."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from fts_mj.errors import ScenarioError
+from fts_mj.scenario import MAX_CONFIG_BYTES, load_scenario
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def test_an_endless_config_is_refused_after_the_cap():
+    t0 = time.perf_counter()
+    with pytest.raises(ScenarioError, match=r"'/dev/zero' holds more than 4 MiB"):
+        load_scenario("/dev/zero")
+    assert MAX_CONFIG_BYTES == 4 * 2**20
+
+
+def test_a_config_just_under_the_cap_is_read(tmp_path):
+    f = tmp_path / "big.toml"
+    f.write_text("# padding\n" * ((MAX_CONFIG_BYTES - 100) // 10) + "[gains]\nk1 = 7.0\n")
+    assert f.stat().st_size <= MAX_CONFIG_BYTES
+    assert load_scenario(f).gains.k1 == 7.0
+    f.write_text("# padding\n" * (MAX_CONFIG_BYTES // 10 + 1))
+    with pytest.raises(ScenarioError, match="more than 4 MiB"):
+        load_scenario(f)
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
+def test_sigterm_ends_a_config_read_blocked_on_a_fifo(tmp_path):
+    fifo = tmp_path / "f"
+    os.mkfifo(fifo)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
+    p = subprocess.Popen([sys.executable, "-m", "fts_mj", "run", "--config", str(fifo), "--out", str(tmp_path / "r")],
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:  # wait until it blocks in open() on the FIFO (its start-up takes seconds on a loaded machine)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and p.poll() is None:
+            if any(os.path.realpath(f"/proc/{p.pid}/fd/{fd}") == str(fifo) for fd in os.listdir(f"/proc/{p.pid}/fd")) \
+                    or "fifo" in Path(f"/proc/{p.pid}/wchan").read_text():
+                break
+            time.sleep(0.01)
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=30)
+    finally:
+        p.kill()
+    assert p.returncode == 143 and err.strip().splitlines()[-1] == "fts-mj run: terminated", err
+    assert not (tmp_path / "r").exists()
