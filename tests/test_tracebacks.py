@@ -42,3 +42,71 @@ def test_the_simulation_stack_imports_with_a_disagreeing_pyopengl_platform():
     p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "disable | MUJOCO_GL=egl but PYOPENGL_PLATFORM=osmesa"
+
+
+# -- item 11: the theory's formulas at extreme gains; a law's unsound Param ---------------------------
+
+@pytest.mark.parametrize("over", [{"gains.k1": 1e200}, {"gains.k1": 1.7e308}, {"gains.k3": 1e300},
+                                  {"gains.a": 1.7e308}, {f"gains.{k}": 1e300 for k in ("k1", "k2", "k3", "k4", "a", "y")},
+                                  {"gains.k1": 1e300, "gains.k3": 1e-300}])
+def test_the_theory_of_extreme_gains_is_numbers_not_an_exception(over):
+    import math
+    import warnings
+
+    import fts_mj
+    from fts_mj.analysis.theory import analyse
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the reference law at 1e300 gains overflows in numpy
+        report = analyse(fts_mj.load_scenario(None, over)).as_dict()
+    eps = report["epsilon_max_feasible"]
+    assert eps is None or 0.0 <= eps <= 1.0
+
+
+def test_l1_upper_is_the_smaller_root_without_overflow_or_cancellation():
+    """(A − l1)(B − l1) = 1 at l1 = l1_upper, checked in exact rationals; as A grows the root
+    tends to B − 1/A (the old form cancelled to 0 at k1 = 1e17 and overflowed at 1e200)."""
+    from fractions import Fraction
+    from types import SimpleNamespace
+
+    from fts_mj.analysis.theory import l1_upper
+
+    lam = 0.38
+    for k1 in (8.0, 0.01, 1e5, 1e17, 1e200, 1e307):
+        g = SimpleNamespace(k1=k1, k3=3.0, a=0.5, y=1.2)
+        A, B = 2.0 * k1 * lam, 2.0 * 3.0 * lam + 2.0 * (0.5 + 1.2)
+        l1 = l1_upper(lam, g)
+        if k1 <= 1e5:  # the defining equation, to a few ulps of its terms
+            residual = (Fraction(A) - Fraction(l1)) * (Fraction(B) - Fraction(l1)) - 1
+            assert abs(float(residual)) < 1e-12 * max(A, B) ** 2
+        else:  # the limit B − 1/A
+            assert l1 == pytest.approx(B - 1.0 / A, rel=1e-15)
+
+
+def test_theory_json_at_k1_1e200(capsys):
+    import json
+
+    from fts_mj.cli import main
+
+    assert main(["theory", "--json", "--set", "gains.k1=1e200"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["epsilon_max_feasible"] == pytest.approx(out["epsilon_max_feasible"])  # a number (or null)
+
+
+@pytest.mark.parametrize("decl, words", [('Param("abc", "a text", low=0.0)', "bounds apply to int or float"),
+                                         ('Param(1.0, "x", low="0")', "low = '0' must be a number"),
+                                         ('Param(1.0, "x", low=2.0, high=1.0)', "low = 2.0 is above high = 1.0")])
+def test_a_law_declaring_unsound_bounds_is_refused_in_one_line(tmp_path, decl, words):
+    from fts_mj.errors import LawError
+    import fts_mj
+
+    f = tmp_path / "badparam.py"
+    f.write_text("from fts_mj.control.law import Exchange, Law, Param\n"
+                 "class Bad(Law):\n"
+                 "    exchanges = (Exchange('G'),)\n"
+                 f"    params = {{'name': {decl}}}\n"
+                 "    def send(self, exchange, state, inbox):\n        return {'x': state.x}\n"
+                 "    def torque(self, state, inbox):\n        return state.h\n")
+    with pytest.raises(LawError, match=words) as info:
+        fts_mj.simulate(fts_mj.load_scenario(None, {"controller.law": f"{f}:Bad", "sim.t_final": 0.01}))
+    assert "Bad.params['name']" in str(info.value) and "\n" not in str(info.value)

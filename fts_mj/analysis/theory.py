@@ -103,21 +103,37 @@ class EpsilonMax:
 def _gamma_star(c: float) -> float:
     """Γ* = (√(c²+4) − c)/2, the Γ where Γ = 1/Γ − c, written as 2/(c + √(c²+4)) so that a
     large c (huge gains a, y) does not cancel it to 0."""
-    return 2.0 / (c + math.sqrt(c * c + 4.0))
+    return 2.0 / (c + math.hypot(c, 2.0))  # hypot: c² does not overflow for c above 1e154
+
+
+def _recip(x: float) -> float:
+    """1/x, infinite at x = 0 (IEEE's answer; Python raises): at the extreme gains where
+    B − l1 or Γ* rounds to 0, the bounds are infinite, not an error."""
+    return 1.0 / x if x != 0.0 else math.copysign(math.inf, x)
 
 
 def _l2_min(l1: float, A: float, B: float, c: float) -> tuple[float, float]:
     """The smallest l2 that C1–C4 admit for this l1, and the Γ attaining it."""
     g_star = _gamma_star(c)
-    lo, hi = 1.0 / (B - l1), A - l1
+    lo, hi = _recip(B - l1), A - l1
     gam = min(max(g_star, lo), hi)
-    return max(gam, 1.0 / gam - c), gam
+    return max(gam, _recip(gam) - c), gam
 
 
 def l1_upper(lam: float, gains) -> float:
-    """The largest l1 for which some Γ meets C1 and C2 (≤ 0: none does)."""
+    """The largest l1 for which some Γ meets C1 and C2 (≤ 0: none does): the smaller root of
+    (A − l1)(B − l1) = 1, ((A+B) − √((A−B)²+4))/2.
+
+    Written as (AB − 1)/L with L the larger root (no cancellation when A or B is huge), on A
+    and B scaled by max(A, B, 2) and with hypot (no overflow of (A−B)² or AB for gains up to
+    the largest float); an infinite A or B gives the other (the root's limit)."""
     A, B = 2.0 * gains.k1 * lam, 2.0 * gains.k3 * lam + 2.0 * (gains.a + gains.y)
-    return ((A + B) - math.sqrt((A - B) ** 2 + 4.0)) / 2.0
+    if not (math.isfinite(A) and math.isfinite(B)):
+        return min(A, B)
+    m = max(abs(A), abs(B), 2.0)
+    a, b = A / m, B / m
+    big = (a + b + math.hypot(a - b, 2.0 / m)) / 2.0  # the larger root / m, >= 1/m > 0
+    return a * (b / big) * m - (1.0 / big) / m
 
 
 def epsilon_max(lam: float, gains) -> EpsilonMax:
@@ -144,7 +160,7 @@ def epsilon_max(lam: float, gains) -> EpsilonMax:
     if not l1_max > 0:
         return EpsilonMax(0.0, None, None, None)
     g_star = _gamma_star(c)
-    cands = [l1_max, B - 1.0 / g_star, A - g_star, B / 2.0]
+    cands = [l1_max, B - _recip(g_star), A - g_star, B / 2.0]
     if c * A <= 1.0:
         r = math.sqrt(1.0 - c * A)
         cands += [A - (1.0 + r) / c, A - (1.0 - r) / c]

@@ -266,6 +266,8 @@ def bind_params(cls, table: Mapping[str, Any], where: str) -> SimpleNamespace:
     :class:`LawError` naming ``controller.params.<name>`` otherwise."""
     declared = {k: v if isinstance(v, Param) else Param(v) for k, v in cls.params.items()}
     name = law_name(cls)
+    for key, par in declared.items():
+        _check_declared(par, f"{where}: {cls.__name__}.params[{key!r}]")
     for key in table:
         if key not in declared:
             import difflib
@@ -279,6 +281,22 @@ def bind_params(cls, table: Mapping[str, Any], where: str) -> SimpleNamespace:
         value = table.get(key, par.default)
         values[key] = _typed(value, par, f"controller.params.{key}", f"{where} ({name})")
     return SimpleNamespace(**values)
+
+
+def _check_declared(par: Param, where: str) -> None:
+    """A law's own declaration is sound: bounds only on a number, numbers themselves, low <= high."""
+    kind = par.kind()
+    if par.low is None and par.high is None:
+        return
+    if kind not in (int, float):
+        raise LawError(f"{where} declares bounds (low={par.low!r}, high={par.high!r}) but its type is "
+                       f"{kind.__name__} (default {par.default!r}): bounds apply to int or float parameters only")
+    for side in ("low", "high"):
+        v = getattr(par, side)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v)):
+            raise LawError(f"{where}: {side} = {v!r} must be a number")
+    if par.low is not None and par.high is not None and par.low > par.high:
+        raise LawError(f"{where}: low = {par.low!r} is above high = {par.high!r}")
 
 
 def _typed(value, par: Param, key: str, law: str):
