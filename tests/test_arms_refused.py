@@ -105,5 +105,5 @@ def test_an_arm_file_with_a_conflicting_option_is_refused(tmp_path, paper):
     """The scene sets the integrator for every arm; an arm file asking for another one was
     silently compiled with the scene's (Euler): now it is one line naming the file and option."""
     arm = _sub(ARM, '<mujoco model="arm">', '<mujoco model="arm">\n  <option integrator="implicitfast"/>')
-    with pytest.raises(ModelError, match=r"<option integrator=\.\.\.> is 3 but the scene's is 0"):
+    with pytest.raises(ModelError, match=r"<option integrator=\.\.\.> is IMPLICITFAST but the scene's is EULER"):
         compile_scene(_variant(tmp_path, paper, arm=arm))

@@ -110,3 +110,36 @@ def test_a_law_declaring_unsound_bounds_is_refused_in_one_line(tmp_path, decl, w
     with pytest.raises(LawError, match=words) as info:
         fts_mj.simulate(fts_mj.load_scenario(None, {"controller.law": f"{f}:Bad", "sim.t_final": 0.01}))
     assert "Bad.params['name']" in str(info.value) and "\n" not in str(info.value)
+
+
+# -- item 9: an arm file whose <option> conflicts with the scene's -----------------------------------
+
+@pytest.mark.parametrize("option, shown", [('gravity="0 0 -1"', "is [0.0, 0.0, -1.0] but the scene's is [0.0, 0.0, -9.8]"),
+                                           ('integrator="RK4"', "is RK4 but the scene's is EULER")])
+@pytest.mark.parametrize("command", ["export-model", "run"])
+def test_an_arm_option_conflicting_with_the_scene_is_refused_by_run_and_export(tmp_path, capsys, option, shown, command):
+    from fts_mj.cli import main
+
+    arm = (REPO / "models" / "arm.xml").read_text().replace('<mujoco model="arm">', f'<mujoco model="arm"><option {option}/>')
+    (tmp_path / "arm.xml").write_text(arm)
+    out = tmp_path / ("scene.xml" if command == "export-model" else "r")
+    extra = ["--no-video", "--no-figures", "--set", "sim.t_final=0.05"] if command == "run" else []
+    assert main([command, "--set", f"model.arm={tmp_path / 'arm.xml'}", "--out", str(out), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"<option {option.split('=')[0]}=...> {shown}" in err[0], err
+    assert not out.exists()
+
+
+def test_an_arm_option_equal_to_the_scenes_is_accepted():
+    import fts_mj
+    from fts_mj.model.scene import compose, compose_spec
+
+    arm = (REPO / "models" / "arm.xml").read_text().replace('<mujoco model="arm">',
+                                                             '<mujoco model="arm"><option gravity="0 0 -9.8" integrator="Euler"/>')
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        (Path(d) / "arm.xml").write_text(arm)
+        sc = fts_mj.load_scenario(None, {"model.arm": str(Path(d) / "arm.xml")})
+        compose(sc)
+        compose_spec(sc)

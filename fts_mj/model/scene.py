@@ -180,8 +180,10 @@ def compose(scenario, *, nominal: bool = False):
     n = scenario.network.n_agents
     scene = _load(model_path(cfg.scene))
     files = arm_files(scenario)
+    scene_spec = _load_spec(model_path(cfg.scene))
     for f in dict.fromkeys(files):
         _load(f)  # fail before composing anything
+        _merge_options(scene_spec, _load_spec(f), f)  # the refusal every run gives (dm_control raises a ValueError)
     bases = base_positions(n, cfg.spacing, cfg.base_height, layout=cfg.layout)
     for i in range(n):
         arm = _load(files[i])
@@ -240,20 +242,40 @@ def _load_spec(path: Path):
 
 
 _SCENE_SET = ("disableflags", "enableflags", "timestep", "gravity")  # set by the scene and the scenario
+# <option> attributes whose numbers are MuJoCo enums: named in the messages (RK4, not 1)
+_ENUMS = {"integrator": "mjtIntegrator", "cone": "mjtCone", "jacobian": "mjtJacobian", "solver": "mjtSolver"}
+
+
+def _option_text(name: str, value) -> str:
+    import mujoco
+
+    enum = _ENUMS.get(name)
+    if enum is not None:
+        with contextlib.suppress(ValueError, AttributeError):
+            return getattr(mujoco, enum)(int(value)).name.split("_", 1)[-1]
+    return str(np.asarray(value).tolist())
 
 
 def _merge_options(spec, arm, arm_file) -> None:
-    """Refuse, in one line, an arm file whose other <option> attributes differ from the scene's
-    (``spec``): dm_control's compose refused such conflicts, and the scene keeps its own value,
-    so accepting them would silently run another integrator or solver than the file asks for."""
+    """Refuse, in one line, an arm file whose <option> attributes differ from the scene's
+    (``spec``): the scene keeps its own value, so accepting them would silently run another
+    integrator, solver or gravity than the file asks for. Gravity counts when the arm file sets
+    one (it differs from MuJoCo's default) other than the scene's; the timestep is the
+    scenario's ``sim.dt`` and the flags are merged, as dm_control's compose merges them.
+    :func:`compose` (export-model) and :func:`compose_spec` (every run) both check here."""
+    import mujoco
+
+    default_gravity = np.asarray(mujoco.MjSpec().option.gravity)
     for name in dir(spec.option):
-        if name.startswith("_") or name in _SCENE_SET or callable(getattr(spec.option, name)):
+        if name.startswith("_") or name in _SCENE_SET and name != "gravity" or callable(getattr(spec.option, name)):
             continue
         a, sc = np.asarray(getattr(arm.option, name)), np.asarray(getattr(spec.option, name))
+        if name == "gravity" and np.array_equal(a, default_gravity):
+            continue  # the arm file leaves gravity to the scene
         if not np.array_equal(a, sc):
-            raise ModelError(f"arm file {arm_file}: <option {name}=...> is {a.tolist()} but the scene's is "
-                             f"{sc.tolist()}: conflicting options; remove it from the arm file (the scene sets "
-                             "the integrator and solver for every arm)")
+            raise ModelError(f"arm file {arm_file}: <option {name}=...> is {_option_text(name, a)} but the scene's is "
+                             f"{_option_text(name, sc)}: conflicting options; remove it from the arm file (the scene "
+                             "sets the integrator, solver and gravity for every arm; plant.gravity turns gravity off)")
 
 
 @deferred()  # Ctrl-C inside MjSpec / mjcf calls comes out as a TypeError: held back to the end
