@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -143,3 +144,78 @@ def test_an_arm_option_equal_to_the_scenes_is_accepted():
         sc = fts_mj.load_scenario(None, {"model.arm": str(Path(d) / "arm.xml")})
         compose(sc)
         compose_spec(sc)
+
+
+# -- item 7: a worker that dies does not end the sweep ----------------------------------------------
+
+LAW = """import os, signal
+from pathlib import Path
+from fts_mj.control.law import Exchange, Law, Param
+class Die(Law):
+    exchanges = (Exchange("G"),)
+    params = {{"die": Param(0, "1: os._exit(3); 2: SIGKILL itself once (as kill -9 by a user)")}}
+    def send(self, exchange, state, inbox):
+        return {{"x": state.x, "xd": state.xd}}
+    def torque(self, state, inbox):
+        if self.p.die == 1:
+            os._exit(3)
+        marker = Path({marker!r})
+        if self.p.die == 2 and not marker.exists():
+            marker.write_text("killed once")
+            os.kill(os.getpid(), signal.SIGKILL)
+        return state.h
+"""
+
+
+def _die_specs(tmp_path, values: str):
+    import fts_mj
+    from fts_mj.studies.sweep import parse_vary, plan
+
+    law = tmp_path / "die.py"
+    law.write_text(LAW.format(marker=str(tmp_path / "killed")))
+    base = fts_mj.load_scenario(None, {"controller.law": f"{law}:Die", "sim.t_final": 0.05})
+    with warnings.catch_warnings():  # "every seed gives the same run": two seeds make two distinct runs all the same
+        warnings.simplefilter("ignore", UserWarning)
+        return plan(base, [parse_vary(f"controller.params.die={values}")], seeds=2)
+
+
+def test_a_law_calling_os_exit_is_one_failed_record_and_the_others_complete(tmp_path):
+    from fts_mj.studies.sweep import run_sweep
+
+    specs = _die_specs(tmp_path, "0,1")
+    result = run_sweep(specs, tmp_path / "s", workers=2, progress=False)
+    assert result.computed == 4
+    for spec in specs:
+        rec = result.records[spec.key]
+        assert rec["values"] == list(spec.values) and rec["seed"] == spec.seed
+        if spec.values[0] == 1:
+            assert rec["metrics"]["complete"] is False
+            assert "its worker process died (exit status 3)" in rec["error"]
+        else:
+            assert rec["error"] is None and rec["metrics"]["complete"] is True
+    assert len(list((tmp_path / "s" / "runs").glob("*.json"))) == 4  # the lost runs are records on disk too
+
+
+def test_a_worker_killed_once_is_rerun_and_every_run_completes(tmp_path):
+    """kill -9 on a pool worker: the runs in flight are rerun alone in a rebuilt pool."""
+    from fts_mj.studies.sweep import run_sweep
+
+    specs = _die_specs(tmp_path, "0,2")
+    result = run_sweep(specs, tmp_path / "s", workers=2, progress=False)
+    assert (tmp_path / "killed").exists()  # a worker was killed
+    assert all(result.records[s.key]["error"] is None for s in specs), [result.records[s.key]["error"] for s in specs]
+
+
+def test_dask_killed_worker_is_a_failed_record(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    import dask
+
+    from fts_mj.studies.sweep import run_sweep
+
+    specs = _die_specs(tmp_path, "0,1")[1:3]  # die=0 seed 1, die=1 seed 0
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        result = run_sweep(specs, tmp_path / "s", dask=cluster.scheduler_address, progress=False)
+    ok, dead = (result.records[s.key] for s in specs)
+    assert ok["error"] is None
+    assert "KilledWorker" in dead["error"] and dead["values"] == [1] and dead["seed"] == 0

@@ -12,6 +12,7 @@ finished.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import functools
 import hashlib
@@ -20,6 +21,7 @@ import itertools
 import json
 import math
 import os
+import signal
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -315,8 +317,27 @@ class LocalPool:
         from fts_mj.runfolder import watch_parent
 
         self.workers = workers or usable_cores()
-        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=watch_parent, initargs=(os.getpid(),))
+        self.attributes = False  # a dead worker fails every run in flight: the sweep finds which one it was
+        self._make = lambda: ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                                 initializer=watch_parent, initargs=(os.getpid(),))
+        self.pool = self._make()
+
+    def lost(self, fut) -> str | None:
+        """Why ``fut`` has no result because its worker process died (kill -9, a law's
+        os._exit, the OOM killer), or None when it has one (or raised an error of its own)."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        if not isinstance(fut.exception(), BrokenProcessPool):
+            return None
+        procs = (getattr(self.pool, "_processes", None) or {}).values()
+        codes = sorted({p.exitcode for p in procs if p.exitcode not in (None, 0, -signal.SIGTERM)})
+        return ("its worker process died" + (f" ({', '.join(_exit_text(c) for c in codes)})" if codes else "")
+                + " while it was the only run in flight")
+
+    def rebuild(self) -> None:
+        """A fresh pool in place of a broken one (whose workers are gone already)."""
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        self.pool = self._make()
 
     def submit(self, fn, *args):
         """Submit fn(*args) to the pool; returns its future."""
@@ -342,6 +363,14 @@ class LocalPool:
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _exit_text(code: int) -> str:
+    if code < 0:
+        with contextlib.suppress(ValueError):
+            return f"killed by signal {-code}, {signal.Signals(-code).name}"
+        return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
 class DaskBackend:
     """Runs on a Dask distributed scheduler: ``address`` is ``tcp://host:port``, or a
     cluster / Client object (tests pass a LocalCluster)."""
@@ -362,6 +391,24 @@ class DaskBackend:
                                     f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); "
                                     "give tcp://HOST:PORT of a running scheduler") from None
         self.workers = workers or max(1, sum(self.client.nthreads().values()))
+        self.attributes = True  # the scheduler retries a task whose worker died, and names the one that kills
+
+    def lost(self, fut) -> str | None:
+        """Why ``fut`` has no result because the workers running it died (Dask's KilledWorker,
+        after its own retries on other workers), or None."""
+        try:
+            from distributed import KilledWorker
+        except ImportError:  # pragma: no cover - older layout
+            from distributed.scheduler import KilledWorker
+        if fut.status != "error":
+            return None
+        exc = fut.exception()
+        if not isinstance(exc, KilledWorker):
+            return None
+        return f"the Dask workers running it died (KilledWorker: {' '.join(str(exc).split())[:200]})"
+
+    def rebuild(self) -> None:
+        """Nothing to do: the cluster's nannies restart dead workers."""
 
     def submit(self, fn, *args):
         """Submit fn(*args) to the cluster (not pure: never deduplicated); returns its future."""
@@ -448,22 +495,52 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
         backend = DaskBackend(dask, workers) if dask is not None else LocalPool(workers)
         bar = _bar(len(records) + len(todo), len(records), progress)
         pending = list(todo.values())
+        # runs in flight when a pool worker died: each is rerun alone, so that the one whose
+        # run kills its worker (a law's os._exit) is found and the others complete
+        suspects: list[RunSpec] = []
         in_flight: dict[Any, RunSpec] = {}
         finished = False
+
+        def record(spec: RunSpec, rec: dict) -> None:
+            nonlocal computed
+            rec.update(values=list(spec.values), seed=spec.seed)  # a failed run names both
+            write_json(runs / f"{spec.key}.json", rec)  # atomic: a killed sweep leaves whole files
+            records[spec.key] = rec
+            computed += 1
+            bar.update(1)
+
         try:
-            while pending or in_flight:
-                while pending and len(in_flight) < backend.workers:
+            while pending or in_flight or suspects:
+                if suspects and not in_flight:
+                    spec = suspects.pop(0)
+                    in_flight[backend.submit(run_one, spec.toml, tail)] = spec
+                while not suspects and pending and len(in_flight) < backend.workers:
                     spec = pending.pop(0)
                     in_flight[backend.submit(run_one, spec.toml, tail)] = spec
-                bar.set_postfix_str(f"running {len(in_flight)}, left {len(pending)}")
+                bar.set_postfix_str(f"running {len(in_flight)}, left {len(pending) + len(suspects)}")
+                alone = len(in_flight) == 1
+                dead = []
                 for fut in backend.wait_any(list(in_flight)):
                     spec = in_flight.pop(fut)
-                    rec = fut.result()
-                    rec.update(values=list(spec.values), seed=spec.seed)  # a failed run names both
-                    write_json(runs / f"{spec.key}.json", rec)  # atomic: a killed sweep leaves whole files
-                    records[spec.key] = rec
-                    computed += 1
-                    bar.update(1)
+                    why = backend.lost(fut)
+                    if why is None:
+                        record(spec, fut.result())
+                    else:
+                        dead.append((spec, why))
+                if dead and not backend.attributes:  # the whole pool went down with the worker
+                    for fut in list(in_flight):  # the rest of the pool's runs fail at once
+                        spec = in_flight.pop(fut)
+                        why = backend.lost(fut)
+                        if why is None:
+                            record(spec, fut.result())
+                        else:
+                            dead.append((spec, why))
+                    backend.rebuild()
+                for spec, why in dead:
+                    if backend.attributes or alone:  # this run's worker died, and no other was running
+                        record(spec, lost_record(spec, why, tail))
+                    else:
+                        suspects.append(spec)
             bar.set_postfix_str("running 0, left 0")
             finished = True
         finally:
@@ -477,6 +554,14 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
         warnings.warn(ReferencePathWarning(f"{why} (in some runs of this sweep)"), stacklevel=2)
     result = SweepResult(specs, records, computed, reused, out)
     return result
+
+
+def lost_record(spec: RunSpec, why: str, tail: float) -> dict:
+    """The record of a run whose worker process died under it (no metrics to keep): a failed
+    run like any other, naming its values and seed."""
+    return {"key": spec.key, "tail_s": tail, "code": code_fingerprint(), "seed": spec.seed,
+            "error": f"the run did not finish: {why}; nothing of it was kept",
+            "metrics": {"complete": False}}
 
 
 def _bar(total: int, initial: int, enabled: bool):
