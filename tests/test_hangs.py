@@ -55,3 +55,44 @@ def test_sigterm_ends_a_config_read_blocked_on_a_fifo(tmp_path):
         p.kill()
     assert p.returncode == 143 and err.strip().splitlines()[-1] == "fts-mj run: terminated", err
     assert not (tmp_path / "r").exists()
+
+
+def test_video_workers_are_capped_at_the_cores_and_the_frames(monkeypatch, tmp_path, blank_run):
+    """--workers 500 for a clip of a few frames started 500 renderer processes (470 s at
+    load 268, Ctrl-C took 170 s): the pool is now min(workers, cores, frames)."""
+    import fts_mj.media.video as video
+    import fts_mj.workers
+
+    monkeypatch.setattr(fts_mj.workers, "usable_cores", lambda: 2)
+    with pytest.warns(UserWarning, match=r"--workers 500: rendering with 2 \(the clip has 9 frames"):
+        assert video.capped_workers(500, 9) == 2
+    with pytest.warns(UserWarning, match="rendering with 1"):
+        assert video.capped_workers(500, 1) == 1
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning where nothing is capped
+        assert video.capped_workers(1, 9) == 1 and video.capped_workers(2, 9) == 2
+
+    seen = []
+    real = video._frames
+
+    def spy(scenario, links, states, width, height, samples, workers, renderer=None):
+        seen.append((workers, len(states)))
+        return real(scenario, links, states, width, height, samples, 1, renderer)
+
+    monkeypatch.setattr(video, "_frames", spy)
+    scenario, traj = blank_run
+    with pytest.warns(UserWarning, match="--workers 500"):
+        video.write_video(scenario, traj, tmp_path / "v.mp4", fps=30, width=64, height=48, workers=500, progress=False,
+                          t_end=0.1)
+    assert seen == [(2, 3)] and (tmp_path / "v.mp4").stat().st_size > 0
+
+
+@pytest.fixture
+def blank_run():
+    """The paper's scenario and a short real trajectory of it (0.1 s)."""
+    import fts_mj
+
+    sc = fts_mj.load_scenario(None, {"sim.t_final": 0.1})
+    return sc, fts_mj.simulate(sc).trajectory

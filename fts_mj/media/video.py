@@ -12,6 +12,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -200,6 +201,20 @@ def check_request(out, *, suffix: str, width: int, height: int, fps: float = 30.
     return out
 
 
+def capped_workers(workers: int, frames: int) -> int:
+    """``workers`` capped at the usable cores and at the frames (each process starts its own
+    renderer, seconds of work: 500 of them for 10 frames ran for minutes and held Ctrl-C
+    back); says so in a warning when it caps."""
+    from fts_mj.workers import usable_cores
+
+    cores = usable_cores()
+    capped = max(1, min(workers, cores, frames))
+    if capped < workers:
+        warnings.warn(f"--workers {workers}: rendering with {capped} (the clip has {frames} frames and this process "
+                      f"may use {cores} cores)", stacklevel=3)
+    return capped
+
+
 def write_video(scenario, traj, out, *, fps: float = 30, width: int = 1280, height: int = 720, speed: float = 1.0,
                 samples: int | None = None, t_start: float | None = None, t_end: float | None = None,
                 workers: int = 1, progress: bool = True) -> VideoInfo:
@@ -213,6 +228,7 @@ def write_video(scenario, traj, out, *, fps: float = 30, width: int = 1280, heig
     if not lo <= t_start < t_end <= hi + 1e-9:
         raise RenderError(f"the clip [{t_start:g}, {t_end:g}] s must lie within the run [{lo:g}, {hi:g}] s")
     times = frame_times(t_start, t_end, fps=fps, speed=speed)
+    workers = capped_workers(workers, len(times))
     wall = time.perf_counter()
     links = graph_links(traj)
     renderer = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples) if workers <= 1 else None

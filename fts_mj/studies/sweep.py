@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from fts_mj.errors import ExecutorError, ReferencePathWarning, ScenarioError, ScheduleError, TheoryWarning
+from fts_mj.workers import usable_cores  # the pool's default size: every core this process is given
 
 RUNS_DIR = "runs"
 RESULTS = "results.csv"
@@ -297,12 +298,6 @@ def _json_safe(v):
 
 
 # -- executors ------------------------------------------------------------------------------------
-
-def usable_cores() -> int:
-    """Cores this process may run on (its CPU affinity, which os.cpu_count() ignores): the
-    pool's default size, so a sweep uses every core it is given."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
 
 class LocalPool:
     """A process pool in the spawn context (no fork of a process holding MuJoCo state).
