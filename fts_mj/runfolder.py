@@ -90,6 +90,7 @@ class FolderLock:
             raise OutputError(f"{self.option} {str(folder)!r} exists and is not a folder")
         from fts_mj.atomic import open_lock
 
+        self.made = not folder.exists()  # made here: removed again if nothing was put in it
         try:
             folder.mkdir(parents=True, exist_ok=True)
             fd = open_lock(folder / LOCK)  # never through a link: it would truncate the file linked to
@@ -112,6 +113,11 @@ class FolderLock:
         if self.fd is not None:
             with contextlib.suppress(OSError):
                 os.ftruncate(self.fd, 0)  # no pid of a finished writer left behind
+            if getattr(self, "made", False) and [p.name for p in self.folder.iterdir()] == [LOCK]:
+                # a writer interrupted or refused before it wrote anything leaves no folder it made
+                with contextlib.suppress(OSError):
+                    (self.folder / LOCK).unlink()
+                    self.folder.rmdir()
             os.close(self.fd)  # the kernel releases the flock
             self.fd = None
 
