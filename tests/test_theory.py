@@ -10,7 +10,7 @@ from fts_mj.errors import ScheduleError
 from fts_mj.network.graph import build_graph
 from fts_mj.network.schedule import schedule_from_intervals
 from fts_mj.network.generator import generate_schedule
-from fts_mj.analysis.theory import analyse, epsilon_max, gamma_range
+from fts_mj.analysis.theory import analyse, epsilon_max, gamma_range, l1_upper
 
 
 def test_ring_lambda_min_and_lemma22(paper):
@@ -79,6 +79,45 @@ def test_epsilon_max_closed_form_against_brute_force(paper, k1, k3, a, y, lam):
     brute = _brute_epsilon_max(lam, g, n=600)
     assert brute <= em.epsilon + 1e-9  # the closed form is never beaten by a grid point
     assert brute >= em.epsilon - 3e-2  # and the grid (1-2 % steps in Gamma) gets close to it
+
+
+def _l1_upper_exact(lam, g):
+    """The smaller root of (A - l)(B - l) = 1 in 640-digit decimal arithmetic (no cancellation)."""
+    from decimal import Decimal, localcontext
+
+    with localcontext() as ctx:
+        ctx.prec = 640  # A, B up to 1e300: the difference of the root's terms needs all their digits
+        A = 2 * Decimal(g.k1) * Decimal(lam)
+        B = 2 * Decimal(g.k3) * Decimal(lam) + 2 * (Decimal(g.a) + Decimal(g.y))
+        return float(((A + B) - ((A - B) ** 2 + 4).sqrt()) / 2)
+
+
+@pytest.mark.parametrize("key,value", [("gains.k1", 1e17), ("gains.k1", 1e18), ("gains.k1", 1e100),
+                                       ("gains.k1", 1e300), ("gains.k3", 1e18), ("gains.k3", 1e300),
+                                       ("gains.a", 1e18), ("gains.y", 1e200)])
+def test_huge_gains_do_not_cancel_the_feasible_range(paper, key, value):
+    # issue 20 item 18: k1 = 1e18 gave l1_max = 0 and epsilon_max = 0 where 1e17 gave 0.967
+    g = paper.replace({key: value}).gains
+    lam = build_graph(paper.network).lambda_min_H
+    assert l1_upper(lam, g) == pytest.approx(_l1_upper_exact(lam, g), rel=1e-12)
+    em = epsilon_max(lam, g)
+    # a larger gain only widens C1 (k1) or C2 (k3, a, y): epsilon_max never falls below the
+    # paper's gains' value, and it is a ratio l1/(l1+l2) < 1 whose maximiser meets C1-C4
+    # (a huge a or y makes Gamma* ~ 1/c, so the ratio rounds to 1: allowed)
+    assert paper_eps(paper, lam) - 1e-12 <= em.epsilon <= 1.0
+    rng = gamma_range(lam, g, em.l1, em.l2)
+    assert rng.low <= em.gamma * (1 + 1e-9) + 1e-12 and em.gamma <= rng.high * (1 + 1e-9) + 1e-12
+
+
+def test_epsilon_max_levels_off_as_k1_grows(paper):
+    # with C1 gone (k1 -> inf) the supremum is a fixed number: 1e6 and 1e300 agree
+    lam = build_graph(paper.network).lambda_min_H
+    eps = [epsilon_max(lam, paper.replace({"gains.k1": k}).gains).epsilon for k in (1e6, 1e17, 1e18, 1e300)]
+    assert eps == pytest.approx([eps[0]] * 4, abs=1e-9) and eps[0] > 0.8
+
+
+def paper_eps(paper, lam):
+    return epsilon_max(lam, paper.gains).epsilon
 
 
 def test_bounds_by_hand_on_two_arms(paper):

@@ -102,22 +102,33 @@ class EpsilonMax:
 
 def _gamma_star(c: float) -> float:
     """Γ* = (√(c²+4) − c)/2, the Γ where Γ = 1/Γ − c, written as 2/(c + √(c²+4)) so that a
-    large c (huge gains a, y) does not cancel it to 0."""
-    return 2.0 / (c + math.sqrt(c * c + 4.0))
+    large c (huge gains a, y) does not cancel it to 0; √(c²+4) as hypot(c, 2), which does
+    not overflow for c > 1e154."""
+    return 2.0 / (c + math.hypot(c, 2.0))
 
 
 def _l2_min(l1: float, A: float, B: float, c: float) -> tuple[float, float]:
     """The smallest l2 that C1–C4 admit for this l1, and the Γ attaining it."""
     g_star = _gamma_star(c)
-    lo, hi = 1.0 / (B - l1), A - l1
-    gam = min(max(g_star, lo), hi)
-    return max(gam, 1.0 / gam - c), gam
+    lo, hi = 1.0 / (B - l1) if B > l1 else math.inf, A - l1
+    # at l1 = l1_max the interval is the one point A − l1 = 1/(B − l1); when A >> B (or
+    # B >> A) one of the two differences rounds to 0 there, and the other one is Γ
+    gam = lo if hi <= 0 else min(max(g_star, lo), hi)
+    # 1/Γ − c = Γ* + (Γ* − Γ)/(Γ Γ*), since 1/Γ* − c = Γ* exactly: the literal 1/Γ − c
+    # cancels for a large c (Γ ≈ 1/c) and can return ~c·1e-16 instead of ~1/c
+    return max(gam, g_star + (g_star - gam) / gam / g_star), gam
 
 
 def l1_upper(lam: float, gains) -> float:
-    """The largest l1 for which some Γ meets C1 and C2 (≤ 0: none does)."""
+    """The largest l1 for which some Γ meets C1 and C2 (≤ 0: none does): the smaller root
+    of (A − l1)(B − l1) = 1, A = 2 k1 λ, B = 2 k3 λ + 2(a+y).
+
+    The printed ((A+B) − √((A−B)²+4))/2 cancels to 0 once A or B is ~1e16 times the other
+    (k1 = 1e18 gave 0 and hence ε_max = 0); the root is computed instead as (AB − 1)/l₊ with
+    the larger root l₊ = (A+B+√((A−B)²+4))/2, each term scaled so that nothing overflows."""
     A, B = 2.0 * gains.k1 * lam, 2.0 * gains.k3 * lam + 2.0 * (gains.a + gains.y)
-    return ((A + B) - math.sqrt((A - B) ** 2 + 4.0)) / 2.0
+    big = A / 2.0 + B / 2.0 + math.hypot(A - B, 2.0) / 2.0  # l₊ >= max(A, B) > 0
+    return (A / big) * B - 1.0 / big
 
 
 def epsilon_max(lam: float, gains) -> EpsilonMax:
@@ -144,10 +155,13 @@ def epsilon_max(lam: float, gains) -> EpsilonMax:
     if not l1_max > 0:
         return EpsilonMax(0.0, None, None, None)
     g_star = _gamma_star(c)
-    cands = [l1_max, B - 1.0 / g_star, A - g_star, B / 2.0]
+    # B − 1/Γ* written as 2 k3 λ − Γ* (1/Γ* = c + Γ*): the literal difference cancels for a
+    # large c; and A − w₋ with w₋ = (1 − r)/c = A/(1 + r) as A r/(1 + r), which does not
+    # cancel when c A is small
+    cands = [l1_max, 2.0 * gains.k3 * lam - g_star, A - g_star, B / 2.0]
     if c * A <= 1.0:
         r = math.sqrt(1.0 - c * A)
-        cands += [A - (1.0 + r) / c, A - (1.0 - r) / c]
+        cands += [A - (1.0 + r) / c, A * r / (1.0 + r)]
     best = EpsilonMax(0.0, None, None, None)
     for l1 in cands:
         if not 0.0 < l1 <= l1_max:
