@@ -14,7 +14,7 @@ import functools
 import math
 import types
 import typing
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable, Literal, Mapping
 
@@ -134,16 +134,57 @@ SECONDS = Range("> 0, finite", lambda v: math.isfinite(v) and v > 0,
                 "must be a positive number of seconds", ScheduleError)
 
 
+@dataclass(frozen=True)
+class Needs:
+    """When a key has an effect at all: ``active(scenario)`` is true when the scenario reads
+    the key, and ``text`` says which setting that is, in words naming the key(s) it depends on
+    (e.g. "links.loss = 'bernoulli' or 'gilbert_elliott'"). A key whose value differs from its
+    resting values (the schema default, and the paper scenario's value that every file is
+    merged on) while ``active`` is false would be recorded and ignored: it is refused
+    (:func:`_check_needs`), and ``fts-mj keys`` lists the text."""
+
+    text: str
+    active: Callable[[Any], bool]
+
+    def current(self, s: Any) -> str:
+        """The keys ``text`` names, with this scenario's values: "links.loss = 'none'"."""
+        import re
+
+        names = dict.fromkeys(re.findall(r"\b([a-z_]+\.[a-z_]+)\b", self.text))
+        shown = []
+        for name in names:
+            section, _, k = name.partition(".")
+            if section in SECTIONS and k in {f.name for f in fields(SECTIONS[section])}:
+                shown.append(f"{name} = {_word(s, name)}")
+        return ", ".join(shown)
+
+
+def _word(s: Any, dotted: str) -> str:
+    """A key's value in scenario ``s`` as a file writes it ("off", 'none', [0.0, 2.5])."""
+    section, _, k = dotted.partition(".")
+    f = {f.name: f for f in fields(SECTIONS[section])}[k]
+    return _word_of(f, getattr(getattr(s, section), k))
+
+
 def key(default: Any, doc: str, *, unit: str | None = None, range: Range | None = None, label: str | None = None,
-        rule: str | None = None, none: str | None = None) -> Any:
+        rule: str | None = None, none: str | None = None, needs: Needs | None = None) -> Any:
     """A scenario key: a dataclass field whose metadata is the schema.
 
     ``doc``: one line of meaning; ``unit``: e.g. "rad/s"; ``range``: checked by
     :func:`_check_ranges`; ``label``: words for figure axes (default: ``doc``); ``rule``: a
     cross-key rule checked in code, shown by ``fts-mj keys``; ``none``: the TOML word that
-    stands for None (TOML has no null), so that a resolved scenario.toml holds every key."""
-    meta = {"doc": doc, "unit": unit, "range": range, "label": label, "rule": rule, "none": none}
+    stands for None (TOML has no null), so that a resolved scenario.toml holds every key;
+    ``needs``: the setting without which the key does nothing (:class:`Needs`)."""
+    meta = {"doc": doc, "unit": unit, "range": range, "label": label, "rule": rule, "none": none, "needs": needs}
     return field(default=default, metadata=meta)
+
+
+# settings several keys depend on (declared once, used in the fields below)
+_MUJOCO_PLANT = Needs("plant.kind = 'mujoco'", lambda s: s.plant.kind == "mujoco")
+_SINE = Needs("leader.kind = 'sine'", lambda s: s.leader.kind == "sine")
+_GENERATED = Needs("schedule.rest_ratio set (a generated schedule)", lambda s: s.schedule.rest_ratio is not None)
+_LOSSY = Needs("links.loss = 'bernoulli' or 'gilbert_elliott'", lambda s: s.links.loss != "none")
+_DELAYED = Needs("links.delay = 'constant' or 'uniform'", lambda s: s.links.delay != "none")
 
 
 @dataclass(frozen=True)
@@ -190,27 +231,33 @@ class PlantConfig:
     # G(x) of (36) applied as a generalized force, gravity off (plant obeys (1) literally)
     gravity: Literal["physical", "none", "paper"] = key(
         "physical", "physical: the MJCF arm's gravity; none: off; paper: the printed G(x) of (36) as a force",
+        needs=Needs("plant.kind = 'mujoco' or 'analytic', or controller.model = 'consistent' or 'nominal' (the printed "
+                    "model (34)-(36) has its own G)",
+                    lambda s: s.plant.kind != "paper" or s.controller.model not in ("plant", "paper")),
         label="gravity model")
     # the law's h: MuJoCo's bias C x' + G alone, or minus its passive forces (joint damping,
     # springs), which the paper's model does not have; friction loss and limits are
     # constraints and stay invisible to the controller either way
     compensate: Literal["bias", "bias+passive"] = key(
         "bias", "h of the law on MuJoCo: qfrc_bias (C x' + G), or qfrc_bias - qfrc_passive (also cancels damping "
-        "and springs)", label="compensated forces")
+        "and springs)", needs=Needs("plant.kind = 'mujoco' and controller.model = 'plant' or 'nominal' (the law's h "
+                                    "comes from MuJoCo)",
+                                    lambda s: s.plant.kind == "mujoco" and s.controller.model in ("plant", "nominal")),
+        label="compensated forces")
     # model error and unmodelled friction: applied to the simulated plant only, never to
     # the controller's nominal model (controller.model = "nominal")
     payload: float | tuple[float, ...] = key(
         0.0, "point mass at each arm's tool tip (site 'tip', else the arm's last body), one value or one per agent",
         unit="kg", range=Range(">= 0, finite", lambda v: _all_at_least(v, 0.0),
                                "must be a finite mass >= 0, or a list of them"),
-        rule="a list has one value per agent (network.n_agents); plant.kind = 'mujoco' only", label="payload")
+        rule="a list has one value per agent (network.n_agents)", needs=_MUJOCO_PLANT, label="payload")
     mass_scale: float = key(1.0, "factor on every link's mass and inertia, in the plant only", range=POSITIVE,
-                            rule="plant.kind = 'mujoco' only", label="link mass scale")
+                            needs=_MUJOCO_PLANT, label="link mass scale")
     joint_damping: float = key(0.0, "viscous damping added to every arm joint of the plant (not compensated)",
-                               unit="N m s/rad", range=NON_NEGATIVE, rule="plant.kind = 'mujoco' only",
+                               unit="N m s/rad", range=NON_NEGATIVE, needs=_MUJOCO_PLANT,
                                label="added joint damping")
     frictionloss: float = key(0.0, "dry friction added to every arm joint of the plant (not compensated)",
-                              unit="N m", range=NON_NEGATIVE, rule="plant.kind = 'mujoco' only",
+                              unit="N m", range=NON_NEGATIVE, needs=_MUJOCO_PLANT,
                               label="added friction loss")
 
 
@@ -271,13 +318,13 @@ class LeaderConfig:
                                       range=FINITE, rule="one value per joint of the arm",
                                       label="leader position x₀(0)")
     offset: tuple[float, ...] = key((), "centre of the sine leader, per joint (sine)", unit="rad", range=FINITE,
-                                    rule="one value per joint of the arm", label="sine offset")
+                                    rule="one value per joint of the arm", needs=_SINE, label="sine offset")
     amplitude: tuple[float, ...] = key((), "amplitude of the sine leader, per joint (sine)", unit="rad",
-                                       range=FINITE, rule="one value per joint of the arm", label="sine amplitude")
+                                       range=FINITE, rule="one value per joint of the arm", needs=_SINE, label="sine amplitude")
     frequency: tuple[float, ...] = key((), "frequency of the sine leader, per joint (sine)", unit="Hz",
-                                       range=FINITE, rule="one value per joint of the arm", label="sine frequency")
+                                       range=FINITE, rule="one value per joint of the arm", needs=_SINE, label="sine frequency")
     phase: tuple[float, ...] = key((), "phase of the sine leader, per joint (sine)", unit="rad", range=FINITE,
-                                   rule="one value per joint of the arm", label="sine phase")
+                                   rule="one value per joint of the arm", needs=_SINE, label="sine phase")
 
 
 @dataclass(frozen=True)
@@ -289,11 +336,12 @@ class NetworkConfig:
         "ring", "communication graph G among the followers", label="topology")
     edges: tuple[tuple[int, int], ...] = key(
         (), "follower pairs [i, j] (1-based) of topology = \"custom\"", rule="each i, j in 1..n_agents",
-        label="edges")
+        needs=Needs("network.topology = 'custom'", lambda s: s.network.topology == "custom"), label="edges")
     pins: tuple[int, ...] | str = key(
         (1,), "followers the leader talks to (1-based), or \"first K\"", rule="each in 1..n_agents",
         label="pinned followers")
     edge_probability: float = key(0.3, "probability of each extra edge of topology = \"random\"", range=UNIT,
+                                  needs=Needs("network.topology = 'random'", lambda s: s.network.topology == "random"),
                                   label="edge probability")
     # estimator graph G_B of (19); None means G_B = G (the paper's reading)
     estimator_edges: tuple[tuple[int, int], ...] | None = key(
@@ -312,22 +360,28 @@ class ScheduleConfig:
     rest_intervals: tuple[Pair, ...] = key(
         (), "rest intervals [s_m, t_{m+1}) (no communication); communication elsewhere", unit="s",
         rule="sorted, disjoint, 0 < start < end <= sim.t_final (unless clip_to_run), each >= sim.dt long",
+        needs=Needs("schedule.rest_ratio = \"off\", or links.schedule = 'per_link' (otherwise a generated schedule "
+                    "replaces them)", lambda s: s.schedule.rest_ratio is None or s.links.schedule == "per_link"),
         label="rest intervals")
     # when rest_ratio is set, a random aperiodic schedule is generated instead
     rest_ratio: float | None = key(
         None, "target maximum rest ratio ε of a generated schedule (replaces rest_intervals); \"off\": use "
         "rest_intervals", range=REST_RATIO, none="off", label="rest ratio ε")
     rho: float | None = key(None, "shortest communication interval ρ of a generated schedule; \"auto\": 0.1 μ",
-                            unit="s", range=SECONDS, none="auto", rule="only with schedule.rest_ratio set",
+                            unit="s", range=SECONDS, none="auto", needs=_GENERATED,
                             label="shortest communication ρ")
     mu: float | None = key(None, "longest cycle μ of a generated schedule; \"auto\": 2 s", unit="s",
-                           range=SECONDS, none="auto", rule="only with schedule.rest_ratio set",
+                           range=SECONDS, none="auto", needs=_GENERATED,
                            label="longest cycle μ")
     # rest intervals reaching past sim.t_final are cut there (dropped when they start after
     # it, or when the cut leaves less than one step), so a short run of a long scenario just
     # works; false makes them an error instead
     clip_to_run: bool = key(True, "cut rest intervals that reach past sim.t_final at the end of the run "
                             "(false: refuse them)",
+                            needs=Needs("listed rest intervals: schedule.rest_intervals (with schedule.rest_ratio = "
+                                        "\"off\" or links.schedule = 'per_link') or links.rest_intervals",
+                                        lambda s: bool((s.schedule.rest_ratio is None or s.links.schedule == "per_link")
+                                                       and s.schedule.rest_intervals or s.links.rest_intervals)),
                             label="clip schedule to the run")
 
 
@@ -352,21 +406,25 @@ class LinksConfig:
     loss: Literal["none", "bernoulli", "gilbert_elliott"] = key(
         "none", "packet loss per link and message: none; bernoulli (independent); gilbert_elliott (bursts, "
         "a Markov chain per link)", label="loss model")
-    loss_rate: float = key(0.0, "mean loss probability per message", range=LOSS_RATE, label="loss rate")
+    loss_rate: float = key(0.0, "mean loss probability per message", range=LOSS_RATE, needs=_LOSSY,
+                           label="loss rate")
     burst_length: float = key(1.0, "mean burst length of gilbert_elliott, in messages", range=BURST,
-                              rule=">= loss_rate / (1 - loss_rate)", label="mean burst length")
+                              rule=">= loss_rate / (1 - loss_rate)",
+                              needs=Needs("links.loss = 'gilbert_elliott'", lambda s: s.links.loss == "gilbert_elliott"),
+                              label="mean burst length")
     max_burst: int | None = key(None, "longest run of lost messages on a link; \"off\": no cap",
-                                range=AT_LEAST_1, none="off", label="longest burst")
+                                range=AT_LEAST_1, none="off", needs=_LOSSY, label="longest burst")
     # a message carries its send time and is used once it has arrived (send tick + delay
     # steps); one arriving after a newer one was used is discarded
     delay: Literal["none", "constant", "uniform"] = key(
         "none", "delivery delay per message: none; constant (links.delay_min); uniform in [delay_min, delay_max] "
         "in whole steps, drawn per (sim.seed, link, tick, exchange)", label="delay model")
     delay_min: float = key(0.0, "the constant delay, or the shortest uniform one", unit="s", range=NON_NEGATIVE,
-                           rule="a whole number of steps of sim.dt", label="delay")
+                           rule="a whole number of steps of sim.dt", needs=_DELAYED, label="delay")
     delay_max: float | None = key(None, "the longest uniform delay; \"same\": links.delay_min", unit="s",
                                   range=NON_NEGATIVE, none="same",
-                                  rule="a whole number of steps of sim.dt, >= links.delay_min", label="longest delay")
+                                  rule="a whole number of steps of sim.dt, >= links.delay_min", needs=_DELAYED,
+                                  label="longest delay")
     stale: Literal["drop", "hold"] = key(
         "drop", "a link with no new message at a tick: drop (its term vanishes, as in the paper's rest); hold "
         "(the last message received is used again, its age logged)", label="stale data")
@@ -419,9 +477,14 @@ class ControllerConfig:
     # phi_dot_floor, or a backward difference of phi (zero on the first tick of a
     # communication interval, where phi jumps)
     phi_dot: Literal["analytic", "backward"] = key(
-        "analytic", "φ' in (25): analytic one-sided derivative, or a backward difference of φ", label="φ' treatment")
+        "analytic", "φ' in (25): analytic one-sided derivative, or a backward difference of φ",
+        needs=Needs("controller.discretization = 'explicit' (implicit steps φ itself)",
+                    lambda s: s.controller.discretization == "explicit"), label="φ' treatment")
     phi_dot_floor: float = key(1e-3, "floor on |z| in the analytic φ' (the exact α|z|^(α-1) is singular at 0)",
-                               unit="rad", range=POSITIVE, label="φ' floor")
+                               unit="rad", range=POSITIVE,
+                               needs=Needs("controller.phi_dot = 'analytic' and controller.discretization = 'explicit'",
+                                           lambda s: s.controller.phi_dot == "analytic"
+                                           and s.controller.discretization == "explicit"), label="φ' floor")
     # which law the followers run (fts_mj.control.law): resolved and checked when a run is set up
     law: str = key("paper", "the followers' law: paper (16)-(19), (25); a shipped baseline (linear, mei_ren_ma); "
                    "FILE.py:CLASS or MODULE:CLASS, a subclass of fts_mj.control.law.Law", label="law")
@@ -462,9 +525,12 @@ class InitialConfig:
         "zeros", "initial velocity estimates v̂(0), one list of dof values per arm", unit="rad/s", range=FINITE,
         rule="one list per agent (network.n_agents), one value per joint", label="initial estimates")
     x_range: Pair = key((0.0, 2.5), "uniform range [low, high] of drawn initial angles", unit="rad", range=FINITE,
-                        rule="low <= high", label="range of initial angles")
+                        rule="low <= high", needs=Needs("initial.x = \"random\"", lambda s: s.initial.x == "random"),
+                        label="range of initial angles")
     xd_range: Pair = key((0.0, 1.0), "uniform range [low, high] of drawn initial velocities", unit="rad/s",
-                         range=FINITE, rule="low <= high", label="range of initial velocities")
+                         range=FINITE, rule="low <= high",
+                         needs=Needs("initial.xd = \"random\"", lambda s: s.initial.xd == "random"),
+                         label="range of initial velocities")
 
 
 @dataclass(frozen=True)
@@ -660,7 +726,8 @@ def all_keys() -> list[str]:
 def schema() -> list[dict[str, Any]]:
     """Every scenario key as the validation sees it: ``key``, ``type`` (words), ``default``
     (the paper's scenario's value, which a key left out of a file takes, as TOML writes it), ``range`` (checked generically), ``rule`` (cross-key, checked in
-    code), ``unit``, ``label`` (figure axes) and ``doc`` (one line of meaning)."""
+    code), ``needs`` (the setting without which the key does nothing, :class:`Needs`), ``unit``, ``label``
+    (figure axes) and ``doc`` (one line of meaning)."""
     paper = load_scenario().to_dict()  # what a key left out of a file takes
     out = []
     for section, cls in SECTIONS.items():
@@ -671,7 +738,8 @@ def schema() -> list[dict[str, Any]]:
             out.append({"key": f"{section}.{f.name}",
                         "type": _type_name(hints[f.name], none=m["none"]).removeprefix("a ").removeprefix("an "),
                         "default": _plain(default), "range": m["range"].text if m["range"] else None,
-                        "rule": m["rule"], "unit": m["unit"], "label": m["label"] or m["doc"], "doc": m["doc"]})
+                        "rule": m["rule"], "needs": m["needs"].text if m["needs"] else None, "unit": m["unit"],
+                        "label": m["label"] or m["doc"], "doc": m["doc"]})
     return out
 
 
@@ -882,12 +950,61 @@ def _check_against_dt(schedule, dt: float) -> None:
                                     "the gate, sampled once a step, could miss it")
 
 
+@functools.lru_cache(maxsize=1)
+def _paper_values() -> dict[str, Any]:
+    """{dotted key: value} of the keys paper.toml sets, converted as the schema types them."""
+    out = {}
+    for section, values in _read_toml(PAPER_SCENARIO).items():
+        cls = SECTIONS[section]
+        hints = typing.get_type_hints(cls)
+        words = {f.name: f.metadata.get("none") for f in fields(cls)}
+        for name, value in values.items():
+            out[f"{section}.{name}"] = _convert(value, hints[name], f"{section}.{name}", none=words[name])
+    return out
+
+
+def _check_needs(s: Scenario) -> None:
+    """The one rule for keys that act only with another setting (their :class:`Needs`): such a
+    key may keep a resting value (its schema default, or the paper scenario's value, which every
+    file inherits) while the setting is off; any other value would be recorded in the run and
+    ignored by it, so it is refused, naming the key and the key it depends on."""
+    paper = _paper_values()
+    for section, cls in SECTIONS.items():
+        for f in fields(cls):
+            needs = f.metadata.get("needs")
+            if needs is None:
+                continue
+            dotted = f"{section}.{f.name}"
+            value = getattr(getattr(s, section), f.name)
+            resting = [f.default if f.default_factory is MISSING else f.default_factory()]
+            if dotted in paper:
+                resting.append(paper[dotted])
+            if any(value == r for r in resting) or needs.active(s):
+                continue
+            raise ScenarioError(f"scenario key '{dotted}' = {_word(s, dotted)} has no effect with {needs.current(s)}: "
+                                f"it is read only with {needs.text}; set that, or leave '{dotted}' at "
+                                f"{_word_of(f, resting[-1])}")
+
+
+def _word_of(f, value: Any) -> str:
+    """The value ``value`` of the key (field) ``f`` as a file writes it, cut to ~60 characters."""
+    if value is None:
+        return f'"{f.metadata.get("none")}"'
+    value = _plain(value)
+    text = repr(value) if isinstance(value, str) else str(value).replace("True", "true").replace("False", "false")
+    if len(text) > 60 and isinstance(value, list):  # a list of states: its first entry says what it is
+        text = f"[{value[0]}, ...] ({len(value)} entries)"
+    return text
+
+
 def _check_ranges(s: Scenario) -> None:
     # one key at a time, from the schema's ranges (what ``fts-mj keys`` lists)
     for section in SECTIONS:
         for f in fields(SECTIONS[section]):
             if f.metadata.get("range") is not None:
                 f.metadata["range"].check(f"{section}.{f.name}", getattr(getattr(s, section), f.name))
+    # keys that do nothing without another key's setting (the schema's ``needs``)
+    _check_needs(s)
     # cross-key rules (listed as "rule" by ``fts-mj keys``)
     if s.sim.dt > s.sim.t_final:
         raise ScenarioError(f"scenario key 'sim.dt' ({s.sim.dt}) must not exceed sim.t_final ({s.sim.t_final})")
@@ -904,12 +1021,6 @@ def _check_ranges(s: Scenario) -> None:
     if isinstance(payload, tuple) and len(payload) != s.network.n_agents:
         raise ScenarioError(f"scenario key 'plant.payload' lists {len(payload)} masses but network.n_agents = "
                             f"{s.network.n_agents}: give one value for all agents, or one per agent")
-    perturbed = [k for k in ("payload", "mass_scale", "joint_damping", "frictionloss")
-                 if getattr(s.plant, k) != {"mass_scale": 1.0}.get(k, 0.0) and not isinstance(getattr(s.plant, k), tuple)
-                 or isinstance(getattr(s.plant, k), tuple) and any(getattr(s.plant, k))]
-    if perturbed and s.plant.kind != "mujoco":
-        raise ScenarioError(f"scenario key 'plant.{perturbed[0]}' changes the MuJoCo plant only, but plant.kind = "
-                            f"{s.plant.kind!r}: use plant.kind = 'mujoco'")
     if s.controller.model == "nominal" and s.plant.kind != "mujoco":
         raise ScenarioError(f"controller.model = 'nominal' is a copy of the MuJoCo scene, but plant.kind = "
                             f"{s.plant.kind!r}: use plant.kind = 'mujoco'")
@@ -987,9 +1098,6 @@ def _check_delays(lk: LinksConfig, dt: float, t_final: float) -> None:
     if lk.delay != "none" and lk.delay_min >= t_final:
         raise ScenarioError(f"scenario key 'links.delay_min' = {lk.delay_min!r} s is not shorter than sim.t_final = "
                             f"{t_final!r} s: no message would arrive before the run ends")
-    if lk.delay == "none" and (lk.delay_min or lk.delay_max):
-        raise ScenarioError(f"links.delay_min / delay_max are set ({lk.delay_min!r}, {lk.delay_max!r} s) but "
-                            "links.delay = 'none': choose links.delay = 'constant' or 'uniform'")
 
 
 def _check_paper_inertia(pm, used_by: str) -> None:

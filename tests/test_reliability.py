@@ -42,7 +42,7 @@ def short(paper, **over):
     ({"network.topology": "ringg"}, "'network.topology' must be one of 'ring'"),
     ({"sim.dt": 0.3, "sim.t_final": 1.0, "schedule.rest_intervals": []}, "not a whole number of steps"),
     ({"schedule.rest_intervals": [[1.0, 1.0005]]}, "shorter than sim.dt"),
-    ({"initial.x_range": [2.0, 1.0]}, "low <= high"),
+    ({"initial.x": "random", "initial.x_range": [2.0, 1.0]}, "low <= high"),
     ({"model.base_height": -0.5}, "must be a finite number >= 0"),
 ])
 def test_validation_names_the_problem(paper, override, words):

@@ -35,7 +35,8 @@ def table(rows: list[dict], *, width: int = 100) -> str:
     for r, row in zip(rows, cells):
         shown = [v if len(v) <= w else v[: w - 1] + "…" for v, w in zip(row, widths)]
         lines.append("  ".join(v.ljust(w) for v, w in zip(shown, widths)).rstrip())
-        text = r["doc"] + (f" (rule: {r['rule']})" if r["rule"] else "")
+        text = r["doc"] + (f" (rule: {r['rule']})" if r["rule"] else "") \
+            + (f" (only with {r['needs']}; refused otherwise)" if r.get("needs") else "")
         for k, v in enumerate(row):
             if len(v) > widths[k]:
                 text += f"; {cols[k]}: {v}"
