@@ -137,6 +137,25 @@ def test_run_logs_exchange_two_and_paths_agree(paper):
         assert abs(v["measured_loss_rate"] - 0.3) < 0.1 and v["longest_outage_s"] >= 0
 
 
+def test_a_links_rest_ratio_counts_the_global_rests_too(paper):
+    """Issue 20 item 16: the global rest [0.5, 1.0) and link 1-2's own [1.1, 1.9) leave that link
+    a cycle [1.0, 1.9) resting 0.8 s of 0.9 s. Its rest ratio, and the run's worst, are measured
+    on the schedule it follows (both schedules up), and equal the ratio read off its delivery
+    table, to 1e-9; the links without their own rests keep the global 0.5."""
+    from fts_mj.analysis.metrics import link_metrics
+
+    s = paper.replace({"schedule.rest_intervals": [[0.5, 1.0]], "links.rest_intervals": {"1-2": [[1.1, 1.9]]},
+                       "sim.t_final": 2.0})
+    st = setup(s)
+    m = link_metrics(st)
+    e = st.gate.links.index((1, 2))
+    assert _measured_max_ratio(st.gate.table[:, e, 0]) == pytest.approx(0.8 / 0.9, abs=1e-9)
+    assert m["links"]["1-2"]["rest_ratio_max"] == pytest.approx(0.8 / 0.9, abs=1e-9)
+    assert m["rest_ratio_max_per_link"] == pytest.approx(0.8 / 0.9, abs=1e-9)
+    assert {k: v["rest_ratio_max"] for k, v in m["links"].items() if k != "1-2"} == \
+        pytest.approx({k: 0.5 for k in m["links"] if k != "1-2"}, abs=1e-12)
+
+
 def test_paper_gate_unchanged(paper):
     assert not isinstance(setup(paper).gate, LinkGate)
     assert "links" not in fts_mj.simulate(paper.replace({"sim.t_final": 0.2})).metrics

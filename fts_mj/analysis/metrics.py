@@ -84,8 +84,8 @@ def link_metrics(setup) -> dict:
     """Per-link figures of a [links] run (empty for the paper's gate): for each undirected link
     "i-j" (0 the leader) the delivered fraction of its message slots (both exchanges), the longest
     outage [s] (no state delivered), the measured loss rate (lost among the slots its schedules let
-    through), the mean burst length [messages] of its loss process, and its own schedule's largest
-    rest ratio; ``rest_ratio_max_per_link`` is the worst of these (the global one if none).
+    through), the mean burst length [messages] of its loss process, and the largest rest ratio of
+    the schedule it follows (the global one combined with its own: LinkGate.effective_schedule); ``rest_ratio_max_per_link`` is the worst of these (the global one if none).
 
     With a delay or held data (a :class:`~fts_mj.network.channel.Channel`) also, over every tick
     and both exchanges: ``used_fraction`` (some message's data in use), ``arrived_fraction`` (a new
@@ -102,14 +102,13 @@ def link_metrics(setup) -> dict:
     for e, (i, j) in enumerate(gate.links):
         lost, up = gate.lost[:, e, :].reshape(-1), np.repeat(gate.up[:, e], 2)
         b = bursts(lost)
-        own = gate.link_schedules.get((i, j))
         per[f"{i}-{j}"] = {
             "delivered_fraction": float(gate.table[:, e, :].mean()),
             "longest_outage_s": _longest_false_run(gate.table[:, e, 0]) * gate.dt,
             "measured_loss_rate": float(lost[up].mean()) if up.any() else None,
             "mean_burst_length": float(b.mean()) if len(b) else 0.0,
             "longest_burst": int(b.max()) if len(b) else 0,
-            "rest_ratio_max": own.rest_ratio_max if own is not None else gate.schedule.rest_ratio_max,
+            "rest_ratio_max": gate.effective_schedule((i, j)).rest_ratio_max,  # global and own rests together
         }
         if channel is not None:
             a = ages[:, e, :]

@@ -187,6 +187,13 @@ class LinkGate:
         """(E,) bool: whether link e (senders[e] -> receivers[e]) delivers at t [s] in ``exchange``."""
         return self.table[self.tick_of(t), self.columns(senders, receivers), exchange]
 
+    def effective_schedule(self, link: tuple[int, int]) -> Schedule:
+        """The schedule link (i, j) actually follows: the global one combined with its own (it
+        communicates only while both do), i.e. the union of their rests. Its rest ratio is the
+        link's; the link's own schedule alone understates it (a global rest next to its own)."""
+        own = self.link_schedules.get(link_key(*link))
+        return self.schedule if own is None else merge_schedules(self.schedule, own)
+
 
 def merge_schedules(a: Schedule, b: Schedule) -> Schedule:
     """The schedule that rests whenever ``a`` or ``b`` rests (the union of their rest intervals)."""
