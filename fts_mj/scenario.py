@@ -281,7 +281,7 @@ class ControlConfig:
     # the law runs every period / sim.dt physics steps with its Euler step set to the period;
     # the torque is held in between (zero-order hold) and the gate sampled at the ticks
     period: float | None = key(None, "control period; \"step\": every physics step (sim.dt)", unit="s",
-                               range=POSITIVE, none="step", rule="a whole multiple of sim.dt",
+                               range=POSITIVE, none="step", rule="a whole multiple of sim.dt, <= sim.t_final / 2",
                                label="control period")
 
 
@@ -1017,6 +1017,12 @@ def _check_ranges(s: Scenario) -> None:
         if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 1:
             raise ScenarioError(f"scenario key 'control.period' = {s.control.period!r} s must be a whole multiple of "
                                 f"sim.dt = {s.sim.dt!r} s (got {k:.6g} steps)")
+        if s.control.period > s.sim.t_final / 2:
+            # one tick at t = 0 and its torque held to the end: no feedback at all (period = 20 s
+            # in a 1 s run ended 91 rad off, silently)
+            raise ScenarioError(f"scenario key 'control.period' = {s.control.period!r} s leaves fewer than 2 control "
+                                f"ticks in sim.t_final = {s.sim.t_final!r} s (the first torque would be held to the "
+                                f"end): use a period <= {s.sim.t_final / 2:g} s, or \"step\"")
     payload = s.plant.payload
     if isinstance(payload, tuple) and len(payload) != s.network.n_agents:
         raise ScenarioError(f"scenario key 'plant.payload' lists {len(payload)} masses but network.n_agents = "

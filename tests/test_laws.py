@@ -284,6 +284,12 @@ BAD_LAWS = textwrap.dedent('''
         def torque(self, state, inbox):
             return np.full(self.agent.dof, np.nan) if state.t > 0.005 else state.h
 
+    class TorqueIsBool(Law):
+        def send(self, exchange, state, inbox):
+            return None
+        def torque(self, state, inbox):
+            return np.ones(self.agent.dof, dtype=bool)  # True is not 1 N m
+
     class BadLog(Law):
         log = ("missing",)
         def send(self, exchange, state, inbox):
@@ -315,6 +321,7 @@ ERRORS = [
     ("{d}/bad.py:WrongShape", "returned shape (3,) at t = 0.0000 s; expected (2,)"),
     ("{d}/bad.py:NotFinite", "returned a non-finite torque [nan, nan] at t = 0.0060 s"),
     ("{d}/bad.py:BadLog", "log names 'missing'"),
+    ("{d}/bad.py:TorqueIsBool", "TorqueIsBool.torque() of agent 1 returned not an array of numbers at t = 0.0000 s"),
 ]
 
 
@@ -331,7 +338,9 @@ def test_every_law_error_is_one_line_and_exit_2(bad_file, tmp_path, capsys, law,
 @pytest.mark.parametrize("setting, words", [
     ("controller.params.kq=3", "controller.params.kq is not a parameter of controller.law = "),
     ("controller.params.kp=\"stiff\"", "controller.params.kp = 'stiff' must be a number"),
-    ("controller.params.kd=-1", "controller.params.kd = -1.0 must lie in [0.0, inf]"),
+    ("controller.params.kd=-1", "controller.params.kd = -1.0 must be >= 0.0"),
+    # issue 20 item 21: inf is a number, and [0, inf] read as if inf were allowed
+    ("controller.params.kp=inf", "controller.params.kp = inf must be a finite number"),
 ])
 def test_law_parameters_are_checked_in_one_line(tmp_path, capsys, setting, words):
     rc = main(["run", "--set", f"controller.law={PD}", "--set", setting, "--set", "sim.t_final=0.05",

@@ -43,6 +43,9 @@ def short(paper, **over):
     ({"sim.dt": 0.3, "sim.t_final": 1.0, "schedule.rest_intervals": []}, "not a whole number of steps"),
     ({"schedule.rest_intervals": [[1.0, 1.0005]]}, "shorter than sim.dt"),
     ({"initial.x": "random", "initial.x_range": [2.0, 1.0]}, "low <= high"),
+    # a period longer than the run: one torque at t = 0, held (it ended 91 rad off, silently)
+    ({"control.period": 20.0, "sim.t_final": 1.0, "schedule.rest_intervals": []}, "fewer than 2 control ticks"),
+    ({"control.period": 0.6, "sim.t_final": 1.0, "schedule.rest_intervals": []}, "use a period <= 0.5 s"),
     ({"model.base_height": -0.5}, "must be a finite number >= 0"),
 ])
 def test_validation_names_the_problem(paper, override, words):

@@ -72,7 +72,58 @@ def load_run(args):
     if args.command == "video" and len(traj) < 2:
         raise OutputError(f"--from {str(run)!r}: its trajectory.npz holds {len(traj)} logged row(s); a video needs "
                           "at least two (a run of more than sim.log_every steps); 'fts-mj snapshot' renders one frame")
-    return load_scenario(run / "scenario.toml"), traj
+    scenario = load_scenario(run / "scenario.toml")
+    check_trajectory(scenario, traj, f"--from {str(run)!r}")
+    return scenario, traj
+
+
+# angles beyond this cannot be posed faithfully (float spacing 1.2e-7 rad at 1e9 rad), and no
+# run reaches them: a run that diverges stops at its last finite state
+_ANGLE_LIMIT = 1e9  # [rad]
+
+
+def check_trajectory(scenario, traj, where: str) -> None:
+    """Refuse, in one line naming ``where``, a trajectory that is not a run of ``scenario``
+    (another number of arms or joints, times outside [0, sim.t_final], a leader that is not
+    this scenario's x0(t)) or that cannot be drawn (t not increasing, non-finite or absurd
+    angles [rad])."""
+    import numpy as np
+
+    from fts_mj.errors import TrajectoryError
+    from fts_mj.simulation import Leader
+
+    fix = "film a folder that 'fts-mj run' wrote, whose scenario.toml and trajectory.npz belong together"
+    n = scenario.network.n_agents
+    if traj.n_agents != n:
+        raise TrajectoryError(f"{where}: trajectory.npz holds {traj.n_agents} arms but its scenario.toml has "
+                              f"network.n_agents = {n}: {fix}")
+    t = np.asarray(traj.t, dtype=float)
+    if not np.isfinite(t).all() or (len(t) > 1 and not (np.diff(t) > 0).all()):
+        k = int(np.argmax(~np.isfinite(t))) if not np.isfinite(t).all() else int(np.argmax(~(np.diff(t) > 0))) + 1
+        raise TrajectoryError(f"{where}: trajectory.npz's time t is not finite and increasing (row {k}: t = "
+                              f"{t[k]!r} s after {t[k - 1] if k else float('nan')!r} s): {fix}")
+    if len(t) and (t[0] < -1e-9 or t[-1] > scenario.sim.t_final + scenario.sim.dt / 2):
+        raise TrajectoryError(f"{where}: trajectory.npz spans [{t[0]:g}, {t[-1]:g}] s, outside its scenario's run "
+                              f"[0, {scenario.sim.t_final:g}] s: {fix}")
+    for name in ("x", "x0"):
+        arr = np.asarray(getattr(traj, name), dtype=float)
+        bad = ~np.isfinite(arr) | (np.abs(np.nan_to_num(arr)) > _ANGLE_LIMIT)
+        if bad.any():
+            row = int(np.argwhere(bad)[0][0])
+            raise TrajectoryError(f"{where}: trajectory.npz's {name} holds {float(arr[tuple(np.argwhere(bad)[0])])!r} "
+                                  f"rad at t = {t[row]:g} s: angles must be finite and within ±{_ANGLE_LIMIT:g} rad "
+                                  f"to be drawn; {fix}")
+    joints = len(scenario.leader.position if scenario.leader.kind == "ramp" else scenario.leader.offset)
+    if traj.dof != joints:
+        raise TrajectoryError(f"{where}: trajectory.npz holds arms of {traj.dof} joints but its scenario.toml's "
+                              f"leader has {joints}: {fix}")
+    x0, _ = Leader(scenario, traj.dof).series(t)
+    err = np.abs(x0 - traj.x0)
+    if len(t) and not (err <= 1e-9 * np.maximum(1.0, np.abs(x0))).all():
+        row = int(np.argwhere(err > 1e-9 * np.maximum(1.0, np.abs(x0)))[0][0])
+        raise TrajectoryError(f"{where}: trajectory.npz's leader is not its scenario's (x0 = {traj.x0[row].tolist()} "
+                              f"rad at t = {t[row]:g} s, the scenario's leader gives {x0[row].tolist()}): a trajectory "
+                              f"from another scenario; {fix}")
 
 
 def _check_run_folder(args, scenario) -> None:

@@ -286,8 +286,11 @@ def _typed(value, par: Param, key: str, law: str):
     words = {float: "a number", int: "an integer", bool: "true or false", str: "a string", tuple: "a list"}
     bad = LawError(f"{key} = {value!r} must be {words.get(kind, kind.__name__)} for {law}")
     if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise bad
+        if not math.isfinite(value):  # a number, but not one a law can use (even where no bound is declared)
+            raise LawError(f"{key} = {value!r} must be a finite number for {law}; give a finite value"
+                           + (f" {_bounds(par)}" if _bounds(par) else ""))
         value = float(value)
     elif kind is int:
         if isinstance(value, bool) or not (isinstance(value, int) or isinstance(value, float) and value.is_integer()):
@@ -300,9 +303,18 @@ def _typed(value, par: Param, key: str, law: str):
     elif not isinstance(value, kind):
         raise bad
     if par.low is not None and not value >= par.low or par.high is not None and not value <= par.high:
-        span = f"[{par.low if par.low is not None else '-inf'}, {par.high if par.high is not None else 'inf'}]"
-        raise LawError(f"{key} = {value!r} must lie in {span} for {law}")
+        raise LawError(f"{key} = {value!r} must be {_bounds(par)} for {law}")
     return value
+
+
+def _bounds(par: Param) -> str:
+    """A parameter's declared bounds in words: "in [0, 1]", ">= 0" or "<= 5" ("" when none);
+    a one-sided bound is not written [0, inf], which reads as if inf were allowed."""
+    if par.low is not None and par.high is not None:
+        return f"in [{par.low}, {par.high}]"
+    if par.low is not None:
+        return f">= {par.low}"
+    return f"<= {par.high}" if par.high is not None else ""
 
 
 def _one_line(exc: BaseException) -> str:

@@ -128,8 +128,10 @@ class LawRuntime:
 
 
 def _numeric(v) -> bool:
+    """An array of numbers: floats or integers. Booleans are not torques (True would pass as
+    1 N m), nor are objects or strings."""
     try:
-        return v is not None and np.asarray(v).dtype.kind in "fiub"
+        return v is not None and np.asarray(v).dtype.kind in "fiu"
     except (TypeError, ValueError):
         return False
 
