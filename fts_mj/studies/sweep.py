@@ -3,9 +3,12 @@
 A sweep is planned up front (every scenario resolved and validated before the first run),
 then its runs go to a local process pool (spawn context) or a Dask distributed cluster.
 Each finished run is written atomically to ``OUT/runs/<key>.json`` where ``key`` hashes the
-resolved scenario TOML, so an interrupted sweep resumes and recomputes nothing already on
-disk; runs whose scenario is the same (a seed that changes nothing, say) are computed once.
-The key is the scenario only: after changing the code, delete ``OUT/runs`` to recompute.
+resolved scenario TOML and the content of the files the run reads outside the package (an
+arm outside models/, a plug-in law and the user's modules it imports:
+:mod:`fts_mj.studies.inputs`, which also says what is not covered), so an interrupted sweep
+resumes and recomputes nothing already on disk; runs whose scenario is the same (a seed that
+changes nothing, say) are computed once. A record made by other package code (its
+``code`` fingerprint) is recomputed.
 ``results.csv`` (one row per planned run, sorted by varied values then seed) and the plots
 are made from those files only, so they do not depend on where or in which order runs
 finished.
@@ -157,8 +160,25 @@ def _split_values(raw: str) -> list[str]:
 
 
 def scenario_key(toml: str) -> str:
-    """The run key: the first 20 hex digits of the SHA-256 of the resolved scenario TOML."""
-    return hashlib.sha256(toml.encode()).hexdigest()[:20]
+    """The run key: the first 20 hex digits of the SHA-256 of the resolved scenario TOML and of
+    the files the run reads outside the package, by path and content
+    (:func:`fts_mj.studies.inputs.external_inputs`: an arm outside models/ and what it
+    includes, a plug-in law's source and the user's modules it imports). Editing one of them
+    changes the key, so its old records are not reused. The paper's runs read none: their key
+    is the TOML's alone."""
+    return _key_and_inputs(toml)[0]
+
+
+def _key_and_inputs(toml: str) -> tuple[str, dict[str, str]]:
+    from fts_mj.scenario import tomllib
+    from fts_mj.studies.inputs import external_inputs
+
+    try:
+        inputs = external_inputs(tomllib.loads(toml))
+    except tomllib.TOMLDecodeError:  # not a scenario: keyed on its text, refused when it runs
+        inputs = {}
+    text = toml + "".join(f"\n# input {path} sha256 {digest}" for path, digest in inputs.items())
+    return hashlib.sha256(text.encode()).hexdigest()[:20], inputs
 
 
 def plan(base, varies: list[Vary], seeds: int = 1) -> list[RunSpec]:
@@ -238,8 +258,12 @@ def run_one(toml: str, tail: float) -> dict:
     from fts_mj.analysis.theory import analyse
     from fts_mj.fused import FusedLoopWarning
 
-    record: dict[str, Any] = {"key": scenario_key(toml), "tail_s": tail, "error": None,
-                              "code": code_fingerprint()}
+    from fts_mj.studies.inputs import NOT_COVERED
+
+    key, inputs = _key_and_inputs(toml)
+    # what the key covers besides the scenario and the package, and what it does not
+    record: dict[str, Any] = {"key": key, "tail_s": tail, "error": None, "code": code_fingerprint(),
+                              "inputs": inputs, "inputs_not_covered": NOT_COVERED}
     metrics: dict[str, Any] = {}
     scenario = traj = None
     data = tomllib.loads(toml)
