@@ -88,6 +88,9 @@ class FolderLock:
         folder = self.folder
         if folder.exists() and not folder.is_dir():
             raise OutputError(f"{self.option} {str(folder)!r} exists and is not a folder")
+        if folder.is_symlink() and not folder.exists():  # mkdir would say "File exists"
+            raise OutputError(f"{self.option} {str(folder)!r} is a symbolic link to nothing, or a loop of links: "
+                              "remove it, or choose another folder")
         try:
             folder.mkdir(parents=True, exist_ok=True)
             fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
@@ -96,8 +99,13 @@ class FolderLock:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
             os.close(fd)
+            if not holder:  # the writer released and emptied it, but a child it forked still holds the lock
+                raise OutputError(f"{self.option} {str(folder)!r} is locked by a process that left no pid: a child "
+                                  f"that a finished fts-mj process forked (a plug-in law's, say) still holds "
+                                  f"{str(folder / LOCK)!r}; end it (fuser -k {str(folder / LOCK)!r}) or choose "
+                                  "another folder") from None
             raise OutputError(f"{self.option} {str(folder)!r} is being written by another fts-mj process "
                               f"(pid {holder}); wait for it to finish or choose another folder") from None
         os.ftruncate(fd, 0)
@@ -243,6 +251,10 @@ class RunFolder:
         same = old.is_file() and old.read_text() == self.toml
         if self.state == "incomplete" and not old.is_file():
             return  # a set cut before its scenario.toml: nothing that names a run to protect
+        if not same and not present:  # a manifest that lists nothing: "holds a different run ()"
+            raise OutputError(f"--out {str(self.out)!r} holds a {MANIFEST} that lists no files (empty or written by "
+                              f"hand), so it cannot say which run it is: remove it, choose another folder or pass "
+                              "--force")
         if not same:
             what = "a different run" if self.state == "complete" else "an incomplete set of a different run"
             raise OutputError(f"--out {str(self.out)!r} holds {what} ({', '.join(present)}); "

@@ -367,10 +367,14 @@ class ScheduleConfig:
     rest_ratio: float | None = key(
         None, "target maximum rest ratio ε of a generated schedule (replaces rest_intervals); \"off\": use "
         "rest_intervals", range=REST_RATIO, none="off", label="rest ratio ε")
-    rho: float | None = key(None, "shortest communication interval ρ of a generated schedule; \"auto\": 0.1 μ",
+    rho: float | None = key(None, "shortest communication interval ρ of a generated schedule; \"auto\": 0.1 μ "
+                            "(at most (1 − ε) μ)",
                             unit="s", range=SECONDS, none="auto", needs=_GENERATED,
                             label="shortest communication ρ")
-    mu: float | None = key(None, "longest cycle μ of a generated schedule; \"auto\": 2 s", unit="s",
+    # the generator's defaults (fts_mj.network.generator.default_targets): with rho given, an
+    # auto mu of 2 s could be shorter than rho itself, so it scales with rho instead
+    mu: float | None = key(None, "longest cycle μ of a generated schedule; \"auto\": 2 s, or max(10 ρ, ρ / (1 − ε)) "
+                           "when schedule.rho is set", unit="s",
                            range=SECONDS, none="auto", needs=_GENERATED,
                            label="longest cycle μ")
     # rest intervals reaching past sim.t_final are cut there (dropped when they start after

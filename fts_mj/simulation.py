@@ -221,9 +221,19 @@ def check_log_fits(scenario: Scenario, *, n_links: int, dof: int = 2, fraction: 
     if have is None or need <= fraction * have:
         return
     every = scenario.sim.log_every * math.ceil(need / (fraction * have))
-    raise ScenarioError(f"the run's log would take {need / 2**30:.1f} GiB ({logged_rows(scenario)} logged steps of "
+    steps = scenario.sim.t_final / scenario.sim.dt
+    # figures in 3 digits: sim.t_final = 1e300 printed a 300-digit number of GiB
+    fix = (f"log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)" if every <= 1e9 and every < steps
+           else f"shorten sim.t_final ({scenario.sim.t_final:.3g} s is {steps:.3g} steps of sim.dt)")
+    rows = logged_rows(scenario)
+    raise ScenarioError(f"the run's log would take {_figure(need / 2**30)} GiB ({_figure(rows)} logged steps of "
                         f"{scenario.network.n_agents} arms), more than the {fraction * have / 2**30:.1f} GiB of memory "
-                        f"available; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
+                        f"available; {fix}")
+
+
+def _figure(v: float) -> str:
+    """A size in at most ~7 characters: 4340.2, or 4.34e+296 beyond a million."""
+    return f"{v:.1f}" if v < 1e6 else f"{v:.3g}"
 
 
 def setup(scenario: Scenario) -> Setup:

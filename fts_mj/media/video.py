@@ -55,6 +55,10 @@ def run_span(traj) -> tuple[float, float]:
 
 
 MAX_FPS = 240.0  # frames per second of video: above that no player shows the frames
+# ffmpeg refuses frame rates far below 1 (its time base is a ratio of 32-bit integers: 1e-9
+# failed with its own error); under 1 frame per second a video is a slide show: slow the
+# motion with --speed instead
+MIN_FPS = 1.0
 MAX_FRAMES = 1_000_000  # frames of one video (~9 h at 30 fps): more is a typo, not a film
 
 
@@ -62,6 +66,9 @@ def frame_times(t_start: float, t_end: float, *, fps: float, speed: float) -> np
     """Simulated times of the frames: ``floor((t_end - t_start) / speed * fps)`` of them."""
     if not (fps > 0 and math.isfinite(fps)):
         raise RenderError(f"fps = {fps!r} must be a positive number")
+    if fps < MIN_FPS:
+        raise RenderError(f"fps = {fps!r} is below the smallest allowed, {MIN_FPS:g} frame per second: for slow "
+                          f"motion lower --speed instead (0.5 = half speed)")
     if fps > MAX_FPS:
         raise RenderError(f"fps = {fps!r} is above the largest allowed, {MAX_FPS:g} "
                           f"(one simulated second would take {fps / speed:.3g} frames at speed {speed:g})")

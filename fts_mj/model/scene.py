@@ -107,6 +107,14 @@ def _load(path: Path):
     if not path.exists():
         raise ModelError(f"MJCF file {str(path)!r} does not exist (relative names are looked up in "
                          f"{str(MODELS_DIR)!r}, then in the working directory)")
+    # dm_control's words for these are "could not find decoder for resource ..."
+    if path.is_dir():
+        raise ModelError(f"MJCF file {str(path)!r} is a folder, not an .xml file (an empty model.arm or model.scene "
+                         f"names the models folder itself): give an MJCF file, e.g. model.arm = \"arm.xml\"")
+    if not path.is_file():
+        raise ModelError(f"MJCF file {str(path)!r} is not a regular file (a device or a pipe): give an MJCF .xml file")
+    if path.stat().st_size == 0:
+        raise ModelError(f"MJCF file {str(path)!r} is empty: give an MJCF .xml file with a <mujoco> model")
     try:
         return mjcf.from_path(str(path))
     except Exception as exc:  # dm_control raises several types; keep MuJoCo's message
@@ -231,6 +239,14 @@ def _load_spec(path: Path):
     if not path.exists():
         raise ModelError(f"MJCF file {str(path)!r} does not exist (relative names are looked up in "
                          f"{str(MODELS_DIR)!r}, then in the working directory)")
+    # dm_control's words for these are "could not find decoder for resource ..."
+    if path.is_dir():
+        raise ModelError(f"MJCF file {str(path)!r} is a folder, not an .xml file (an empty model.arm or model.scene "
+                         f"names the models folder itself): give an MJCF file, e.g. model.arm = \"arm.xml\"")
+    if not path.is_file():
+        raise ModelError(f"MJCF file {str(path)!r} is not a regular file (a device or a pipe): give an MJCF .xml file")
+    if path.stat().st_size == 0:
+        raise ModelError(f"MJCF file {str(path)!r} is empty: give an MJCF .xml file with a <mujoco> model")
     try:
         return mujoco.MjSpec.from_file(str(path))
     except Exception as exc:

@@ -88,9 +88,12 @@ def parse_vary(text: str) -> Vary:
     key, raw = key.strip(), raw.strip()
     if not sep or not key or not raw:
         raise ScenarioError(f"--vary expects {VARY_SYNTAX}, got {text!r}")
-    if ":" in raw and raw.count(":") != 2:
+    # a string key's values may hold colons themselves (controller.law = FILE.py:CLASS,
+    # model.arm = PACKAGE:PATH): for it a colon is never a range
+    ranged = ":" in raw and _takes_numbers(key)
+    if ranged and raw.count(":") != 2:
         raise ScenarioError(f"--vary {text!r}: a range is start:stop:count (three parts)")
-    if raw.count(":") == 2:
+    if ranged:
         parts = raw.split(":")
         try:
             a, b = float(parts[0]), float(parts[1])
@@ -118,6 +121,24 @@ def parse_vary(text: str) -> Vary:
     if len(set(map(repr, values))) != len(values):
         raise ScenarioError(f"--vary {text!r} lists a value twice")
     return Vary(key, values)
+
+
+def _takes_numbers(key: str) -> bool:
+    """Whether the scenario key ``key`` takes a number (a range start:stop:count can fill it);
+    law parameters (controller.params.NAME) and unknown keys count as numbers."""
+    import types
+    import typing
+
+    from fts_mj.scenario import SECTIONS
+
+    section, _, name = key.partition(".")
+    cls = SECTIONS.get(section)
+    hints = typing.get_type_hints(cls) if cls is not None else {}
+    if name not in hints:
+        return True
+    tp = hints[name]
+    args = typing.get_args(tp) if typing.get_origin(tp) in (typing.Union, types.UnionType) else (tp,)
+    return any(a in (float, int) for a in args)
 
 
 def _check_types(text: str, key: str, values: tuple) -> None:
@@ -268,9 +289,13 @@ def run_one(toml: str, tail: float) -> dict:
     scenario = traj = None
     data = tomllib.loads(toml)
     record["seed"] = data.get("sim", {}).get("seed")
+    caught: list = []
     try:
         scenario = scenario_from_dict(data, source="<sweep>")
-        with warnings.catch_warnings():  # recorded in the metrics; the sweep reports them once
+        # any other warning (numpy's RuntimeWarning...) is kept in the record and reported once
+        # by the sweep, in one line: a worker would print Python's two lines with the source
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
             warnings.simplefilter("ignore", TheoryWarning)
             warnings.simplefilter("ignore", ReferencePathWarning)  # metrics say controller_path_reason
             warnings.simplefilter("ignore", FusedLoopWarning)  # metrics["loop_note"] says why
@@ -305,6 +330,7 @@ def run_one(toml: str, tail: float) -> dict:
         if record["error"] is None:
             record["error"] = str(exc)
     metrics["complete"] = record["error"] is None
+    record["warnings"] = sorted({f"{w.category.__name__}: {w.message}".replace("\n", " ") for w in caught})
     metrics.pop("rest_intervals", None)
     record["metrics"] = {k: _json_safe(v) for k, v in metrics.items()}
     return record
@@ -452,6 +478,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
 
     out = Path(out)
     runs = out / RUNS_DIR  # created by the first record written
+    _check_out(out)  # before anything is computed, not when the first record is written
     records: dict[str, dict] = {}
     todo: dict[str, RunSpec] = {}
     for spec in specs:
@@ -496,11 +523,30 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
     notes = sorted({w for rec in records.values() for w in rec.get("metrics", {}).get("warnings") or []})
     for note in _one_per_kind(notes):  # once per sweep, not once per run or per varied value
         warnings.warn(TheoryWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
+    other = sorted({w for rec in records.values() for w in rec.get("warnings") or []})
+    for note in _one_per_kind(other):  # what the runs' code warned of, once, as one line
+        warnings.warn(UserWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
     paths = sorted({r for rec in records.values() if (r := rec.get("metrics", {}).get("controller_path_reason"))})
     for why in paths:
         warnings.warn(ReferencePathWarning(f"{why} (in some runs of this sweep)"), stacklevel=2)
     result = SweepResult(specs, records, computed, reused, out)
     return result
+
+
+def _check_out(out: Path) -> None:
+    """Refuse, in one line, a sweep folder or its runs/ that cannot hold records: a file, or a
+    symbolic link to nothing or to itself (mkdir said "File exists")."""
+    from fts_mj.errors import OutputError
+
+    for p in (out, out / RUNS_DIR):
+        if p.is_symlink() and not p.exists():
+            raise OutputError(f"{str(p)!r} is a symbolic link to nothing, or a loop of links: remove it, or give "
+                              "another --out")
+        if p.exists() and not p.is_dir():
+            raise OutputError(f"{str(p)!r} is a file, not a folder: a sweep keeps its records in {str(out / RUNS_DIR)!r}; "
+                              "move the file, or give another --out")
+        if not p.exists():
+            break  # made by the first record written
 
 
 def _bar(total: int, initial: int, enabled: bool):
