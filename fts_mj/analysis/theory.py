@@ -115,9 +115,13 @@ def _recip(x: float) -> float:
 def _l2_min(l1: float, A: float, B: float, c: float) -> tuple[float, float]:
     """The smallest l2 that C1–C4 admit for this l1, and the Γ attaining it."""
     g_star = _gamma_star(c)
-    lo, hi = _recip(B - l1), A - l1
-    gam = min(max(g_star, lo), hi)
-    return max(gam, _recip(gam) - c), gam
+    lo, hi = _recip(B - l1) if B > l1 else math.inf, A - l1
+    # at l1 = l1_max the interval is the one point A − l1 = 1/(B − l1); when A >> B (or
+    # B >> A) one of the two differences rounds to 0 there, and the other one is Γ
+    gam = lo if hi <= 0 else min(max(g_star, lo), hi)
+    # 1/Γ − c = Γ* + (Γ* − Γ)/(Γ Γ*), since 1/Γ* − c = Γ* exactly: the literal 1/Γ − c
+    # cancels for a large c (Γ ≈ 1/c) and can return ~c·1e-16 instead of ~1/c
+    return max(gam, g_star + (g_star - gam) / gam / g_star), gam
 
 
 def l1_upper(lam: float, gains) -> float:
@@ -160,10 +164,13 @@ def epsilon_max(lam: float, gains) -> EpsilonMax:
     if not l1_max > 0:
         return EpsilonMax(0.0, None, None, None)
     g_star = _gamma_star(c)
-    cands = [l1_max, B - _recip(g_star), A - g_star, B / 2.0]
+    # B − 1/Γ* written as 2 k3 λ − Γ* (1/Γ* = c + Γ*): the literal difference cancels for a
+    # large c; and A − w₋ with w₋ = (1 − r)/c = A/(1 + r) as A r/(1 + r), which does not
+    # cancel when c A is small
+    cands = [l1_max, 2.0 * gains.k3 * lam - g_star, A - g_star, B / 2.0]
     if c * A <= 1.0:
         r = math.sqrt(1.0 - c * A)
-        cands += [A - (1.0 + r) / c, A - (1.0 - r) / c]
+        cands += [A - (1.0 + r) / c, A * r / (1.0 + r)]
     best = EpsilonMax(0.0, None, None, None)
     for l1 in cands:
         if not 0.0 < l1 <= l1_max:

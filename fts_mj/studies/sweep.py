@@ -3,9 +3,12 @@
 A sweep is planned up front (every scenario resolved and validated before the first run),
 then its runs go to a local process pool (spawn context) or a Dask distributed cluster.
 Each finished run is written atomically to ``OUT/runs/<key>.json`` where ``key`` hashes the
-resolved scenario TOML, so an interrupted sweep resumes and recomputes nothing already on
-disk; runs whose scenario is the same (a seed that changes nothing, say) are computed once.
-The key is the scenario only: after changing the code, delete ``OUT/runs`` to recompute.
+resolved scenario TOML and the content of the files the run reads outside the package (an
+arm outside models/, a plug-in law and the user's modules it imports:
+:mod:`fts_mj.studies.inputs`, which also says what is not covered), so an interrupted sweep
+resumes and recomputes nothing already on disk; runs whose scenario is the same (a seed that
+changes nothing, say) are computed once. A record made by other package code (its
+``code`` fingerprint) is recomputed.
 ``results.csv`` (one row per planned run, sorted by varied values then seed) and the plots
 are made from those files only, so they do not depend on where or in which order runs
 finished.
@@ -88,9 +91,12 @@ def parse_vary(text: str) -> Vary:
     key, raw = key.strip(), raw.strip()
     if not sep or not key or not raw:
         raise ScenarioError(f"--vary expects {VARY_SYNTAX}, got {text!r}")
-    if ":" in raw and raw.count(":") != 2:
+    # a string key's values may hold colons themselves (controller.law = FILE.py:CLASS,
+    # model.arm = PACKAGE:PATH): for it a colon is never a range
+    ranged = ":" in raw and _takes_numbers(key)
+    if ranged and raw.count(":") != 2:
         raise ScenarioError(f"--vary {text!r}: a range is start:stop:count (three parts)")
-    if raw.count(":") == 2:
+    if ranged:
         parts = raw.split(":")
         try:
             a, b = float(parts[0]), float(parts[1])
@@ -118,6 +124,24 @@ def parse_vary(text: str) -> Vary:
     if len(set(map(repr, values))) != len(values):
         raise ScenarioError(f"--vary {text!r} lists a value twice")
     return Vary(key, values)
+
+
+def _takes_numbers(key: str) -> bool:
+    """Whether the scenario key ``key`` takes a number (a range start:stop:count can fill it);
+    law parameters (controller.params.NAME) and unknown keys count as numbers."""
+    import types
+    import typing
+
+    from fts_mj.scenario import SECTIONS
+
+    section, _, name = key.partition(".")
+    cls = SECTIONS.get(section)
+    hints = typing.get_type_hints(cls) if cls is not None else {}
+    if name not in hints:
+        return True
+    tp = hints[name]
+    args = typing.get_args(tp) if typing.get_origin(tp) in (typing.Union, types.UnionType) else (tp,)
+    return any(a in (float, int) for a in args)
 
 
 def _check_types(text: str, key: str, values: tuple) -> None:
@@ -160,8 +184,25 @@ def _split_values(raw: str) -> list[str]:
 
 
 def scenario_key(toml: str) -> str:
-    """The run key: the first 20 hex digits of the SHA-256 of the resolved scenario TOML."""
-    return hashlib.sha256(toml.encode()).hexdigest()[:20]
+    """The run key: the first 20 hex digits of the SHA-256 of the resolved scenario TOML and of
+    the files the run reads outside the package, by path and content
+    (:func:`fts_mj.studies.inputs.external_inputs`: an arm outside models/ and what it
+    includes, a plug-in law's source and the user's modules it imports). Editing one of them
+    changes the key, so its old records are not reused. The paper's runs read none: their key
+    is the TOML's alone."""
+    return _key_and_inputs(toml)[0]
+
+
+def _key_and_inputs(toml: str) -> tuple[str, dict[str, str]]:
+    from fts_mj.scenario import tomllib
+    from fts_mj.studies.inputs import external_inputs
+
+    try:
+        inputs = external_inputs(tomllib.loads(toml))
+    except tomllib.TOMLDecodeError:  # not a scenario: keyed on its text, refused when it runs
+        inputs = {}
+    text = toml + "".join(f"\n# input {path} sha256 {digest}" for path, digest in inputs.items())
+    return hashlib.sha256(text.encode()).hexdigest()[:20], inputs
 
 
 def plan(base, varies: list[Vary], seeds: int = 1) -> list[RunSpec]:
@@ -242,15 +283,23 @@ def run_one(toml: str, tail: float) -> dict:
     from fts_mj.analysis.theory import analyse
     from fts_mj.fused import FusedLoopWarning
 
-    record: dict[str, Any] = {"key": scenario_key(toml), "tail_s": tail, "error": None,
-                              "code": code_fingerprint()}
+    from fts_mj.studies.inputs import NOT_COVERED
+
+    key, inputs = _key_and_inputs(toml)
+    # what the key covers besides the scenario and the package, and what it does not
+    record: dict[str, Any] = {"key": key, "tail_s": tail, "error": None, "code": code_fingerprint(),
+                              "inputs": inputs, "inputs_not_covered": NOT_COVERED}
     metrics: dict[str, Any] = {}
     scenario = traj = None
     data = tomllib.loads(toml)
     record["seed"] = data.get("sim", {}).get("seed")
+    caught: list = []
     try:
         scenario = scenario_from_dict(data, source="<sweep>")
-        with warnings.catch_warnings():  # recorded in the metrics; the sweep reports them once
+        # any other warning (numpy's RuntimeWarning...) is kept in the record and reported once
+        # by the sweep, in one line: a worker would print Python's two lines with the source
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
             warnings.simplefilter("ignore", TheoryWarning)
             warnings.simplefilter("ignore", ReferencePathWarning)  # metrics say controller_path_reason
             warnings.simplefilter("ignore", FusedLoopWarning)  # metrics["loop_note"] says why
@@ -285,6 +334,7 @@ def run_one(toml: str, tail: float) -> dict:
         if record["error"] is None:
             record["error"] = str(exc)
     metrics["complete"] = record["error"] is None
+    record["warnings"] = sorted({f"{w.category.__name__}: {w.message}".replace("\n", " ") for w in caught})
     metrics.pop("rest_intervals", None)
     record["metrics"] = metrics
     # as it will be on disk (a non-finite number null, named under "non_finite"): a resumed
@@ -465,6 +515,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
 
     out = Path(out)
     runs = out / RUNS_DIR  # created by the first record written
+    _check_out(out)  # before anything is computed, not when the first record is written
     records: dict[str, dict] = {}
     todo: dict[str, RunSpec] = {}
     for spec in specs:
@@ -539,6 +590,9 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
     notes = sorted({w for rec in records.values() for w in rec.get("metrics", {}).get("warnings") or []})
     for note in _one_per_kind(notes):  # once per sweep, not once per run or per varied value
         warnings.warn(TheoryWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
+    other = sorted({w for rec in records.values() for w in rec.get("warnings") or []})
+    for note in _one_per_kind(other):  # what the runs' code warned of, once, as one line
+        warnings.warn(UserWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
     paths = sorted({r for rec in records.values() if (r := rec.get("metrics", {}).get("controller_path_reason"))})
     for why in paths:
         warnings.warn(ReferencePathWarning(f"{why} (in some runs of this sweep)"), stacklevel=2)
@@ -552,6 +606,22 @@ def lost_record(spec: RunSpec, why: str, tail: float) -> dict:
     return {"key": spec.key, "tail_s": tail, "code": code_fingerprint(), "seed": spec.seed,
             "error": f"the run did not finish: {why}; nothing of it was kept",
             "metrics": {"complete": False}}
+
+
+def _check_out(out: Path) -> None:
+    """Refuse, in one line, a sweep folder or its runs/ that cannot hold records: a file, or a
+    symbolic link to nothing or to itself (mkdir said "File exists")."""
+    from fts_mj.errors import OutputError
+
+    for p in (out, out / RUNS_DIR):
+        if p.is_symlink() and not p.exists():
+            raise OutputError(f"{str(p)!r} is a symbolic link to nothing, or a loop of links: remove it, or give "
+                              "another --out")
+        if p.exists() and not p.is_dir():
+            raise OutputError(f"{str(p)!r} is a file, not a folder: a sweep keeps its records in {str(out / RUNS_DIR)!r}; "
+                              "move the file, or give another --out")
+        if not p.exists():
+            break  # made by the first record written
 
 
 def _bar(total: int, initial: int, enabled: bool):
