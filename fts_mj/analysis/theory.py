@@ -121,7 +121,10 @@ def _l2_min(l1: float, A: float, B: float, c: float) -> tuple[float, float]:
     gam = lo if hi <= 0 else min(max(g_star, lo), hi)
     # 1/Γ − c = Γ* + (Γ* − Γ)/(Γ Γ*), since 1/Γ* − c = Γ* exactly: the literal 1/Γ − c
     # cancels for a large c (Γ ≈ 1/c) and can return ~c·1e-16 instead of ~1/c
-    return max(gam, g_star + (g_star - gam) / gam / g_star), gam
+    # (at gains so extreme that Γ or Γ* rounds to 0 or Γ to inf, the literal form's IEEE limit)
+    finite = 0.0 < gam < math.inf and g_star > 0.0
+    g = g_star + (g_star - gam) / gam / g_star if finite else _recip(gam) - c
+    return max(gam, g), gam
 
 
 def l1_upper(lam: float, gains) -> float:
