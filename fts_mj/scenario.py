@@ -538,13 +538,13 @@ class Scenario:
 
     def __post_init__(self) -> None:
         _check_ranges(self)
-        # the graphs and the schedule validate themselves (Assumption 2.1, interval order);
-        # nothing built here is kept: the run's Setup builds its own, once
-        from fts_mj.network.build import build_schedule
+        # the graphs and the schedule validate themselves (Assumption 2.1, interval order), built
+        # by the same builder as the run's (so per_link checks the listed global schedule it
+        # runs); nothing built here is kept: the run's Setup builds its own, once
+        from fts_mj.network.build import run_schedule
 
         _check_network(self.network, self.sim.seed)
-        _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed, dt=self.sim.dt),
-                          self.sim.dt)
+        _check_against_dt(run_schedule(self), self.sim.dt)
 
     # -- conversions -------------------------------------------------------------------
     def to_dict(self) -> dict[str, dict[str, Any]]:
@@ -865,9 +865,9 @@ def _convert(value: Any, tp: Any, key: str, *, none: str | None = None) -> Any:
 def _check_network(network: NetworkConfig, seed: int) -> None:
     """G and G_B of ``network`` meet Assumption 2.1 (raises GraphError). Cached on the frozen
     config: replace() on any other key does not check the (N x N) graph again."""
-    from fts_mj.network.graph import build_graph, estimator_graph
+    from fts_mj.network.build import build_graphs
 
-    estimator_graph(network, build_graph(network, seed=seed), seed=seed)
+    build_graphs(network, seed=seed)
 
 
 def _check_against_dt(schedule, dt: float) -> None:

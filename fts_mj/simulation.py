@@ -19,9 +19,9 @@ import numpy as np
 from fts_mj.control.reference import ReferenceFollowers
 from fts_mj.errors import DivergenceError, ModelError, ScenarioError
 from fts_mj.model.plant import Plant
-from fts_mj.network.build import build_schedule
-from fts_mj.network.gate import Gate, IntermittentGate
-from fts_mj.network.graph import EdgeList, Graph, build_graph, estimator_graph
+from fts_mj.network.build import build_gate, build_graphs, links_channel, run_schedule
+from fts_mj.network.gate import Gate
+from fts_mj.network.graph import EdgeList, Graph
 from fts_mj.network.schedule import Schedule
 from fts_mj.control.compiled import LOG_FIELDS  # columns of the log buffer
 from fts_mj.control.params import LawParams
@@ -227,39 +227,21 @@ def check_log_fits(scenario: Scenario, *, n_links: int, dof: int = 2, fraction: 
 
 
 def setup(scenario: Scenario) -> Setup:
-    """Build the graphs, schedule, gate, plant and initial state of ``scenario``."""
+    """Build the graphs, schedule, gate, plant and initial state of ``scenario``: the one place a
+    run is made from a scenario. Its graphs, global schedule and gate come from
+    :mod:`fts_mj.network.build`, as every other caller's do."""
     from fts_mj.model.scene import compile_scene
 
-    graph = build_graph(scenario.network, seed=scenario.sim.seed)
-    gb = estimator_graph(scenario.network, graph, seed=scenario.sim.seed)
-    sched_cfg = scenario.schedule
-    if scenario.links.schedule == "per_link":  # the generator draws the links' schedules; the global one is listed
-        import dataclasses
-
-        sched_cfg = dataclasses.replace(sched_cfg, rest_ratio=None, rho=None, mu=None)
-    schedule = build_schedule(sched_cfg, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt)
+    graph, gb = build_graphs(scenario.network, seed=scenario.sim.seed)
+    schedule = run_schedule(scenario)
     scene = compile_scene(scenario)
     check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges), dof=scene.dof)  # before MjData, the log
     plant = make_plant(scenario, scene)
     model = make_controller_model(scenario, plant, scene)
     x, xd, vhat = initial_state(scenario, scene.dof)
     Leader(scenario, scene.dof)  # its dimension is checked before anything runs
-    return Setup(scenario, graph, gb, schedule, make_gate(scenario, schedule, graph, gb), plant, model, x, xd, vhat,
+    return Setup(scenario, graph, gb, schedule, build_gate(scenario, schedule, graph, gb), plant, model, x, xd, vhat,
                  scene)
-
-
-def links_default(scenario: Scenario) -> bool:
-    """True when [links] is the paper's network: one global schedule, no loss, no delay, no
-    held data, no link resting on its own."""
-    lk = scenario.links
-    return (lk.schedule == "global" and (lk.loss == "none" or lk.loss_rate == 0.0) and not lk.rest_intervals
-            and not links_channel(scenario))
-
-
-def links_channel(scenario: Scenario) -> bool:
-    """True when messages go through the stateful channel (links.delay or links.stale = "hold")."""
-    lk = scenario.links
-    return lk.delay != "none" or lk.stale == "hold"
 
 
 def controller_path(scenario: Scenario) -> tuple[str, str | None]:
@@ -273,21 +255,6 @@ def controller_path(scenario: Scenario) -> tuple[str, str | None]:
         return "reference", (f"{what} needs the per-agent reference runtime (the compiled kernel has no delayed or "
                              "held messages); controller.implementation = 'compiled' ran as 'reference'")
     return impl, None
-
-
-def make_gate(scenario: Scenario, schedule: Schedule, graph: Graph, gb: Graph) -> Gate:
-    """The paper's :class:`IntermittentGate`, or a :class:`~fts_mj.network.links.LinkGate` when
-    [links] asks for per-link schedules or loss (on every link of G and G_B), inside a
-    :class:`~fts_mj.network.channel.Channel` with a delay or held data."""
-    if links_default(scenario):
-        return IntermittentGate(schedule)
-    from fts_mj.network.channel import build_channel
-    from fts_mj.network.links import build_link_gate
-
-    pairs = list(zip(graph.edges.send, graph.edges.recv)) + list(zip(gb.edges.send, gb.edges.recv))
-    gate = build_link_gate(scenario.links, scenario.schedule, schedule, pairs, t_final=scenario.sim.t_final,
-                           dt=scenario.sim.dt, seed=scenario.sim.seed)
-    return build_channel(scenario.links, gate, seed=scenario.sim.seed)
 
 
 class _ReferenceTick:

@@ -305,18 +305,16 @@ class TheoryReport:
 def analyse(scenario, *, graph=None, estimator_graph=None, schedule=None, initial=None,
             v0_variable: str = "disagreement") -> TheoryReport:
     """The theory of a scenario. Pieces already built for a run (``Setup``'s graph, G_B,
-    schedule, and ``initial = (x, xd, vhat)``) may be passed in; otherwise they are built."""
-    from fts_mj.network.graph import build_graph
-    from fts_mj.network.graph import estimator_graph as build_gb
-    from fts_mj.network.build import build_schedule
+    schedule, and ``initial = (x, xd, vhat)``) may be passed in; otherwise they are built by
+    :mod:`fts_mj.network.build`, as the run builds them (no MuJoCo scene is compiled)."""
+    from fts_mj.network.build import build_graphs, run_schedule
 
-    seed = scenario.sim.seed
-    if graph is None:
-        graph = build_graph(scenario.network, seed=seed)
-    if estimator_graph is None:
-        estimator_graph = build_gb(scenario.network, graph, seed=seed)
+    if graph is None or estimator_graph is None:
+        g_built, gb_built = build_graphs(scenario.network, seed=scenario.sim.seed)
+        graph = g_built if graph is None else graph
+        estimator_graph = gb_built if estimator_graph is None else estimator_graph
     if schedule is None:
-        schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=seed, dt=scenario.sim.dt)
+        schedule = run_schedule(scenario)
     if initial is None:
         from fts_mj.simulation import initial_state
 

@@ -545,9 +545,9 @@ def write_report(rep: dict, scenario, out, *, formats=("png",), dpi: int = 110) 
         write_text(out / "scenario.toml", scenario.to_toml())
         return [out / "states.npz", out / "report.json", out / "report.md", out / "scenario.toml"]
     written = [plot_terms(rep["_x"], rep["_terms"], out / "terms_vs_q2.png", **fo)]
-    from fts_mj.network.build import build_schedule
+    from fts_mj.network.build import run_schedule
 
-    rest = [list(r) for r in build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt).rest]
+    rest = [list(r) for r in run_schedule(scenario).rest]  # the global schedule the closed loop ran
     if "_trajectory" in rep:
         written.append(plot_trajectory_difference(rep["_trajectory"], rest, out / "trajectory_difference.png", **fo))
         written.append(plot_mismatch(rep["_mismatch"], rest, out / "mismatch.png", **fo))

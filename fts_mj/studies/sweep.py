@@ -233,7 +233,7 @@ def run_one(toml: str, tail: float) -> dict:
 
     from fts_mj.errors import DivergenceError, FtsMjError
     from fts_mj.scenario import scenario_from_dict, tomllib
-    from fts_mj.network.build import build_schedule
+    from fts_mj.network.build import run_schedule
     from fts_mj.api import simulate
     from fts_mj.analysis.theory import analyse
     from fts_mj.fused import FusedLoopWarning
@@ -268,8 +268,7 @@ def run_one(toml: str, tail: float) -> dict:
         metrics["rms_torque"] = float(np.sqrt(np.mean(traj.tau ** 2)))  # effort over the run, joints and arms
     try:
         if scenario is not None:
-            schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed,
-                                      dt=scenario.sim.dt)
+            schedule = run_schedule(scenario)  # the global schedule the run used (per_link: the listed one)
             if "bound_T_best" not in metrics:  # simulate() computed the theory unless it refused the run
                 th = analyse(scenario, schedule=schedule)
                 metrics.update(bound_T_best=th.bound_T_best, bound_T1=th.bound_T1, bound_T=th.bound_T,
