@@ -493,7 +493,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     done = k + 1 if error is None else k  # steps whose torque was applied
     logged = rows_written  # the failing tick's row is logged too when its state was sound
     traj = _trajectory(log[:logged], logged_k[:logged] * dt, lead, e, eb, delivered[:logged],
-                       delivered_b[:logged])
+                       delivered_b[:logged], st.schedule)
     if two:
         traj.delivered_s = delivered_s[:logged]
     if extra_log is not None:
@@ -554,11 +554,13 @@ def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
 
 
 def _trajectory(log: np.ndarray, t: np.ndarray, lead: Leader, e: EdgeList, eb: EdgeList, delivered: np.ndarray,
-                delivered_b: np.ndarray) -> Trajectory:
+                delivered_b: np.ndarray, schedule: Schedule) -> Trajectory:
     f = {name: log[:, c] for c, name in enumerate(LOG_FIELDS)}  # views: no second copy of the log
     x0, xd0 = lead.series(t)
+    # schedule_up is a function of time: tabulated here at the logged t = k dt, the same
+    # comparisons the gate makes (Schedule.communicating_at), so no step of the loop logs it
     return Trajectory(t=t, x0=x0, xd0=xd0,
-                      communicating=delivered.any(axis=1), **f,
+                      communicating=delivered.any(axis=1), schedule_up=schedule.communicating_at(t), **f,
                       links=np.stack([e.send, e.recv], axis=1).astype(np.int64), link_weights=e.weight.copy(),
                       delivered=delivered,
                       estimator_links=np.stack([eb.send, eb.recv], axis=1).astype(np.int64),

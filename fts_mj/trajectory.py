@@ -20,23 +20,37 @@ class Trajectory:
     xd: np.ndarray  # (steps, N, dof) joint velocities [rad/s]
     x0: np.ndarray  # (steps, dof) leader position [rad]
     xd0: np.ndarray  # (steps, dof) leader velocity [rad/s]
-    vhat: np.ndarray  # (steps, N, dof) velocity estimates [rad/s]
+    # the paper's law's own log (a plug-in law without them: vhat NaN, phi, psi, s zero)
+    vhat: np.ndarray  # (steps, N, dof) velocity estimates (19) [rad/s]
     tau: np.ndarray  # (steps, N, dof) applied torques [N m]
     phi: np.ndarray  # (steps, N, dof) auxiliary variable (16)
     psi: np.ndarray  # (steps, N, dof) auxiliary variable (17)
     s: np.ndarray  # (steps, N, dof) virtual error (18)
-    communicating: np.ndarray  # (steps,) bool: some link of G delivered at t
+    # (steps,) bool: some link of G delivered exchange 1 (the state) at t, i.e. delivered.any(1).
+    # NOT the schedule: under loss it is false on rows where exchange 2 got through, and with
+    # per-link schedules links rest on their own. Rests are ``schedule_up``; kept for old runs.
+    communicating: np.ndarray
     links: np.ndarray  # (E, 2) int: (sender, receiver) of each link of G; 0 is the leader
     link_weights: np.ndarray  # (E,) a_ij of each link of G
-    delivered: np.ndarray  # (steps, E) bool: link e of G delivered the tick's messages
+    # (steps, E) bool: link e of G delivered exchange 1 (the sender's state message) at the row's
+    # control tick (the last tick with a control period); with a delay or held data: a fresh
+    # message arrived and was used
+    delivered: np.ndarray
     estimator_links: np.ndarray  # (E_B, 2) int: links of G_B (19), as ``links``
     estimator_link_weights: np.ndarray  # (E_B,) b_ij
-    estimator_delivered: np.ndarray  # (steps, E_B) bool
+    estimator_delivered: np.ndarray  # (steps, E_B) bool: link e of G_B delivered exchange 1, as ``delivered``
+    # (steps,) bool: the run's global schedule communicates at t (false inside its rest
+    # intervals, metrics.json's rest_intervals); a function of time, tabulated from the schedule.
+    # Every run writes it; None only for a run saved before it existed.
+    schedule_up: np.ndarray | None = None
     # present only when the feature is on (None otherwise, and not saved):
     tau_command: np.ndarray | None = None  # (steps, N, dof) torque the law asked for [N m] (actuator.torque_limit)
     x_measured: np.ndarray | None = None  # (steps, N, dof) angles the controller measured [rad] ([sensor])
     xd_measured: np.ndarray | None = None  # (steps, N, dof) velocities the controller measured [rad/s]
-    delivered_s: np.ndarray | None = None  # (steps, E) bool: link e of G delivered exchange 2 (s) ([links] loss)
+    # (steps, E) bool: link e of G delivered exchange 2 (the sender's s) at the row's tick; absent
+    # when exchange 2 always goes as exchange 1 (then it is ``delivered``): saved with [links] loss
+    # or a uniform delay
+    delivered_s: np.ndarray | None = None
     # (steps, E, 2) [s]: age t - t_send of the data link e of G has in use, per exchange (state, s);
     # NaN when none is in use (links.delay or links.stale = "hold")
     age: np.ndarray | None = None
@@ -60,6 +74,16 @@ class Trajectory:
         """Every array by name, as saved (the optional ones only when present)."""
         out = {f.name: getattr(self, f.name) for f in self._array_fields() if getattr(self, f.name) is not None}
         return {**out, **(self.law or {})}
+
+    def delivered_in(self, exchange: int) -> np.ndarray:
+        """(rows, E) bool: what each link of G delivered in ``exchange`` 1 (the sender's state
+        x, ẋ, v̂) or 2 (its s) at each logged step. Exchange 2 is ``delivered_s`` when the run
+        logged it, else it went exactly as exchange 1 (``delivered``)."""
+        if exchange not in (1, 2):
+            from fts_mj.errors import TrajectoryError
+
+            raise TrajectoryError(f"delivered_in({exchange!r}): a tick has exchanges 1 (the state) and 2 (s)")
+        return self.delivered if exchange == 1 or self.delivered_s is None else self.delivered_s
 
     @classmethod
     def _array_fields(cls):
@@ -86,11 +110,12 @@ class Trajectory:
                     fh.write(self.to_csv().encode())
 
     def csv_columns(self) -> list[str]:
-        """Column names of :meth:`to_csv`: ``t``, ``communicating``, ``x0[j]``, ``xd0[j]``, then
+        """Column names of :meth:`to_csv`: ``t``, ``communicating``, ``schedule_up`` (when logged),
+        ``x0[j]``, ``xd0[j]``, then
         per-agent arrays as ``x[i][j]`` (agent i = 1..N, joint j = 1..dof, both 1-based), then,
         when logged, the data's ages as ``age[s-r][x]`` (link s -> r of G, exchange x = 1, 2) [s]."""
         joints = range(1, self.dof + 1)
-        cols = ["t", "communicating"] + [f"{name}[{j}]" for name in ("x0", "xd0") for j in joints]
+        cols = ["t", *self._flags()] + [f"{name}[{j}]" for name in ("x0", "xd0") for j in joints]
         for f in self._per_agent():
             cols += [f"{f.name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
         if self.age is not None:
@@ -99,6 +124,10 @@ class Trajectory:
             cols += [f"{name}[{i}][{j}]" for i in range(1, self.n_agents + 1) for j in joints]
         return cols
 
+    def _flags(self) -> list[str]:
+        """The (rows,) bool columns of the CSV, written 0/1."""
+        return ["communicating"] + (["schedule_up"] if self.schedule_up is not None else [])
+
     def _per_agent(self) -> list:
         """The fields of shape (rows, N, dof) that are present."""
         return [f for f in self._array_fields() if getattr(self, f.name) is not None and f.name not in self.SHAPES
@@ -106,10 +135,11 @@ class Trajectory:
 
     def to_csv(self) -> str:
         """One row per logged step, a header of :meth:`csv_columns`; floats as repr (exact),
-        ``communicating`` as 0/1."""
+        ``communicating`` and ``schedule_up`` as 0/1."""
         import io
 
-        blocks = [self.t[:, None], self.communicating[:, None].astype(float), self.x0, self.xd0]
+        flags = self._flags()
+        blocks = [self.t[:, None], *(getattr(self, f)[:, None].astype(float) for f in flags), self.x0, self.xd0]
         blocks += [getattr(self, f.name).reshape(len(self), -1) for f in self._per_agent()]
         if self.age is not None:
             blocks.append(self.age.reshape(len(self), -1))
@@ -119,7 +149,8 @@ class Trajectory:
         buf.write(",".join(self.csv_columns()) + "\n")
         for row in table:
             cells = [repr(float(v)) for v in row]
-            cells[1] = "1" if row[1] else "0"
+            for c in range(1, 1 + len(flags)):
+                cells[c] = "1" if row[c] else "0"
             buf.write(",".join(cells) + "\n")
         return buf.getvalue()
 
@@ -149,10 +180,11 @@ class Trajectory:
         traj._check_shapes(where)
         return traj
 
-    OPTIONAL = ("tau_command", "x_measured", "xd_measured", "delivered_s", "age")  # saved only when the run has them
+    # saved only when the run has them (schedule_up: every run since it was added; older files lack it)
+    OPTIONAL = ("schedule_up", "tau_command", "x_measured", "xd_measured", "delivered_s", "age")
 
     # each array's shape in symbols: rows (logged steps), n (agents), E and E_B (links of G, G_B)
-    SHAPES = {"t": ("rows",), "communicating": ("rows",), "x0": ("rows", "dof"), "xd0": ("rows", "dof"),
+    SHAPES = {"t": ("rows",), "communicating": ("rows",), "schedule_up": ("rows",), "x0": ("rows", "dof"), "xd0": ("rows", "dof"),
               "links": ("E", 2), "link_weights": ("E",), "delivered": ("rows", "E"),
               "estimator_links": ("E_B", 2), "estimator_link_weights": ("E_B",),
               "estimator_delivered": ("rows", "E_B"), "delivered_s": ("rows", "E"),

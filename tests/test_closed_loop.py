@@ -16,14 +16,15 @@ def test_estimator_and_positions_converge(paper_run):
 
 def test_rest_intervals_zero_phi_psi_and_freeze_estimator(paper_run):
     tr = paper_run.trajectory
-    rest = ~tr.communicating
+    rest = ~tr.schedule_up  # the global schedule, not what a link delivered
     assert rest.sum() > 3000  # 4.2 s of rest at 1 ms
     assert np.all(tr.phi[rest] == 0) and np.all(tr.psi[rest] == 0)
     # vhat is constant over each rest interval
     for s, e in paper_run.scenario.schedule.rest_intervals:
         inside = (tr.t >= s) & (tr.t < e)
+        assert np.array_equal(rest[inside], np.ones(inside.sum(), dtype=bool))
         assert np.all(tr.vhat[inside] == tr.vhat[inside][0])
-    comm = tr.communicating
+    comm = tr.schedule_up
     assert np.abs(tr.phi[comm]).max() > 0.1  # and they act otherwise
 
 

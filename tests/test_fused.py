@@ -15,7 +15,7 @@ from fts_mj.errors import DivergenceError, ScenarioError
 from fts_mj.fused import FusedLoopWarning, fallback_reason
 from fts_mj.simulation import run, setup
 
-ARRAYS = ("t", "x", "xd", "x0", "xd0", "vhat", "tau", "phi", "psi", "s", "communicating", "delivered",
+ARRAYS = ("t", "x", "xd", "x0", "xd0", "vhat", "tau", "phi", "psi", "s", "communicating", "schedule_up", "delivered",
           "estimator_delivered", "delivered_s", "tau_command")
 
 SHORT = {"sim.t_final": 0.6, "schedule.clip_to_run": True, "schedule.rest_intervals": [[0.1, 0.25], [0.4, 0.5]]}

@@ -38,9 +38,10 @@ def in_rest(t, rest):
 
 
 def test_the_run_rests_on_the_listed_global_schedule(per_link_run):
-    m = per_link_run.metrics
+    m, tr = per_link_run.metrics, per_link_run.trajectory
     assert m["rest_intervals"] == RUN_REST
     assert m["rest_ratio_max"] == pytest.approx(RUN_EPSILON, abs=1e-12)
+    np.testing.assert_array_equal(tr.schedule_up, ~in_rest(tr.t, RUN_REST))
 
 
 def test_theory_reads_the_runs_schedule(per_link, per_link_run):
@@ -90,6 +91,20 @@ def test_dynamics_report_shades_the_runs_rests(per_link, tmp_path, monkeypatch):
     rep = {"_x": None, "_terms": None, "_trajectory": None, "_mismatch": None}
     dynamics.write_report(rep, per_link, tmp_path)
     assert seen == {"plot_trajectory_difference": RUN_REST, "plot_mismatch": RUN_REST}
+
+
+def test_video_badge_reads_the_runs_schedule(per_link, per_link_run):
+    """A new run's schedule_up, and an old run's file without it (rebuilt from its scenario)."""
+    import dataclasses
+
+    from fts_mj.media.video import frame_states
+
+    tr = per_link_run.trajectory
+    times = np.arange(0.0, 3.0, 0.05)
+    want = ~in_rest(times, RUN_REST)
+    for traj in (tr, dataclasses.replace(tr, schedule_up=None)):
+        states = frame_states(per_link, traj, times, links=[(0, 1)])
+        np.testing.assert_array_equal([f.schedule_up for f in states], want)
 
 
 def test_validation_checks_the_schedule_the_run_uses():

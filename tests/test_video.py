@@ -85,7 +85,7 @@ def gold(pixels):
 def test_rest_and_communication_differ_in_edges_and_status(short_run, renderer):
     s, traj = short_run
     comm, rest = state_at(s, traj, renderer, 0.25), state_at(s, traj, renderer, 1.2)
-    assert comm.communicating and not rest.communicating and comm.links.all() and not rest.links.any()
+    assert comm.schedule_up and not rest.schedule_up and comm.links.all() and not rest.links.any()
     # the 3D layer alone (the HUD's labels may cover a link at this small size)
     f_comm, f_rest = renderer.render(comm, hud=False), renderer.render(rest, hud=False)
     # the midpoint of every drawn link (leader pin and follower edges), a 7x7 pixel window

@@ -69,7 +69,7 @@ class FrameState:
     x: np.ndarray  # (N, dof) joint angles [rad]
     x0: np.ndarray  # (dof,) leader pose [rad]
     links: np.ndarray  # (E,) bool: the gate delivers on link e at t (order of SceneRenderer.links)
-    communicating: bool  # the run's logged gate state (leader -> follower 1)
+    schedule_up: bool  # the run's global schedule communicates at t (false: the REST badge)
     error: float  # max over arms and joints of |x_i - x0| [rad]
     saturated: np.ndarray | None = None  # (N, dof) bool: the motor clipped the law's torque (actuator.torque_limit)
     # (E,) [s]: age of the data link e uses (older of its directions), NaN when none is in use;
@@ -369,9 +369,9 @@ class SceneRenderer:
         boxes = {}
         boxes["time"] = draw_label(frame, f"t = {state.t:6.2f} s", x, y, g, pad=pad)
         y += boxes["time"][3] + pad
-        status = "COMMUNICATING" if state.communicating else "REST"
+        status = "COMMUNICATING" if state.schedule_up else "REST"
         boxes["status"] = draw_label(frame, status, x, y, self.glyphs_bold, color=HUD_TEXT,
-                                     background=STATUS_ON if state.communicating else STATUS_OFF, opacity=1.0,
+                                     background=STATUS_ON if state.schedule_up else STATUS_OFF, opacity=1.0,
                                      pad=pad)
         y += boxes["status"][3] + pad
         boxes["error"] = draw_label(frame, f"max |x_i - x0| = {state.error:.2e} rad", x, y, g, pad=pad)

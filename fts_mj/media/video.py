@@ -85,7 +85,9 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
     """One :class:`FrameState` per time, from the logged row at or before it. ``links`` are the
     (a, b) node pairs to colour, each on when every logged direction of it delivered at that
     row (``traj.delivered``): what the run's gate did, whatever gate it was. With logged ages
-    (``traj.age``) each link also carries the age of the data it uses (see ``FrameState.ages``)."""
+    (``traj.age``) each link also carries the age of the data it uses (see ``FrameState.ages``).
+    The REST badge is the global schedule (``traj.schedule_up``; for a run saved before that
+    array existed, the scenario's schedule as the run built it), not whether a link delivered."""
     if traj.n_agents != scenario.network.n_agents:
         raise RenderError(f"the trajectory has {traj.n_agents} arms but the scenario has "
                           f"network.n_agents = {scenario.network.n_agents}")
@@ -93,6 +95,11 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
     directions = [[index[d] for d in ((a, b), (b, a)) if d in index] for a, b in links]
     rows = np.clip(np.searchsorted(traj.t, np.asarray(times) + 1e-9, side="right") - 1, 0, len(traj) - 1)
     err = traj.position_error
+    up = traj.schedule_up
+    if up is None:
+        from fts_mj.network.build import run_schedule
+
+        up = run_schedule(scenario).communicating_at(traj.t)
     # with a torque limit the log holds what the law asked for: a joint is saturated where the
     # applied torque differs from it (the motor clipped it)
     clipped = None if traj.tau_command is None else ~np.isclose(traj.tau, traj.tau_command, rtol=1e-12, atol=1e-12)
@@ -103,7 +110,7 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
         ages = None
         if traj.age is not None:  # the state's (exchange 1) age, the older direction; NaN: nothing in use
             ages = np.array([_oldest(traj.age[r, d, 0]) for d in directions])
-        out.append(FrameState(float(traj.t[r]), traj.x[r], traj.x0[r], on, bool(traj.communicating[r]),
+        out.append(FrameState(float(traj.t[r]), traj.x[r], traj.x0[r], on, bool(up[r]),
                               float(err[r]), None if clipped is None else clipped[r], ages))
     return out
 
