@@ -140,3 +140,20 @@ def test_no_other_module_builds_a_schedule_graph_or_gate():
                 if name in builders:
                     found.append(f"{rel}:{node.lineno} {name}()")
     assert found == []
+
+
+@pytest.mark.parametrize("name", ["jaco", "hetero"])
+def test_theory_draws_the_initial_state_the_run_draws(name):
+    """`fts-mj theory` on a 6-joint arm (jaco lists 6 values per agent; the old theory built a
+    2-joint state and refused it) and on a mixed 2-joint team: V(0) from the initial state
+    setup() builds, without a scene of its own."""
+    from fts_mj.analysis.theory import analyse
+    from fts_mj.simulation import setup
+
+    s = fts_mj.load_scenario(name)
+    st = setup(s)
+    ran = analyse(s, graph=st.graph, estimator_graph=st.estimator_graph, schedule=st.schedule,
+                  initial=(st.x_init, st.xd_init, st.vhat_init))
+    alone = analyse(s)
+    assert alone.V_initial == ran.V_initial and alone.V0_estimator == ran.V0_estimator
+    assert alone.epsilon == ran.epsilon

@@ -318,7 +318,11 @@ def analyse(scenario, *, graph=None, estimator_graph=None, schedule=None, initia
     if initial is None:
         from fts_mj.simulation import initial_state
 
-        initial = initial_state(scenario)
+        # joints per arm as the leader lists them (the run refuses a leader whose dimension is
+        # not the arm's), so that "random" states are drawn as the run draws them without
+        # compiling the scene
+        lead = scenario.leader
+        initial = initial_state(scenario, len(lead.position if lead.kind == "ramp" else lead.offset))
     x, xd, vhat = (np.asarray(a, dtype=float) for a in initial)
     g = scenario.gains
     l1, l2 = scenario.theory.l1, scenario.theory.l2
