@@ -496,6 +496,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
                        delivered_b[:logged], st.schedule)
     if two:
         traj.delivered_s = delivered_s[:logged]
+    for name in getattr(control, "absent", ()):  # φ, ψ, s are the paper's law's log: a law without them has none
+        setattr(traj, name, None)
     if extra_log is not None:
         traj.law = {f"law_{name}": extra_log[:logged, :, c] for c, name in enumerate(control.log_names)}
     if aged:

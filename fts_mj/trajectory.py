@@ -20,12 +20,12 @@ class Trajectory:
     xd: np.ndarray  # (steps, N, dof) joint velocities [rad/s]
     x0: np.ndarray  # (steps, dof) leader position [rad]
     xd0: np.ndarray  # (steps, dof) leader velocity [rad/s]
-    # the paper's law's own log (a plug-in law without them: vhat NaN, phi, psi, s zero)
-    vhat: np.ndarray  # (steps, N, dof) velocity estimates (19) [rad/s]
+    vhat: np.ndarray  # (steps, N, dof) velocity estimates (19) [rad/s]; NaN: the law has no estimate
     tau: np.ndarray  # (steps, N, dof) applied torques [N m]
-    phi: np.ndarray  # (steps, N, dof) auxiliary variable (16)
-    psi: np.ndarray  # (steps, N, dof) auxiliary variable (17)
-    s: np.ndarray  # (steps, N, dof) virtual error (18)
+    # the paper's law's own log; None (and not saved) for a plug-in law that has no such quantity
+    phi: np.ndarray | None  # (steps, N, dof) auxiliary variable (16) [rad/s]
+    psi: np.ndarray | None  # (steps, N, dof) auxiliary variable (17) [rad/s^2]
+    s: np.ndarray | None  # (steps, N, dof) virtual error (18) [rad/s]
     # (steps,) bool: some link of G delivered exchange 1 (the state) at t, i.e. delivered.any(1).
     # NOT the schedule: under loss it is false on rows where exchange 2 got through, and with
     # per-link schedules links rest on their own. Rests are ``schedule_up``; kept for old runs.
@@ -167,10 +167,11 @@ class Trajectory:
             with np.load(path, allow_pickle=False) as data:
                 if not hasattr(data, "files"):
                     raise TrajectoryError(f"{where} is a single array, not an .npz archive written by fts-mj")
-                missing = [f.name for f in cls._array_fields() if f.name not in data.files and f.name not in cls.OPTIONAL]
+                missing = [f.name for f in cls._array_fields() if f.name not in data.files
+                           and f.name not in cls.OPTIONAL + cls.LAW_OWN]
                 if missing:
                     raise TrajectoryError(f"{where} is incomplete: it lacks {', '.join(missing)}")
-                traj = cls(**{f.name: data[f.name] for f in cls._array_fields() if f.name in data.files})
+                traj = cls(**{f.name: data[f.name] if f.name in data.files else None for f in cls._array_fields()})
                 law = {k: data[k] for k in data.files if k.startswith("law_")}
                 traj.law = law or None
         except FileNotFoundError:
@@ -180,6 +181,7 @@ class Trajectory:
         traj._check_shapes(where)
         return traj
 
+    LAW_OWN = ("phi", "psi", "s")  # the paper's law's log: absent for a plug-in law without them
     # saved only when the run has them (schedule_up: every run since it was added; older files lack it)
     OPTIONAL = ("schedule_up", "tau_command", "x_measured", "xd_measured", "delivered_s", "age")
 

@@ -100,3 +100,33 @@ def test_schedule_up_is_saved_and_old_files_still_read(lossy_run, tmp_path):
     legacy = Trajectory.load(tmp_path / "old.npz")
     assert legacy.schedule_up is None
     np.testing.assert_array_equal(legacy.communicating, tr.communicating)
+
+
+@pytest.mark.parametrize("law, absent", [("mei_ren_ma", ("phi", "psi")),  # it has a sliding variable s
+                                         ("examples/pd_consensus.py:PDConsensus", ("phi", "psi", "s"))])
+def test_a_law_without_phi_psi_s_logs_none(law, absent, tmp_path):
+    """phi, psi, s are the paper's law's own log: a plug-in law without them writes no such
+    arrays (not zeros that read as the paper's variables vanishing); its own are law_<name>."""
+    from pathlib import Path
+
+    spec = law if ":" not in law else str(Path(__file__).resolve().parent.parent / law)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        tr = fts_mj.simulate(fts_mj.load_scenario(overrides={"sim.t_final": 0.2, "controller.law": spec})).trajectory
+    assert [name for name in ("phi", "psi", "s") if getattr(tr, name) is None] == list(absent)
+    assert tr.tau.shape == tr.x.shape and np.abs(tr.tau).max() > 0
+    tr.save(tmp_path / "trajectory.npz")
+    with np.load(tmp_path / "trajectory.npz") as z:
+        assert not set(absent) & set(z.files) and {"vhat", "schedule_up", "delivered"} <= set(z.files)
+    back = Trajectory.load(tmp_path / "trajectory.npz")
+    assert [name for name in ("phi", "psi", "s") if getattr(back, name) is None] == list(absent)
+    assert np.array_equal(back.tau, tr.tau)
+    assert not [c for c in tr.csv_columns() if c.startswith(tuple(f"{a}[" for a in absent))]
+
+
+def test_the_paper_law_keeps_its_arrays(paper_run, tmp_path):
+    tr = paper_run.trajectory
+    tr.save(tmp_path / "trajectory.npz")
+    with np.load(tmp_path / "trajectory.npz") as z:
+        assert {"vhat", "phi", "psi", "s", "communicating", "delivered"} <= set(z.files)
+    assert np.abs(tr.psi).max() > 0 and np.abs(tr.phi).max() > 0

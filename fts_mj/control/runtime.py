@@ -145,6 +145,13 @@ class LawTick:
         self.extras = runtime.extras
         self.log_names = runtime.log_names
 
+    @property
+    def absent(self) -> tuple[str, ...]:
+        """The paper's quantities φ, ψ, s that no agent of this law has: the run does not log
+        them (zeros would read as the paper's variables vanishing)."""
+        return tuple(name for name in STANDARD[1:]
+                     if all(getattr(ag, name, None) is None for ag in self.runtime.agents))
+
     def __call__(self, t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask=None):
         """One tick from the plant's flat buffers (the masks are only logged by the loop)."""
         x, xd, M, h = xs[qidx], vs[didx], Ms[Midx], hs[didx]
