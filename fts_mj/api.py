@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from fts_mj.analysis.metrics import compute_metrics, theory_report, theory_warnings
+from fts_mj.analysis.requirements import evaluate as evaluate_requirements
 from fts_mj.errors import ReferencePathWarning, ScenarioError, TheoryWarning
 from fts_mj.scenario import Scenario
 from fts_mj.simulation import controller_path, run, setup
@@ -26,6 +27,12 @@ class Result:
     metrics: dict
     complete: bool = True
     warnings: list[str] = field(default_factory=list)  # MuJoCo's warnings, if it raised any
+
+    @property
+    def requirements(self) -> dict[str, float | None]:
+        """Robustness of each of the scenario's requirements (name -> signed margin in its
+        signals' unit: > 0 holds, <= 0 fails; None: not judged, e.g. the run diverged)."""
+        return dict(self.metrics.get("requirements") or {})
 
     def __repr__(self) -> str:
         """A few lines: size of the run, settling times, final errors (not the arrays)."""
@@ -80,6 +87,9 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
     metrics["loop"] = out.loop  # "fused" (fts_mj.fused) or "python"; loop_note says why not fused
     if out.loop_note is not None:
         metrics["loop_note"] = out.loop_note
+    if scenario.requirements:  # robustness per requirement; None for a run that diverged (it fails them all)
+        metrics["requirements"] = (evaluate_requirements(scenario, out.trajectory, st.schedule) if out.complete
+                                   else {r.name: None for r in scenario.requirements})
     if out.error is not None:
         metrics["error"] = str(out.error)
     result = Result(scenario, out.trajectory, metrics, complete=out.complete, warnings=out.mujoco_warnings)

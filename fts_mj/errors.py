@@ -55,3 +55,8 @@ class TheoryWarning(UserWarning):
 class ReferencePathWarning(UserWarning):
     """The run uses the per-agent reference runtime although controller.implementation asks for
     the compiled kernel (a feature only the reference has, e.g. links.delay or links.stale = "hold")."""
+
+
+class RequirementError(ScenarioError):
+    """A requirement (``[[requirements]]``) is malformed: a bad name, a formula that does not
+    parse, an interval out of order, or a signal the run does not have."""

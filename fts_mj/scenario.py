@@ -492,6 +492,37 @@ class MetricsConfig:
                               label="velocity tolerance")
     tol_estimator: float = key(1e-6, "settling tolerance of the estimator error", unit="rad/s", range=POSITIVE,
                                label="estimator tolerance")
+    requirement_step: float = key(
+        1e-2, "sampling step of the signals the requirements ([[requirements]]) are judged on (each sample "
+        "held to the next)", unit="s", range=POSITIVE, rule="rounded to a whole number (>= 1) of logged steps",
+        label="requirement sampling step")
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """One ``[[requirements]]`` entry: a name and a formula in signal temporal logic over the
+    run's signals (:func:`requirement_signals`), e.g. ``always[8, end] (e_x <= 0.01)``."""
+
+    name: str
+    formula: str
+
+
+def requirement_signals(n_agents: int) -> dict[str, str]:
+    """The signals a requirement may name, each with its meaning and unit: the largest errors
+    and torque over agents and joints, the same per agent (suffix _1 .. _N, agent 1-based), the
+    saturation fraction and the global schedule's state."""
+    out = {"e_x": "max over agents and joints of |x_i - x0| [rad]",
+           "e_v": "max over agents and joints of |x_i' - x0'| [rad/s]",
+           "e_vhat": "max over agents and joints of |v̂_i - x0'| [rad/s] (laws with an estimator)",
+           "tau": "max over agents and joints of |τ| applied [N m]",
+           "sat": "fraction of all joints whose commanded |τ| exceeds actuator.torque_limit (0 without a limit)",
+           "schedule_up": "1 while the global schedule communicates, 0 during its rest"}
+    for i in range(1, n_agents + 1):
+        out[f"e_x_{i}"] = f"max over joints of |x_{i} - x0| [rad]"
+        out[f"e_v_{i}"] = f"max over joints of |x_{i}' - x0'| [rad/s]"
+        out[f"e_vhat_{i}"] = f"max over joints of |v̂_{i} - x0'| [rad/s]"
+        out[f"tau_{i}"] = f"max over joints of agent {i}'s |τ| [N m]"
+    return out
 
 
 SECTIONS: dict[str, type] = {
@@ -534,10 +565,12 @@ class Scenario:
     sim: SimConfig = field(default_factory=SimConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     links: LinksConfig = field(default_factory=LinksConfig)
+    requirements: tuple[Requirement, ...] = ()  # [[requirements]], in file order
     source: str = field(default="<defaults>", compare=False)
 
     def __post_init__(self) -> None:
         _check_ranges(self)
+        _check_requirements(self)
         # the graphs and the schedule validate themselves (Assumption 2.1, interval order);
         # nothing built here is kept: the run's Setup builds its own, once
         from fts_mj.network.build import build_schedule
@@ -561,6 +594,8 @@ class Scenario:
                     if value is None:  # pragma: no cover - tested: every optional key has a word
                         raise TypeError(f"{name}.{f.name} is None but its schema names no word for it")
                 out[name][f.name] = _plain(value)
+        if self.requirements:  # absent when none: the TOML (and a sweep's run keys) stay as they were
+            out["requirements"] = [{"name": r.name, "formula": r.formula} for r in self.requirements]
         return out
 
     def to_toml(self) -> str:
@@ -583,6 +618,9 @@ class Scenario:
             for key, value in dict(values).items():
                 _set_dotted(data, f"{name}.{key}", value)
         for key, value in (overrides or {}).items():
+            if key == REQUIREMENTS:  # the whole list: [{"name": ..., "formula": ...}, ...]
+                data[key] = list(value)
+                continue
             _set_dotted(data, key, value)
         return scenario_from_dict(data, source=self.source)
 
@@ -608,6 +646,9 @@ def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] |
         path = scenario_file(path)
         user = _read_toml(path)
         for section, values in user.items():
+            if section == REQUIREMENTS:  # an array of tables, not a section of keys: the file's list replaces
+                base[section] = values
+                continue
             if section not in SECTIONS:
                 raise ScenarioError(_unknown(section, list(SECTIONS), "section", where=str(path)))
             if not isinstance(values, dict):
@@ -638,7 +679,10 @@ def parse_override(text: str) -> tuple[str, Any]:
 def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
     """A validated Scenario from {section: {key: value}}; sections and keys left out take the schema defaults."""
     built = {}
+    requirements = _requirements(data.get(REQUIREMENTS, []))
     for section, values in data.items():
+        if section == REQUIREMENTS:
+            continue
         if section not in SECTIONS:
             raise ScenarioError(_unknown(section, list(SECTIONS), "section"))
         cls = SECTIONS[section]
@@ -649,7 +693,41 @@ def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Sc
             _check_key(section, key)
             kwargs[key] = _convert(value, hints[key], f"{section}.{key}", none=words[key])
         built[section] = cls(**kwargs)
-    return Scenario(**built, source=source)
+    return Scenario(**built, requirements=requirements, source=source)
+
+
+REQUIREMENTS = "requirements"  # the TOML array of tables [[requirements]]
+
+
+def _requirements(value: Any) -> tuple[Requirement, ...]:
+    """``[[requirements]]`` as Requirements: each a table of exactly ``name`` and ``formula``,
+    names unique (the formulas are checked against the run's signals by the Scenario)."""
+    if not isinstance(value, (list, tuple)):
+        raise ScenarioError(f"requirements must be an array of tables [[requirements]] with name and formula, "
+                            f"got {value!r}")
+    out, seen = [], set()
+    for k, entry in enumerate(value):
+        if isinstance(entry, Requirement):
+            entry = {"name": entry.name, "formula": entry.formula}
+        if not isinstance(entry, Mapping) or set(entry) != {"name", "formula"}:
+            got = sorted(entry) if isinstance(entry, Mapping) else entry
+            raise ScenarioError(f"requirements[{k}] must be a table with exactly the keys name and formula, "
+                                f"got {got!r}")
+        name, formula = entry["name"], entry["formula"]
+        if name in seen:
+            raise ScenarioError(f"requirement {name!r} is named twice: each requirement needs its own name")
+        seen.add(name)
+        out.append(Requirement(name, formula))
+    return tuple(out)
+
+
+def _check_requirements(s: "Scenario") -> None:
+    """Each requirement's name, formula and signals (one line naming the requirement)."""
+    from fts_mj import stl
+
+    known = requirement_signals(s.network.n_agents)
+    for r in s.requirements:
+        stl.check(r.name, r.formula, known, s.sim.t_final)
 
 
 def all_keys() -> list[str]:

@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "fts_mj"
 # The layer order, declared once, lowest first. A module belongs to the layer of the longest
 # prefix that names it. A module may import from its own layer or any lower one.
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
-    ("base", ("fts_mj.errors", "fts_mj.atomic", "fts_mj.runfolder", "fts_mj.version")),
+    ("base", ("fts_mj.errors", "fts_mj.atomic", "fts_mj.runfolder", "fts_mj.version", "fts_mj.stl")),
     ("network", ("fts_mj.network",)),
     ("scenario", ("fts_mj.scenario",)),
     ("model", ("fts_mj.model",)),

@@ -16,7 +16,8 @@ import math
 from pathlib import Path
 
 from fts_mj.errors import LawError
-from fts_mj.studies.sweep import RunSpec, SweepResult, Vary, _stats, plan, results_rows, scenario_key
+from fts_mj.studies.sweep import (ROBUSTNESS_PREFIX, RunSpec, SweepResult, Vary, _stats, plan, results_rows,
+                                  scenario_key)
 
 LAW_KEY = "controller.law"
 CSV = "compare.csv"
@@ -89,6 +90,7 @@ def compare_rows(result: SweepResult, axes: list[Vary]) -> list[dict]:
         row = {"law": r[LAW_KEY], **{v.key: r[v.key] for v in axes[1:]}, "seed": r["seed"], "t_final": r["t_final"]}
         metrics = result.records[r["run"]].get("metrics", {})
         row.update({c: r[c] if c in r else metrics.get(c) for c in COLUMNS})
+        row.update({c: v for c, v in r.items() if c.startswith(ROBUSTNESS_PREFIX)})  # one per requirement
         rows.append(row)
     order = {law: k for k, law in enumerate(axes[0].values)}  # the order of --laws, not alphabetical
     return sorted(rows, key=lambda r: order[r["law"]])  # stable: values and seeds stay sorted

@@ -38,6 +38,9 @@ METRIC_COLUMNS = (
 )
 
 
+ROBUSTNESS_PREFIX = "robustness:"  # results.csv column of a requirement: robustness:<name>
+
+
 @dataclass(frozen=True)
 class Vary:
     """One varied scenario key (dotted) and its values."""
@@ -499,6 +502,8 @@ def results_rows(result: SweepResult, varies: list[Vary]) -> list[dict]:
         row["run"] = spec.key
         for col in METRIC_COLUMNS:
             row[col] = result.records[spec.key].get("error") if col == "error" else m.get(col)
+        for name, value in (m.get("requirements") or {}).items():  # [[requirements]]: one column each
+            row[f"{ROBUSTNESS_PREFIX}{name}"] = value
         rows.append(row)
     return rows
 
