@@ -494,7 +494,7 @@ class MetricsConfig:
                                label="estimator tolerance")
     requirement_step: float = key(
         1e-2, "sampling step of the signals the requirements ([[requirements]]) are judged on (each sample "
-        "held to the next)", unit="s", range=POSITIVE, rule="rounded to a whole number (>= 1) of logged steps",
+        "the largest error or torque up to the next)", unit="s", range=POSITIVE, rule="rounded to a whole number (>= 1) of logged steps",
         label="requirement sampling step")
 
 

@@ -105,10 +105,11 @@ def test_run_robustness_agrees_with_its_trajectory():
     r = simulate(s)
     tr = r.trajectory
     k = stride(s)
-    idx = np.append(np.arange(0, len(tr), k), len(tr) - 1)
-    t = tr.t[idx]
-    late = 3 - tr.position_error[idx][t >= 1].max()
-    agent2 = np.abs(tr.xd[idx, 1] - tr.xd0[idx]).max(axis=1)[t <= 1].max() - 0.5
+    assert k == 10 and tr.t[0] == 0.0  # samples at 0, 0.01, ... s, each the largest value of its 10 steps
+    # always[1, end]: every logged step from t = 1 s on (1 s starts a bin)
+    late = 3 - tr.position_error[tr.t >= 1 - 1e-9].max()
+    # eventually[0, 1]: the bins starting at or before 1 s, i.e. the steps before 1.01 s
+    agent2 = np.abs(tr.xd[:, 1] - tr.xd0).max(axis=1)[tr.t < 1.01 - 1e-9].max() - 0.5
     assert r.requirements["late"] == pytest.approx(late, abs=1e-12)
     assert r.requirements["agent2"] == pytest.approx(agent2, abs=1e-12)
     assert r.requirements["rest"] == pytest.approx(0.5)  # the paper's first rest starts at 0.5 s

@@ -1,8 +1,8 @@
 """The run's requirements ([[requirements]]): its signals, and each formula's robustness.
 
-The signals (:func:`fts_mj.scenario.requirement_signals` names them) are taken from the
-trajectory at the logged steps nearest a grid of ``metrics.requirement_step`` seconds (a
-whole number of logged steps, at least one), each held until the next, and the formulas are
+The signals (:func:`fts_mj.scenario.requirement_signals` names them) are sampled every
+``metrics.requirement_step`` seconds (a whole number of logged steps, at least one), each
+sample the largest value up to the next one and held until then, and the formulas are
 monitored by :mod:`fts_mj.stl` (rtamt). Sampling is what keeps a monitor cheap beside a run
 (rtamt's dense-time monitor costs ~0.1 ms a sample in Python); set the step to ``sim.dt`` to
 judge every step.
@@ -26,22 +26,28 @@ def stride(scenario) -> int:
 
 
 def signals(scenario, traj: Trajectory, names, schedule=None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Times (n,) [s] and the signals ``names`` (each (n,)) of a run, sampled every
-    :func:`stride` logged steps (the last logged step always included). ``schedule``: the run's
-    global schedule (built from the scenario when not given)."""
+    """Times (n,) [s] and the signals ``names`` (each (n,)) of a run, one sample every
+    :func:`stride` logged steps (the last logged step always included). Errors, torques and the
+    saturation fraction take the largest value of the logged steps from their sample to the
+    next, so that a requirement ``e <= c`` never misses a peak between samples; ``schedule_up``
+    is the state at the sample's time. ``schedule``: the run's global schedule (built from the
+    scenario when not given)."""
     n = len(traj)
     idx = np.arange(0, n, stride(scenario))
     if n and idx[-1] != n - 1:
         idx = np.append(idx, n - 1)
     t = traj.t[idx]
-    x0, xd0 = traj.x0[idx][:, None, :], traj.xd0[idx][:, None, :]
+    x0, xd0 = traj.x0[:, None, :], traj.xd0[:, None, :]
     per = {}
 
-    def agents(kind: str) -> np.ndarray:  # (n, N): max over joints per agent
+    def binned(arr: np.ndarray) -> np.ndarray:  # the largest value of each sample's bin [t_k, t_k+1)
+        return np.maximum.reduceat(arr, idx, axis=0)
+
+    def agents(kind: str) -> np.ndarray:  # (n, N): max over joints per agent and bin
         if kind not in per:
-            arr = {"e_x": lambda: np.abs(traj.x[idx] - x0), "e_v": lambda: np.abs(traj.xd[idx] - xd0),
-                   "e_vhat": lambda: np.abs(traj.vhat[idx] - xd0), "tau": lambda: np.abs(traj.tau[idx])}[kind]()
-            per[kind] = arr.max(axis=2)
+            arr = {"e_x": lambda: np.abs(traj.x - x0), "e_v": lambda: np.abs(traj.xd - xd0),
+                   "e_vhat": lambda: np.abs(traj.vhat - xd0), "tau": lambda: np.abs(traj.tau)}[kind]()
+            per[kind] = binned(arr.max(axis=2))
         return per[kind]
 
     out = {}
@@ -60,7 +66,7 @@ def signals(scenario, traj: Trajectory, names, schedule=None) -> tuple[np.ndarra
                 out[name] = np.zeros(len(idx))
             else:
                 lim = torque_limits(scenario, traj.dof)
-                out[name] = (np.abs(traj.tau_command[idx]) > lim).mean(axis=(1, 2))
+                out[name] = binned((np.abs(traj.tau_command) > lim).mean(axis=(1, 2)))
         else:
             kind, _, agent = name.rpartition("_") if name[-1].isdigit() else (name, "", "")
             a = agents(kind)

@@ -21,6 +21,7 @@ COMMANDS = {
     "video": "fts_mj.cli.video",
     "snapshot": "fts_mj.cli.video",
     "keys": "fts_mj.cli.keys",
+    "check": "fts_mj.cli.check",
 }
 
 # the example each command's --help ends with (argparse epilog)
@@ -36,6 +37,7 @@ EXAMPLES = {
     "video": "fts-mj video --from runs/paper --out runs/paper/sync.mp4 --speed 0.5",
     "snapshot": "fts-mj snapshot --from runs/paper --t 3.0 --out frame.png",
     "keys": "fts-mj keys --section gains        (or: fts-mj keys --json)",
+    "check": "fts-mj check --config examples/requirements.toml    (exit 0: every requirement holds; 1: one fails)",
 }
 
 
