@@ -22,6 +22,7 @@ COMMANDS = {
     "snapshot": "fts_mj.cli.video",
     "keys": "fts_mj.cli.keys",
     "check": "fts_mj.cli.check",
+    "falsify": "fts_mj.cli.falsify",
 }
 
 # the example each command's --help ends with (argparse epilog)
@@ -38,6 +39,8 @@ EXAMPLES = {
     "snapshot": "fts-mj snapshot --from runs/paper --t 3.0 --out frame.png",
     "keys": "fts-mj keys --section gains        (or: fts-mj keys --json)",
     "check": "fts-mj check --config examples/requirements.toml    (exit 0: every requirement holds; 1: one fails)",
+    "falsify": "fts-mj falsify --space rest --eps 0.8 --require 'sync: eventually[0, 10] always (e_x <= 0.01)' "
+               "--budget 300 --out runs/falsify-eps08",
 }
 
 

@@ -425,8 +425,10 @@ def _one_per_kind(notes: list[str]) -> list[str]:
 
 
 def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = None, tail: float = 3.0,
-              progress: bool = True) -> SweepResult:
-    """Compute the runs of ``specs`` not already in ``out/runs``; write results and plots."""
+              progress: bool = True, backend=None) -> SweepResult:
+    """Compute the runs of ``specs`` not already in ``out/runs``; write results and plots.
+    ``backend``: an open :class:`LocalPool` or :class:`DaskBackend` to run on, left open (a caller
+    of many small sweeps, such as a falsifier's generations, starts its workers once)."""
     from fts_mj.atomic import write_json
 
     out = Path(out)
@@ -448,7 +450,9 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
     reused = len(records.keys() - {s.key for s in specs if s.error})
     computed = 0
     if todo:
-        backend = DaskBackend(dask, workers) if dask is not None else LocalPool(workers)
+        own = backend is None
+        if own:
+            backend = DaskBackend(dask, workers) if dask is not None else LocalPool(workers)
         bar = _bar(len(records) + len(todo), len(records), progress)
         pending = list(todo.values())
         in_flight: dict[Any, RunSpec] = {}
@@ -471,7 +475,8 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
             finished = True
         finally:
             bar.close()
-            backend.close() if finished else backend.abort()
+            if own:
+                backend.close() if finished else backend.abort()
     notes = sorted({w for rec in records.values() for w in rec.get("metrics", {}).get("warnings") or []})
     for note in _one_per_kind(notes):  # once per sweep, not once per run or per varied value
         warnings.warn(TheoryWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
