@@ -35,9 +35,11 @@ LAWS = {  # name in the table -> scenario overrides
 METHODS = ("generator", "random", "cma", "periodic")
 T_SYNC, HOLD, TOL = 15.0, 5.0, 0.01  # [s], [s], [rad]
 CYCLES = 2  # cycles of the searched schedules, repeated in turn (2: alternations as well as periodic)
-FULL = {"budget": 24, "seeds": 8, "steps": 4, "lo": 0.3, "hi": 0.95, "periods": (0.5, 1.0, 1.5, 2.0)}
+# sized for ~30 minutes of two shared cores: a 20 s run of the paper's law takes ~1 s of one idle core
+FULL = {"budget": 16, "seeds": 6, "steps": 3, "lo": 0.3, "hi": 0.95, "periods": (0.5, 1.0, 1.5, 2.0)}
 QUICK = {"budget": 4, "seeds": 2, "steps": 2, "lo": 0.3, "hi": 0.95, "periods": (1.0, 2.0)}
-SLOW = {"mei_ren_ma": 0.25}  # budget share of a law on the per-agent runtime (~20x slower per run)
+# a law on the per-agent runtime (no compiled kernel: ~20x slower a run) gets a smaller budget
+SLOW = {"mei_ren_ma": {"budget": 3, "seeds": 2, "steps": 2}}
 
 
 def requirement() -> dict:
@@ -79,8 +81,7 @@ def _check(method: str, law: str, eps: float, cfg: dict, out: Path, backend):
 
     base = base_scenario(law)
     rho, mu = default_targets(eps, None, None)
-    budget = max(2, round(cfg["budget"] * SLOW.get(law, 1.0)))
-    seeds = max(1, round(cfg["seeds"] * SLOW.get(law, 1.0)))
+    budget, seeds = cfg["budget"], cfg["seeds"]
     folder = out / law
     t0 = time.perf_counter()
     if method in ("random", "cma"):
@@ -173,14 +174,16 @@ def table(results: dict) -> str:
     runs, wall time)."""
     cfg = results["config"]
     lines = [f"Requirement `{results['requirement']['formula']}` on runs of {cfg['t_final']:g} s; bisection over "
-             f"ε in [{cfg['lo']:g}, {cfg['hi']:g}], {cfg['steps']} halvings after the upper end; budget per point "
-             f"{cfg['budget']} runs (random search, CMA-ES, seed {cfg['seed']}), {cfg['seeds']} generator seeds, "
+             f"ε in [{cfg['lo']:g}, {cfg['hi']:g}] (the upper end first, then halvings); random search and CMA-ES "
+             f"with seed {cfg['seed']} over {cfg['cycles']} repeated cycles, stopping at the first violation; "
              f"periods P = {', '.join(f'{p:g}' for p in cfg['periods'])} s. Revision "
              f"{(results['provenance']['git_revision'] or 'unknown')[:10]}.", ""]
     names = {"generator": "random schedules (the generator)", "random": "random search", "cma": "CMA-ES",
              "periodic": "periodic schedules (worst P)"}
     for law, r in results["laws"].items():
-        lines += [f"**{law}**", "", "| | smallest violating ε | bracket | runs | wall [s] |", "|---|---|---|---|---|",
+        own = r.get("config", cfg)
+        lines += [f"**{law}** (budget {own['budget']} runs per point, {own['seeds']} generator seeds, {own['steps']} "
+                  "halvings)", "", "| | smallest violating ε | bracket | runs | wall [s] |", "|---|---|---|---|---|",
                   f"| Theorem 2's bound l1/(l1+l2) | {r['bounds']['theorem2']:.4f} | | | |",
                   f"| feasibility bound | {r['bounds']['feasibility']:.4f} | | | |"]
         for m in METHODS:
@@ -241,10 +244,10 @@ def run_study(out, *, quick: bool = False, laws=tuple(LAWS), methods=METHODS, wo
     from fts_mj.atomic import write_json, write_text
 
     out = Path(out)
-    cfg = dict(QUICK if quick else FULL)
+    cfg = dict(QUICK if quick else FULL, quick=quick)
     results = {"study": "tolerable rest ratio by falsification", "requirement": requirement(),
                "config": {**cfg, "periods": list(cfg["periods"]), "t_final": T_SYNC + HOLD, "seed": 0, "cycles": CYCLES,
-                          "quick": quick, "slow_law_share": SLOW},
+                          "slow_laws": SLOW},
                "note": "each eps found is an upper bound on the tolerable rest ratio (a counterexample exists "
                        "there), not a proof that smaller eps are safe",
                "provenance": provenance(), "laws": {}}
@@ -269,8 +272,10 @@ def _laws(results, laws, methods, cfg, out, backend, log, t_start) -> None:
     for law in laws:
         r = {"bounds": bounds(law), "methods": {}}
         best = None
+        own = {**cfg, **(SLOW.get(law, {}) if not cfg.get("quick") else {})}
+        r["config"] = {k: own[k] for k in ("budget", "seeds", "steps")}
         for m in methods:
-            e = bisect(m, law, cfg, out, backend, log)
+            e = bisect(m, law, own, out, backend, log)
             worst = e.pop("worst")
             r["methods"][m] = e
             if worst is not None and (best is None or worst[0] < best[0]):
