@@ -191,3 +191,19 @@ def test_falsify_help_ends_with_the_eps_08_case(capsys):
     last = capsys.readouterr().out.strip().splitlines()[-1].strip()
     assert last == ("fts-mj falsify --space rest --eps 0.8 --require 'sync: eventually[0, 10] always (e_x <= 0.01)' "
                     "--budget 300 --out runs/falsify-eps08")
+
+
+def test_pool_and_dask_give_the_same_search(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    from fts_mj.studies.falsify import falsify, trace_rows
+
+    base = load_scenario(None, {"sim.t_final": 0.6, "schedule.clip_to_run": True}).replace(
+        {"requirements": [{"name": "late", "formula": "always[0.3, end] (e_x <= 2.4)"}]})
+    space = build_space(base, ["rest"], eps=0.8, mu=0.3)
+    local = falsify(base, space, "late", tmp_path / "local", budget=3, workers=1, progress=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=":0") as cluster:
+        remote = falsify(base, space, "late", tmp_path / "dask", budget=3, dask=cluster.scheduler_address,
+                         progress=False)
+    assert trace_rows(local) == trace_rows(remote)
+    assert len(local.evaluations) == 6 and local.computed >= 2
