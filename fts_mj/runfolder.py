@@ -93,8 +93,12 @@ class FolderLock:
         folder = self.folder
         if folder.exists() and not folder.is_dir():
             raise OutputError(f"{self.option} {str(folder)!r} exists and is not a folder")
+        if folder.is_symlink() and not folder.exists():  # mkdir would say "File exists"
+            raise OutputError(f"{self.option} {str(folder)!r} is a symbolic link to nothing, or a loop of links: "
+                              "remove it, or choose another folder")
         from fts_mj.atomic import open_lock
 
+        self.made = not folder.exists()  # made here: removed again if nothing was put in it
         try:
             folder.mkdir(parents=True, exist_ok=True)
             fd = open_lock(folder / LOCK)  # never through a link: it would truncate the file linked to
@@ -103,8 +107,13 @@ class FolderLock:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
             os.close(fd)
+            if not holder:  # the writer released and emptied it, but a child it forked still holds the lock
+                raise OutputError(f"{self.option} {str(folder)!r} is locked by a process that left no pid: a child "
+                                  f"that a finished fts-mj process forked (a plug-in law's, say) still holds "
+                                  f"{str(folder / LOCK)!r}; end it (fuser -k {str(folder / LOCK)!r}) or choose "
+                                  "another folder") from None
             raise OutputError(f"{self.option} {str(folder)!r} is being written by another fts-mj process "
                               f"(pid {holder}); wait for it to finish or choose another folder") from None
         os.ftruncate(fd, 0)
@@ -117,6 +126,11 @@ class FolderLock:
         if self.fd is not None:
             with contextlib.suppress(OSError):
                 os.ftruncate(self.fd, 0)  # no pid of a finished writer left behind
+            if getattr(self, "made", False) and [p.name for p in self.folder.iterdir()] == [LOCK]:
+                # a writer interrupted or refused before it wrote anything leaves no folder it made
+                with contextlib.suppress(OSError):
+                    (self.folder / LOCK).unlink()
+                    self.folder.rmdir()
             os.close(self.fd)  # the kernel releases the flock
             self.fd = None
 
@@ -271,6 +285,10 @@ class RunFolder:
             self._refuse_strangers(["trajectory.npz", "metrics.json", "scenario.toml"], present)
         if self.state == "empty" or self.force or self.same:
             return
+        if not present:  # a manifest that lists nothing: "holds a different run ()"
+            raise OutputError(f"--out {str(self.out)!r} holds a {MANIFEST} that lists no files (empty or written by "
+                              f"hand), so it cannot say which run it is: remove it, choose another folder or pass "
+                              "--force")
         what = "a different run" if self.state == "complete" else "an incomplete set of a different run"
         todo = (f"film it with --from {str(self.out)!r}, choose another --out, or pass --force to replace its run"
                 if self.adding else "choose another folder or pass --force to overwrite it")

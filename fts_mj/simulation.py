@@ -18,10 +18,11 @@ import numpy as np
 
 from fts_mj.control.reference import ReferenceFollowers
 from fts_mj.errors import DivergenceError, LawError, ModelError, ScenarioError
+from fts_mj.interrupts import deferred
 from fts_mj.model.plant import Plant
-from fts_mj.network.build import build_schedule
-from fts_mj.network.gate import Gate, IntermittentGate
-from fts_mj.network.graph import EdgeList, Graph, build_graph, estimator_graph
+from fts_mj.network.build import build_gate, build_graphs, links_channel, run_schedule
+from fts_mj.network.gate import Gate
+from fts_mj.network.graph import EdgeList, Graph
 from fts_mj.network.schedule import Schedule
 from fts_mj.control.compiled import LOG_FIELDS  # columns of the log buffer
 from fts_mj.control.params import LawParams
@@ -221,45 +222,38 @@ def check_log_fits(scenario: Scenario, *, n_links: int, dof: int = 2, fraction: 
     if have is None or need <= fraction * have:
         return
     every = scenario.sim.log_every * math.ceil(need / (fraction * have))
-    raise ScenarioError(f"the run's log would take {need / 2**30:.1f} GiB ({logged_rows(scenario)} logged steps of "
+    steps = scenario.sim.t_final / scenario.sim.dt
+    # figures in 3 digits: sim.t_final = 1e300 printed a 300-digit number of GiB
+    fix = (f"log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)" if every <= 1e9 and every < steps
+           else f"shorten sim.t_final ({scenario.sim.t_final:.3g} s is {steps:.3g} steps of sim.dt)")
+    rows = logged_rows(scenario)
+    raise ScenarioError(f"the run's log would take {_figure(need / 2**30)} GiB ({_figure(rows)} logged steps of "
                         f"{scenario.network.n_agents} arms), more than the {fraction * have / 2**30:.1f} GiB of memory "
-                        f"available; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
+                        f"available; {fix}")
 
 
+def _figure(v: float) -> str:
+    """A size in at most ~7 characters: 4340.2, or 4.34e+296 beyond a million."""
+    return f"{v:.1f}" if v < 1e6 else f"{v:.3g}"
+
+
+@deferred()  # the scene, MjData, the gate: Ctrl-C is held back to the end (fts_mj.interrupts)
 def setup(scenario: Scenario) -> Setup:
-    """Build the graphs, schedule, gate, plant and initial state of ``scenario``."""
+    """Build the graphs, schedule, gate, plant and initial state of ``scenario``: the one place a
+    run is made from a scenario. Its graphs, global schedule and gate come from
+    :mod:`fts_mj.network.build`, as every other caller's do."""
     from fts_mj.model.scene import compile_scene
 
-    graph = build_graph(scenario.network, seed=scenario.sim.seed)
-    gb = estimator_graph(scenario.network, graph, seed=scenario.sim.seed)
-    sched_cfg = scenario.schedule
-    if scenario.links.schedule == "per_link":  # the generator draws the links' schedules; the global one is listed
-        import dataclasses
-
-        sched_cfg = dataclasses.replace(sched_cfg, rest_ratio=None, rho=None, mu=None)
-    schedule = build_schedule(sched_cfg, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt)
+    graph, gb = build_graphs(scenario.network, seed=scenario.sim.seed)
+    schedule = run_schedule(scenario)
     scene = compile_scene(scenario)
     check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges), dof=scene.dof)  # before MjData, the log
     plant = make_plant(scenario, scene)
     model = make_controller_model(scenario, plant, scene)
     x, xd, vhat = initial_state(scenario, scene.dof)
     Leader(scenario, scene.dof)  # its dimension is checked before anything runs
-    return Setup(scenario, graph, gb, schedule, make_gate(scenario, schedule, graph, gb), plant, model, x, xd, vhat,
+    return Setup(scenario, graph, gb, schedule, build_gate(scenario, schedule, graph, gb), plant, model, x, xd, vhat,
                  scene)
-
-
-def links_default(scenario: Scenario) -> bool:
-    """True when [links] is the paper's network: one global schedule, no loss, no delay, no
-    held data, no link resting on its own."""
-    lk = scenario.links
-    return (lk.schedule == "global" and (lk.loss == "none" or lk.loss_rate == 0.0) and not lk.rest_intervals
-            and not links_channel(scenario))
-
-
-def links_channel(scenario: Scenario) -> bool:
-    """True when messages go through the stateful channel (links.delay or links.stale = "hold")."""
-    lk = scenario.links
-    return lk.delay != "none" or lk.stale == "hold"
 
 
 def controller_path(scenario: Scenario) -> tuple[str, str | None]:
@@ -273,21 +267,6 @@ def controller_path(scenario: Scenario) -> tuple[str, str | None]:
         return "reference", (f"{what} needs the per-agent reference runtime (the compiled kernel has no delayed or "
                              "held messages); controller.implementation = 'compiled' ran as 'reference'")
     return impl, None
-
-
-def make_gate(scenario: Scenario, schedule: Schedule, graph: Graph, gb: Graph) -> Gate:
-    """The paper's :class:`IntermittentGate`, or a :class:`~fts_mj.network.links.LinkGate` when
-    [links] asks for per-link schedules or loss (on every link of G and G_B), inside a
-    :class:`~fts_mj.network.channel.Channel` with a delay or held data."""
-    if links_default(scenario):
-        return IntermittentGate(schedule)
-    from fts_mj.network.channel import build_channel
-    from fts_mj.network.links import build_link_gate
-
-    pairs = list(zip(graph.edges.send, graph.edges.recv)) + list(zip(gb.edges.send, gb.edges.recv))
-    gate = build_link_gate(scenario.links, scenario.schedule, schedule, pairs, t_final=scenario.sim.t_final,
-                           dt=scenario.sim.dt, seed=scenario.sim.seed)
-    return build_channel(scenario.links, gate, seed=scenario.sim.seed)
 
 
 class _ReferenceTick:
@@ -529,9 +508,11 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     done = k + 1 if error is None else k  # steps whose torque was applied
     logged = rows_written  # the failing tick's row is logged too when its state was sound
     traj = _trajectory(log[:logged], logged_k[:logged] * dt, lead, e, eb, delivered[:logged],
-                       delivered_b[:logged])
+                       delivered_b[:logged], st.schedule)
     if two:
         traj.delivered_s = delivered_s[:logged]
+    for name in getattr(control, "absent", ()):  # φ, ψ, s are the paper's law's log: a law without them has none
+        setattr(traj, name, None)
     if extra_log is not None:
         traj.law = {f"law_{name}": extra_log[:logged, :, c] for c, name in enumerate(control.log_names)}
     if aged:
@@ -590,11 +571,13 @@ def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
 
 
 def _trajectory(log: np.ndarray, t: np.ndarray, lead: Leader, e: EdgeList, eb: EdgeList, delivered: np.ndarray,
-                delivered_b: np.ndarray) -> Trajectory:
+                delivered_b: np.ndarray, schedule: Schedule) -> Trajectory:
     f = {name: log[:, c] for c, name in enumerate(LOG_FIELDS)}  # views: no second copy of the log
     x0, xd0 = lead.series(t)
+    # schedule_up is a function of time: tabulated here at the logged t = k dt, the same
+    # comparisons the gate makes (Schedule.communicating_at), so no step of the loop logs it
     return Trajectory(t=t, x0=x0, xd0=xd0,
-                      communicating=delivered.any(axis=1), **f,
+                      communicating=delivered.any(axis=1), schedule_up=schedule.communicating_at(t), **f,
                       links=np.stack([e.send, e.recv], axis=1).astype(np.int64), link_weights=e.weight.copy(),
                       delivered=delivered,
                       estimator_links=np.stack([eb.send, eb.recv], axis=1).astype(np.int64),

@@ -144,8 +144,10 @@ def _read_only(a: np.ndarray) -> np.ndarray:
 
 
 def _numeric(v) -> bool:
+    """An array of numbers: floats or integers. Booleans are not torques (True would pass as
+    1 N m), nor are objects or strings."""
     try:
-        return v is not None and np.asarray(v).dtype.kind in "fiub"
+        return v is not None and np.asarray(v).dtype.kind in "fiu"
     except (TypeError, ValueError):
         return False
 
@@ -161,6 +163,13 @@ class LawTick:
         self.extras = runtime.extras
         self.log_names = runtime.log_names
         self.failure: LawError | None = None  # why the law stopped the run (it raised, exited, returned NaN)
+
+    @property
+    def absent(self) -> tuple[str, ...]:
+        """The paper's quantities φ, ψ, s that no agent of this law has: the run does not log
+        them (zeros would read as the paper's variables vanishing)."""
+        return tuple(name for name in STANDARD[1:]
+                     if all(getattr(ag, name, None) is None for ag in self.runtime.agents))
 
     def __call__(self, t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask=None):
         """One tick from the plant's flat buffers (the masks are only logged by the loop). A law's
