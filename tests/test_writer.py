@@ -226,3 +226,50 @@ def test_a_video_of_another_scenario_never_makes_a_mixed_set(tmp_path, capsys):
     assert sorted(files) == ["scenario.toml", "sync.mp4"]  # the old run's files went with its scenario
     assert "t_final = 0.3" in (r / "scenario.toml").read_text()
     assert not (r / "trajectory.npz").exists() and not (r / "metrics.json").exists()
+
+
+# ---- every write of the package goes through the writer ----------------------------------------
+PACKAGE = Path(__file__).resolve().parent.parent / "fts_mj"
+WRITING_CALLS = {"write_text", "write_bytes", "savez", "savez_compressed", "save", "savefig", "imwrite",
+                 "write_frames", "replace", "rename", "move", "copy", "copyfile", "copy2", "tofile",
+                 "export_with_assets", "fdopen", "mkstemp"}
+# the writer itself; run folders moving the old set aside (never over a file) and the manifest;
+# Pinocchio's private temporary file (mkstemp: created exclusively, it replaces nothing)
+ALLOWED = {("atomic.py", None), ("runfolder.py", "publish"), ("model/oracle.py", "load_pinocchio")}
+
+
+def _writes_outside_the_writer(path: Path) -> list[str]:
+    import ast
+
+    tree = ast.parse(path.read_text())
+    rel = path.relative_to(PACKAGE).as_posix()
+    found = []
+
+    def visit(node, func, inside):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            func = node.name
+        if isinstance(node, ast.With):  # ``with atomic_path(p) as tmp:``: the block writes tmp
+            inside = inside or any(isinstance(i.context_expr, ast.Call) and getattr(i.context_expr.func, "id", getattr(
+                i.context_expr.func, "attr", None)) == "atomic_path" for i in node.items)
+        if isinstance(node, ast.Call) and not inside and (rel, None) not in ALLOWED and (rel, func) not in ALLOWED:
+            name = getattr(node.func, "attr", getattr(node.func, "id", None))
+            mode = [a.value for a in node.args[1:2] + [k.value for k in node.keywords if k.arg == "mode"]
+                    if isinstance(a, ast.Constant) and isinstance(a.value, str)]
+            is_module_fn = isinstance(node.func, ast.Attribute) and getattr(node.func.value, "id", "") in (
+                "os", "shutil", "np", "numpy", "mjcf", "imageio_ffmpeg", "iio", "tempfile")
+            if (name == "open" and any(c in m for m in mode for c in "wax+")) or (
+                    name in WRITING_CALLS and (is_module_fn or name in ("write_text", "write_bytes", "savefig", "tofile"))
+                    and not (isinstance(node.func, ast.Name))):
+                found.append(f"{rel}:{node.lineno} {name}() in {func or 'module'}")
+        for child in ast.iter_child_nodes(node):
+            visit(child, func, inside)
+
+    visit(tree, None, False)
+    return found
+
+
+def test_every_file_write_of_the_package_goes_through_the_writer():
+    """No module opens a file for writing, saves, renames or copies one except inside
+    ``with atomic_path(...)`` (the writer checks the target) or in the writer itself."""
+    found = [w for p in sorted(PACKAGE.rglob("*.py")) for w in _writes_outside_the_writer(p)]
+    assert not found, "writes that bypass fts_mj/atomic.py:\n" + "\n".join(found)
