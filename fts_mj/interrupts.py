@@ -8,7 +8,7 @@ during the imports and the scene build the signal only sets a flag, and the bloc
 calling the handler it stood in for (Python's, which raises KeyboardInterrupt, or the CLI's
 SIGTERM handler, which raises :class:`~fts_mj.runfolder.Terminated`), from plain Python,
 where every cleanup path runs. The blocks are short (the imports and the composition of the
-scene, seconds at most), so a Ctrl-C stays prompt.
+scene, seconds at most), so a Ctrl-C stays prompt; a second one raises at once.
 
 Only Python-level handlers are stood in for: a signal ignored (a pool worker's SIGINT) or
 left to the system (SIGTERM outside the CLI: the process ends), and any thread other than
@@ -26,8 +26,10 @@ _pending: list[int] = []
 _saved: dict[int, object] = {}
 
 
-def _note(signum, frame):  # the deferred handler: remember, raise later
+def _note(signum, frame):  # the deferred handler: remember, raise later; a second signal raises now
     _pending.append(signum)
+    if len(_pending) > 1 and signum in _saved:  # pressed twice: the user will not wait for the block's end
+        _saved[signum](signum, frame)
 
 
 @contextlib.contextmanager

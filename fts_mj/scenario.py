@@ -123,6 +123,11 @@ OPEN_UNIT = Range("(0, 1)", lambda v: 0.0 < v < 1.0, "must lie in the open inter
 UNIT = Range("[0, 1]", lambda v: 0.0 <= v <= 1.0, "must lie in [0, 1]")
 FINITE = Range("finite", _finite_all, "must be finite")
 AT_LEAST_1 = Range("integer >= 1", lambda v: v >= 1, "must be an integer >= 1")
+# the most arms a scenario may have: the graph's matrices are dense (n, n) (134 MB each at
+# 4096) and its eigen-decomposition O(n^3); the scene composes 1024 arms in about two seconds
+MAX_AGENTS = 4096
+AGENTS = Range(f"integer in 1..{MAX_AGENTS}", lambda v: 1 <= v <= MAX_AGENTS,
+               f"must be an integer from 1 to {MAX_AGENTS} (the graph's matrices are dense n x n)")
 NON_NEGATIVE_INT = Range("integer >= 0", lambda v: v >= 0, "must be a non-negative integer")
 SIG_DELTA = Range(">= 0, finite (0 = exact sig)", lambda v: math.isfinite(v) and v >= 0,
                   "must be >= 0 (0 = exact sig)")
@@ -284,7 +289,7 @@ class LeaderConfig:
 class NetworkConfig:
     """[network]: the followers, the graph G, the leader's pins, and the estimator graph G_B of (19)."""
 
-    n_agents: int = key(4, "number of follower arms N", range=AT_LEAST_1, label="number of arms N")
+    n_agents: int = key(4, "number of follower arms N", range=AGENTS, label="number of arms N")
     topology: Literal["ring", "path", "star", "complete", "grid", "random", "custom"] = key(
         "ring", "communication graph G among the followers", label="topology")
     edges: tuple[tuple[int, int], ...] = key(

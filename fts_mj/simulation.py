@@ -199,6 +199,21 @@ def log_bytes(scenario: Scenario, *, n_links: int, dof: int = 2) -> int:
     return logged_rows(scenario) * (arrays * n * dof * 8 + masks + ages)
 
 
+def table_bytes(scenario: Scenario, *, n_links: int) -> int:
+    """Bytes [B] of the per-step tables a run builds before its first step, one row per step
+    (not per logged step): the global schedule's column as the fused loop tabulates it (the
+    times and the mask, 19 B), a :class:`~fts_mj.network.links.LinkGate`'s times, schedules,
+    losses and delivery table (32 + 5 B per link), and a channel's delays, data in use and
+    ages (50 B per link)."""
+    steps = int(round(scenario.sim.t_final / scenario.sim.dt))
+    per_step = 19
+    if not links_default(scenario):
+        per_step += 32 + 5 * n_links
+    if links_channel(scenario):
+        per_step += 50 * n_links
+    return steps * per_step
+
+
 def available_memory() -> int | None:
     """Memory [B] the system can still give this process (MemAvailable), or None if unknown."""
     try:
@@ -214,17 +229,29 @@ def available_memory() -> int | None:
         return None
 
 
-def check_log_fits(scenario: Scenario, *, n_links: int, dof: int = 2, fraction: float = 0.8) -> None:
-    """Refuse, before the plant and the log are built, a run whose log would not fit in
-    ``fraction`` of the available memory, and say which ``sim.log_every`` would make it fit."""
-    need = log_bytes(scenario, n_links=n_links, dof=dof)
+def check_log_fits(scenario: Scenario, *, n_links: int, dof: int | None = 2, fraction: float = 0.8) -> None:
+    """Refuse, before they are built, a run whose log and per-step tables (:func:`log_bytes`,
+    :func:`table_bytes`) would not fit in ``fraction`` of the available memory, and say what
+    would make it fit: a larger ``sim.log_every`` for the log, a shorter run or a larger
+    ``sim.dt`` for the tables. :func:`setup` asks before the schedule and the scene with
+    ``dof = None`` (the arms' joints unknown yet: the log's link masks only) and again with
+    the arms' joints."""
+    log, tables = log_bytes(scenario, n_links=n_links, dof=dof or 0), table_bytes(scenario, n_links=n_links)
+    need = log + tables
     have = available_memory()
     if have is None or need <= fraction * have:
         return
-    every = scenario.sim.log_every * math.ceil(need / (fraction * have))
-    raise ScenarioError(f"the run's log would take {need / 2**30:.1f} GiB ({logged_rows(scenario)} logged steps of "
-                        f"{scenario.network.n_agents} arms), more than the {fraction * have / 2**30:.1f} GiB of memory "
-                        f"available; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
+    room = fraction * have
+    gib = lambda b: f"{b / 2**30:.3g} GiB"  # noqa: E731  (3 digits, not 300 for t_final = 1e300)
+    steps = int(round(scenario.sim.t_final / scenario.sim.dt))
+    what = (f"the run's log and per-step tables would take {gib(need)} ({logged_rows(scenario)} logged steps of "
+            f"{scenario.network.n_agents} arms: {gib(log)}; tables of {steps:.3g} steps: {gib(tables)}), more than "
+            f"the {gib(room)} of memory available")
+    if dof is not None and tables < room:
+        every = scenario.sim.log_every * math.ceil(log / (room - tables))
+        raise ScenarioError(f"{what}; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
+    raise ScenarioError(f"{what}; shorten sim.t_final or raise sim.dt (the tables have one row per step, whatever "
+                        "sim.log_every)")
 
 
 @deferred()  # the scene, MjData, the gate: Ctrl-C is held back to the end (fts_mj.interrupts)
@@ -234,6 +261,8 @@ def setup(scenario: Scenario) -> Setup:
 
     graph = build_graph(scenario.network, seed=scenario.sim.seed)
     gb = estimator_graph(scenario.network, graph, seed=scenario.sim.seed)
+    n_links = len(graph.edges) + len(gb.edges)
+    check_log_fits(scenario, n_links=n_links, dof=None)  # before the schedule, the scene and the tables
     sched_cfg = scenario.schedule
     if scenario.links.schedule == "per_link":  # the generator draws the links' schedules; the global one is listed
         import dataclasses
@@ -241,7 +270,7 @@ def setup(scenario: Scenario) -> Setup:
         sched_cfg = dataclasses.replace(sched_cfg, rest_ratio=None, rho=None, mu=None)
     schedule = build_schedule(sched_cfg, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt)
     scene = compile_scene(scenario)
-    check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges), dof=scene.dof)  # before MjData, the log
+    check_log_fits(scenario, n_links=n_links, dof=scene.dof)  # before MjData, the log
     plant = make_plant(scenario, scene)
     model = make_controller_model(scenario, plant, scene)
     x, xd, vhat = initial_state(scenario, scene.dof)

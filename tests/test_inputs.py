@@ -174,9 +174,13 @@ def test_interval_ends_are_printed_at_full_precision(paper, capsys):
                     "--out", "unused"], "[1.00000005, 2.0] overlaps", "ending at 1.0000001")
 
 
-def test_a_log_that_would_not_fit_is_refused_before_simulating(tmp_path, capsys, paper):
-    """1e9 steps of 4 arms need ~450 GiB of log: refused at setup with the log_every that fits,
-    and --force leaves the old run intact."""
+def test_a_log_that_would_not_fit_is_refused_before_simulating(tmp_path, capsys, paper, monkeypatch):
+    """1e9 steps of 4 arms need ~450 GiB of log: refused at setup with the log_every that fits
+    (with the per-step tables, 18 GiB: 100 GiB of memory assumed), and --force leaves the old
+    run intact."""
+    import fts_mj.simulation
+
+    monkeypatch.setattr(fts_mj.simulation, "available_memory", lambda: 100 * 2**30)
     out = tmp_path / "r"
     assert main(["run", "--set", "sim.t_final=0.2", "--out", str(out), "--no-video", "--no-figures"]) == 0
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
@@ -184,10 +188,10 @@ def test_a_log_that_would_not_fit_is_refused_before_simulating(tmp_path, capsys,
     err = _fails(capsys, ["run", "--force", "--set", "sim.t_final=1e6", "--out", str(out), "--no-video"],
                  "GiB", "--set sim.log_every=")
     every = int(err.split("sim.log_every=")[1].split()[0])
-    from fts_mj.simulation import available_memory, log_bytes
+    from fts_mj.simulation import available_memory, log_bytes, table_bytes
 
     fits = paper.replace({"sim.t_final": 1e6, "sim.log_every": every})
-    assert log_bytes(fits, n_links=16) <= 0.8 * available_memory()  # the suggestion does fit
+    assert log_bytes(fits, n_links=16) + table_bytes(fits, n_links=16) <= 0.8 * available_memory()  # it does fit
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
 
 

@@ -219,3 +219,63 @@ def test_dask_killed_worker_is_a_failed_record(tmp_path):
     ok, dead = (result.records[s.key] for s in specs)
     assert ok["error"] is None
     assert "KilledWorker" in dead["error"] and dead["values"] == [1] and dead["seed"] == 0
+
+
+# -- item 6: every allocation that scales with a user's number is checked before it is made ---------
+
+def test_per_step_tables_are_counted_before_the_schedule_is_built(paper, monkeypatch):
+    """t_final = 1e7 s with log_every = 1e5 logs 1e5 rows (a few MiB) but steps 1e10 times:
+    the fused loop's delivery table (74.5 GiB) was allocated past the log-only check."""
+    import fts_mj.simulation as sim
+    from fts_mj.errors import ScenarioError
+
+    def never(*a, **k):
+        raise AssertionError("the schedule was built before the memory check")
+
+    monkeypatch.setattr(sim, "available_memory", lambda: 64 * 2**30)
+    monkeypatch.setattr(sim, "build_schedule", never)
+    s = paper.replace({"sim.t_final": 1e7, "sim.log_every": 100000})
+    assert sim.log_bytes(s, n_links=16) < 2**30 < sim.table_bytes(s, n_links=16)
+    with pytest.raises(ScenarioError, match=r"tables of 1e\+10 steps: 177 GiB.*shorten sim.t_final or raise sim.dt"):
+        sim.setup(s)
+
+
+def test_table_bytes_grow_with_the_links_models(paper):
+    from fts_mj.simulation import table_bytes
+
+    s = paper.replace({"sim.t_final": 1.0})  # 1000 steps
+    assert table_bytes(s, n_links=16) == 1000 * 19
+    lossy = s.replace({"links.loss": "bernoulli", "links.loss_rate": 0.1})
+    assert table_bytes(lossy, n_links=16) == 1000 * (19 + 32 + 5 * 16)
+    delayed = s.replace({"links.delay": "constant", "links.delay_min": 0.01})
+    assert table_bytes(delayed, n_links=16) == 1000 * (19 + 32 + 5 * 16 + 50 * 16)
+
+
+def test_n_agents_is_bounded_before_any_matrix_is_built():
+    import fts_mj
+    from fts_mj.errors import ScenarioError
+    from fts_mj.scenario import MAX_AGENTS
+
+    with pytest.raises(ScenarioError, match=f"network.n_agents' must be an integer from 1 to {MAX_AGENTS}.*got 1000000000"):
+        fts_mj.load_scenario(None, {"network.n_agents": 10**9, "initial.x": "random", "initial.xd": "random"})
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["run", "--dpi", "100000", "--no-video"], "expected an integer from 1 to 1200 dots per inch, got '100000'"),
+    (["sweep", "--vary", "gains.k1=6,8", "--out", "OUT", "--dpi", "0"], "expected an integer from 1 to 1200"),
+    (["dynamics", "--states", "100000000000", "--out", "OUT"], "--states must be from 1 to 1000000, got 100000000000"),
+    (["video", "--out", "OUT.mp4", "--width", "100000", "--height", "100000"], "width and height are at most 8192"),
+    (["snapshot", "--t", "0", "--out", "OUT.png", "--width", "8194"], "at most 8192 pixels"),
+])
+def test_sizes_that_scale_an_allocation_are_refused_in_one_line(tmp_path, capsys, argv, words):
+    from fts_mj.cli import main
+
+    argv = [a.replace("OUT", str(tmp_path / "o")) for a in argv]
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # argparse's own refusal of an option's type
+        rc = exc.code
+    assert rc == 2
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if "usage:" not in ln and not ln.startswith(" ")]
+    assert len(err) == 1 and words in err[0], err
+    assert not (tmp_path / "o").exists()

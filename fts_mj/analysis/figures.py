@@ -22,6 +22,23 @@ def parse_formats(text: str) -> tuple[str, ...]:
     return formats
 
 
+# the finest raster figures: print quality is 300-600 dpi; a 13 x 9 in figure at 1200 dpi is
+# already 15600 x 10800 px (670 MB of RGBA), and matplotlib refuses 2^16 px a side only after
+# allocating part of it
+MAX_DPI = 1200
+
+
+def parse_dpi(text: str) -> int:
+    """``--dpi``: an integer in 1..MAX_DPI (argparse type; refused before any figure is drawn)."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = None
+    if v is None or not 1 <= v <= MAX_DPI:
+        raise argparse.ArgumentTypeError(f"expected an integer from 1 to {MAX_DPI} dots per inch, got {text!r}")
+    return v
+
+
 def new_figure(**kwargs):
     """A Figure with constrained layout, outside pyplot (see the module's docstring)."""
     from matplotlib.figure import Figure

@@ -69,21 +69,11 @@ def add_grid_args(p: argparse.ArgumentParser, *, vary_help: str) -> None:
 
 def add_figure_args(p: argparse.ArgumentParser, *, dpi: int) -> None:
     """--figure-format and --dpi, shared by every command that draws figures."""
-    from fts_mj.analysis.figures import parse_formats
+    from fts_mj.analysis.figures import parse_dpi, parse_formats
 
     p.add_argument("--figure-format", dest="figure_formats", type=parse_formats, default=("png",),
                    metavar="FMT[,FMT]", help="figure file formats, any of png, pdf, svg (default: png)")
-    p.add_argument("--dpi", type=_positive_int, default=dpi, help=f"resolution of raster figures (default: {dpi})")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
+    p.add_argument("--dpi", type=parse_dpi, default=dpi, help=f"resolution of raster figures (default: {dpi})")
 
 
 def one_line_warnings(prefix: str) -> None:

@@ -7,6 +7,9 @@ from pathlib import Path
 from fts_mj.cli import add_figure_args, add_scenario_args, scenario_from_args
 
 MIN_STATES = 1  # the issue's report uses >= 1000 (the default); fewer only for quick checks
+# the most: every state's M, C q', G are kept for each model compared (and each is a MuJoCo
+# and a Pinocchio call); 1e11 asked numpy for 1.46 TiB at once
+MAX_STATES = 1_000_000
 
 
 def add_parser(sub, name):
@@ -27,8 +30,8 @@ def main(args) -> int:
     from fts_mj.studies.dynamics import compute_report, write_report
     from fts_mj.errors import OutputError, ScenarioError
 
-    if args.states < MIN_STATES:
-        raise ScenarioError(f"--states must be at least {MIN_STATES}, got {args.states}")
+    if not MIN_STATES <= args.states <= MAX_STATES:
+        raise ScenarioError(f"--states must be from {MIN_STATES} to {MAX_STATES}, got {args.states}")
     if args.seed < 0:
         raise ScenarioError(f"--seed must be a non-negative integer, got {args.seed}")
     scenario = scenario_from_args(args)

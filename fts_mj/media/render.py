@@ -96,12 +96,20 @@ def age_text(age: float) -> str:
     """A data age [s] as a short label: "40 ms", "1.2 s"."""
     return f"{age * 1e3:.0f} ms" if age < 1.0 else f"{age:.1f} s"
 
+# the largest frame side [px]: 8K video is 7680 x 4320; H.264's level 6.2 stops at 8192, and
+# each frame is width x height x 3 bytes in every buffer (100000 x 100000 was 30 GB apiece)
+MAX_SIDE = 8192
+
+
 def check_size(width: int, height: int) -> None:
-    """Raise RenderError unless width, height [px] are even integers of at least 32."""
+    """Raise RenderError unless width, height [px] are even integers from 32 to MAX_SIDE."""
     if not (isinstance(width, int) and isinstance(height, int)) or width < 32 or height < 32 \
             or width % 2 or height % 2:
         raise RenderError(f"frame size {width}x{height} is not allowed: width and height must be even "
                           "numbers of pixels, at least 32 (H.264 with 4:2:0 chroma needs even sizes)")
+    if width > MAX_SIDE or height > MAX_SIDE:
+        raise RenderError(f"frame size {width}x{height} is not allowed: width and height are at most {MAX_SIDE} "
+                          "pixels (8K video is 7680x4320)")
 
 
 def open_renderer(model, width: int, height: int):
