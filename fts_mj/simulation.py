@@ -244,14 +244,14 @@ def check_log_fits(scenario: Scenario, *, n_links: int, dof: int | None = 2, fra
     room = fraction * have
     gib = lambda b: f"{b / 2**30:.3g} GiB"  # noqa: E731  (3 digits, not 300 for t_final = 1e300)
     steps = int(round(scenario.sim.t_final / scenario.sim.dt))
-    what = (f"the run's log and per-step tables would take {gib(need)} ({logged_rows(scenario)} logged steps of "
+    what = (f"the run's log and per-step tables would take {gib(need)} ({logged_rows(scenario):.3g} logged steps of "
             f"{scenario.network.n_agents} arms: {gib(log)}; tables of {steps:.3g} steps: {gib(tables)}), more than "
             f"the {gib(room)} of memory available")
     if dof is not None and tables < room:
         every = scenario.sim.log_every * math.ceil(log / (room - tables))
         raise ScenarioError(f"{what}; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
-    raise ScenarioError(f"{what}; shorten sim.t_final or raise sim.dt (the tables have one row per step, whatever "
-                        "sim.log_every)")
+    raise ScenarioError(f"{what}; shorten sim.t_final ({scenario.sim.t_final:.3g} s is {steps:.3g} steps of sim.dt) "
+                        "or raise sim.dt (the tables have a row per step)")
 
 
 @deferred()  # the scene, MjData, the gate: Ctrl-C is held back to the end (fts_mj.interrupts)

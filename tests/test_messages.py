@@ -104,6 +104,7 @@ def test_a_lock_held_by_a_forked_child_says_what_holds_it(tmp_path):
     from fts_mj.runfolder import FolderLock
 
     folder = tmp_path / "r"
+    folder.mkdir()  # not made by the lock (a folder it made and left empty is removed on release)
     lock = FolderLock(folder, option="--out").acquire()
     pid = os.fork()
     if pid == 0:  # the child keeps the inherited lock, as a plug-in law's child would

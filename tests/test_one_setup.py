@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import fts_mj
-from fts_mj.errors import ScheduleError
+from fts_mj.errors import ScenarioError, ScheduleError
 
 # the paper's listed rests cut at t_final = 3 s; the generated schedule of rest_ratio 0.5 and
 # the paper's seed would be ((0.2, 0.381), (1.381, 2.381), (2.938, 3.0))
@@ -112,9 +112,11 @@ def test_validation_checks_the_schedule_the_run_uses():
     rest shorter than a step could fall between two ticks); the generated one is not checked."""
     with pytest.raises(ScheduleError, match=r"rest interval .*shorter"):
         fts_mj.load_scenario(overrides={**PER_LINK, "schedule.rest_intervals": [[0.5, 0.5004], [1.0, 2.0]]})
-    # without per_link the listed intervals are not read (the generated schedule replaces them)
-    fts_mj.load_scenario(overrides={**PER_LINK, "links.schedule": "global",
-                                    "schedule.rest_intervals": [[0.5, 0.5004], [1.0, 2.0]]})
+    # without per_link the listed intervals are not read (the generated schedule replaces
+    # them), so listing them is refused as a key without effect
+    with pytest.raises(ScenarioError, match=r"'schedule.rest_intervals' .* has no effect"):
+        fts_mj.load_scenario(overrides={**PER_LINK, "links.schedule": "global",
+                                        "schedule.rest_intervals": [[0.5, 0.5004], [1.0, 2.0]]})
 
 
 def test_no_other_module_builds_a_schedule_graph_or_gate():
