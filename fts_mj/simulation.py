@@ -245,13 +245,13 @@ def check_log_fits(scenario: Scenario, *, n_links: int, dof: int | None = 2, fra
     gib = lambda b: f"{b / 2**30:.3g} GiB"  # noqa: E731  (3 digits, not 300 for t_final = 1e300)
     steps = int(round(scenario.sim.t_final / scenario.sim.dt))
     what = (f"the run's log and per-step tables would take {gib(need)} ({logged_rows(scenario):.3g} logged steps of "
-            f"{scenario.network.n_agents} arms: {gib(log)}; tables of {steps:.3g} steps: {gib(tables)}), more than "
-            f"the {gib(room)} of memory available")
+            f"{scenario.network.n_agents} arms: {gib(log)}; tables of {steps:.3g} steps: {gib(tables)}), over "
+            f"the {gib(room)} free")
     if dof is not None and tables < room:
         every = scenario.sim.log_every * math.ceil(log / (room - tables))
         raise ScenarioError(f"{what}; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
     raise ScenarioError(f"{what}; shorten sim.t_final ({scenario.sim.t_final:.3g} s is {steps:.3g} steps of sim.dt) "
-                        "or raise sim.dt (the tables have a row per step)")
+                        "or raise sim.dt")
 
 
 @deferred()  # the scene, MjData, the gate: Ctrl-C is held back to the end (fts_mj.interrupts)
