@@ -1,6 +1,25 @@
 """fts-mj: a MuJoCo testbed for finite-time synchronization of multi-manipulator systems
 under aperiodically intermittent communication."""
 
+import sys as _sys
+
+# In the `fts-mj` process (the console script, or python -m fts_mj), Ctrl-C and SIGTERM are
+# held back from the first line on, through the imports of the start-up (fts_mj.interrupts:
+# one landing inside an extension's initialisation is not a KeyboardInterrupt any more);
+# fts_mj.cli.main ends the hold once it is ready to report "interrupted". A library import
+# is left alone.
+_mp = _sys.modules.get("multiprocessing")  # a pool's worker is given its parent's argv: not the CLI
+if _sys.argv[:1] and (_sys.argv[0].rsplit("/", 1)[-1] == "fts-mj"
+                      or _sys.argv[0] == "-m" and "fts_mj" in getattr(_sys, "orig_argv", ())) \
+        and not (_mp is not None and _mp.parent_process() is not None):
+    from fts_mj import interrupts as _interrupts
+
+    _interrupts.hold()
+    from fts_mj.runfolder import handle_sigterm as _handle_sigterm
+
+    _handle_sigterm()  # SIGTERM ends the command like Ctrl-C (its cleanup runs) ...
+    _interrupts.hold()  # ... and is held back too
+
 # Off-screen rendering must be chosen before mujoco or dm_control is imported; EGL works on
 # CPU-only machines through Mesa, OSMesa where libEGL is missing (see media/glbackend.py).
 from fts_mj.media import glbackend as _glbackend  # noqa: E402

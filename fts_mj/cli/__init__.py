@@ -117,10 +117,12 @@ def main(argv: list[str] | None = None) -> int:
     """Run `fts-mj` on ``argv`` (default: sys.argv[1:]); returns the exit status."""
     # first of all, before the heavy imports: SIGTERM ends a command like Ctrl-C (its cleanup
     # runs), and both are held back until the imports are done
+    from fts_mj import interrupts
     from fts_mj.interrupts import deferred
     from fts_mj.runfolder import handle_sigterm
 
-    handle_sigterm()
+    if not interrupts.holding():  # the `fts-mj` process has it already, since its first import (and held back)
+        handle_sigterm()
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line, not only before the command
     argv = [a for a in argv if a != "--debug"]
@@ -134,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             command = args.command
             for module in PRELOAD.get(command, ()):
                 importlib.import_module(module)
+            interrupts.release()  # the hold of the process's first import ends with this block
         args.debug = debug
         if not debug:
             one_line_warnings(f"fts-mj {args.command}")
