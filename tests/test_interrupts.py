@@ -86,3 +86,21 @@ def test_ctrl_c_while_the_extensions_load_is_an_interruption(tmp_path, library):
     assert p.returncode == 130, p.stderr
     assert p.stderr.strip().splitlines()[-1] == "fts-mj run: interrupted"
     assert not out.exists()  # the folder as it was: there was none
+
+
+@pytest.mark.parametrize("argv0, held", [("/usr/bin/fts-mj", True), ("/usr/bin/python-script", False)])
+def test_only_the_fts_mj_process_holds_signals_from_its_first_import(argv0, held):
+    """The console script holds Ctrl-C back from `import fts_mj` on (cli.main releases it); a
+    library import (a notebook, pytest) leaves the handlers alone."""
+    code = (f"import sys; sys.argv = [{argv0!r}]; import signal, fts_mj, fts_mj.interrupts as i; "
+            "print(i.holding(), signal.getsignal(signal.SIGINT) is signal.default_int_handler)")
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert p.stdout.split() == [str(held), str(not held)], p.stderr
+    assert not fts_mj_holding_here()
+
+
+def fts_mj_holding_here() -> bool:
+    from fts_mj import interrupts
+
+    return interrupts.holding()
