@@ -46,7 +46,7 @@ def test_a_three_joint_arm_is_controlled_logged_and_synchronizes(paper):
     np.testing.assert_allclose(tr.x0[-1], np.array([0.2, 0.3, -0.1]) * tr.t[-1], atol=1e-12)
     assert r.metrics["final_position_error"] < 1e-4 and r.metrics["settling_time_position"] < 10.0
     assert r.metrics["dof"] == 3 and len(r.metrics["max_abs_torque_per_joint"]) == 3
-    assert len(tr.csv_columns()) == 2 + 2 * 3 + 7 * 4 * 3
+    assert len(tr.csv_columns()) == 3 + 2 * 3 + 7 * 4 * 3  # t, communicating, schedule_up; the leader; per agent
 
 
 def test_a_three_joint_run_is_the_same_on_both_paths(paper):

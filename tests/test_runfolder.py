@@ -304,7 +304,6 @@ def test_a_schedule_refused_for_some_seeds_is_a_record_not_a_stop(paper, monkeyp
 def test_a_schedule_refused_in_a_run_is_a_record(paper, monkeypatch):
     """The worker side: a ScheduleError raised while running is a record, not an exception."""
     import fts_mj.network.build
-    import fts_mj.simulation
     from fts_mj.errors import ScheduleError
     from fts_mj.studies.sweep import run_one
 
@@ -313,8 +312,7 @@ def test_a_schedule_refused_in_a_run_is_a_record(paper, monkeypatch):
     def refuse(*a, **k):
         raise ScheduleError("rest interval [0.1, 0.1004] is shorter than sim.dt = 0.001")
 
-    monkeypatch.setattr(fts_mj.network.build, "build_schedule", refuse)
-    monkeypatch.setattr(fts_mj.simulation, "build_schedule", refuse)
+    monkeypatch.setattr(fts_mj.network.build, "build_schedule", refuse)  # every caller's schedule is built there
     rec = run_one(toml, 3.0)
     assert rec["metrics"]["complete"] is False and "shorter than sim.dt" in rec["error"] and rec["seed"] == 3
     json.dumps(rec, allow_nan=False)
