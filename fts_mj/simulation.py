@@ -17,7 +17,8 @@ from typing import Callable, Literal
 import numpy as np
 
 from fts_mj.control.reference import ReferenceFollowers
-from fts_mj.errors import DivergenceError, ModelError, ScenarioError
+from fts_mj.errors import DivergenceError, LawError, ModelError, ScenarioError
+from fts_mj.interrupts import deferred
 from fts_mj.model.plant import Plant
 from fts_mj.network.build import build_gate, build_graphs, links_channel, run_schedule
 from fts_mj.network.gate import Gate
@@ -58,7 +59,7 @@ class Run:
     steps_done: int  # steps whose torque was applied
     wall_time_s: float  # [s] of the stepping loop alone
     max_abs_torque: float  # [N m] over every step, logged or not
-    error: DivergenceError | None  # why the run stopped early; None when it reached t_final
+    error: DivergenceError | LawError | None  # why the run stopped early; None when it reached t_final
     mujoco_warnings: list[str]
     constraint_peak: np.ndarray | None = None  # (N,) max |qfrc_constraint| on each arm's joints [N m]
     loop: str = "python"  # which loop stepped it: "fused" (fts_mj.fused) or "python" (this module's)
@@ -198,6 +199,21 @@ def log_bytes(scenario: Scenario, *, n_links: int, dof: int = 2) -> int:
     return logged_rows(scenario) * (arrays * n * dof * 8 + masks + ages)
 
 
+def table_bytes(scenario: Scenario, *, n_links: int) -> int:
+    """Bytes [B] of the per-step tables a run builds before its first step, one row per step
+    (not per logged step): the global schedule's column as the fused loop tabulates it (the
+    times and the mask, 19 B), a :class:`~fts_mj.network.links.LinkGate`'s times, schedules,
+    losses and delivery table (32 + 5 B per link), and a channel's delays, data in use and
+    ages (50 B per link)."""
+    steps = int(round(scenario.sim.t_final / scenario.sim.dt))
+    per_step = 19
+    if not links_default(scenario):
+        per_step += 32 + 5 * n_links
+    if links_channel(scenario):
+        per_step += 50 * n_links
+    return steps * per_step
+
+
 def available_memory() -> int | None:
     """Memory [B] the system can still give this process (MemAvailable), or None if unknown."""
     try:
@@ -213,19 +229,32 @@ def available_memory() -> int | None:
         return None
 
 
-def check_log_fits(scenario: Scenario, *, n_links: int, dof: int = 2, fraction: float = 0.8) -> None:
-    """Refuse, before the plant and the log are built, a run whose log would not fit in
-    ``fraction`` of the available memory, and say which ``sim.log_every`` would make it fit."""
-    need = log_bytes(scenario, n_links=n_links, dof=dof)
+def check_log_fits(scenario: Scenario, *, n_links: int, dof: int | None = 2, fraction: float = 0.8) -> None:
+    """Refuse, before they are built, a run whose log and per-step tables (:func:`log_bytes`,
+    :func:`table_bytes`) would not fit in ``fraction`` of the available memory, and say what
+    would make it fit: a larger ``sim.log_every`` for the log, a shorter run or a larger
+    ``sim.dt`` for the tables. :func:`setup` asks before the schedule and the scene with
+    ``dof = None`` (the arms' joints unknown yet: the log's link masks only) and again with
+    the arms' joints."""
+    log, tables = log_bytes(scenario, n_links=n_links, dof=dof or 0), table_bytes(scenario, n_links=n_links)
+    need = log + tables
     have = available_memory()
     if have is None or need <= fraction * have:
         return
-    every = scenario.sim.log_every * math.ceil(need / (fraction * have))
-    raise ScenarioError(f"the run's log would take {need / 2**30:.1f} GiB ({logged_rows(scenario)} logged steps of "
-                        f"{scenario.network.n_agents} arms), more than the {fraction * have / 2**30:.1f} GiB of memory "
-                        f"available; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
+    room = fraction * have
+    gib = lambda b: f"{b / 2**30:.3g} GiB"  # noqa: E731  (3 digits, not 300 for t_final = 1e300)
+    steps = int(round(scenario.sim.t_final / scenario.sim.dt))
+    what = (f"the run's log and per-step tables would take {gib(need)} ({logged_rows(scenario)} logged steps of "
+            f"{scenario.network.n_agents} arms: {gib(log)}; tables of {steps:.3g} steps: {gib(tables)}), more than "
+            f"the {gib(room)} of memory available")
+    if dof is not None and tables < room:
+        every = scenario.sim.log_every * math.ceil(log / (room - tables))
+        raise ScenarioError(f"{what}; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
+    raise ScenarioError(f"{what}; shorten sim.t_final or raise sim.dt (the tables have one row per step, whatever "
+                        "sim.log_every)")
 
 
+@deferred()  # the scene, MjData, the gate: Ctrl-C is held back to the end (fts_mj.interrupts)
 def setup(scenario: Scenario) -> Setup:
     """Build the graphs, schedule, gate, plant and initial state of ``scenario``: the one place a
     run is made from a scenario. Its graphs, global schedule and gate come from
@@ -233,9 +262,11 @@ def setup(scenario: Scenario) -> Setup:
     from fts_mj.model.scene import compile_scene
 
     graph, gb = build_graphs(scenario.network, seed=scenario.sim.seed)
+    n_links = len(graph.edges) + len(gb.edges)
+    check_log_fits(scenario, n_links=n_links, dof=None)  # before the schedule, the scene and the tables
     schedule = run_schedule(scenario)
     scene = compile_scene(scenario)
-    check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges), dof=scene.dof)  # before MjData, the log
+    check_log_fits(scenario, n_links=n_links, dof=scene.dof)  # before MjData, the log
     plant = make_plant(scenario, scene)
     model = make_controller_model(scenario, plant, scene)
     x, xd, vhat = initial_state(scenario, scene.dof)
@@ -390,7 +421,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
         xm_log = np.zeros((rows, n, dof)) if sensors is not None else None
         xdm_log = np.zeros((rows, n, dof)) if sensors is not None else None
         mask = bmask = None
-    error: DivergenceError | None = None
+    error: DivergenceError | LawError | None = None
     fast, note = _fused(st, loop, model=model, sensors=sensors, law=kernel_law(scenario, control, law), lead=lead, log=log, delivered=delivered,
                         delivered_b=delivered_b, delivered_s=delivered_s, every=every, rows=rows, steps=steps,
                         hold=hold, tlim=tlim, cmd_log=cmd_log if general else None)
@@ -486,6 +517,9 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
                 break
             if progress is not None and k % 1000 == 0:
                 progress(k, steps)
+    failure = getattr(control, "failure", None)
+    if failure is not None:  # a plug-in law raised, exited or returned NaN: its message, its partial run
+        error = failure
     warnings: list[str] = list(alarms)
     wall = _time.perf_counter() - wall0
     if progress is not None:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from fts_mj.errors import ModelError
+from fts_mj.interrupts import deferred
 from fts_mj.network.graph import grid_cell, grid_columns
 
 def _models_dir() -> Path:
@@ -107,6 +108,14 @@ def _load(path: Path):
     if not path.exists():
         raise ModelError(f"MJCF file {str(path)!r} does not exist (relative names are looked up in "
                          f"{str(MODELS_DIR)!r}, then in the working directory)")
+    # dm_control's words for these are "could not find decoder for resource ..."
+    if path.is_dir():
+        raise ModelError(f"MJCF file {str(path)!r} is a folder, not an .xml file (an empty model.arm or model.scene "
+                         f"names the models folder itself): give an MJCF file, e.g. model.arm = \"arm.xml\"")
+    if not path.is_file():
+        raise ModelError(f"MJCF file {str(path)!r} is not a regular file (a device or a pipe): give an MJCF .xml file")
+    if path.stat().st_size == 0:
+        raise ModelError(f"MJCF file {str(path)!r} is empty: give an MJCF .xml file with a <mujoco> model")
     try:
         return mjcf.from_path(str(path))
     except Exception as exc:  # dm_control raises several types; keep MuJoCo's message
@@ -170,6 +179,7 @@ def _add_payload(arm, mass: float) -> None:
     b.add("inertial", pos=(0.0, 0.0, 0.0), mass=mass, diaginertia=(1e-12, 1e-12, 1e-12))
 
 
+@deferred()  # Ctrl-C inside MjSpec / mjcf calls comes out as a TypeError: held back to the end
 def compose(scenario, *, nominal: bool = False):
     """The scene as an ``mjcf.RootElement`` (n_agents arms, camera framing them). With
     ``plant.payload`` set, each arm carries its point mass at the tip unless ``nominal``
@@ -178,8 +188,10 @@ def compose(scenario, *, nominal: bool = False):
     n = scenario.network.n_agents
     scene = _load(model_path(cfg.scene))
     files = arm_files(scenario)
+    scene_spec = _load_spec(model_path(cfg.scene))
     for f in dict.fromkeys(files):
         _load(f)  # fail before composing anything
+        _merge_options(scene_spec, _load_spec(f), f)  # the refusal every run gives (dm_control raises a ValueError)
     bases = base_positions(n, cfg.spacing, cfg.base_height, layout=cfg.layout)
     for i in range(n):
         arm = _load(files[i])
@@ -231,6 +243,14 @@ def _load_spec(path: Path):
     if not path.exists():
         raise ModelError(f"MJCF file {str(path)!r} does not exist (relative names are looked up in "
                          f"{str(MODELS_DIR)!r}, then in the working directory)")
+    # dm_control's words for these are "could not find decoder for resource ..."
+    if path.is_dir():
+        raise ModelError(f"MJCF file {str(path)!r} is a folder, not an .xml file (an empty model.arm or model.scene "
+                         f"names the models folder itself): give an MJCF file, e.g. model.arm = \"arm.xml\"")
+    if not path.is_file():
+        raise ModelError(f"MJCF file {str(path)!r} is not a regular file (a device or a pipe): give an MJCF .xml file")
+    if path.stat().st_size == 0:
+        raise ModelError(f"MJCF file {str(path)!r} is empty: give an MJCF .xml file with a <mujoco> model")
     try:
         return mujoco.MjSpec.from_file(str(path))
     except Exception as exc:
@@ -238,22 +258,43 @@ def _load_spec(path: Path):
 
 
 _SCENE_SET = ("disableflags", "enableflags", "timestep", "gravity")  # set by the scene and the scenario
+# <option> attributes whose numbers are MuJoCo enums: named in the messages (RK4, not 1)
+_ENUMS = {"integrator": "mjtIntegrator", "cone": "mjtCone", "jacobian": "mjtJacobian", "solver": "mjtSolver"}
+
+
+def _option_text(name: str, value) -> str:
+    import mujoco
+
+    enum = _ENUMS.get(name)
+    if enum is not None:
+        with contextlib.suppress(ValueError, AttributeError):
+            return getattr(mujoco, enum)(int(value)).name.split("_", 1)[-1]
+    return str(np.asarray(value).tolist())
 
 
 def _merge_options(spec, arm, arm_file) -> None:
-    """Refuse, in one line, an arm file whose other <option> attributes differ from the scene's
-    (``spec``): dm_control's compose refused such conflicts, and the scene keeps its own value,
-    so accepting them would silently run another integrator or solver than the file asks for."""
+    """Refuse, in one line, an arm file whose <option> attributes differ from the scene's
+    (``spec``): the scene keeps its own value, so accepting them would silently run another
+    integrator, solver or gravity than the file asks for. Gravity counts when the arm file sets
+    one (it differs from MuJoCo's default) other than the scene's; the timestep is the
+    scenario's ``sim.dt`` and the flags are merged, as dm_control's compose merges them.
+    :func:`compose` (export-model) and :func:`compose_spec` (every run) both check here."""
+    import mujoco
+
+    default_gravity = np.asarray(mujoco.MjSpec().option.gravity)
     for name in dir(spec.option):
-        if name.startswith("_") or name in _SCENE_SET or callable(getattr(spec.option, name)):
+        if name.startswith("_") or name in _SCENE_SET and name != "gravity" or callable(getattr(spec.option, name)):
             continue
         a, sc = np.asarray(getattr(arm.option, name)), np.asarray(getattr(spec.option, name))
+        if name == "gravity" and np.array_equal(a, default_gravity):
+            continue  # the arm file leaves gravity to the scene
         if not np.array_equal(a, sc):
-            raise ModelError(f"arm file {arm_file}: <option {name}=...> is {a.tolist()} but the scene's is "
-                             f"{sc.tolist()}: conflicting options; remove it from the arm file (the scene sets "
-                             "the integrator and solver for every arm)")
+            raise ModelError(f"arm file {arm_file}: <option {name}=...> is {_option_text(name, a)} but the scene's is "
+                             f"{_option_text(name, sc)}: conflicting options; remove it from the arm file (the scene "
+                             "sets the integrator, solver and gravity for every arm; plant.gravity turns gravity off)")
 
 
+@deferred()  # Ctrl-C inside MjSpec / mjcf calls comes out as a TypeError: held back to the end
 def compose_spec(scenario, *, nominal: bool = False):
     """The scene of :func:`compose` built with MuJoCo's ``MjSpec`` instead of dm_control.mjcf:
     each arm file parsed once (in C), copied per agent, recoloured, given its motors and
@@ -483,6 +524,7 @@ class CompiledScene:
                          for i in range(self.n_agents)])
 
 
+@deferred()  # Ctrl-C inside MjSpec / mjcf calls comes out as a TypeError: held back to the end
 def compile_scene(scenario, *, nominal: bool = False) -> CompiledScene:
     """Compose and compile the scenario's scene, read each arm's layout and check that the
     controller can drive it (:func:`check_drivable`). Raises :class:`ModelError`.
