@@ -112,9 +112,7 @@ def test_validation_checks_the_schedule_the_run_uses():
     rest shorter than a step could fall between two ticks); the generated one is not checked."""
     with pytest.raises(ScheduleError, match=r"rest interval .*shorter"):
         fts_mj.load_scenario(overrides={**PER_LINK, "schedule.rest_intervals": [[0.5, 0.5004], [1.0, 2.0]]})
-    # without per_link the listed intervals are not read (the generated schedule replaces them)
-    fts_mj.load_scenario(overrides={**PER_LINK, "links.schedule": "global",
-                                    "schedule.rest_intervals": [[0.5, 0.5004], [1.0, 2.0]]})
+    fts_mj.load_scenario(overrides={**PER_LINK, "schedule.rest_intervals": [[0.5, 0.502], [1.0, 2.0]]})  # 2 steps
 
 
 def test_no_other_module_builds_a_schedule_graph_or_gate():

@@ -53,11 +53,10 @@ def signals(scenario, traj: Trajectory, names, schedule=None) -> tuple[np.ndarra
     out = {}
     for name in names:
         if name == "schedule_up":
-            if schedule is None:
-                from fts_mj.network.build import build_schedule
+            if schedule is None:  # the global schedule the run used (per_link: the listed one)
+                from fts_mj.network.build import run_schedule
 
-                schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed,
-                                          dt=scenario.sim.dt)
+                schedule = run_schedule(scenario)
             out[name] = schedule.communicating_at(t).astype(float)
         elif name == "sat":
             from fts_mj.model.scene import torque_limits

@@ -273,7 +273,7 @@ def build_space(base, names, *, eps=None, rho=None, mu=None, cycles=2, loss_coun
     """The search space ``names`` (any of :data:`SPACES`) over the scenario ``base``; the options
     are those of ``fts-mj falsify`` (ranges as "low:high")."""
     from fts_mj.network.generator import default_targets
-    from fts_mj.network.graph import build_graph
+    from fts_mj.network.build import build_graphs
 
     names = list(dict.fromkeys(names))
     if not names:
@@ -288,7 +288,7 @@ def build_space(base, names, *, eps=None, rho=None, mu=None, cycles=2, loss_coun
             r, m = default_targets(float(eps), rho, mu)
             parts.append(RestSpace(float(eps), r, m, dt, t_final, cycles))
         elif name == "loss":
-            g = build_graph(base.network, seed=base.sim.seed)
+            g, _ = build_graphs(base.network, seed=base.sim.seed)
             links = sorted({f"{min(a, b)}-{max(a, b)}" for a, b in zip(g.edges.send.tolist(), g.edges.recv.tolist())},
                            key=lambda k: tuple(int(v) for v in k.split("-")))
             parts.append(LossSpace(tuple(links), int(loss_count), float(loss_rate), dt, t_final))
