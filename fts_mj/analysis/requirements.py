@@ -53,10 +53,10 @@ def signals(scenario, traj: Trajectory, names, schedule=None) -> tuple[np.ndarra
     out = {}
     for name in names:
         if name == "schedule_up":
-            if schedule is None:  # the global schedule the run used (per_link: the listed one)
+            if schedule is None:
                 from fts_mj.network.build import run_schedule
 
-                schedule = run_schedule(scenario)
+                schedule = run_schedule(scenario)  # the global schedule the run used
             out[name] = schedule.communicating_at(t).astype(float)
         elif name == "sat":
             from fts_mj.model.scene import torque_limits
