@@ -42,11 +42,14 @@ def test_table_renders_each_law_from_the_results():
                "laws": {"paper": {"bounds": {"theorem2": 0.5676, "feasibility": 0.8362},
                                   "config": {"budget": 16, "seeds": 6, "steps": 3},
                                   "methods": {"periodic": {"eps_violating": 0.7875, "bracket": [0.7063, 0.7875],
-                                                           "checks": [{"runs": 4, "wall_s": 10.0},
-                                                                      {"runs": 3, "wall_s": 5.5}]},
+                                                           "checks": [{"eps": 0.7875, "runs": 4, "wall_s": 10.0},
+                                                                      {"eps": 0.7063, "runs": 3, "wall_s": 5.5}]},
+                                              "cma": {"eps_violating": 0.3812, "bracket": [0.3, 0.3812],
+                                                      "checks": [{"eps": 0.3812, "runs": 2, "wall_s": 1.0}]},
                                               "random": {"eps_violating": None, "bracket": [0.95, None],
-                                                         "checks": [{"runs": 16, "wall_s": 30.0}]}}}}}
+                                                         "checks": [{"eps": 0.95, "runs": 16, "wall_s": 30.0}]}}}}}
     text = tr.table(results)
     assert "| periodic schedules (worst P) | 0.7875 | (0.7063, 0.7875] | 7 | 16 |" in text
     assert "| random search | none up to 0.95 | > 0.9500 | 16 | 30 |" in text
+    assert "| CMA-ES | 0.3812 | <= 0.3812 (0.3 not run) | 2 | 1 |" in text  # the lower end was never run
     assert "| Theorem 2's bound l1/(l1+l2) | 0.5676 |" in text and "abcdef1234" in text

@@ -192,7 +192,9 @@ def table(results: dict) -> str:
                 continue
             found = "none up to " + f"{cfg['hi']:g}" if e["eps_violating"] is None else f"{e['eps_violating']:.4f}"
             lo, hi = e["bracket"]
-            br = f"({lo:.4f}, {hi:.4f}]" if hi is not None else f"> {lo:.4f}"
+            checked = any(c["eps"] == lo for c in e["checks"])  # the bisection never runs the lower end itself
+            br = (f"> {lo:.4f}" if hi is None else f"({lo:.4f}, {hi:.4f}]" if checked
+                  else f"<= {hi:.4f} ({lo:g} not run)")
             runs = sum(c["runs"] for c in e["checks"])
             wall = sum(c["wall_s"] for c in e["checks"])
             lines.append(f"| {names[m]} | {found} | {br} | {runs} | {wall:.0f} |")
