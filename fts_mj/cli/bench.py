@@ -18,6 +18,10 @@ def add_parser(sub, name):
     p.add_argument("--quick", action="store_true", help="short horizons, for a smoke test")
     p.add_argument("--scipy-timeout", type=float, default=600.0,
                    help="stop the RK45 baseline after this many seconds (default: 600)")
+    p.add_argument("--features", action="store_true",
+                   help="only the feature table: per-step time of the paper's run with one realistic feature on "
+                        "(loss, implicit law, nominal model, sensors, plug-in laws, delay, held data, printed "
+                        "gravity), relative to the plain paper run, side by side")
     p.set_defaults(func=main)
 
 
@@ -32,6 +36,11 @@ def main(args) -> int:
     if not args.scipy_timeout > 0:
         raise ScenarioError(f"--scipy-timeout must be a positive number of seconds, got {args.scipy_timeout}")
     warnings.simplefilter("ignore", TheoryWarning)  # the scaling rings are outside Theorem 2; not news here
+    if args.features:
+        from fts_mj.studies.bench import feature_table
+
+        print(json.dumps(feature_table(repeats=max(args.repeats, 2), t_final=1.0 if args.quick else 3.0), indent=2))
+        return 0
     print(json.dumps(run_benchmark(repeats=args.repeats, quick=args.quick,
                                    scipy_timeout_s=args.scipy_timeout), indent=2))
     return 0

@@ -295,10 +295,60 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
     sec, finished, calls = scipy_rk45_seconds(_short(paper, horizon), horizon, scipy_timeout_s)
     out.update({"horizon_s": horizon, "fts_mj_s": fts, "scipy_rk45_s": sec, "scipy_rk45_finished": finished,
                 "scipy_rk45_rhs_calls": calls, "scipy_over_fts_mj": sec / fts})
+    out["features"] = feature_table(repeats=max(repeats, 2), t_final=1.0 if quick else 3.0)
     mem_n = 256 if max(sizes) >= 256 else max(sizes)
     mem = peak_memory_subprocess(mem_n, 1.0 if quick else paper.sim.t_final)
     out["peak_memory"] = {"n_agents": mem_n, **mem}
     return out
+
+
+# The feature table of issue 21: each row is the paper's scenario with one realistic feature
+# switched on (the first row is the paper's own run, the reference of every ratio).
+FEATURES: tuple[tuple[str, dict], ...] = (
+    ("paper", {}),
+    ("loss 0.2 + torque limit + linear law", {"links.loss": "bernoulli", "links.loss_rate": 0.2,
+                                             "actuator.torque_limit": 500.0, "controller.law": "linear"}),
+    ("implicit discretization", {"controller.discretization": "implicit"}),
+    ("nominal model, payload 0.5 kg", {"controller.model": "nominal", "plant.payload": 0.5}),
+    ("sensor.position_noise 1e-4", {"sensor.position_noise": 1e-4}),
+    ("PD example law", {"controller.law": "examples/pd_consensus.py:PDConsensus"}),
+    ("mei_ren_ma", {"controller.law": "mei_ren_ma"}),
+    ("links.delay constant 1 ms", {"links.delay": "constant", "links.delay_min": 0.001}),
+    ("links.stale hold", {"links.stale": "hold"}),
+    ("plant.gravity paper", {"plant.gravity": "paper"}),
+)
+
+
+def feature_table(*, repeats: int = 2, t_final: float = 3.0, rows=FEATURES) -> list[dict]:
+    """Per-step time of the closed loop [us/step] of each row of :data:`FEATURES` (the paper's
+    scenario, ``t_final`` [s], with the row's overrides), and its ratio to the paper's run.
+
+    Every row is set up once (compiling its kernels outside the timing), then the rows are run
+    in turn ``repeats`` times, interleaved, each figure the best of its repeats: the ratios are
+    of figures measured side by side in this process. ``loop`` says which loop stepped the row
+    (and ``note`` why it was not the fused one)."""
+    import warnings
+
+    from fts_mj.scenario import load_scenario
+    from fts_mj.simulation import run, setup
+
+    paper = load_scenario()
+    sts = []
+    for name, over in rows:
+        st = setup(_short(paper, t_final, **over))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = run(st)  # warm: numba's kernels compiled or loaded
+        sts.append((name, st, r.loop, r.loop_note))
+    best = [float("inf")] * len(sts)
+    for _ in range(repeats):
+        for i, (_, st, _, _) in enumerate(sts):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                r = run(st)
+            best[i] = min(best[i], r.wall_time_s / r.steps_done * 1e6)
+    return [{"run": name, "loop": loop, "us_per_step": us, "x_paper": us / best[0], "note": note}
+            for (name, _, loop, note), us in zip(sts, best)]
 
 
 def setup_loop(st) -> str:
