@@ -1,42 +1,50 @@
-"""The fused loop: physics steps, control ticks, gate decisions, logging and divergence checks
-in one compiled function, entered from Python once per chunk of :data:`CHUNK` steps.
+"""The step, written once as compiled stages, and the fused loop that runs it: physics, sensors,
+channel, law, actuator, log and checks in one compiled function, entered from Python once per
+chunk of :data:`CHUNK` steps (docs/architecture.md).
 
 :func:`fts_mj.simulation.run` takes this path when a run is eligible (:func:`fallback_reason`
-is None) and its own Python loop otherwise. Both do the same steps in the same order, with
-the same arithmetic, so they give bitwise the same trajectory (tests/test_fused.py):
+is None) and its own Python loop otherwise. The Python loop calls the same stages
+(:func:`~fts_mj.network.delivery.deliver`, :func:`~fts_mj.model.sensors.sense`,
+:func:`actuate`, :func:`log_step`) around a controller that only Python runs, so the two give
+bitwise the same trajectory (tests/test_fused.py). A step:
 
 * ``mj_step1`` (MuJoCo's, called from compiled code through :mod:`fts_mj.model.native`), then
   MuJoCo's warning counters are read: a new warning stops the run at that step;
-* h = ``qfrc_bias`` (or ``qfrc_bias - qfrc_passive``), the leader's x0, ẋ0 at t = k dt, the
-  gate's masks of tick k, read from a per-step delivery table (the global schedule tabulated
-  per step, or :attr:`fts_mj.network.links.LinkGate.table`);
-* the control law: the compiled kernel :func:`fts_mj.control.compiled.tick` itself, gathering
-  from the bindings' views of MjData (qpos, qvel, the sparse M, h) through the arms' indices,
-  so n-DoF and mixed arms are covered alike; with ``control.period`` the tick runs every k-th
-  step and the torque is held (zero-order hold); with ``actuator.torque_limit`` it is clipped;
-* the divergence check (|tau| not finite or above ``sim.max_torque``), the log row, the torque
-  into ``ctrl`` (over the gear), ``mj_step2``, the constraint-force peak, the warning counters.
+* the dynamics source: h = ``qfrc_bias`` (or ``qfrc_bias - qfrc_passive``; with
+  ``plant.gravity = "paper"`` the printed G applied as ``qfrc_applied``); with
+  ``controller.model = "nominal"`` the law's M, h from a second MjData (:func:`dynamics`);
+* at a control tick (every ``control.period``): the sensors (noise drawn up front per chunk),
+  the channel's deliveries and payload-ring slots (delay and held data), the law kernel
+  :func:`fts_mj.control.compiled.tick`, the divergence check (|tau| not finite or above
+  ``sim.max_torque``), the actuator (zero-order hold, clipping);
+* the log row, the torque into ``ctrl`` (over the gear), ``mj_step2``, the constraint-force
+  peak, the warning counters.
 
-Python is entered between chunks for progress, MuJoCo's warning texts and Ctrl-C (a
-KeyboardInterrupt raised by a SIGINT during a chunk is delivered when the chunk returns,
-within a few milliseconds to a second).
+Python is entered between chunks for progress, the noise of the next chunk, MuJoCo's warning
+texts and Ctrl-C (a KeyboardInterrupt raised by a SIGINT during a chunk is delivered when the
+chunk returns, within a few milliseconds to a second).
 
 Not covered (the run then takes the Python loop, warns with :class:`FusedLoopWarning` and
 records why in ``Run.loop_note``): the per-agent reference implementation (it is the slow
-reference on purpose), plants other than MuJoCo's, ``plant.gravity = "paper"`` (the printed G
-is evaluated with numpy's sin in Python), a controller model other than the plant's own,
-sensors (noise, encoders, filters), and gates other than the global schedule and the
-per-link tables.
+reference on purpose), plants other than MuJoCo's, analytic controller models, the nominal
+model together with the printed gravity, and plug-in laws written in Python.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from fts_mj.control.compiled import TAU, tick
 from fts_mj.model.native import as_ptr, mj_step1, mj_step2
+from fts_mj.model.plant import printed_gravity
+from fts_mj.model.sensors import SensorModel, SensorState, sense
+from fts_mj.network.delivery import ages, deliver
 
 CHUNK = 1000  # steps per compiled call: progress, warnings and Ctrl-C are handled between chunks
+
+_NO_SENSOR = SensorModel(0.0, 0.0, 0.0, False, 1.0, 0.0, False)
 
 # statuses the compiled chunk returns
 DONE, WARNED_STEP1, DIVERGED, WARNED_STEP2 = range(4)
@@ -47,13 +55,13 @@ class FusedLoopWarning(UserWarning):
     the Python loop (same numbers, slower); the message says which feature is not covered."""
 
 
-def fallback_reason(st, *, model, sensors) -> str | None:
+def fallback_reason(st, *, model) -> str | None:
     """None when the set-up run ``st`` can take the fused loop; else why not, in one line.
 
-    ``model``: the controller's model (None = the plant's own), ``sensors``: the run's
-    :class:`~fts_mj.model.sensors.Sensors` or None."""
+    ``model``: the controller's model (None = the plant's own)."""
     from fts_mj.model.native import available
     from fts_mj.model.plant import MujocoPlant
+    from fts_mj.network.channel import Channel
     from fts_mj.network.gate import IntermittentGate
     from fts_mj.network.links import LinkGate
 
@@ -62,37 +70,153 @@ def fallback_reason(st, *, model, sensors) -> str | None:
         return f"controller.implementation = {sc.controller.implementation!r} (the per-agent reference)"
     if type(st.plant) is not MujocoPlant:
         return f"plant.kind = {sc.plant.kind!r} (the fused loop steps MuJoCo's plant only)"
-    if st.plant._gravity == "paper":
-        return "plant.gravity = 'paper' (the printed G is applied from Python)"
-    if model is not None:
-        return f"controller.model = {sc.controller.model!r} (a model other than the plant's own)"
-    if sensors is not None:
-        return "[sensor] keys are set (noise, encoders and filters run in Python)"
-    if type(st.gate) not in (IntermittentGate, LinkGate):
+    if model is not None and not (sc.controller.model == "nominal" and st.plant._gravity != "paper"):
+        why = "an analytic model" if sc.controller.model != "nominal" else "the nominal copy with the printed G"
+        return f"controller.model = {sc.controller.model!r} ({why}, evaluated in Python)"
+    if type(st.gate) not in (IntermittentGate, LinkGate, Channel):
         return f"the gate is a {type(st.gate).__name__} (the fused loop reads per-step delivery tables only)"
     return available()
 
 
-def delivery_table(gate, steps: int, dt: float, e, eb) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(table (steps, L, 2) bool, cols (E,), bcols (E_B,)): link ``cols[e]`` of the table is G's
-    link e, ``bcols`` G_B's; ``table[k, l, x]`` whether it delivers exchange x at t = k dt.
+class Steps(NamedTuple):
+    """The run's constants the step reads: ``steps``, ``every`` (sim.log_every), ``rows`` logged,
+    ``hold`` (physics steps per control tick), ``dt`` [s], ``limit`` (sim.max_torque [N m]),
+    ``two`` (exchange 2 logged apart), ``same_links`` (G_B = G: one delivered log), ``aged``
+    (the ages of the data in use are logged), ``clip`` (a torque limit is set), ``sensed``
+    (the law reads measured states: [sensor]), ``nominal`` (its M, h from the nominal model)."""
 
-    The global schedule is one column (every link at once), asked of the schedule at exactly
-    the times the Python loop asks (k * dt); a :class:`~fts_mj.network.links.LinkGate` gives
-    its own table and the column of each link."""
-    from fts_mj.network.links import LinkGate, link_key
+    steps: int
+    every: int
+    rows: int
+    hold: int
+    dt: float
+    limit: float
+    two: bool
+    same_links: bool
+    aged: bool
+    clip: bool
+    sensed: bool
+    nominal: bool
 
-    if isinstance(gate, LinkGate):
-        cols = np.array([gate.index[link_key(int(s), int(r))] for s, r in zip(e.send, e.recv)], dtype=np.int64)
-        bcols = np.array([gate.index[link_key(int(s), int(r))] for s, r in zip(eb.send, eb.recv)], dtype=np.int64)
-        return np.ascontiguousarray(gate.table), cols, bcols
-    on = gate.schedule.communicating_at(np.arange(steps) * dt)  # t = k dt, as the Python loop computes it
-    table = np.repeat(on[:, None, None], 2, axis=2)
-    return table, np.zeros(len(e.send), dtype=np.int64), np.zeros(len(eb.send), dtype=np.int64)
+
+class Out(NamedTuple):
+    """The run's log, written in place: ``log`` (rows, 7, N, dof), ``delivered`` (rows, E),
+    ``delivered_b`` (rows, E_B) (the same array when G_B = G), ``delivered_s`` (rows, E),
+    ``cmd_log`` (rows, N, dof) the commanded torque, ``age`` (rows, E, 2) [s], ``xm_log``,
+    ``xdm_log`` (rows, N, dof) the measured state, ``count[0]`` the rows written so far and
+    ``peak[0]`` the largest |tau| delivered [N m]. Arrays a run does not log are (1, ...)
+    placeholders."""
+
+    log: np.ndarray
+    delivered: np.ndarray
+    delivered_b: np.ndarray
+    delivered_s: np.ndarray
+    cmd_log: np.ndarray
+    age: np.ndarray
+    xm_log: np.ndarray
+    xdm_log: np.ndarray
+    count: np.ndarray
+    peak: np.ndarray
+
+
+class Actuator(NamedTuple):
+    """The actuator part: ``tlim`` (dof,) [N m] ((0,) for no limit), ``tau_cmd`` (N, dof) the
+    command held between ticks (zero-order hold), ``tau_out`` (N, dof) what the motors deliver."""
+
+    tlim: np.ndarray
+    tau_cmd: np.ndarray
+    tau_out: np.ndarray
+
+
+class LawData(NamedTuple):
+    """The compiled law kernel's part: its constants ``P``, links ``net``, state ``work`` and
+    ``heard_prev``, payload ``ring``, and ``tick_log`` (1, 7, N, dof): the row of its last tick."""
+
+    P: tuple
+    net: tuple
+    work: np.ndarray
+    heard_prev: np.ndarray
+    ring: np.ndarray
+    tick_log: np.ndarray
+
+
+class Mj(NamedTuple):
+    """The plant part, MuJoCo's: model and data addresses ``m``, ``d``, and the bindings' views the
+    step reads and writes (``bias``, ``passive``, ``h``, ``ctrl``, ``warn``, ``qfrc_c``), the
+    actuators ``act`` and ``gear`` ((0,) for unit gears), ``subtract_passive``, and the
+    constraint peak ``cpeak`` (N,) tracked when ``track``; with ``printed`` (``plant.gravity =
+    "paper"``) the printed G's constants ``pg`` and ``qfrc_applied``."""
+
+    m: int
+    d: int
+    bias: np.ndarray
+    passive: np.ndarray
+    h: np.ndarray
+    subtract_passive: bool
+    ctrl: np.ndarray
+    act: np.ndarray
+    gear: np.ndarray
+    warn: np.ndarray
+    qfrc_c: np.ndarray
+    track: bool
+    cpeak: np.ndarray
+    printed: bool
+    pg: tuple
+    applied: np.ndarray
+
+
+class Nominal(NamedTuple):
+    """The nominal dynamics source (``controller.model = "nominal"``): a second MjData of the
+    unperturbed arms, its addresses ``m``, ``d`` (0 when the run has none), the views the stage
+    writes the law's state into (``qpos``, ``qvel``) and reads M's h from (``bias``,
+    ``passive``, ``subtract_passive``), and the arms' indices in it ``qidx``, ``didx`` (N, dof)."""
+
+    m: int
+    d: int
+    qpos: np.ndarray
+    qvel: np.ndarray
+    bias: np.ndarray
+    passive: np.ndarray
+    subtract_passive: bool
+    qidx: np.ndarray
+    didx: np.ndarray
 
 
 @njit(cache=True)
-def _row_of(k, every, steps, rows):
+def dynamics(true, lsrc, plant_h, nom, nominal, sensed):
+    """The dynamics-source stage at a control tick, when the law does not read the plant's
+    buffers directly: the law's state ``lsrc[0]``, ``lsrc[1]`` (already measured when
+    ``sensed``, else copied from ``true``) and its h ``lsrc[3]`` (N * dof,) flat: the plant's own
+    ``plant_h``, or with ``nominal`` the state copied into the nominal MjData ``nom``,
+    ``mj_step1`` there and its ``qfrc_bias`` (minus ``qfrc_passive``), as
+    :meth:`fts_mj.model.plant.NominalModel.dynamics` does."""
+    xs, vs, qidx, didx = true
+    lx, lv, lh = lsrc[0], lsrc[1], lsrc[3]
+    n, dof = qidx.shape[0], qidx.shape[1]
+    if not sensed:
+        for i in range(n):
+            for c in range(dof):
+                lx[i * dof + c] = xs[qidx[i, c]]
+                lv[i * dof + c] = vs[didx[i, c]]
+    if not nominal:
+        for i in range(n):
+            for c in range(dof):
+                lh[i * dof + c] = plant_h[didx[i, c]]
+        return
+    for i in range(n):
+        for c in range(dof):
+            nom.qpos[nom.qidx[i, c]] = lx[i * dof + c]
+            nom.qvel[nom.didx[i, c]] = lv[i * dof + c]
+    mj_step1(as_ptr(nom.m), as_ptr(nom.d))
+    for i in range(n):
+        for c in range(dof):
+            a = nom.didx[i, c]
+            lh[i * dof + c] = nom.bias[a] - nom.passive[a] if nom.subtract_passive else nom.bias[a]
+
+
+@njit(cache=True)
+def row_of(k, every, steps, rows):
+    """The log row of step k, -1 when it is not logged (every ``every``-th step and the last)."""
     if k % every == 0:
         return k // every
     return rows - 1 if k == steps - 1 else -1
@@ -107,111 +231,125 @@ def _warned(warn, base):
 
 
 @njit(cache=True)
-def _read_masks(table, k, cols, bcols, sx, mask, bmask, smask):
-    """Step k's masks from the delivery table: G's exchange 1 and 2 (column sx), G_B's."""
-    for e in range(mask.shape[0]):
-        mask[e] = table[k, cols[e], 0]
-        smask[e] = table[k, cols[e], sx]
-    for e in range(bmask.shape[0]):
-        bmask[e] = table[k, bcols[e], 0]
+def actuate(tau, act):
+    """The actuator stage at a control tick: hold ``tau`` (N, dof) [N m] as the command, clip it
+    to the limit (np.clip's min(max(v, -lim), lim)); returns the largest delivered |tau|."""
+    n, dof = tau.shape[0], tau.shape[1]
+    clip = act.tlim.shape[0] > 0
+    applied = 0.0
+    for i in range(n):
+        for c in range(dof):
+            v = tau[i, c]
+            act.tau_cmd[i, c] = v
+            if clip:
+                v = max(v, -act.tlim[c])
+                v = min(v, act.tlim[c])
+            act.tau_out[i, c] = v
+            if abs(v) > applied:
+                applied = abs(v)
+    return applied
 
 
 @njit(cache=True)
-def _record(row, mask, bmask, smask, delivered, delivered_b, delivered_s, same_links, two):
-    """Log the masks at ``row``, as the Python loop's record() does."""
-    delivered[row, :] = mask
-    if not same_links:
-        delivered_b[row, :] = bmask
-    if two:
-        delivered_s[row, :] = smask
-
-
-def _chunk(ma, da, k0, k1, steps, every, rows, hold, dt, limit, rows_written,
-           qpos, qvel, Mv, bias, passive, h, subtract_passive, ctrl, act, gear, warn,
-           qidx, didx, Midx, g, b, table, cols, bcols, sx, two, same_links,
-           x0s, xd0s, P, work, heard_prev, log, tick_log, delivered, delivered_b, delivered_s,
-           general, tlim, tau_cmd, tau_out, cmd_log, qfrc_c, track, cpeak, mask, bmask, smask, acc):
-    """Steps k0..k1-1 of the run; returns (status, step, rows_written). acc[0] is the peak |tau|."""
-    m = as_ptr(ma)
-    d = as_ptr(da)
+def log_step(row, k, true, meas, tick_row, tau, cmd, cfg, out, dl, wire):
+    """The log stage: row ``row`` of ``out`` (an :class:`Out`) at step k: the law's last tick row
+    ``tick_row`` (7, N, dof) (v̂, φ, ψ, s held between ticks), the true state from ``true`` =
+    (xs, vs, qidx, didx), the measured one ``meas`` = (xm, vm) (N * dof,), the delivered torque
+    ``tau`` and the command ``cmd`` (N, dof), what each link delivered (``dl``) and the ages of
+    the data in use (from ``wire``)."""
+    xs, vs, qidx, didx = true
+    log = out.log
     n, dof = qidx.shape[0], qidx.shape[1]
+    log[row, :, :, :] = tick_row
+    for i in range(n):
+        for c in range(dof):
+            log[row, 0, i, c] = xs[qidx[i, c]]
+            log[row, 1, i, c] = vs[didx[i, c]]
+            log[row, 3, i, c] = tau[i, c]
+    if cfg.clip:
+        out.cmd_log[row, :, :] = cmd
+    if cfg.sensed:
+        for i in range(n):
+            for c in range(dof):
+                out.xm_log[row, i, c] = meas[0][i * dof + c]
+                out.xdm_log[row, i, c] = meas[1][i * dof + c]
+    out.delivered[row, :] = dl.got
+    if not cfg.same_links:
+        out.delivered_b[row, :] = dl.gotb
+    if cfg.two:
+        out.delivered_s[row, :] = dl.gots
+    if cfg.aged:
+        ages(k, cfg.dt, wire, out.age[row])
+    out.count[0] = row + 1
+
+
+def _chunk(k0, k1, cfg, mj, srcs, wire, dl, lead, law, out, act, sens):
+    """Steps k0..k1-1 of the run; returns (status, step).
+
+    The step: ``mj_step1``; h (``qfrc_bias`` or minus ``qfrc_passive``); at a control tick
+    (every ``cfg.hold`` steps) the sensors, the channel's deliveries, the law's tick, the
+    divergence check and the actuator (ZOH, clip); the log row; ctrl = tau / gear;
+    ``mj_step2``; the constraint peak; MuJoCo's warning counters after each half step.
+    ``srcs`` = (the plant's true state, what the law reads, both as the kernel's ``src``; the
+    :class:`Nominal` source); ``sens`` = (noise of this chunk's ticks, SensorModel, SensorState)."""
+    m = as_ptr(mj.m)
+    d = as_ptr(mj.d)
+    warn, h, bias, passive = mj.warn, mj.h, mj.bias, mj.passive
+    src, lsrc, nom = srcs
+    direct = not (cfg.sensed or cfg.nominal)  # the law reads the plant's buffers themselves
+    qidx, didx = src[4], src[5]
+    n, dof = qidx.shape[0], qidx.shape[1]
+    true = (src[0], src[1], qidx, didx)
+    meas = (sens[2].xm, sens[2].vm)
+    work = law.work
+    tau_out = act.tau_out
     base = 0
     for w in range(warn.shape[0]):
         base += warn[w]
-    clip = tlim.shape[0] > 0
+    j = 0  # this chunk's control ticks so far: the row of its noise
     for k in range(k0, k1):
-        t = k * dt
         mj_step1(m, d)
         if _warned(warn, base):  # a bad position or velocity: the state is not usable
-            return WARNED_STEP1, k, rows_written
-        if subtract_passive:
-            for j in range(h.shape[0]):
-                h[j] = bias[j] - passive[j]
-        row = _row_of(k, every, steps, rows)
-        r = k - k0
-        if not general:  # the paper's loop: a tick every step, the kernel logs its own row
-            _read_masks(table, k, cols, bcols, sx, mask, bmask, smask)
-            if row >= 0:
-                _record(row, mask, bmask, smask, delivered, delivered_b, delivered_s, same_links, two)
-                rows_written = row + 1
-            peak = tick(qpos, qvel, Mv, h, qidx, didx, Midx, g[0], g[1], g[2], b[0], b[1], b[2],
-                        mask, bmask, smask, x0s[r], xd0s[r], P, work, heard_prev, log, row)
-            if peak > acc[0]:  # over every step, logged or not
-                acc[0] = peak
-            if not peak <= limit:
-                return DIVERGED, k, rows_written
-            for i in range(n):
-                for c in range(dof):
-                    a = i * dof + c
-                    ctrl[act[a]] = work[TAU, i, c] if gear.shape[0] == 0 else work[TAU, i, c] / gear[a]
-        else:  # the arm as it is: a tick every ``hold`` steps, torque held and clipped
-            if k % hold == 0:
-                _read_masks(table, k, cols, bcols, sx, mask, bmask, smask)
-                peak = tick(qpos, qvel, Mv, h, qidx, didx, Midx, g[0], g[1], g[2], b[0], b[1], b[2],
-                            mask, bmask, smask, x0s[r], xd0s[r], P, work, heard_prev, tick_log, 0)
-                if not peak <= limit:
-                    if row >= 0:
-                        rows_written = row
-                    return DIVERGED, k, rows_written
-                applied = 0.0
-                for i in range(n):
-                    for c in range(dof):
-                        v = work[TAU, i, c]
-                        tau_cmd[i, c] = v
-                        if clip:  # np.clip: min(max(v, -lim), lim)
-                            lo, hi = -tlim[c], tlim[c]
-                            v = max(v, lo)
-                            v = min(v, hi)
-                        tau_out[i, c] = v
-                        if abs(v) > applied:
-                            applied = abs(v)
-                if applied > acc[0]:  # Run.max_abs_torque: what the motors delivered
-                    acc[0] = applied
-            if row >= 0:
-                log[row, :, :, :] = tick_log[0]  # vhat, phi, psi, s of the last tick (held)
-                for i in range(n):
-                    for c in range(dof):
-                        log[row, 0, i, c] = qpos[qidx[i, c]]  # the true state, the applied torque
-                        log[row, 1, i, c] = qvel[didx[i, c]]
-                        log[row, 3, i, c] = tau_out[i, c]
-                if clip:
-                    cmd_log[row, :, :] = tau_cmd
-                _record(row, mask, bmask, smask, delivered, delivered_b, delivered_s, same_links, two)
-                rows_written = row + 1
-            for i in range(n):
-                for c in range(dof):
-                    a = i * dof + c
-                    ctrl[act[a]] = tau_out[i, c] if gear.shape[0] == 0 else tau_out[i, c] / gear[a]
+            return WARNED_STEP1, k
+        if mj.printed:  # the printed G as a generalized force, and h with it
+            printed_gravity(src[0], qidx, didx, mj.pg, (mj.applied, bias, passive, mj.subtract_passive), h)
+        elif mj.subtract_passive:
+            for e in range(h.shape[0]):
+                h[e] = bias[e] - passive[e]
+        row = row_of(k, cfg.every, cfg.steps, cfg.rows)
+        if k % cfg.hold == 0:  # a control tick: sense, deliver, the law, the actuator
+            if cfg.sensed:
+                sense(j, true, sens[0], sens[1], sens[2])
+            if not direct:
+                dynamics(true, lsrc, h, nom, cfg.nominal, cfg.sensed)
+            j += 1
+            deliver(k, wire, dl)
+            r = k - k0
+            peak = tick(lsrc, law.net, dl, law.ring, lead[0][r], lead[1][r], law.P, work, law.heard_prev,
+                        law.tick_log, 0)
+            if not peak <= cfg.limit:
+                if row >= 0:  # the failing tick's row, its state sound, with the torque it asked for
+                    log_step(row, k, true, meas, law.tick_log[0], work[TAU], work[TAU], cfg, out, dl, wire)
+                return DIVERGED, k
+            applied = actuate(work[TAU], act)
+            if applied > out.peak[0]:  # Run.max_abs_torque: what the motors delivered
+                out.peak[0] = applied
+        if row >= 0:
+            log_step(row, k, true, meas, law.tick_log[0], tau_out, act.tau_cmd, cfg, out, dl, wire)
+        for i in range(n):
+            for c in range(dof):
+                a = i * dof + c
+                mj.ctrl[mj.act[a]] = tau_out[i, c] if mj.gear.shape[0] == 0 else tau_out[i, c] / mj.gear[a]
         mj_step2(m, d)
-        if track:  # the largest |qfrc_constraint| on each arm's joints
+        if mj.track:  # the largest |qfrc_constraint| on each arm's joints
             for i in range(n):
                 for c in range(dof):
-                    v = abs(qfrc_c[didx[i, c]])
-                    if v > cpeak[i]:
-                        cpeak[i] = v
+                    v = abs(mj.qfrc_c[didx[i, c]])
+                    if v > mj.cpeak[i]:
+                        mj.cpeak[i] = v
         if _warned(warn, base):  # a bad control or acceleration at this step
-            return WARNED_STEP2, k, rows_written
-    return DONE, k1 - 1, rows_written
+            return WARNED_STEP2, k
+    return DONE, k1 - 1
 
 
 def _callees_digest() -> str:
@@ -223,10 +361,11 @@ def _callees_digest() -> str:
     from pathlib import Path
 
     from fts_mj.control import compiled, implicit, params, sig
-    from fts_mj.model import native
+    from fts_mj.model import native, plant, sensors
+    from fts_mj.network import delivery
 
     h = hashlib.sha256()
-    for mod in (compiled, params, sig, implicit, native):
+    for mod in (compiled, params, sig, implicit, native, delivery, sensors, plant):
         h.update(Path(mod.__file__).read_bytes())
     return h.hexdigest()[:12]
 
@@ -236,54 +375,57 @@ _chunk = njit(cache=True)(_chunk)
 
 
 class FusedLoop:
-    """One run's fused loop over the arrays :func:`fts_mj.simulation.run` allocated.
+    """One run's fused loop over the bundles :func:`fts_mj.simulation.run` allocated.
 
-    ``log`` (rows, 7, N, dof), ``delivered`` (rows, E) and ``delivered_b`` (rows, E_B) (the same
-    array when G_B = G), ``delivered_s`` (rows, E) or None are written in place, exactly as the
-    Python loop writes them; ``cmd_log`` (rows, N, dof) when a torque limit is set. ``lead`` is
-    the run's Leader (its ``series`` gives x0, ẋ0 per step of a chunk)."""
+    ``cfg`` (:class:`Steps`), ``wire`` and ``dl`` (:mod:`fts_mj.network.delivery`), ``law``
+    (:class:`LawData`), ``out`` (:class:`Out`), ``act`` (:class:`Actuator`) are the same the
+    Python loop uses, written in place as it writes them; ``lead`` is the run's Leader (its
+    ``series`` gives x0, ẋ0 per step of a chunk)."""
 
-    def __init__(self, st, *, ctrl, lead, log, delivered, delivered_b, delivered_s, every: int, rows: int,
-                 steps: int, hold: int, tlim, cmd_log):
+    def __init__(self, st, *, cfg: Steps, wire, dl, law: LawData, out: Out, act: Actuator, lead, sensors=None,
+                 model=None):
         plant, scene = st.plant, st.scene
         d = plant.data
-        sc = st.scenario
-        self.plant, self.lead, self.steps, self.dt = plant, lead, steps, float(sc.sim.dt)
-        e, eb = st.graph.edges, st.estimator_graph.edges
-        self.ctrl = ctrl
-        table, cols, bcols = delivery_table(st.gate, steps, self.dt, e, eb)
-        two = delivered_s is not None
-        n, dof = log.shape[2], log.shape[3]
-        general = tlim is not None or hold > 1
-        self.general = general
-        self.log = log
+        self.plant, self.lead, self.steps, self.dt = plant, lead, cfg.steps, cfg.dt
+        self.cfg, self.wire, self.dl, self.law, self.out, self.act = cfg, wire, dl, law, out, act
         gear = plant._gear
-        self._keep = (table, cols, bcols)  # the chunk reads these; keep them alive
-        h = plant._h
-        self.args = dict(
-            steps=steps, every=every, rows=rows, hold=hold, dt=self.dt, limit=float(sc.sim.max_torque),
-            qpos=d.qpos, qvel=d.qvel, Mv=d.M, bias=d.qfrc_bias, passive=d.qfrc_passive, h=h,
-            subtract_passive=bool(plant._passive), ctrl=d.ctrl,
-            act=np.ascontiguousarray(plant._act, dtype=np.int64),
-            gear=np.zeros(0) if gear is None else np.ascontiguousarray(gear, dtype=float),
-            warn=d.warning.number,
-            qidx=np.ascontiguousarray(scene.qpos_adr, dtype=np.int64),
-            didx=np.ascontiguousarray(scene.dof_adr, dtype=np.int64),
-            Midx=np.ascontiguousarray(scene.M_index, dtype=np.int64),
-            g=ctrl.g, b=ctrl.b, table=table, cols=cols, bcols=bcols, sx=1 if two else 0, two=two,
-            same_links=delivered_b is delivered, P=ctrl.P, work=ctrl.work, heard_prev=ctrl.heard_prev,
-            log=log, tick_log=np.zeros((1, 7, n, dof)), delivered=delivered,
-            delivered_b=delivered_b, delivered_s=delivered if delivered_s is None else delivered_s,
-            general=general, tlim=np.zeros(0) if tlim is None else np.ascontiguousarray(tlim, dtype=float),
-            tau_cmd=np.zeros((n, dof)), tau_out=np.zeros((n, dof)),
-            cmd_log=np.zeros((1, n, dof)) if cmd_log is None else cmd_log,
-            qfrc_c=d.qfrc_constraint, track=bool(plant._track), cpeak=plant.constraint_peak,
-            mask=np.zeros(len(e.send), dtype=np.bool_), bmask=np.zeros(len(eb.send), dtype=np.bool_),
-            smask=np.zeros(len(e.send), dtype=np.bool_), acc=np.zeros(1))
+        self.src = (d.qpos, d.qvel, d.M, plant._h, np.ascontiguousarray(scene.qpos_adr, dtype=np.int64),
+                    np.ascontiguousarray(scene.dof_adr, dtype=np.int64),
+                    np.ascontiguousarray(scene.M_index, dtype=np.int64))
+        self.views = dict(bias=d.qfrc_bias, passive=d.qfrc_passive, h=plant._h,
+                          subtract_passive=bool(plant._passive), ctrl=d.ctrl,
+                          act=np.ascontiguousarray(plant._act, dtype=np.int64),
+                          gear=np.zeros(0) if gear is None else np.ascontiguousarray(gear, dtype=float),
+                          warn=d.warning.number, qfrc_c=d.qfrc_constraint, track=bool(plant._track),
+                          cpeak=plant.constraint_peak, printed=plant._gravity == "paper", pg=plant.printed,
+                          applied=d.qfrc_applied)
+        self.sensors = sensors
+        n, dof = self.src[4].shape
+        no = np.zeros(1)
+        nidx = np.zeros((n, dof), dtype=np.int64)
+        self.nom_views = dict(qpos=no, qvel=no, bias=no, passive=no, subtract_passive=False, qidx=nidx, didx=nidx)
+        self.nominal = model
+        Mv, Midx = d.M, self.src[6]
+        if model is not None:  # a second MjData: the law's M, h are the nominal arms' at the law's state
+            c = model.copy
+            nd = c.data
+            self.nom_views = dict(qpos=nd.qpos, qvel=nd.qvel, bias=nd.qfrc_bias, passive=nd.qfrc_passive,
+                                  subtract_passive=bool(c._passive),
+                                  qidx=np.ascontiguousarray(c.scene.qpos_adr, dtype=np.int64),
+                                  didx=np.ascontiguousarray(c.scene.dof_adr, dtype=np.int64))
+            Mv, Midx = nd.M, np.ascontiguousarray(c.scene.M_index, dtype=np.int64)
+        st_ = sensors.state if sensors is not None else SensorState(
+            np.zeros(n * dof), np.zeros(n * dof), np.zeros((n, dof)), np.zeros((n, dof)), np.zeros(1, dtype=np.int64))
+        self.sens = (np.zeros((1, n, 2, dof)), _NO_SENSOR, st_)
+        if sensors is None and model is None:  # the law reads the plant's buffers directly
+            self.lsrc = self.src
+        else:  # the law's x, x', h flat (measured or copied), beside M: its indices become 0..N dof - 1
+            eye = np.arange(n * dof, dtype=np.int64).reshape(n, dof)
+            self.lsrc = (st_.xm, st_.vm, Mv, np.zeros(n * dof), eye, eye, Midx)
 
     def last_tau(self) -> np.ndarray:
         """The last tick's torques (N, dof) [N m] (a view of the controller's work array)."""
-        return self.ctrl.work[TAU]
+        return self.law.work[TAU]
 
     def run(self, progress, alarms: list, diverged) -> tuple:
         """Every chunk to the end or to the first failure: (error or None, last step k,
@@ -292,31 +434,29 @@ class FusedLoop:
         ``sim.max_torque`` at t [s]; ``progress(k, steps)`` every 1000 steps."""
         from fts_mj.model.native import addresses
 
-        a = self.args
-        ma, da = addresses(self.plant.model, self.plant.data)
-        rows_written, k0 = 0, 0
+        mj = Mj(*addresses(self.plant.model, self.plant.data), **self.views)
+        c = self.nominal.copy if self.nominal is not None else None
+        nom = Nominal(*(addresses(c.model, c.data) if c is not None else (0, 0)), **self.nom_views)
+        k0 = 0
         status, k = DONE, 0
         while k0 < self.steps:
             k1 = min(k0 + CHUNK, self.steps)
             # x0, ẋ0 of each step, as Leader.at(k dt) gives them (the same arithmetic)
             x0s, xd0s = self.lead.series(np.arange(k0, k1) * self.dt)
-            status, k, rows_written = _chunk(ma, da, k0, k1, a["steps"], a["every"], a["rows"], a["hold"], a["dt"],
-                                             a["limit"], rows_written, a["qpos"], a["qvel"], a["Mv"], a["bias"],
-                                             a["passive"], a["h"], a["subtract_passive"], a["ctrl"], a["act"],
-                                             a["gear"], a["warn"], a["qidx"], a["didx"], a["Midx"], a["g"], a["b"],
-                                             a["table"], a["cols"], a["bcols"], a["sx"], a["two"], a["same_links"],
-                                             np.ascontiguousarray(x0s), np.ascontiguousarray(xd0s), a["P"],
-                                             a["work"], a["heard_prev"], a["log"], a["tick_log"], a["delivered"],
-                                             a["delivered_b"], a["delivered_s"], a["general"], a["tlim"],
-                                             a["tau_cmd"], a["tau_out"], a["cmd_log"], a["qfrc_c"], a["track"],
-                                             a["cpeak"], a["mask"], a["bmask"], a["smask"], a["acc"])
+            if self.sensors is not None:  # this chunk's noise, drawn up front from the agents' streams
+                ticks = len(range(-(-k0 // self.cfg.hold) * self.cfg.hold, k1, self.cfg.hold))
+                self.sens = (self.sensors.draw(ticks), self.sensors.model, self.sensors.state)
+            status, k = _chunk(k0, k1, self.cfg, mj, (self.src, self.lsrc, nom), self.wire, self.dl,
+                               (np.ascontiguousarray(x0s), np.ascontiguousarray(xd0s)), self.law, self.out,
+                               self.act, self.sens)
             if progress is not None:  # after each step k with k % 1000 == 0, as the Python loop calls it
                 for done in range(-(-k0 // 1000) * 1000, k + (status == DONE), 1000):
                     progress(done, self.steps)
             if status != DONE:
                 break
             k0 = k1
-        peak = float(a["acc"][0])
+        peak = float(self.out.peak[0])
+        rows_written = int(self.out.count[0])
         if status == DONE:
             return None, self.steps - 1, rows_written, peak
         t = k * self.dt

@@ -265,13 +265,15 @@ def links_channel(scenario: Scenario) -> bool:
 def controller_path(scenario: Scenario) -> tuple[str, str | None]:
     """(the implementation the run uses, why it is not ``controller.implementation``, or None).
 
-    The compiled kernel reads one delivery mask per exchange and tick; delayed or held
-    messages carry older data than the tick's, which only the per-agent reference handles."""
+    The paper's compiled kernel reads delayed and held data from its payload ring; a plug-in
+    law's compiled fast path has no ring, so with a delay or held data it runs on the per-agent
+    law runtime, which routes every message through the channel."""
     impl = scenario.controller.implementation
-    if impl == "compiled" and links_channel(scenario):
+    if impl == "compiled" and links_channel(scenario) and scenario.controller.law != "paper":
         what = f"links.delay = {scenario.links.delay!r}" if scenario.links.delay != "none" else "links.stale = 'hold'"
-        return "reference", (f"{what} needs the per-agent reference runtime (the compiled kernel has no delayed or "
-                             "held messages); controller.implementation = 'compiled' ran as 'reference'")
+        return "reference", (f"{what} with controller.law = {scenario.controller.law!r} needs the per-agent law "
+                             "runtime (a plug-in law's compiled path has no delayed or held messages); "
+                             "controller.implementation = 'compiled' ran as 'reference'")
     return impl, None
 
 
@@ -291,15 +293,16 @@ def make_gate(scenario: Scenario, schedule: Schedule, graph: Graph, gb: Graph) -
 
 
 class _ReferenceTick:
-    """Gives the per-agent reference the compiled controller's ``tick`` interface, so the
-    loop is the same for both. The reference routes every message through the gate itself
-    (the masks are only logged)."""
+    """Gives the per-agent reference the loop's controller interface, ``(t, src, dl, x0, xd0,
+    log, row) -> max |tau|``. The reference routes every message through the gate itself (the
+    deliveries ``dl`` are only logged)."""
 
     def __init__(self, ctrl: ReferenceFollowers):
         self.ctrl = ctrl
         self.tau = None
 
-    def tick(self, t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask=None):
+    def __call__(self, t, src, dl, x0, xd0, log, row):
+        xs, vs, Ms, hs, qidx, didx, Midx = src
         x, xd, M, h = xs[qidx], vs[didx], Ms[Midx], hs[didx]
         vhat = self.ctrl.vhat
         tau = self.ctrl.torque_at(t, x, xd, M, h, x0, xd0)
@@ -309,35 +312,47 @@ class _ReferenceTick:
         return np.abs(tau).max() if np.isfinite(tau).all() else np.nan
 
 
-def make_controller(scenario: Scenario, st: Setup, law: LawParams):
-    """(tick, last_tau, warm_up) of ``controller.implementation``: the compiled kernel, or the
-    per-agent reference (warm_up None); for a ``controller.law`` other than "paper", the law's
-    fast path or the plug-in runtime (:mod:`fts_mj.control.runtime`)."""
+class _PlugInTick:
+    """A plug-in law's controller (:func:`fts_mj.control.runtime.plug_in_controller`) behind the
+    loop's controller interface: it reads the deliveries' masks (its compiled fast path has no
+    payload ring; with a delay or held data it runs on the law runtime, which routes itself)."""
+
+    def __init__(self, tick):
+        self.inner = tick
+        self.extras = getattr(tick, "extras", None)  # a plug-in law's logged quantities (N, names, dof)
+        self.log_names = getattr(tick, "log_names", ())
+
+    def __call__(self, t, src, dl, x0, xd0, log, row):
+        return self.inner(t, *src, x0, xd0, dl.mask, dl.bmask, log, row, dl.smask)
+
+
+def make_controller(scenario: Scenario, st: Setup, law: LawParams, *, depth: int = 1):
+    """(controller, last_tau, compiled) of ``controller.implementation``: ``controller(t, src, dl,
+    x0, xd0, log, row)`` -> max |tau| runs one tick, ``last_tau()`` gives its torques (N, dof)
+    [N m], ``compiled`` is the :class:`~fts_mj.control.compiled.CompiledFollowers` the fused loop
+    can run (the paper's law, or a plug-in law whose fast path is the kernel), else None.
+    ``depth``: the payload ring's slots (:attr:`fts_mj.network.delivery.Wire.depth`)."""
+    from fts_mj.control.compiled import TAU, CompiledFollowers
+
+    impl = controller_path(scenario)[0]
     if scenario.controller.law != "paper":
         from fts_mj.control.runtime import plug_in_controller
 
-        return plug_in_controller(scenario, st.graph, st.estimator_graph, st.gate, st.vhat_init, law,
-                                  implementation=controller_path(scenario)[0])
+        tick, last_tau, _ = plug_in_controller(scenario, st.graph, st.estimator_graph, st.gate, st.vhat_init, law,
+                                               implementation=impl)
+        fast = getattr(tick, "fast", None)
+        return _PlugInTick(tick), last_tau, fast if isinstance(fast, CompiledFollowers) else None
     if len(scenario.controller.params):  # the paper's law reads [gains]: a table for it is a mistake
         from fts_mj.errors import LawError
 
         raise LawError(f"controller.params {dict(scenario.controller.params)} are not parameters of controller.law = "
                        "'paper' (its gains are [gains]); set controller.law to the law they belong to")
-    impl, _ = controller_path(scenario)
     if impl == "compiled":
-        from fts_mj.control.compiled import TAU, CompiledFollowers
-
-        ctrl = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init)
-        scratch = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init)
+        ctrl = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init, depth=depth)
         tau_view = ctrl.work[TAU]
-
-        def warm_up(*a):
-            """Compile (or load) the kernel for these argument types outside the timed loop."""
-            scratch.tick(*a[:-2], np.zeros_like(a[-2][:1]), -1)
-
-        return (lambda t, *a: ctrl.tick(*a)), (lambda: tau_view), warm_up
+        return (lambda t, src, dl, x0, xd0, log, row: ctrl.step(src, dl, x0, xd0, log, row)), (lambda: tau_view), ctrl
     wrapped = _ReferenceTick(ReferenceFollowers(law, st.graph, st.estimator_graph, st.gate, st.vhat_init))
-    return wrapped.tick, (lambda: wrapped.tau), None
+    return wrapped, (lambda: wrapped.tau), None
 
 
 def control_steps(scenario: Scenario) -> int:
@@ -356,8 +371,15 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     this module's Python loop, with a :class:`~fts_mj.fused.FusedLoopWarning` saying why when
     the compiled controller was asked for; "python" always this module's loop; "fused" raises
     :class:`ScenarioError` when the run is not eligible."""
+    from fts_mj.fused import Actuator, Out, Steps, actuate, log_step, row_of
+    from fts_mj.model.scene import torque_limits
+    from fts_mj.model.sensors import Sensors, sensors_on
+    from fts_mj.network.delivery import build_wire, deliver, new_delivery
+
+    if loop not in ("auto", "fused", "python"):
+        raise ScenarioError(f"run(loop={loop!r}): use 'auto', 'fused' or 'python'")
     scenario = st.scenario
-    sim, leader = scenario.sim, scenario.leader
+    sim = scenario.sim
     dt, n = sim.dt, scenario.network.n_agents
     steps = int(round(sim.t_final / dt))
     every = min(sim.log_every, steps)  # a huge log_every logs the first and the last step
@@ -366,80 +388,54 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
         logged_k = np.append(logged_k, steps - 1)
     rows = len(logged_k)
     dof = st.dof
-    log = np.zeros((rows, 7, n, dof))  # x, xd, vhat, tau, phi, psi, s (LOG_FIELDS)
     e, eb = st.graph.edges, st.estimator_graph.edges
-    same_links = eb is e  # G_B = G (the paper's reading): one gate query per tick serves both
-    delivered = np.zeros((rows, len(e.send)), dtype=bool)
-    delivered_b = delivered if same_links else np.zeros((rows, len(eb.send)), dtype=bool)
-    two = bool(getattr(st.gate, "two_exchanges", False))  # exchange 2 (s) may be delivered otherwise than 1
-    delivered_s = np.zeros((rows, len(e.send)), dtype=bool) if two else None
-    aged = hasattr(st.gate, "ages")  # delay or held data: the age of the data in use is logged
-    age = np.full((rows, len(e.send), 2), np.nan) if aged else None
-
-    def record(row: int, mask: np.ndarray, bmask: np.ndarray, smask: np.ndarray, t: float = 0.0) -> None:
-        """Log which links delivered at the logged ``row`` (time t [s]): G's, G_B's and exchange 2's
-        masks, and the ages of the data in use."""
-        delivered[row] = mask
-        if not same_links:
-            delivered_b[row] = bmask
-        if two:
-            delivered_s[row] = smask
-        if aged:
-            age[row] = st.gate.ages(e.send, e.recv, t)
-
-    law = LawParams.from_scenario(scenario)
-    plant, gate, model = st.plant, st.gate, st.model
-    plant.reset(st.x_init, st.xd_init)
-    lead = Leader(scenario, dof)
-    x0, xd0 = lead.x0, lead.xd0  # updated in place every tick
-    control, last_tau, warm_up = make_controller(scenario, st, law)
-    extras = getattr(control, "extras", None)  # a plug-in law's logged quantities (N, names, dof), last tick
-    extra_log = None if extras is None else np.zeros((rows, *extras.shape))
-    # the compiled tick gathers straight from the plant's buffers when it has them
-    direct = model is None and hasattr(plant, "buffers")
-    if direct:
-        xs, vs, Ms, hs, qidx, didx, Midx = plant.buffers()
-    else:
-        qidx = didx = np.arange(dof * n, dtype=np.intp).reshape(n, dof)
-        Midx = np.arange(dof * dof * n, dtype=np.intp).reshape(n, dof, dof)
-    limit = sim.max_torque
-    # the arm as it is (torque limit, control period, sensors): off by default, and then the
-    # loop below is the paper's, untouched; on, the "general" branch of the loop runs instead
-    from fts_mj.model.scene import torque_limits
-    from fts_mj.model.sensors import Sensors, sensors_on
-
+    same_links = eb is e  # G_B = G (the paper's reading): one delivered log serves both
+    gate, plant, model = st.gate, st.plant, st.model
+    two = bool(getattr(gate, "two_exchanges", False))  # exchange 2 (s) may be delivered otherwise than 1
+    aged = hasattr(gate, "ages")  # delay or held data: the age of the data in use is logged
     hold = control_steps(scenario)
     tlim = torque_limits(scenario, dof)
     sensors = Sensors(scenario, n, dof, hold * dt) if sensors_on(scenario) else None
-    general = tlim is not None or hold > 1 or sensors is not None
-    if general:
-        direct = False
-        qidx = didx = np.arange(dof * n, dtype=np.intp).reshape(n, dof)
-        Midx = np.arange(dof * dof * n, dtype=np.intp).reshape(n, dof, dof)
-        tick_log = np.zeros((1, 7, n, dof))  # the controller's row of its last tick
-        tau_cmd = np.zeros((n, dof))  # held between ticks (zero-order hold)
-        tau_out = np.zeros((n, dof))  # what the motors deliver: tau_cmd clipped to the limit
-        cmd_log = np.zeros((rows, n, dof)) if tlim is not None else None
-        xm_log = np.zeros((rows, n, dof)) if sensors is not None else None
-        xdm_log = np.zeros((rows, n, dof)) if sensors is not None else None
-        mask = bmask = None
+    # the run's bundles: constants, the channel's tables and deliveries, the log, the actuator
+    cfg = Steps(steps, every, rows, hold, float(dt), float(sim.max_torque), two, same_links, aged, tlim is not None,
+                sensors is not None, model is not None)
+    wire = build_wire(gate, steps, dt, e, eb)
+    dl = new_delivery(len(e.send), len(eb.send))
+    log = np.zeros((rows, 7, n, dof))  # x, xd, vhat, tau, phi, psi, s (LOG_FIELDS)
+    delivered = np.zeros((rows, len(e.send)), dtype=bool)
+    out = Out(log, delivered, delivered if same_links else np.zeros((rows, len(eb.send)), dtype=bool),
+              np.zeros((rows if two else 1, len(e.send)), dtype=bool),
+              np.zeros((rows if tlim is not None else 1, n, dof)),
+              np.full((rows if aged else 1, len(e.send), 2), np.nan),
+              np.zeros((rows if sensors is not None else 1, n, dof)), np.zeros((rows if sensors is not None else 1, n, dof)),
+              np.zeros(1, dtype=np.int64), np.zeros(1))
+    act = Actuator(np.zeros(0) if tlim is None else np.ascontiguousarray(tlim, dtype=float), np.zeros((n, dof)),
+                   np.zeros((n, dof)))
+    tick_log = np.zeros((1, 7, n, dof))  # the controller's row of its last tick
+    meas = (sensors.state.xm, sensors.state.vm) if sensors is not None else (np.zeros(n * dof), np.zeros(n * dof))
+
+    law = LawParams.from_scenario(scenario)
+    plant.reset(st.x_init, st.xd_init)
+    lead = Leader(scenario, dof)
+    x0, xd0 = lead.x0, lead.xd0  # updated in place every tick
+    control, last_tau, compiled = make_controller(scenario, st, law, depth=wire.depth)
+    extras = getattr(control, "extras", None)  # a plug-in law's logged quantities (N, names, dof), last tick
+    extra_log = None if extras is None else np.zeros((rows, *extras.shape))
+    fast, note = _fused(st, loop, compiled=compiled, model=model, sensors=sensors, cfg=cfg, wire=wire, dl=dl,
+                        out=out, act=act, tick_log=tick_log, lead=lead)
+    eye_q = np.arange(dof * n, dtype=np.intp).reshape(n, dof)
+    eye_M = np.arange(dof * dof * n, dtype=np.intp).reshape(n, dof, dof)
+    limit = sim.max_torque
     error: DivergenceError | None = None
-    fast, note = _fused(st, loop, model=model, sensors=sensors, law=kernel_law(scenario, control, law), lead=lead, log=log, delivered=delivered,
-                        delivered_b=delivered_b, delivered_s=delivered_s, every=every, rows=rows, steps=steps,
-                        hold=hold, tlim=tlim, cmd_log=cmd_log if general else None)
-    if warm_up is not None and direct and fast is None:
-        warm_up(xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, gate.link_mask(e.send, e.recv, 0.0),
-                gate.link_mask(eb.send, eb.recv, 0.0), log, -1)
     # MuJoCo's warnings (a NaN or huge value in qacc, ctrl...) are caught as they are raised,
     # so the run stops at the step of the blow-up instead of running on from a reset state
     watch = getattr(plant, "watch_warnings", None)
-    rows_written = 0
     wall0 = _time.perf_counter()
     peak_max = 0.0
     k = 0
     with (watch() if watch is not None else contextlib.nullcontext([])) as alarms:
         if fast is not None:  # the same steps, compiled; then the Python loop below runs zero times
-            error, k, rows_written, peak_max = fast.run(
+            error, k, _, peak_max = fast.run(
                 progress, alarms, lambda t: _divergence(t, fast.last_tau(), *plant.state(), limit))
         for k in (range(steps) if fast is None else ()):
             t = k * dt
@@ -447,73 +443,33 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
             if alarms:  # mj_step1 found a bad position or velocity: the state is not usable
                 error = plant.warning_error(alarms[0], t)
                 break
-            if general:
-                row = k // every if k % every == 0 else (rows - 1 if k == steps - 1 else -1)
-                x, xd = plant.state()
-                if k % hold == 0:  # a control tick: measure, sample the gate, run the law
-                    xm, xdm = (x, xd) if sensors is None else sensors.measure(x, xd)
-                    M, h = plant.dynamics() if model is None else model.dynamics(xm, xdm)
-                    xs, vs = np.ascontiguousarray(xm).reshape(-1), np.ascontiguousarray(xdm).reshape(-1)
-                    Ms, hs = np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1)
-                    lead.at(t)
-                    mask = gate.link_mask(e.send, e.recv, t)
-                    bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
-                    smask = gate.link_mask(e.send, e.recv, t, 1) if two else mask
-                    peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, tick_log, 0, smask)
-                    if not peak <= limit:
-                        error = _divergence(t, last_tau(), x, xd, limit)
-                        if row >= 0:
-                            rows_written = row
-                        break
-                    tau_cmd[:] = last_tau()
-                    if tlim is None:
-                        tau_out[:] = tau_cmd
-                    else:
-                        np.clip(tau_cmd, -tlim, tlim, out=tau_out)
-                    applied_peak = float(np.abs(tau_out).max())
-                    if applied_peak > peak_max:  # Run.max_abs_torque: what the motors delivered
-                        peak_max = applied_peak
-                if row >= 0:
-                    log[row] = tick_log[0]  # vhat, phi, psi, s of the last tick (held)
-                    if extra_log is not None:
-                        extra_log[row] = extras
-                    log[row, 0], log[row, 1], log[row, 3] = x, xd, tau_out  # true state, applied torque
-                    if cmd_log is not None:
-                        cmd_log[row] = tau_cmd
-                    if sensors is not None:
-                        xm_log[row], xdm_log[row] = sensors.x, sensors.xd
-                    record(row, mask, bmask, smask, t)
-                    rows_written = row + 1
-                plant.apply(tau_out)
-                if alarms:
-                    error = plant.warning_error(alarms[0], t)
+            row = row_of(k, every, steps, rows)
+            x, xd = plant.state()
+            true = (np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(xd).reshape(-1), eye_q, eye_q)
+            if k % hold == 0:  # a control tick: measure, deliver, run the law, the actuator
+                xm, xdm = (x, xd) if sensors is None else sensors.measure(x, xd)
+                M, h = plant.dynamics() if model is None else model.dynamics(xm, xdm)
+                src = (np.ascontiguousarray(xm).reshape(-1), np.ascontiguousarray(xdm).reshape(-1),
+                       np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1), eye_q, eye_q, eye_M)
+                lead.at(t)
+                deliver(k, wire, dl)
+                peak = control(t, src, dl, x0, xd0, tick_log, 0)
+                if not peak <= limit:
+                    error = _divergence(t, last_tau(), x, xd, limit)
+                    if row >= 0:  # the failing tick's row, its state sound, with the torque it asked for
+                        tau = np.ascontiguousarray(last_tau(), dtype=float)
+                        log_step(row, k, true, meas, tick_log[0], tau, tau, cfg, out, dl, wire)
+                        if extra_log is not None:
+                            extra_log[row] = extras
                     break
-                if progress is not None and k % 1000 == 0:
-                    progress(k, steps)
-                continue
-            if not direct:
-                x, xd = plant.state()
-                M, h = plant.dynamics() if model is None else model.dynamics(x, xd)
-                xs, vs = np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(xd).reshape(-1)
-                Ms, hs = np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1)
-            lead.at(t)
-            row = k // every if k % every == 0 else (rows - 1 if k == steps - 1 else -1)
-            mask = gate.link_mask(e.send, e.recv, t)
-            bmask = mask if same_links else gate.link_mask(eb.send, eb.recv, t)
-            smask = gate.link_mask(e.send, e.recv, t, 1) if two else mask
+                applied = actuate(np.ascontiguousarray(last_tau(), dtype=float), act)
+                if applied > peak_max:  # Run.max_abs_torque: what the motors delivered
+                    peak_max = applied
             if row >= 0:
-                record(row, mask, bmask, smask, t)
-                rows_written = row + 1
-            peak = control(t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask)
-            if extra_log is not None and row >= 0:
-                extra_log[row] = extras
-            if peak > peak_max:  # over every step, logged or not
-                peak_max = peak
-            if not peak <= limit:
-                x, xd = plant.state()
-                error = _divergence(t, last_tau(), x, xd, limit)
-                break
-            plant.apply(last_tau())
+                log_step(row, k, true, meas, tick_log[0], act.tau_out, act.tau_cmd, cfg, out, dl, wire)
+                if extra_log is not None:
+                    extra_log[row] = extras
+            plant.apply(act.tau_out)
             if alarms:  # mj_step2 found a bad control or acceleration at this step
                 error = plant.warning_error(alarms[0], t)
                 break
@@ -524,49 +480,36 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     if progress is not None:
         progress(steps if error is None else k, steps)
     done = k + 1 if error is None else k  # steps whose torque was applied
-    logged = rows_written  # the failing tick's row is logged too when its state was sound
+    logged = int(out.count[0])  # the failing tick's row is logged too when its state was sound
     traj = _trajectory(log[:logged], logged_k[:logged] * dt, lead, e, eb, delivered[:logged],
-                       delivered_b[:logged])
+                       out.delivered_b[:logged])
     if two:
-        traj.delivered_s = delivered_s[:logged]
+        traj.delivered_s = out.delivered_s[:logged]
     if extra_log is not None:
         traj.law = {f"law_{name}": extra_log[:logged, :, c] for c, name in enumerate(control.log_names)}
     if aged:
-        traj.age = age[:logged]
-    if general:
-        if cmd_log is not None:
-            traj.tau_command = cmd_log[:logged]
-        if sensors is not None:
-            traj.x_measured, traj.xd_measured = xm_log[:logged], xdm_log[:logged]
+        traj.age = out.age[:logged]
+    if tlim is not None:
+        traj.tau_command = out.cmd_log[:logged]
+    if sensors is not None:
+        traj.x_measured, traj.xd_measured = out.xm_log[:logged], out.xdm_log[:logged]
     peaks = getattr(plant, "constraint_peak", None)
     return Run(traj, done, wall, float(peak_max), error, warnings, None if peaks is None else peaks.copy(),
                loop="python" if fast is None else "fused", loop_note=note)
 
 
-def kernel_law(scenario: Scenario, control, law: LawParams) -> LawParams | None:
-    """The constants the compiled kernel runs this controller with: ``law`` for the paper's law,
-    a plug-in law's own when its fast path is the kernel (e.g. ``linear``), else None (the law
-    is not the kernel's arithmetic, so the fused loop cannot run it)."""
-    if scenario.controller.law == "paper":
-        return law
-    from fts_mj.control.compiled import CompiledFollowers
-
-    fast = getattr(control, "fast", None)
-    return fast.P if isinstance(fast, CompiledFollowers) else None
-
-
-def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
-    """(the run's :class:`~fts_mj.fused.FusedLoop` or None, why not or None), as ``loop`` asks."""
-    if loop not in ("auto", "fused", "python"):
-        raise ScenarioError(f"run(loop={loop!r}): use 'auto', 'fused' or 'python'")
+def _fused(st: Setup, loop: str, *, compiled, model, sensors, cfg, wire, dl, out, act, tick_log, lead):
+    """(the run's :class:`~fts_mj.fused.FusedLoop` or None, why not or None), as ``loop`` asks.
+    ``compiled``: the run's :class:`~fts_mj.control.compiled.CompiledFollowers`, or None (the
+    law is not the kernel's arithmetic, so the fused loop cannot run it)."""
     if loop == "python":
         return None, None
-    from fts_mj.fused import FusedLoop, FusedLoopWarning, fallback_reason
+    from fts_mj.fused import FusedLoop, FusedLoopWarning, LawData, fallback_reason
 
     impl, moved = controller_path(st.scenario)
-    why = fallback_reason(st, model=model, sensors=sensors) if moved is None else moved
-    if moved is None and arrays["law"] is None:  # a plug-in law in Python: the user chose it, no warning
-        impl = "law runtime"
+    why = fallback_reason(st, model=model) if moved is None else moved
+    if moved is None and compiled is None and st.scenario.controller.law != "paper":
+        impl = "law runtime"  # a plug-in law in Python: the user chose it, no warning
         why = (f"controller.law = {st.scenario.controller.law!r} has no compiled fast path (it runs on the "
                "per-agent law runtime)")
     if why is not None:
@@ -580,10 +523,9 @@ def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
             warnings.warn(FusedLoopWarning(f"this run takes the Python loop (same numbers, slower), not the fused "
                                            f"loop: {why}"), stacklevel=3)
         return None, why
-    from fts_mj.control.compiled import CompiledFollowers
-
-    ctrl = CompiledFollowers(arrays.pop("law"), st.graph.edges, st.estimator_graph.edges, st.vhat_init)
-    return FusedLoop(st, ctrl=ctrl, **arrays), None
+    law = LawData(compiled.P, compiled.net, compiled.work, compiled.heard_prev, compiled.ring, tick_log)
+    return FusedLoop(st, cfg=cfg, wire=wire, dl=dl, law=law, out=out, act=act, lead=lead, sensors=sensors,
+                     model=model), None
 
 
 def _trajectory(log: np.ndarray, t: np.ndarray, lead: Leader, e: EdgeList, eb: EdgeList, delivered: np.ndarray,

@@ -1,4 +1,5 @@
-"""Late and stale messages ([links] delay, stale) and per-link rest intervals, on the reference path."""
+"""Late and stale messages ([links] delay, stale) and per-link rest intervals: the channel on the
+reference path, and the paper's law on the compiled step (tests/test_step.py compares the two)."""
 import numpy as np
 import pytest
 
@@ -123,20 +124,19 @@ def test_hold_uses_last_message_and_its_age_grows(paper):
     ages = np.array([gate.ages(e.send, e.recv, k * DT) for k in range(295, 405)])  # (ticks, E, 2)
     np.testing.assert_allclose(ages[5:105], np.arange(1, 101)[:, None, None] * DT + 0 * ages[5:105], atol=1e-12)
     assert (ages[:5] == 0).all() and (ages[105:] == 0).all()
-    with pytest.warns(fts_mj.ReferencePathWarning, match="links.stale = 'hold'"):
-        r = fts_mj.simulate(s)
+    r = fts_mj.simulate(s)  # the paper's law: compiled, delayed and held data from its payload ring
     tr = r.trajectory
     assert tr.age.shape == (len(tr), len(tr.links), 2)
     np.testing.assert_allclose(tr.age[350], 0.051, atol=1e-12)
-    assert r.metrics["controller_path"] == "reference" and "compiled" in r.metrics["controller_path_reason"]
+    assert r.metrics["controller_path"] == "compiled" and "controller_path_reason" not in r.metrics
+    assert r.metrics["loop"] == "fused"
     assert abs(r.metrics["links"]["1-2"]["max_age_s"] - 0.1) < 1e-12
 
 
 def test_age_is_nan_before_the_first_message_arrives(paper):
     """With a 5-step delay (hold) nothing is in use for the first 5 ticks: age NaN, then 5 dt."""
     s = _short(paper, links__delay="constant", links__delay_min=5 * DT, links__stale="hold")
-    with pytest.warns(fts_mj.ReferencePathWarning, match="links.delay = 'constant'"):
-        tr = fts_mj.simulate(s.replace({"sim.t_final": 0.02})).trajectory
+    tr = fts_mj.simulate(s.replace({"sim.t_final": 0.02})).trajectory
     assert np.isnan(tr.age[:5]).all() and (tr.age[5:] == 5 * DT).all()
 
 
@@ -234,8 +234,7 @@ def test_video_draws_each_link_in_its_own_state(paper):
 
     s = paper.replace({"sim.t_final": 0.7, "schedule.rest_intervals": [[0.5, 0.6]], "links.stale": "hold",
                        "links.rest_intervals": {"2-3": [[0.1, 0.3]]}})
-    with pytest.warns(fts_mj.ReferencePathWarning):
-        traj = fts_mj.simulate(s).trajectory
+    traj = fts_mj.simulate(s).trajectory
     links = graph_links(traj)
     mid, rest = frame_states(s, traj, [0.2, 0.55], links=links)
     states = [link_state(bool(on), float(a)) for on, a in zip(mid.links, mid.ages)]
@@ -273,8 +272,7 @@ def test_age_in_csv_and_log_size(paper, tmp_path):
     from fts_mj.simulation import log_bytes, logged_rows
 
     s = _short(paper, links__stale="hold", **{"sim.t_final": 0.05})
-    with pytest.warns(fts_mj.ReferencePathWarning):
-        tr = fts_mj.simulate(s).trajectory
+    tr = fts_mj.simulate(s).trajectory
     cols = tr.csv_columns()
     assert "age[0-1][1]" in cols and "age[1-2][2]" in cols
     lines = tr.to_csv().splitlines()

@@ -16,7 +16,7 @@ from fts_mj.fused import FusedLoopWarning, fallback_reason
 from fts_mj.simulation import run, setup
 
 ARRAYS = ("t", "x", "xd", "x0", "xd0", "vhat", "tau", "phi", "psi", "s", "communicating", "delivered",
-          "estimator_delivered", "delivered_s", "tau_command")
+          "estimator_delivered", "delivered_s", "tau_command", "x_measured", "xd_measured")
 
 SHORT = {"sim.t_final": 0.6, "schedule.clip_to_run": True, "schedule.rest_intervals": [[0.1, 0.25], [0.4, 0.5]]}
 CASES = {
@@ -47,6 +47,19 @@ CASES = {
     "no_gravity": {"plant.gravity": "none"},
     "linear_law": {"controller.law": "linear"},
     "implicit": {"controller.discretization": "implicit"},
+    "sensors_all": {"sensor.position_noise": 1e-4, "sensor.velocity_noise": 1e-3, "sensor.encoder_resolution": 1e-4,
+                    "sensor.velocity": "difference", "sensor.velocity_cutoff": 50.0, "control.period": 0.002,
+                    "sim.log_every": 3},
+    "sensor_noise": {"sensor.position_noise": 1e-4},
+    "printed_gravity": {"plant.gravity": "paper"},
+    "printed_gravity_passive_zoh": {"plant.gravity": "paper", "plant.compensate": "bias+passive",
+                                    "plant.joint_damping": 0.2, "control.period": 0.002},
+    "nominal_payload": {"controller.model": "nominal", "plant.payload": 0.5},
+    "nominal_passive_sensors": {"controller.model": "nominal", "plant.compensate": "bias+passive",
+                                "plant.joint_damping": 0.3, "plant.mass_scale": 1.2,
+                                "sensor.position_noise": 1e-4, "sensor.velocity": "difference"},
+    "delay_hold_loss": {"links.delay": "uniform", "links.delay_min": 0.0, "links.delay_max": 0.01,
+                        "links.stale": "hold", "links.loss": "bernoulli", "links.loss_rate": 0.3},
     "implicit_linear_zoh": {"controller.law": "linear", "controller.discretization": "implicit",
                             "control.period": 0.002},  # a plug-in law whose fast path is the kernel, its own constants
 }
@@ -125,9 +138,8 @@ def test_progress_is_called_as_by_the_python_loop(paper):
 
 
 @pytest.mark.parametrize("over, why", [
-    ({"sensor.position_noise": 1e-3}, "sensor"),
-    ({"controller.model": "nominal"}, "controller.model"),
-    ({"plant.gravity": "paper"}, "plant.gravity"),
+    ({"controller.model": "paper"}, "controller.model"),
+    ({"plant.gravity": "paper", "controller.model": "nominal"}, "controller.model"),
 ])
 def test_uncovered_runs_fall_back_with_a_warning(paper, over, why):
     s = paper.replace({**SHORT, **over})
@@ -160,7 +172,7 @@ def test_a_python_law_takes_the_python_loop_silently(paper):
 def test_the_reference_implementation_falls_back_silently(paper):
     s = paper.replace({**SHORT, "controller.implementation": "reference"})
     st = setup(s)
-    assert "reference" in fallback_reason(st, model=None, sensors=None)
+    assert "reference" in fallback_reason(st, model=None)
     with warnings.catch_warnings():
         warnings.simplefilter("error", FusedLoopWarning)
         r = run(st)

@@ -17,8 +17,9 @@ from numba import njit
 
 from fts_mj.control.implicit import solve as _solve
 from fts_mj.control.params import Discretization, LawParams, PhiDot
-from fts_mj.control.sig import dsig as _dsig
-from fts_mj.control.sig import sig as _sig
+from fts_mj.control.sig import dsig1 as _dsig
+from fts_mj.control.sig import sig1 as _sig
+from fts_mj.network.delivery import RS, RV, RVH, RX, new_delivery, new_ring
 
 # rows of the work array (9, N, dof)
 VHAT, PREV_PHI, PHI, PHI_DOT, S, PSI, TAU, VHAT_NEXT, VHAT_RATE = range(9)
@@ -30,32 +31,38 @@ _IMPLICIT = int(Discretization.IMPLICIT)
 
 
 @njit(cache=True)
-def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_start,
-         mask, bmask, smask, x0, xd0, P, work, heard_prev, log, row):
+def tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
     """One control tick for all followers; returns max |tau| (NaN if any is not finite).
 
-    xs, vs, Ms, hs: flat plant buffers (qpos, qvel, sparse M, C x' + G) and qidx, didx (N, dof),
-    Midx (N, dof, dof) where each arm's entries sit in them (dof is read from qidx); x0, xd0 (dof,). g_*/b_*: links of G and G_B grouped
-    by receiver (g_start has N + 1 entries), sender 0 the leader. mask, smask (E,): which links of G
-    delivered exchange 1 (the state) and exchange 2 (s); bmask (E_B,): links of G_B (exchange 1). P: a LawParams. work:
+    ``src`` = (xs, vs, Ms, hs, qidx, didx, Midx): flat buffers (x, ẋ, sparse M, C ẋ + G) and
+    qidx, didx (N, dof), Midx (N, dof, dof) where each arm's entries sit in them (dof is read
+    from qidx); ``net`` = (g_send, g_w, g_start, b_send, b_w, b_start): links of G and G_B
+    grouped by receiver (g_start has N + 1 entries), sender 0 the leader; ``dl`` a
+    :class:`~fts_mj.network.delivery.Delivery` (which links' data is in use, and in which slot
+    of ``ring``); ``ring`` (depth, 4, N + 1, dof) the payload ring, this tick's payloads written
+    to slot ``dl.slot[0]``; x0, xd0 (dof,) the leader's state. P: a LawParams. work:
     (WORK_ROWS, N, dof) state and outputs; log: (rows, 7, N, dof), written at ``row`` when row >= 0."""
+    xs, vs, Ms, hs, qidx, didx, Midx = src
+    g_send, g_w, g_start, b_send, b_w, b_start = net
+    mask, bmask, smask, gslot, sslot, bslot = dl.mask, dl.bmask, dl.smask, dl.gslot, dl.sslot, dl.bslot
     n, dof = qidx.shape[0], qidx.shape[1]
     k1, k2, k3, k4 = P.k1, P.k2, P.k3, P.k4
     a_, y, y1, u, alpha = P.a, P.y, P.y1, P.u, P.alpha
-    dl, dle, floor, dt = P.sig_delta, P.estimator_sig_delta, P.phi_dot_floor, P.dt
+    dl_, dle, floor, dt = P.sig_delta, P.estimator_sig_delta, P.phi_dot_floor, P.dt
     backward = P.phi_dot == _BACKWARD
     implicit = P.discretization == _IMPLICIT
-    X = np.empty((n + 1, dof))
-    V = np.empty((n + 1, dof))
-    S_ = np.zeros((n + 1, dof))
+    cur = dl.slot[0]
+    R = ring[cur]  # this tick's payloads: x, x', vhat, s of the leader (row 0) and each follower
     vv = np.empty(dof)  # the bracket of (25) for one agent, M_i times it is the torque
     for c in range(dof):
-        X[0, c] = x0[c]
-        V[0, c] = xd0[c]
+        R[RX, 0, c] = x0[c]
+        R[RV, 0, c] = xd0[c]
+        R[RVH, 0, c] = xd0[c]  # the leader sends its true velocity in place of an estimate
     for i in range(n):
         for c in range(dof):
-            X[i + 1, c] = xs[qidx[i, c]]
-            V[i + 1, c] = vs[didx[i, c]]
+            R[RX, i + 1, c] = xs[qidx[i, c]]
+            R[RV, i + 1, c] = vs[didx[i, c]]
+            R[RVH, i + 1, c] = work[VHAT, i, c]
     # exchange 1: phi (16), phi' and s (18)
     for i in range(n):
         heard = False
@@ -65,10 +72,10 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
             for e in range(g_start[i], g_start[i + 1]):
                 w = g_w[e] * mask[e]
                 j = g_send[e]
-                dx = X[i + 1, c] - X[j, c]
-                dv = V[i + 1, c] - V[j, c]
-                phi += w * (k1 * dx + k2 * _sig(dx, alpha, dl))
-                phid += w * (k1 * dv + k2 * _dsig(dx, alpha, dl, floor) * dv)
+                dx = R[RX, i + 1, c] - ring[gslot[e], RX, j, c]
+                dv = R[RV, i + 1, c] - ring[gslot[e], RV, j, c]
+                phi += w * (k1 * dx + k2 * _sig(dx, alpha, dl_))
+                phid += w * (k1 * dv + k2 * _dsig(dx, alpha, dl_, floor) * dv)
                 if w > 0.0:
                     heard = True
             phi = -phi
@@ -77,9 +84,9 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
             if backward:
                 phid = (phi - work[PREV_PHI, i, c]) / dt
             work[PHI_DOT, i, c] = phid
-            s = V[i + 1, c] - work[VHAT, i, c] - phi
+            s = R[RV, i + 1, c] - work[VHAT, i, c] - phi
             work[S, i, c] = s
-            S_[i + 1, c] = s
+            R[RS, i + 1, c] = s
         if backward:
             if not (heard and heard_prev[i]):
                 for c in range(dof):
@@ -98,26 +105,24 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
     co = np.empty(deg)
     for i in range(n):
         if implicit:
-            _implicit_agent(i, dof, X, V, S_, g_send, g_w, g_start, b_send, b_w, b_start, mask, bmask, smask,
-                            xd0, P, work, vv, cw, co)
+            _implicit_agent(i, net, dl, ring, P, work, vv, cw, co)
         for c in range(0 if implicit else dof):  # the explicit law, as printed
             psi = 0.0
             for e in range(g_start[i], g_start[i + 1]):
                 w = g_w[e] * smask[e]
-                ds = S_[i + 1, c] - S_[g_send[e], c]
-                psi += w * (k3 * ds + k4 * _sig(ds, alpha, dl))
+                ds = R[RS, i + 1, c] - ring[sslot[e], RS, g_send[e], c]
+                psi += w * (k3 * ds + k4 * _sig(ds, alpha, dl_))
             psi = -psi
             work[PSI, i, c] = psi
             z = 0.0
             for e in range(b_start[i], b_start[i + 1]):
-                j = b_send[e]
-                vj = xd0[c] if j == 0 else work[VHAT, j - 1, c]
+                vj = ring[bslot[e], RVH, b_send[e], c]
                 z += (b_w[e] * bmask[e]) * (work[VHAT, i, c] - vj)
             sz = _sig(z, u, dle)
             work[VHAT_RATE, i, c] = -y1 * sz  # d vhat / dt of (19), for continuous-time baselines
             work[VHAT_NEXT, i, c] = work[VHAT, i, c] - dt * y1 * sz
             vh = work[VHAT, i, c]
-            vv[c] = psi + work[PHI_DOT, i, c] + y * work[PHI, i, c] - a_ * work[S, i, c] - y * (V[i + 1, c] - vh)
+            vv[c] = psi + work[PHI_DOT, i, c] + y * work[PHI, i, c] - a_ * work[S, i, c] - y * (R[RV, i + 1, c] - vh)
         for r in range(dof):
             # M_i v + h_i, summed in column order (the 2-DoF sum is M[r,0] v0 + M[r,1] v1 + h)
             t = Ms[Midx[i, r, 0]] * vv[0]
@@ -132,8 +137,8 @@ def tick(xs, vs, Ms, hs, qidx, didx, Midx, g_send, g_w, g_start, b_send, b_w, b_
     if row >= 0:
         for i in range(n):
             for c in range(dof):
-                log[row, 0, i, c] = X[i + 1, c]
-                log[row, 1, i, c] = V[i + 1, c]
+                log[row, 0, i, c] = R[RX, i + 1, c]
+                log[row, 1, i, c] = R[RV, i + 1, c]
                 log[row, 2, i, c] = work[VHAT, i, c]
                 log[row, 3, i, c] = work[TAU, i, c]
                 log[row, 4, i, c] = work[PHI, i, c]
@@ -149,9 +154,11 @@ class CompiledFollowers:
     """All followers' controllers through :func:`tick`.
 
     ``edges``, ``estimator_edges``: the links of G and G_B (:class:`fts_mj.network.graph.EdgeList`,
-    sorted by receiver); ``vhat0`` (N, dof) [rad/s] the estimators' initial values (its shape sets dof)."""
+    sorted by receiver); ``vhat0`` (N, dof) [rad/s] the estimators' initial values (its shape sets dof);
+    ``depth``: slots of the payload ring :meth:`step` reads delayed and held data from
+    (:attr:`fts_mj.network.delivery.Wire.depth`; 1: each tick's own payloads)."""
 
-    def __init__(self, law: LawParams, edges, estimator_edges, vhat0: np.ndarray):
+    def __init__(self, law: LawParams, edges, estimator_edges, vhat0: np.ndarray, *, depth: int = 1):
         n = edges.n
         self.n = n
         vhat0 = np.asarray(vhat0, dtype=float).reshape(n, -1)
@@ -165,6 +172,11 @@ class CompiledFollowers:
         self._eye_q = np.arange(dof * n, dtype=np.int64).reshape(n, dof)
         self._eye_M = np.arange(dof * dof * n, dtype=np.int64).reshape(n, dof, dof)
         self._nolog = np.zeros((1, 7, n, dof))
+        self.net = (*self.g, *self.b)
+        self.ring = new_ring(depth, n, dof)
+        # the masks-only interface (tick, torque): this tick's own payloads, slot 0
+        self._ring1 = new_ring(1, n, dof)
+        self._dl1 = new_delivery(len(edges.send), len(estimator_edges.send))
 
     vhat = property(lambda self: self.work[VHAT].copy())
     phi = property(lambda self: self.work[PHI].copy())
@@ -174,12 +186,23 @@ class CompiledFollowers:
     tau = property(lambda self: self.work[TAU].copy())
 
     def tick(self, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask=None) -> float:
-        """:func:`tick` on this team's links and state; returns max |tau| [N m] (NaN if not finite).
+        """:func:`tick` on this team's links and state, every neighbour's data of this tick; returns
+        max |tau| [N m] (NaN if not finite).
 
-        ``smask`` (E,): the links of G that delivered exchange 2 (s); None: the same as ``mask``."""
-        return tick(xs, vs, Ms, hs, qidx, didx, Midx, *self.g, *self.b, mask, bmask,
-                    mask if smask is None else smask, x0, xd0,
+        ``mask`` (E,), ``bmask`` (E_B,): the links of G and G_B that delivered exchange 1;
+        ``smask`` (E,): those of G that delivered exchange 2 (s); None: the same as ``mask``."""
+        dl = self._dl1
+        dl.mask[:] = mask
+        dl.bmask[:] = bmask
+        dl.smask[:] = mask if smask is None else smask
+        return tick((xs, vs, Ms, hs, qidx, didx, Midx), self.net, dl, self._ring1, x0, xd0,
                     self.P, self.work, self.heard_prev, log, row)
+
+    def step(self, src, dl, x0, xd0, log, row) -> float:
+        """:func:`tick` with the deliveries ``dl`` (a :class:`~fts_mj.network.delivery.Delivery`
+        filled by :func:`~fts_mj.network.delivery.deliver`, delayed and held data read from this
+        team's payload ring); ``src`` = (xs, vs, Ms, hs, qidx, didx, Midx) as :func:`tick`."""
+        return tick(src, self.net, dl, self.ring, x0, xd0, self.P, self.work, self.heard_prev, log, row)
 
     def torque(self, x, xd, M, h, x0, xd0, mask, est_mask, s_mask=None) -> np.ndarray:
         """One tick from plain arrays, for any plant and for the equality tests: torques (N, dof) [N m].
@@ -208,23 +231,26 @@ class CompiledFollowers:
 
 
 @njit(cache=True)
-def _implicit_agent(i, dof, X, V, S_, g_send, g_w, g_start, b_send, b_w, b_start, mask, bmask, smask, xd0, P,
-                    work, vv, cw, co):
+def _implicit_agent(i, net, dlv, ring, P, work, vv, cw, co):
     """Agent i's part of exchange 2 under ``controller.discretization = "implicit"``: v̂⁺ from
     (19), s⁺ from (17)-(18) and x⁺ from (16), each by backward Euler with the neighbours held
     (docs/discretization.md); writes v̂⁺, d v̂/dt, ψ(s⁺), Δφ/dt into ``work`` and the bracket of
-    (25) into ``vv`` (dof,). ``cw``, ``co``: scratch of at least agent i's in-degree."""
+    (25) into ``vv`` (dof,). ``net``, ``dlv`` (the Delivery), ``ring`` as :func:`tick` (this tick's payloads
+    already in the ring); ``cw``, ``co``: scratch of at least agent i's in-degree."""
+    g_send, g_w, g_start, b_send, b_w, b_start = net
+    mask, bmask, smask, gslot, sslot, bslot = dlv.mask, dlv.bmask, dlv.smask, dlv.gslot, dlv.sslot, dlv.bslot
+    R = ring[dlv.slot[0]]
+    dof = vv.shape[0]
     k1, k2, k3, k4, a_, y, y1, u, alpha = P.k1, P.k2, P.k3, P.k4, P.a, P.y, P.y1, P.u, P.alpha
     dl, dle, dt = P.sig_delta, P.estimator_sig_delta, P.dt
     for c in range(dof):
         vh = work[VHAT, i, c]
-        si = S_[i + 1, c]
+        si = R[RS, i + 1, c]
         # (19): W + dt y1 B sig(W)^u = z, W the disagreement at v̂⁺, B the sum of delivered b_ij
         z = 0.0
         bsum = 0.0
         for e in range(b_start[i], b_start[i + 1]):
-            j = b_send[e]
-            vj = xd0[c] if j == 0 else work[VHAT, j - 1, c]
+            vj = ring[bslot[e], RVH, b_send[e], c]
             wb = b_w[e] * bmask[e]
             z += wb * (vh - vj)
             bsum += wb
@@ -244,7 +270,7 @@ def _implicit_agent(i, dof, X, V, S_, g_send, g_w, g_start, b_send, b_w, b_start
         for e in range(g_start[i], g_start[i + 1]):
             w = g_w[e] * smask[e]
             if w > 0.0:
-                o = S_[g_send[e], c] - si
+                o = ring[sslot[e], RS, g_send[e], c] - si
                 cw[m] = dt * k4 * w
                 co[m] = o
                 asum += w
@@ -255,7 +281,7 @@ def _implicit_agent(i, dof, X, V, S_, g_send, g_w, g_start, b_send, b_w, b_start
         for e in range(g_start[i], g_start[i + 1]):
             w = g_w[e] * smask[e]
             if w > 0.0:
-                d = ds - (S_[g_send[e], c] - si)
+                d = ds - (ring[sslot[e], RS, g_send[e], c] - si)
                 psi += w * (k3 * d + k4 * _sig(d, alpha, dl))
         work[PSI, i, c] = -psi
         # (16): x⁺ = x + dt x'⁺ with x'⁺ = v̂⁺ + s⁺ + phi(x⁺), the neighbours' next positions
@@ -270,8 +296,8 @@ def _implicit_agent(i, dof, X, V, S_, g_send, g_w, g_start, b_send, b_w, b_start
             w = g_w[e] * mask[e]
             if w > 0.0:
                 j = g_send[e]
-                dx = X[i + 1, c] - X[j, c]
-                dv = V[j, c] - V[i + 1, c]
+                dx = R[RX, i + 1, c] - ring[gslot[e], RX, j, c]
+                dv = ring[gslot[e], RV, j, c] - R[RV, i + 1, c]
                 cw[m] = dt * k2 * w
                 co[m] = dt * dv - dx
                 asum += w

@@ -32,31 +32,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from fts_mj.control.sig import dsig1
+from fts_mj.control.sig import sig1 as _sig
+
 
 TOL_REL = 1e-14  # relative tolerance on the root of (*)
 TOL_ABS = 1e-30  # absolute floor (in the unknown's unit: rad/s or rad), far below rounding of any state
 MAX_ITER = 300  # bisection alone from a bracket of width 1e3 to TOL_ABS takes ~110 halvings
-
-
-@njit(cache=True, inline="always")
-def _sig(z, p, delta):
-    """sig(z)^p of :func:`fts_mj.control.sig.sig`, as a plain scalar function (a ufunc called on
-    scalars inside a loop of thousands of calls per tick costs several times the arithmetic)."""
-    a = abs(z)
-    if delta > 0.0 and a < delta:
-        return z * delta ** (p - 1.0)
-    return np.sign(z) * a ** p
-
-
-@njit(cache=True, inline="always")
-def _dsig(z, p, delta):
-    """d sig(z)^p / dz, unfloored: inf at z = 0 outside a boundary layer."""
-    a = abs(z)
-    if delta > 0.0 and a < delta:
-        return delta ** (p - 1.0)
-    if a == 0.0:
-        return np.inf
-    return p * a ** (p - 1.0)
 
 
 @njit(cache=True)
@@ -82,7 +64,7 @@ def _evaluate(w, lin, c, o, n, p, delta, rhs):
         t = c[k] * _sig(z, p, delta)
         g += t
         m += abs(t)
-        d += c[k] * _dsig(z, p, delta)
+        d += c[k] * dsig1(z, p, delta, 0.0)  # unfloored: inf at z = 0 outside a boundary layer
     return g, d, m
 
 

@@ -45,6 +45,30 @@ def paper_gravity(x: np.ndarray, a4: float, a5: float, g: float) -> np.ndarray:
 
 
 @njit(cache=True)
+def printed_gravity(qpos, qidx, didx, pg, forces, h):
+    """The printed-gravity stage after ``mj_step1`` (``plant.gravity = "paper"``, 2R arms): each
+    arm's -G of (36) at its angles into ``qfrc_applied``, and h = qfrc_bias + G (minus
+    qfrc_passive). ``pg`` = (a4, a5, g); ``forces`` = (qfrc_applied, qfrc_bias, qfrc_passive,
+    subtract_passive); qidx, didx (N, 2) the arms' entries; ``h`` (nv,) written in place. The
+    same arithmetic, in the same order, as :func:`paper_gravity` evaluated with numpy."""
+    applied, bias, passive, subtract = forces
+    a4, a5, g = pg
+    for j in range(h.shape[0]):
+        h[j] = bias[j]
+    for i in range(qidx.shape[0]):
+        q1, q2 = qpos[qidx[i, 0]], qpos[qidx[i, 1]]
+        g1 = -(a4 * g * np.sin(q1))
+        g2 = -(a5 * g * np.sin(q2) * np.cos(q2))
+        applied[didx[i, 0]] = g1
+        applied[didx[i, 1]] = g2
+        h[didx[i, 0]] -= g1
+        h[didx[i, 1]] -= g2
+    if subtract:
+        for j in range(h.shape[0]):
+            h[j] -= passive[j]
+
+
+@njit(cache=True)
 def _track_peak(qfrc, dof, peak):
     """peak[i] = max(peak[i], max_c |qfrc[dof[i, c]]|): one compiled call a step (numpy's
     four small calls cost ~10 us a step on the Jaco scene)."""
@@ -82,8 +106,11 @@ class MujocoPlant:
         self._Midx = scene.M_index
         self._gravity = gravity
         self._paper = paper
-        self._applied = np.zeros(self._dof.shape)
         self._passive = compensate == "bias+passive"
+        # the printed G's constants (a4, a5, g) and the arms' indices, for printed_gravity
+        self.printed = (float(paper.a4), float(paper.a5), float(paper.g)) if gravity == "paper" else (0.0, 0.0, 0.0)
+        self._qidx64 = np.ascontiguousarray(self._qpos, dtype=np.int64)
+        self._didx64 = np.ascontiguousarray(self._dof, dtype=np.int64)
         # h = qfrc_bias (a view: nothing to copy), or a buffer filled in prepare with
         # qfrc_bias - qfrc_passive and / or minus the paper's applied gravity
         self._h = self.data.qfrc_bias if (gravity != "paper" and not self._passive) else np.zeros(self.model.nv)
@@ -111,13 +138,9 @@ class MujocoPlant:
         """mj_step1 at the current state; with gravity 'paper' also the printed G as qfrc_applied."""
         self._mj.mj_step1(self.model, self.data)
         if self._gravity == "paper":
-            p = self._paper
-            self._applied = -paper_gravity(self.data.qpos[self._qpos], p.a4, p.a5, p.g)
-            self.data.qfrc_applied[self._dof] = self._applied
-            self._h[:] = self.data.qfrc_bias
-            self._h[self._dof] -= self._applied
-            if self._passive:
-                self._h -= self.data.qfrc_passive
+            d = self.data
+            printed_gravity(d.qpos, self._qidx64, self._didx64, self.printed,
+                            (d.qfrc_applied, d.qfrc_bias, d.qfrc_passive, self._passive), self._h)
         elif self._passive:
             np.subtract(self.data.qfrc_bias, self.data.qfrc_passive, out=self._h)
 

@@ -65,10 +65,9 @@ def replay_us_per_step(st, tau: np.ndarray) -> float:
 
 
 @njit  # not cached: numba's cache would not see a change of tick, which lives in another file
-def _ticks(count, xs, vs, Ms, hs, qidx, didx, Midx, g, b, mask, x0, xd0, P, work, heard, log):
+def _ticks(count, src, net, dl, ring, x0, xd0, P, work, heard, log):
     for _ in range(count):
-        tick(xs, vs, Ms, hs, qidx, didx, Midx, g[0], g[1], g[2], b[0], b[1], b[2], mask, mask, mask, x0, xd0, P,
-             work, heard, log, -1)
+        tick(src, net, dl, ring, x0, xd0, P, work, heard, log, -1)
 
 
 def law_us_per_tick(st, ticks: int) -> float:
@@ -86,9 +85,13 @@ def law_us_per_tick(st, ticks: int) -> float:
     qidx, didx, Midx = (np.ascontiguousarray(a, dtype=np.int64) for a in (qidx, didx, Midx))
     if len(eb.send) != len(e.send):
         raise ValueError("law_us_per_tick: G_B must be G (one mask serves both)")
-    mask = np.ones(len(e.send), dtype=np.bool_)
+    from fts_mj.network.delivery import new_delivery
+
+    dl = new_delivery(len(e.send), len(eb.send))
+    for m in (dl.mask, dl.bmask, dl.smask):
+        m[:] = True
     lead = np.zeros(st.dof), np.full(st.dof, 0.1)
-    args = (xs, vs, Ms, hs, qidx, didx, Midx, c.g, c.b, mask, *lead, c.P, c.work, c.heard_prev,
+    args = ((xs, vs, Ms, hs, qidx, didx, Midx), c.net, dl, c.ring, *lead, c.P, c.work, c.heard_prev,
             np.zeros((1, 7, st.x_init.shape[0], st.dof)))
     _ticks(1, *args)
     t0 = time.perf_counter()
@@ -355,7 +358,7 @@ def setup_loop(st) -> str:
     """Which loop the set-up run ``st`` takes: "fused" or "python" (then why)."""
     from fts_mj.fused import fallback_reason
 
-    why = fallback_reason(st, model=st.model, sensors=None)
+    why = fallback_reason(st, model=st.model)
     return "fused" if why is None else f"python ({why})"
 
 
