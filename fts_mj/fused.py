@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from fts_mj.control.compiled import TAU, tick
-from fts_mj.model.native import as_ptr, mj_step1, mj_step2
+from fts_mj.model.native import as_ptr, dynamics_terms, mj_step1, mj_step2
 from fts_mj.model.plant import printed_gravity
 from fts_mj.model.sensors import SensorModel, SensorState, sense
 from fts_mj.network.delivery import ages, deliver
@@ -187,9 +187,9 @@ def dynamics(true, lsrc, plant_h, nom, nominal, sensed):
     """The dynamics-source stage at a control tick, when the law does not read the plant's
     buffers directly: the law's state ``lsrc[0]``, ``lsrc[1]`` (already measured when
     ``sensed``, else copied from ``true``) and its h ``lsrc[3]`` (N * dof,) flat: the plant's own
-    ``plant_h``, or with ``nominal`` the state copied into the nominal MjData ``nom``,
-    ``mj_step1`` there and its ``qfrc_bias`` (minus ``qfrc_passive``), as
-    :meth:`fts_mj.model.plant.NominalModel.dynamics` does."""
+    ``plant_h``, or with ``nominal`` the state copied into the nominal MjData ``nom``, its
+    dynamics terms (:func:`~fts_mj.model.native.dynamics_terms`) and its ``qfrc_bias`` (minus
+    ``qfrc_passive``), as :meth:`fts_mj.model.plant.NominalModel.dynamics` does."""
     xs, vs, qidx, didx = true
     lx, lv, lh = lsrc[0], lsrc[1], lsrc[3]
     n, dof = qidx.shape[0], qidx.shape[1]
@@ -207,7 +207,7 @@ def dynamics(true, lsrc, plant_h, nom, nominal, sensed):
         for c in range(dof):
             nom.qpos[nom.qidx[i, c]] = lx[i * dof + c]
             nom.qvel[nom.didx[i, c]] = lv[i * dof + c]
-    mj_step1(as_ptr(nom.m), as_ptr(nom.d))
+    dynamics_terms(nom.m, nom.d, nom.bias)
     for i in range(n):
         for c in range(dof):
             a = nom.didx[i, c]

@@ -178,3 +178,25 @@ def test_printed_gravity_stage_is_bitwise_the_numpy_formula(paper):
         if subtract:
             hw -= passive
         np.testing.assert_array_equal(h, hw)
+
+
+@pytest.mark.parametrize("name", ["paper", "jaco"])
+def test_dynamics_terms_are_bitwise_mj_step1s(name):
+    """The nominal model's M, qfrc_bias and qfrc_passive from the part of mj_step1 they need equal
+    mj_step1's own, bit for bit, on random states (the Jaco: contacts, limits, armature)."""
+    import mujoco
+
+    from fts_mj.model.native import addresses, dynamics_terms
+    from fts_mj.model.scene import compile_scene
+
+    m = compile_scene(fts_mj.load_scenario(name), nominal=True).model
+    a, b = mujoco.MjData(m), mujoco.MjData(m)
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        q, v = rng.normal(size=m.nq), rng.normal(size=m.nv)
+        for d in (a, b):
+            d.qpos[:], d.qvel[:] = q, v
+        mujoco.mj_step1(m, a)
+        dynamics_terms(*addresses(m, b), b.qfrc_bias)
+        for f in ("M", "qfrc_bias", "qfrc_passive"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)

@@ -53,6 +53,14 @@ mj_step2 = types.ExternalFunction("mj_step2", types.void(types.voidptr, types.vo
 #: ``void mj_step(const mjModel* m, mjData* d)``: one whole step.
 mj_step = types.ExternalFunction("mj_step", types.void(types.voidptr, types.voidptr))
 
+# the parts of mj_step1 that give M, qfrc_passive and qfrc_bias (no collision, constraints, sensors)
+_mj_kinematics = types.ExternalFunction("mj_kinematics", types.void(types.voidptr, types.voidptr))
+_mj_comPos = types.ExternalFunction("mj_comPos", types.void(types.voidptr, types.voidptr))
+_mj_makeM = types.ExternalFunction("mj_makeM", types.void(types.voidptr, types.voidptr))
+_mj_comVel = types.ExternalFunction("mj_comVel", types.void(types.voidptr, types.voidptr))
+_mj_passive = types.ExternalFunction("mj_passive", types.void(types.voidptr, types.voidptr))
+_mj_rne = types.ExternalFunction("mj_rne", types.void(types.voidptr, types.voidptr, types.intc, types.voidptr))
+
 
 @intrinsic
 def as_ptr(typingctx, address):
@@ -63,6 +71,23 @@ def as_ptr(typingctx, address):
         return builder.inttoptr(args[0], cgutils.voidptr_t)
 
     return sig, codegen
+
+
+@njit(cache=True)
+def dynamics_terms(ma, da, bias):
+    """M (``d.M``), ``qfrc_passive`` and ``qfrc_bias`` of the MjData at address ``da`` at its
+    qpos, qvel: the part of ``mj_step1`` a controller's model needs (kinematics, CoM positions,
+    the inertia, CoM velocities, passive forces, RNE without acceleration), the same functions
+    in the same order, without collision, constraints or sensors. ``bias``: that MjData's
+    ``qfrc_bias`` view (nv,), written in place. Callable from Python and from compiled code."""
+    m = as_ptr(ma)
+    d = as_ptr(da)
+    _mj_kinematics(m, d)
+    _mj_comPos(m, d)
+    _mj_makeM(m, d)
+    _mj_comVel(m, d)
+    _mj_passive(m, d)
+    _mj_rne(m, d, 0, as_ptr(bias.ctypes.data))
 
 
 def addresses(model, data) -> tuple[int, int]:

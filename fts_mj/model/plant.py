@@ -224,9 +224,21 @@ class NominalModel:
         self.n_agents = scene.n_agents
 
     def dynamics(self, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """M (N, dof, dof) [kg m^2] and h (N, dof) [N m] of the nominal arms at x, x' (N, dof)."""
+        """M (N, dof, dof) [kg m^2] and h (N, dof) [N m] of the nominal arms at x, x' (N, dof).
+
+        M, qfrc_bias and qfrc_passive come from :func:`fts_mj.model.native.dynamics_terms` (what
+        mj_step1 computes of them, bit for bit, without collision and constraints: the same the
+        fused loop calls); with the printed gravity, from the copy's own prepare()."""
         c = self.copy
-        c.data.qpos[c._qpos] = x
-        c.data.qvel[c._dof] = xd
-        c.prepare()
+        d = c.data
+        d.qpos[c._qpos] = x
+        d.qvel[c._dof] = xd
+        if c._gravity == "paper":
+            c.prepare()
+        else:
+            from fts_mj.model.native import addresses, dynamics_terms
+
+            dynamics_terms(*addresses(c.model, d), d.qfrc_bias)
+            if c._passive:
+                np.subtract(d.qfrc_bias, d.qfrc_passive, out=c._h)
         return c.dynamics()
