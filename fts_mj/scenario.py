@@ -14,7 +14,7 @@ import functools
 import math
 import types
 import typing
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable, Literal, Mapping
 
@@ -123,6 +123,11 @@ OPEN_UNIT = Range("(0, 1)", lambda v: 0.0 < v < 1.0, "must lie in the open inter
 UNIT = Range("[0, 1]", lambda v: 0.0 <= v <= 1.0, "must lie in [0, 1]")
 FINITE = Range("finite", _finite_all, "must be finite")
 AT_LEAST_1 = Range("integer >= 1", lambda v: v >= 1, "must be an integer >= 1")
+# the most arms a scenario may have: the graph's matrices are dense (n, n) (134 MB each at
+# 4096) and its eigen-decomposition O(n^3); the scene composes 1024 arms in about two seconds
+MAX_AGENTS = 4096
+AGENTS = Range(f"integer in 1..{MAX_AGENTS}", lambda v: 1 <= v <= MAX_AGENTS,
+               f"must be an integer from 1 to {MAX_AGENTS} (the graph's matrices are dense n x n)")
 NON_NEGATIVE_INT = Range("integer >= 0", lambda v: v >= 0, "must be a non-negative integer")
 SIG_DELTA = Range(">= 0, finite (0 = exact sig)", lambda v: math.isfinite(v) and v >= 0,
                   "must be >= 0 (0 = exact sig)")
@@ -134,16 +139,57 @@ SECONDS = Range("> 0, finite", lambda v: math.isfinite(v) and v > 0,
                 "must be a positive number of seconds", ScheduleError)
 
 
+@dataclass(frozen=True)
+class Needs:
+    """When a key has an effect at all: ``active(scenario)`` is true when the scenario reads
+    the key, and ``text`` says which setting that is, in words naming the key(s) it depends on
+    (e.g. "links.loss = 'bernoulli' or 'gilbert_elliott'"). A key whose value differs from its
+    resting values (the schema default, and the paper scenario's value that every file is
+    merged on) while ``active`` is false would be recorded and ignored: it is refused
+    (:func:`_check_needs`), and ``fts-mj keys`` lists the text."""
+
+    text: str
+    active: Callable[[Any], bool]
+
+    def current(self, s: Any) -> str:
+        """The keys ``text`` names, with this scenario's values: "links.loss = 'none'"."""
+        import re
+
+        names = dict.fromkeys(re.findall(r"\b([a-z_]+\.[a-z_]+)\b", self.text))
+        shown = []
+        for name in names:
+            section, _, k = name.partition(".")
+            if section in SECTIONS and k in {f.name for f in fields(SECTIONS[section])}:
+                shown.append(f"{name} = {_word(s, name)}")
+        return ", ".join(shown)
+
+
+def _word(s: Any, dotted: str) -> str:
+    """A key's value in scenario ``s`` as a file writes it ("off", 'none', [0.0, 2.5])."""
+    section, _, k = dotted.partition(".")
+    f = {f.name: f for f in fields(SECTIONS[section])}[k]
+    return _word_of(f, getattr(getattr(s, section), k))
+
+
 def key(default: Any, doc: str, *, unit: str | None = None, range: Range | None = None, label: str | None = None,
-        rule: str | None = None, none: str | None = None) -> Any:
+        rule: str | None = None, none: str | None = None, needs: Needs | None = None) -> Any:
     """A scenario key: a dataclass field whose metadata is the schema.
 
     ``doc``: one line of meaning; ``unit``: e.g. "rad/s"; ``range``: checked by
     :func:`_check_ranges`; ``label``: words for figure axes (default: ``doc``); ``rule``: a
     cross-key rule checked in code, shown by ``fts-mj keys``; ``none``: the TOML word that
-    stands for None (TOML has no null), so that a resolved scenario.toml holds every key."""
-    meta = {"doc": doc, "unit": unit, "range": range, "label": label, "rule": rule, "none": none}
+    stands for None (TOML has no null), so that a resolved scenario.toml holds every key;
+    ``needs``: the setting without which the key does nothing (:class:`Needs`)."""
+    meta = {"doc": doc, "unit": unit, "range": range, "label": label, "rule": rule, "none": none, "needs": needs}
     return field(default=default, metadata=meta)
+
+
+# settings several keys depend on (declared once, used in the fields below)
+_MUJOCO_PLANT = Needs("plant.kind = 'mujoco'", lambda s: s.plant.kind == "mujoco")
+_SINE = Needs("leader.kind = 'sine'", lambda s: s.leader.kind == "sine")
+_GENERATED = Needs("schedule.rest_ratio set (a generated schedule)", lambda s: s.schedule.rest_ratio is not None)
+_LOSSY = Needs("links.loss = 'bernoulli' or 'gilbert_elliott'", lambda s: s.links.loss != "none")
+_DELAYED = Needs("links.delay = 'constant' or 'uniform'", lambda s: s.links.delay != "none")
 
 
 @dataclass(frozen=True)
@@ -190,27 +236,33 @@ class PlantConfig:
     # G(x) of (36) applied as a generalized force, gravity off (plant obeys (1) literally)
     gravity: Literal["physical", "none", "paper"] = key(
         "physical", "physical: the MJCF arm's gravity; none: off; paper: the printed G(x) of (36) as a force",
+        needs=Needs("plant.kind = 'mujoco' or 'analytic', or controller.model = 'consistent' or 'nominal' (the printed "
+                    "model (34)-(36) has its own G)",
+                    lambda s: s.plant.kind != "paper" or s.controller.model not in ("plant", "paper")),
         label="gravity model")
     # the law's h: MuJoCo's bias C x' + G alone, or minus its passive forces (joint damping,
     # springs), which the paper's model does not have; friction loss and limits are
     # constraints and stay invisible to the controller either way
     compensate: Literal["bias", "bias+passive"] = key(
         "bias", "h of the law on MuJoCo: qfrc_bias (C x' + G), or qfrc_bias - qfrc_passive (also cancels damping "
-        "and springs)", label="compensated forces")
+        "and springs)", needs=Needs("plant.kind = 'mujoco' and controller.model = 'plant' or 'nominal' (the law's h "
+                                    "comes from MuJoCo)",
+                                    lambda s: s.plant.kind == "mujoco" and s.controller.model in ("plant", "nominal")),
+        label="compensated forces")
     # model error and unmodelled friction: applied to the simulated plant only, never to
     # the controller's nominal model (controller.model = "nominal")
     payload: float | tuple[float, ...] = key(
         0.0, "point mass at each arm's tool tip (site 'tip', else the arm's last body), one value or one per agent",
         unit="kg", range=Range(">= 0, finite", lambda v: _all_at_least(v, 0.0),
                                "must be a finite mass >= 0, or a list of them"),
-        rule="a list has one value per agent (network.n_agents); plant.kind = 'mujoco' only", label="payload")
+        rule="a list has one value per agent (network.n_agents)", needs=_MUJOCO_PLANT, label="payload")
     mass_scale: float = key(1.0, "factor on every link's mass and inertia, in the plant only", range=POSITIVE,
-                            rule="plant.kind = 'mujoco' only", label="link mass scale")
+                            needs=_MUJOCO_PLANT, label="link mass scale")
     joint_damping: float = key(0.0, "viscous damping added to every arm joint of the plant (not compensated)",
-                               unit="N m s/rad", range=NON_NEGATIVE, rule="plant.kind = 'mujoco' only",
+                               unit="N m s/rad", range=NON_NEGATIVE, needs=_MUJOCO_PLANT,
                                label="added joint damping")
     frictionloss: float = key(0.0, "dry friction added to every arm joint of the plant (not compensated)",
-                              unit="N m", range=NON_NEGATIVE, rule="plant.kind = 'mujoco' only",
+                              unit="N m", range=NON_NEGATIVE, needs=_MUJOCO_PLANT,
                               label="added friction loss")
 
 
@@ -234,7 +286,7 @@ class ControlConfig:
     # the law runs every period / sim.dt physics steps with its Euler step set to the period;
     # the torque is held in between (zero-order hold) and the gate sampled at the ticks
     period: float | None = key(None, "control period; \"step\": every physics step (sim.dt)", unit="s",
-                               range=POSITIVE, none="step", rule="a whole multiple of sim.dt",
+                               range=POSITIVE, none="step", rule="a whole multiple of sim.dt, <= sim.t_final / 2",
                                label="control period")
 
 
@@ -271,29 +323,30 @@ class LeaderConfig:
                                       range=FINITE, rule="one value per joint of the arm",
                                       label="leader position x₀(0)")
     offset: tuple[float, ...] = key((), "centre of the sine leader, per joint (sine)", unit="rad", range=FINITE,
-                                    rule="one value per joint of the arm", label="sine offset")
+                                    rule="one value per joint of the arm", needs=_SINE, label="sine offset")
     amplitude: tuple[float, ...] = key((), "amplitude of the sine leader, per joint (sine)", unit="rad",
-                                       range=FINITE, rule="one value per joint of the arm", label="sine amplitude")
+                                       range=FINITE, rule="one value per joint of the arm", needs=_SINE, label="sine amplitude")
     frequency: tuple[float, ...] = key((), "frequency of the sine leader, per joint (sine)", unit="Hz",
-                                       range=FINITE, rule="one value per joint of the arm", label="sine frequency")
+                                       range=FINITE, rule="one value per joint of the arm", needs=_SINE, label="sine frequency")
     phase: tuple[float, ...] = key((), "phase of the sine leader, per joint (sine)", unit="rad", range=FINITE,
-                                   rule="one value per joint of the arm", label="sine phase")
+                                   rule="one value per joint of the arm", needs=_SINE, label="sine phase")
 
 
 @dataclass(frozen=True)
 class NetworkConfig:
     """[network]: the followers, the graph G, the leader's pins, and the estimator graph G_B of (19)."""
 
-    n_agents: int = key(4, "number of follower arms N", range=AT_LEAST_1, label="number of arms N")
+    n_agents: int = key(4, "number of follower arms N", range=AGENTS, label="number of arms N")
     topology: Literal["ring", "path", "star", "complete", "grid", "random", "custom"] = key(
         "ring", "communication graph G among the followers", label="topology")
     edges: tuple[tuple[int, int], ...] = key(
         (), "follower pairs [i, j] (1-based) of topology = \"custom\"", rule="each i, j in 1..n_agents",
-        label="edges")
+        needs=Needs("network.topology = 'custom'", lambda s: s.network.topology == "custom"), label="edges")
     pins: tuple[int, ...] | str = key(
         (1,), "followers the leader talks to (1-based), or \"first K\"", rule="each in 1..n_agents",
         label="pinned followers")
     edge_probability: float = key(0.3, "probability of each extra edge of topology = \"random\"", range=UNIT,
+                                  needs=Needs("network.topology = 'random'", lambda s: s.network.topology == "random"),
                                   label="edge probability")
     # estimator graph G_B of (19); None means G_B = G (the paper's reading)
     estimator_edges: tuple[tuple[int, int], ...] | None = key(
@@ -312,22 +365,32 @@ class ScheduleConfig:
     rest_intervals: tuple[Pair, ...] = key(
         (), "rest intervals [s_m, t_{m+1}) (no communication); communication elsewhere", unit="s",
         rule="sorted, disjoint, 0 < start < end <= sim.t_final (unless clip_to_run), each >= sim.dt long",
+        needs=Needs("schedule.rest_ratio = \"off\", or links.schedule = 'per_link' (otherwise a generated schedule "
+                    "replaces them)", lambda s: s.schedule.rest_ratio is None or s.links.schedule == "per_link"),
         label="rest intervals")
     # when rest_ratio is set, a random aperiodic schedule is generated instead
     rest_ratio: float | None = key(
         None, "target maximum rest ratio ε of a generated schedule (replaces rest_intervals); \"off\": use "
         "rest_intervals", range=REST_RATIO, none="off", label="rest ratio ε")
-    rho: float | None = key(None, "shortest communication interval ρ of a generated schedule; \"auto\": 0.1 μ",
-                            unit="s", range=SECONDS, none="auto", rule="only with schedule.rest_ratio set",
+    rho: float | None = key(None, "shortest communication interval ρ of a generated schedule; \"auto\": 0.1 μ "
+                            "(at most (1 − ε) μ)",
+                            unit="s", range=SECONDS, none="auto", needs=_GENERATED,
                             label="shortest communication ρ")
-    mu: float | None = key(None, "longest cycle μ of a generated schedule; \"auto\": 2 s", unit="s",
-                           range=SECONDS, none="auto", rule="only with schedule.rest_ratio set",
+    # the generator's defaults (fts_mj.network.generator.default_targets): with rho given, an
+    # auto mu of 2 s could be shorter than rho itself, so it scales with rho instead
+    mu: float | None = key(None, "longest cycle μ of a generated schedule; \"auto\": 2 s, or max(10 ρ, ρ / (1 − ε)) "
+                           "when schedule.rho is set", unit="s",
+                           range=SECONDS, none="auto", needs=_GENERATED,
                            label="longest cycle μ")
     # rest intervals reaching past sim.t_final are cut there (dropped when they start after
     # it, or when the cut leaves less than one step), so a short run of a long scenario just
     # works; false makes them an error instead
     clip_to_run: bool = key(True, "cut rest intervals that reach past sim.t_final at the end of the run "
                             "(false: refuse them)",
+                            needs=Needs("listed rest intervals: schedule.rest_intervals (with schedule.rest_ratio = "
+                                        "\"off\" or links.schedule = 'per_link') or links.rest_intervals",
+                                        lambda s: bool((s.schedule.rest_ratio is None or s.links.schedule == "per_link")
+                                                       and s.schedule.rest_intervals or s.links.rest_intervals)),
                             label="clip schedule to the run")
 
 
@@ -352,21 +415,25 @@ class LinksConfig:
     loss: Literal["none", "bernoulli", "gilbert_elliott"] = key(
         "none", "packet loss per link and message: none; bernoulli (independent); gilbert_elliott (bursts, "
         "a Markov chain per link)", label="loss model")
-    loss_rate: float = key(0.0, "mean loss probability per message", range=LOSS_RATE, label="loss rate")
+    loss_rate: float = key(0.0, "mean loss probability per message", range=LOSS_RATE, needs=_LOSSY,
+                           label="loss rate")
     burst_length: float = key(1.0, "mean burst length of gilbert_elliott, in messages", range=BURST,
-                              rule=">= loss_rate / (1 - loss_rate)", label="mean burst length")
+                              rule=">= loss_rate / (1 - loss_rate)",
+                              needs=Needs("links.loss = 'gilbert_elliott'", lambda s: s.links.loss == "gilbert_elliott"),
+                              label="mean burst length")
     max_burst: int | None = key(None, "longest run of lost messages on a link; \"off\": no cap",
-                                range=AT_LEAST_1, none="off", label="longest burst")
+                                range=AT_LEAST_1, none="off", needs=_LOSSY, label="longest burst")
     # a message carries its send time and is used once it has arrived (send tick + delay
     # steps); one arriving after a newer one was used is discarded
     delay: Literal["none", "constant", "uniform"] = key(
         "none", "delivery delay per message: none; constant (links.delay_min); uniform in [delay_min, delay_max] "
         "in whole steps, drawn per (sim.seed, link, tick, exchange)", label="delay model")
     delay_min: float = key(0.0, "the constant delay, or the shortest uniform one", unit="s", range=NON_NEGATIVE,
-                           rule="a whole number of steps of sim.dt", label="delay")
+                           rule="a whole number of steps of sim.dt", needs=_DELAYED, label="delay")
     delay_max: float | None = key(None, "the longest uniform delay; \"same\": links.delay_min", unit="s",
                                   range=NON_NEGATIVE, none="same",
-                                  rule="a whole number of steps of sim.dt, >= links.delay_min", label="longest delay")
+                                  rule="a whole number of steps of sim.dt, >= links.delay_min", needs=_DELAYED,
+                                  label="longest delay")
     stale: Literal["drop", "hold"] = key(
         "drop", "a link with no new message at a tick: drop (its term vanishes, as in the paper's rest); hold "
         "(the last message received is used again, its age logged)", label="stale data")
@@ -419,9 +486,14 @@ class ControllerConfig:
     # phi_dot_floor, or a backward difference of phi (zero on the first tick of a
     # communication interval, where phi jumps)
     phi_dot: Literal["analytic", "backward"] = key(
-        "analytic", "φ' in (25): analytic one-sided derivative, or a backward difference of φ", label="φ' treatment")
+        "analytic", "φ' in (25): analytic one-sided derivative, or a backward difference of φ",
+        needs=Needs("controller.discretization = 'explicit' (implicit steps φ itself)",
+                    lambda s: s.controller.discretization == "explicit"), label="φ' treatment")
     phi_dot_floor: float = key(1e-3, "floor on |z| in the analytic φ' (the exact α|z|^(α-1) is singular at 0)",
-                               unit="rad", range=POSITIVE, label="φ' floor")
+                               unit="rad", range=POSITIVE,
+                               needs=Needs("controller.phi_dot = 'analytic' and controller.discretization = 'explicit'",
+                                           lambda s: s.controller.phi_dot == "analytic"
+                                           and s.controller.discretization == "explicit"), label="φ' floor")
     # which law the followers run (fts_mj.control.law): resolved and checked when a run is set up
     law: str = key("paper", "the followers' law: paper (16)-(19), (25); a shipped baseline (linear, mei_ren_ma); "
                    "FILE.py:CLASS or MODULE:CLASS, a subclass of fts_mj.control.law.Law", label="law")
@@ -462,9 +534,12 @@ class InitialConfig:
         "zeros", "initial velocity estimates v̂(0), one list of dof values per arm", unit="rad/s", range=FINITE,
         rule="one list per agent (network.n_agents), one value per joint", label="initial estimates")
     x_range: Pair = key((0.0, 2.5), "uniform range [low, high] of drawn initial angles", unit="rad", range=FINITE,
-                        rule="low <= high", label="range of initial angles")
+                        rule="low <= high", needs=Needs("initial.x = \"random\"", lambda s: s.initial.x == "random"),
+                        label="range of initial angles")
     xd_range: Pair = key((0.0, 1.0), "uniform range [low, high] of drawn initial velocities", unit="rad/s",
-                         range=FINITE, rule="low <= high", label="range of initial velocities")
+                         range=FINITE, rule="low <= high",
+                         needs=Needs("initial.xd = \"random\"", lambda s: s.initial.xd == "random"),
+                         label="range of initial velocities")
 
 
 @dataclass(frozen=True)
@@ -492,6 +567,37 @@ class MetricsConfig:
                               label="velocity tolerance")
     tol_estimator: float = key(1e-6, "settling tolerance of the estimator error", unit="rad/s", range=POSITIVE,
                                label="estimator tolerance")
+    requirement_step: float = key(
+        1e-2, "sampling step of the signals the requirements ([[requirements]]) are judged on (each sample "
+        "the largest error or torque up to the next)", unit="s", range=POSITIVE, rule="rounded to a whole number (>= 1) of logged steps",
+        label="requirement sampling step")
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """One ``[[requirements]]`` entry: a name and a formula in signal temporal logic over the
+    run's signals (:func:`requirement_signals`), e.g. ``always[8, end] (e_x <= 0.01)``."""
+
+    name: str
+    formula: str
+
+
+def requirement_signals(n_agents: int) -> dict[str, str]:
+    """The signals a requirement may name, each with its meaning and unit: the largest errors
+    and torque over agents and joints, the same per agent (suffix _1 .. _N, agent 1-based), the
+    saturation fraction and the global schedule's state."""
+    out = {"e_x": "max over agents and joints of |x_i - x0| [rad]",
+           "e_v": "max over agents and joints of |x_i' - x0'| [rad/s]",
+           "e_vhat": "max over agents and joints of |v̂_i - x0'| [rad/s] (laws with an estimator)",
+           "tau": "max over agents and joints of |τ| applied [N m]",
+           "sat": "fraction of all joints whose commanded |τ| exceeds actuator.torque_limit (0 without a limit)",
+           "schedule_up": "1 while the global schedule communicates, 0 during its rest"}
+    for i in range(1, n_agents + 1):
+        out[f"e_x_{i}"] = f"max over joints of |x_{i} - x0| [rad]"
+        out[f"e_v_{i}"] = f"max over joints of |x_{i}' - x0'| [rad/s]"
+        out[f"e_vhat_{i}"] = f"max over joints of |v̂_{i} - x0'| [rad/s]"
+        out[f"tau_{i}"] = f"max over joints of agent {i}'s |τ| [N m]"
+    return out
 
 
 SECTIONS: dict[str, type] = {
@@ -534,17 +640,19 @@ class Scenario:
     sim: SimConfig = field(default_factory=SimConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     links: LinksConfig = field(default_factory=LinksConfig)
+    requirements: tuple[Requirement, ...] = ()  # [[requirements]], in file order
     source: str = field(default="<defaults>", compare=False)
 
     def __post_init__(self) -> None:
         _check_ranges(self)
-        # the graphs and the schedule validate themselves (Assumption 2.1, interval order);
-        # nothing built here is kept: the run's Setup builds its own, once
-        from fts_mj.network.build import build_schedule
+        _check_requirements(self)
+        # the graphs and the schedule validate themselves (Assumption 2.1, interval order), built
+        # by the same builder as the run's (so per_link checks the listed global schedule it
+        # runs); nothing built here is kept: the run's Setup builds its own, once
+        from fts_mj.network.build import run_schedule
 
         _check_network(self.network, self.sim.seed)
-        _check_against_dt(build_schedule(self.schedule, t_final=self.sim.t_final, seed=self.sim.seed, dt=self.sim.dt),
-                          self.sim.dt)
+        _check_against_dt(run_schedule(self), self.sim.dt)
 
     # -- conversions -------------------------------------------------------------------
     def to_dict(self) -> dict[str, dict[str, Any]]:
@@ -561,6 +669,8 @@ class Scenario:
                     if value is None:  # pragma: no cover - tested: every optional key has a word
                         raise TypeError(f"{name}.{f.name} is None but its schema names no word for it")
                 out[name][f.name] = _plain(value)
+        if self.requirements:  # absent when none: the TOML (and a sweep's run keys) stay as they were
+            out["requirements"] = [{"name": r.name, "formula": r.formula} for r in self.requirements]
         return out
 
     def to_toml(self) -> str:
@@ -583,6 +693,9 @@ class Scenario:
             for key, value in dict(values).items():
                 _set_dotted(data, f"{name}.{key}", value)
         for key, value in (overrides or {}).items():
+            if key == REQUIREMENTS:  # the whole list: [{"name": ..., "formula": ...}, ...]
+                data[key] = list(value)
+                continue
             _set_dotted(data, key, value)
         return scenario_from_dict(data, source=self.source)
 
@@ -608,6 +721,9 @@ def load_scenario(path: str | Path | None = None, overrides: Mapping[str, Any] |
         path = scenario_file(path)
         user = _read_toml(path)
         for section, values in user.items():
+            if section == REQUIREMENTS:  # an array of tables, not a section of keys: the file's list replaces
+                base[section] = values
+                continue
             if section not in SECTIONS:
                 raise ScenarioError(_unknown(section, list(SECTIONS), "section", where=str(path)))
             if not isinstance(values, dict):
@@ -638,7 +754,10 @@ def parse_override(text: str) -> tuple[str, Any]:
 def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
     """A validated Scenario from {section: {key: value}}; sections and keys left out take the schema defaults."""
     built = {}
+    requirements = _requirements(data.get(REQUIREMENTS, []))
     for section, values in data.items():
+        if section == REQUIREMENTS:
+            continue
         if section not in SECTIONS:
             raise ScenarioError(_unknown(section, list(SECTIONS), "section"))
         cls = SECTIONS[section]
@@ -649,7 +768,41 @@ def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Sc
             _check_key(section, key)
             kwargs[key] = _convert(value, hints[key], f"{section}.{key}", none=words[key])
         built[section] = cls(**kwargs)
-    return Scenario(**built, source=source)
+    return Scenario(**built, requirements=requirements, source=source)
+
+
+REQUIREMENTS = "requirements"  # the TOML array of tables [[requirements]]
+
+
+def _requirements(value: Any) -> tuple[Requirement, ...]:
+    """``[[requirements]]`` as Requirements: each a table of exactly ``name`` and ``formula``,
+    names unique (the formulas are checked against the run's signals by the Scenario)."""
+    if not isinstance(value, (list, tuple)):
+        raise ScenarioError(f"requirements must be an array of tables [[requirements]] with name and formula, "
+                            f"got {value!r}")
+    out, seen = [], set()
+    for k, entry in enumerate(value):
+        if isinstance(entry, Requirement):
+            entry = {"name": entry.name, "formula": entry.formula}
+        if not isinstance(entry, Mapping) or set(entry) != {"name", "formula"}:
+            got = sorted(entry) if isinstance(entry, Mapping) else entry
+            raise ScenarioError(f"requirements[{k}] must be a table with exactly the keys name and formula, "
+                                f"got {got!r}")
+        name, formula = entry["name"], entry["formula"]
+        if name in seen:
+            raise ScenarioError(f"requirement {name!r} is named twice: each requirement needs its own name")
+        seen.add(name)
+        out.append(Requirement(name, formula))
+    return tuple(out)
+
+
+def _check_requirements(s: "Scenario") -> None:
+    """Each requirement's name, formula and signals (one line naming the requirement)."""
+    from fts_mj import stl
+
+    known = requirement_signals(s.network.n_agents)
+    for r in s.requirements:
+        stl.check(r.name, r.formula, known, s.sim.t_final)
 
 
 def all_keys() -> list[str]:
@@ -660,7 +813,8 @@ def all_keys() -> list[str]:
 def schema() -> list[dict[str, Any]]:
     """Every scenario key as the validation sees it: ``key``, ``type`` (words), ``default``
     (the paper's scenario's value, which a key left out of a file takes, as TOML writes it), ``range`` (checked generically), ``rule`` (cross-key, checked in
-    code), ``unit``, ``label`` (figure axes) and ``doc`` (one line of meaning)."""
+    code), ``needs`` (the setting without which the key does nothing, :class:`Needs`), ``unit``, ``label``
+    (figure axes) and ``doc`` (one line of meaning)."""
     paper = load_scenario().to_dict()  # what a key left out of a file takes
     out = []
     for section, cls in SECTIONS.items():
@@ -671,7 +825,8 @@ def schema() -> list[dict[str, Any]]:
             out.append({"key": f"{section}.{f.name}",
                         "type": _type_name(hints[f.name], none=m["none"]).removeprefix("a ").removeprefix("an "),
                         "default": _plain(default), "range": m["range"].text if m["range"] else None,
-                        "rule": m["rule"], "unit": m["unit"], "label": m["label"] or m["doc"], "doc": m["doc"]})
+                        "rule": m["rule"], "needs": m["needs"].text if m["needs"] else None, "unit": m["unit"],
+                        "label": m["label"] or m["doc"], "doc": m["doc"]})
     return out
 
 
@@ -687,10 +842,24 @@ def axis_label(dotted: str) -> str:
     return f"{label} [{f.metadata['unit']}]" if f.metadata["unit"] else label
 
 
+# the most a scenario file may hold [B]: a scenario is a few KiB of TOML (listed states and
+# rest intervals of a thousand arms stay well under this); more is a wrong file, or an endless
+# one (/dev/zero, a pipe), which would otherwise be read until memory runs out
+MAX_CONFIG_BYTES = 4 * 2**20
+_CHUNK = 2**16  # read in pieces: Ctrl-C and SIGTERM are seen between them
+
+
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        with open(path, "rb") as fh:  # a FIFO blocks here until written to; a signal still ends it
+            chunks, size = [], 0
+            while size <= MAX_CONFIG_BYTES and (chunk := fh.read(_CHUNK)):
+                chunks.append(chunk)
+                size += len(chunk)
+        if size > MAX_CONFIG_BYTES:
+            raise ScenarioError(f"scenario file {str(path)!r} holds more than {MAX_CONFIG_BYTES // 2**20} MiB (or never "
+                                "ends, as /dev/zero or a pipe): a scenario is a few KiB of TOML; give a scenario file")
+        return tomllib.loads(b"".join(chunks).decode("utf-8"))
     except FileNotFoundError:
         raise ScenarioError(f"scenario file {str(path)!r} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
@@ -865,9 +1034,9 @@ def _convert(value: Any, tp: Any, key: str, *, none: str | None = None) -> Any:
 def _check_network(network: NetworkConfig, seed: int) -> None:
     """G and G_B of ``network`` meet Assumption 2.1 (raises GraphError). Cached on the frozen
     config: replace() on any other key does not check the (N x N) graph again."""
-    from fts_mj.network.graph import build_graph, estimator_graph
+    from fts_mj.network.build import build_graphs
 
-    estimator_graph(network, build_graph(network, seed=seed), seed=seed)
+    build_graphs(network, seed=seed)
 
 
 def _check_against_dt(schedule, dt: float) -> None:
@@ -882,12 +1051,61 @@ def _check_against_dt(schedule, dt: float) -> None:
                                     "the gate, sampled once a step, could miss it")
 
 
+@functools.lru_cache(maxsize=1)
+def _paper_values() -> dict[str, Any]:
+    """{dotted key: value} of the keys paper.toml sets, converted as the schema types them."""
+    out = {}
+    for section, values in _read_toml(PAPER_SCENARIO).items():
+        cls = SECTIONS[section]
+        hints = typing.get_type_hints(cls)
+        words = {f.name: f.metadata.get("none") for f in fields(cls)}
+        for name, value in values.items():
+            out[f"{section}.{name}"] = _convert(value, hints[name], f"{section}.{name}", none=words[name])
+    return out
+
+
+def _check_needs(s: Scenario) -> None:
+    """The one rule for keys that act only with another setting (their :class:`Needs`): such a
+    key may keep a resting value (its schema default, or the paper scenario's value, which every
+    file inherits) while the setting is off; any other value would be recorded in the run and
+    ignored by it, so it is refused, naming the key and the key it depends on."""
+    paper = _paper_values()
+    for section, cls in SECTIONS.items():
+        for f in fields(cls):
+            needs = f.metadata.get("needs")
+            if needs is None:
+                continue
+            dotted = f"{section}.{f.name}"
+            value = getattr(getattr(s, section), f.name)
+            resting = [f.default if f.default_factory is MISSING else f.default_factory()]
+            if dotted in paper:
+                resting.append(paper[dotted])
+            if any(value == r for r in resting) or needs.active(s):
+                continue
+            raise ScenarioError(f"scenario key '{dotted}' = {_word(s, dotted)} has no effect with {needs.current(s)}: "
+                                f"it is read only with {needs.text}; set that, or leave '{dotted}' at "
+                                f"{_word_of(f, resting[-1])}")
+
+
+def _word_of(f, value: Any) -> str:
+    """The value ``value`` of the key (field) ``f`` as a file writes it, cut to ~60 characters."""
+    if value is None:
+        return f'"{f.metadata.get("none")}"'
+    value = _plain(value)
+    text = repr(value) if isinstance(value, str) else str(value).replace("True", "true").replace("False", "false")
+    if len(text) > 60 and isinstance(value, list):  # a list of states: its first entry says what it is
+        text = f"[{value[0]}, ...] ({len(value)} entries)"
+    return text
+
+
 def _check_ranges(s: Scenario) -> None:
     # one key at a time, from the schema's ranges (what ``fts-mj keys`` lists)
     for section in SECTIONS:
         for f in fields(SECTIONS[section]):
             if f.metadata.get("range") is not None:
                 f.metadata["range"].check(f"{section}.{f.name}", getattr(getattr(s, section), f.name))
+    # keys that do nothing without another key's setting (the schema's ``needs``)
+    _check_needs(s)
     # cross-key rules (listed as "rule" by ``fts-mj keys``)
     if s.sim.dt > s.sim.t_final:
         raise ScenarioError(f"scenario key 'sim.dt' ({s.sim.dt}) must not exceed sim.t_final ({s.sim.t_final})")
@@ -900,16 +1118,16 @@ def _check_ranges(s: Scenario) -> None:
         if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 1:
             raise ScenarioError(f"scenario key 'control.period' = {s.control.period!r} s must be a whole multiple of "
                                 f"sim.dt = {s.sim.dt!r} s (got {k:.6g} steps)")
+        if s.control.period > s.sim.t_final / 2:
+            # one tick at t = 0 and its torque held to the end: no feedback at all (period = 20 s
+            # in a 1 s run ended 91 rad off, silently)
+            raise ScenarioError(f"scenario key 'control.period' = {s.control.period!r} s leaves fewer than 2 control "
+                                f"ticks in sim.t_final = {s.sim.t_final!r} s (the first torque would be held to the "
+                                f"end): use a period <= {s.sim.t_final / 2:g} s, or \"step\"")
     payload = s.plant.payload
     if isinstance(payload, tuple) and len(payload) != s.network.n_agents:
         raise ScenarioError(f"scenario key 'plant.payload' lists {len(payload)} masses but network.n_agents = "
                             f"{s.network.n_agents}: give one value for all agents, or one per agent")
-    perturbed = [k for k in ("payload", "mass_scale", "joint_damping", "frictionloss")
-                 if getattr(s.plant, k) != {"mass_scale": 1.0}.get(k, 0.0) and not isinstance(getattr(s.plant, k), tuple)
-                 or isinstance(getattr(s.plant, k), tuple) and any(getattr(s.plant, k))]
-    if perturbed and s.plant.kind != "mujoco":
-        raise ScenarioError(f"scenario key 'plant.{perturbed[0]}' changes the MuJoCo plant only, but plant.kind = "
-                            f"{s.plant.kind!r}: use plant.kind = 'mujoco'")
     if s.controller.model == "nominal" and s.plant.kind != "mujoco":
         raise ScenarioError(f"controller.model = 'nominal' is a copy of the MuJoCo scene, but plant.kind = "
                             f"{s.plant.kind!r}: use plant.kind = 'mujoco'")
@@ -987,9 +1205,6 @@ def _check_delays(lk: LinksConfig, dt: float, t_final: float) -> None:
     if lk.delay != "none" and lk.delay_min >= t_final:
         raise ScenarioError(f"scenario key 'links.delay_min' = {lk.delay_min!r} s is not shorter than sim.t_final = "
                             f"{t_final!r} s: no message would arrive before the run ends")
-    if lk.delay == "none" and (lk.delay_min or lk.delay_max):
-        raise ScenarioError(f"links.delay_min / delay_max are set ({lk.delay_min!r}, {lk.delay_max!r} s) but "
-                            "links.delay = 'none': choose links.delay = 'constant' or 'uniform'")
 
 
 def _check_paper_inertia(pm, used_by: str) -> None:

@@ -69,7 +69,7 @@ class FrameState:
     x: np.ndarray  # (N, dof) joint angles [rad]
     x0: np.ndarray  # (dof,) leader pose [rad]
     links: np.ndarray  # (E,) bool: the gate delivers on link e at t (order of SceneRenderer.links)
-    communicating: bool  # the run's logged gate state (leader -> follower 1)
+    schedule_up: bool  # the run's global schedule communicates at t (false: the REST badge)
     error: float  # max over arms and joints of |x_i - x0| [rad]
     saturated: np.ndarray | None = None  # (N, dof) bool: the motor clipped the law's torque (actuator.torque_limit)
     # (E,) [s]: age of the data link e uses (older of its directions), NaN when none is in use;
@@ -96,12 +96,20 @@ def age_text(age: float) -> str:
     """A data age [s] as a short label: "40 ms", "1.2 s"."""
     return f"{age * 1e3:.0f} ms" if age < 1.0 else f"{age:.1f} s"
 
+# the largest frame side [px]: 8K video is 7680 x 4320; H.264's level 6.2 stops at 8192, and
+# each frame is width x height x 3 bytes in every buffer (100000 x 100000 was 30 GB apiece)
+MAX_SIDE = 8192
+
+
 def check_size(width: int, height: int) -> None:
-    """Raise RenderError unless width, height [px] are even integers of at least 32."""
+    """Raise RenderError unless width, height [px] are even integers from 32 to MAX_SIDE."""
     if not (isinstance(width, int) and isinstance(height, int)) or width < 32 or height < 32 \
             or width % 2 or height % 2:
         raise RenderError(f"frame size {width}x{height} is not allowed: width and height must be even "
                           "numbers of pixels, at least 32 (H.264 with 4:2:0 chroma needs even sizes)")
+    if width > MAX_SIDE or height > MAX_SIDE:
+        raise RenderError(f"frame size {width}x{height} is not allowed: width and height are at most {MAX_SIDE} "
+                          "pixels (8K video is 7680x4320)")
 
 
 def open_renderer(model, width: int, height: int):
@@ -369,9 +377,9 @@ class SceneRenderer:
         boxes = {}
         boxes["time"] = draw_label(frame, f"t = {state.t:6.2f} s", x, y, g, pad=pad)
         y += boxes["time"][3] + pad
-        status = "COMMUNICATING" if state.communicating else "REST"
+        status = "COMMUNICATING" if state.schedule_up else "REST"
         boxes["status"] = draw_label(frame, status, x, y, self.glyphs_bold, color=HUD_TEXT,
-                                     background=STATUS_ON if state.communicating else STATUS_OFF, opacity=1.0,
+                                     background=STATUS_ON if state.schedule_up else STATUS_OFF, opacity=1.0,
                                      pad=pad)
         y += boxes["status"][3] + pad
         boxes["error"] = draw_label(frame, f"max |x_i - x0| = {state.error:.2e} rad", x, y, g, pad=pad)

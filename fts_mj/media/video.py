@@ -12,6 +12,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,6 +56,10 @@ def run_span(traj) -> tuple[float, float]:
 
 
 MAX_FPS = 240.0  # frames per second of video: above that no player shows the frames
+# ffmpeg refuses frame rates far below 1 (its time base is a ratio of 32-bit integers: 1e-9
+# failed with its own error); under 1 frame per second a video is a slide show: slow the
+# motion with --speed instead
+MIN_FPS = 1.0
 MAX_FRAMES = 1_000_000  # frames of one video (~9 h at 30 fps): more is a typo, not a film
 
 
@@ -62,6 +67,9 @@ def frame_times(t_start: float, t_end: float, *, fps: float, speed: float) -> np
     """Simulated times of the frames: ``floor((t_end - t_start) / speed * fps)`` of them."""
     if not (fps > 0 and math.isfinite(fps)):
         raise RenderError(f"fps = {fps!r} must be a positive number")
+    if fps < MIN_FPS:
+        raise RenderError(f"fps = {fps!r} is below the smallest allowed, {MIN_FPS:g} frame per second: for slow "
+                          f"motion lower --speed instead (0.5 = half speed)")
     if fps > MAX_FPS:
         raise RenderError(f"fps = {fps!r} is above the largest allowed, {MAX_FPS:g} "
                           f"(one simulated second would take {fps / speed:.3g} frames at speed {speed:g})")
@@ -85,7 +93,9 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
     """One :class:`FrameState` per time, from the logged row at or before it. ``links`` are the
     (a, b) node pairs to colour, each on when every logged direction of it delivered at that
     row (``traj.delivered``): what the run's gate did, whatever gate it was. With logged ages
-    (``traj.age``) each link also carries the age of the data it uses (see ``FrameState.ages``)."""
+    (``traj.age``) each link also carries the age of the data it uses (see ``FrameState.ages``).
+    The REST badge is the global schedule (``traj.schedule_up``; for a run saved before that
+    array existed, the scenario's schedule as the run built it), not whether a link delivered."""
     if traj.n_agents != scenario.network.n_agents:
         raise RenderError(f"the trajectory has {traj.n_agents} arms but the scenario has "
                           f"network.n_agents = {scenario.network.n_agents}")
@@ -93,6 +103,11 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
     directions = [[index[d] for d in ((a, b), (b, a)) if d in index] for a, b in links]
     rows = np.clip(np.searchsorted(traj.t, np.asarray(times) + 1e-9, side="right") - 1, 0, len(traj) - 1)
     err = traj.position_error
+    up = traj.schedule_up
+    if up is None:
+        from fts_mj.network.build import run_schedule
+
+        up = run_schedule(scenario).communicating_at(traj.t)
     # with a torque limit the log holds what the law asked for: a joint is saturated where the
     # applied torque differs from it (the motor clipped it)
     clipped = None if traj.tau_command is None else ~np.isclose(traj.tau, traj.tau_command, rtol=1e-12, atol=1e-12)
@@ -103,7 +118,7 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
         ages = None
         if traj.age is not None:  # the state's (exchange 1) age, the older direction; NaN: nothing in use
             ages = np.array([_oldest(traj.age[r, d, 0]) for d in directions])
-        out.append(FrameState(float(traj.t[r]), traj.x[r], traj.x0[r], on, bool(traj.communicating[r]),
+        out.append(FrameState(float(traj.t[r]), traj.x[r], traj.x0[r], on, bool(up[r]),
                               float(err[r]), None if clipped is None else clipped[r], ages))
     return out
 
@@ -200,6 +215,20 @@ def check_request(out, *, suffix: str, width: int, height: int, fps: float = 30.
     return out
 
 
+def capped_workers(workers: int, frames: int) -> int:
+    """``workers`` capped at the usable cores and at the frames (each process starts its own
+    renderer, seconds of work: 500 of them for 10 frames ran for minutes and held Ctrl-C
+    back); says so in a warning when it caps."""
+    from fts_mj.workers import usable_cores
+
+    cores = usable_cores()
+    capped = max(1, min(workers, cores, frames))
+    if capped < workers:
+        warnings.warn(f"--workers {workers}: rendering with {capped} (the clip has {frames} frames and this process "
+                      f"may use {cores} cores)", stacklevel=3)
+    return capped
+
+
 def write_video(scenario, traj, out, *, fps: float = 30, width: int = 1280, height: int = 720, speed: float = 1.0,
                 samples: int | None = None, t_start: float | None = None, t_end: float | None = None,
                 workers: int = 1, progress: bool = True) -> VideoInfo:
@@ -213,6 +242,7 @@ def write_video(scenario, traj, out, *, fps: float = 30, width: int = 1280, heig
     if not lo <= t_start < t_end <= hi + 1e-9:
         raise RenderError(f"the clip [{t_start:g}, {t_end:g}] s must lie within the run [{lo:g}, {hi:g}] s")
     times = frame_times(t_start, t_end, fps=fps, speed=speed)
+    workers = capped_workers(workers, len(times))
     wall = time.perf_counter()
     links = graph_links(traj)
     renderer = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples) if workers <= 1 else None
