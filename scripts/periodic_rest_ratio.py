@@ -23,19 +23,13 @@ import numpy as np
 from fts_mj import load_scenario
 from fts_mj.errors import FtsMjError, ScenarioError
 from fts_mj.scenario import parse_override
+from fts_mj.studies.periodic import periodic
 from fts_mj.studies.sweep import Vary, plan, results_csv, results_rows, run_sweep, sweep_figures
 
 KEY = "max rest ratio ε (periodic schedule)"
 PERIOD = "P [s]"
 
 
-def periodic(eps: float, period: float, t_final: float) -> list[list[float]]:
-    out, t = [], 0.0
-    while t + (1 - eps) * period < t_final:
-        s = t + (1 - eps) * period
-        out.append([round(s, 12), round(min(t + period, t_final), 12)])
-        t += period
-    return out
 
 
 def parse_periods(text: str) -> list[float]:

@@ -130,9 +130,11 @@ def epsilon_max(lam: float, gains) -> EpsilonMax:
     Γ* = (√(c²+4) − c)/2, so l2(l1) = g(clip(Γ*, 1/(B−l1), A−l1)). The Γ interval is
     non-empty iff (A − l1)(B − l1) ≥ 1, i.e. 0 < l1 ≤ l1_max = ((A+B) − √((A−B)²+4))/2
     (none when A B ≤ 1). On (0, l1_max] the clip has three regimes, each smooth:
+
       1. Γ* inside: l2 = Γ*, ratio l1/(l1+Γ*) increasing;
       2. clipped at 1/(B−l1): ratio p/(p+1) with p = l1 (B − l1), stationary at l1 = B/2;
       3. clipped at A−l1: l2 = 1/(A−l1) − c, stationary where c w² − 2w + A = 0, w = A − l1.
+
     The supremum is therefore the largest ratio over the candidates {l1_max, the regime
     boundaries B − 1/Γ*, A − Γ*, B/2, A − w±} that lie in (0, l1_max]: a closed form, no
     iterative solver. (C5 then holds for every ε < this value; the supremum itself is not

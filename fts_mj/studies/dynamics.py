@@ -505,7 +505,8 @@ def markdown(rep: dict) -> str:
               f"Same scenario, controller and step (dt = {cl['dt_s']:g} s, {cl['t_final_s']:g} s), MuJoCo's Euler step "
               "reproduced in the analytic plant.", "",
               f"- first non-zero difference at {_fmt(t['first_difference_time_s'])} s",
-              f"- separation by {t['threshold_rad']:g} rad at {_fmt(t['separation_time_s'])} s",
+              f"- separation by {t['threshold_rad']:g} rad: " + ("never" if t["separation_time_s"] is None
+                                                                   else f"at {_fmt(t['separation_time_s'])} s"),
               f"- largest position difference {_fmt(t['max_position_difference_rad'])} rad, velocity "
               f"{_fmt(t['max_velocity_difference_rad_s'])} rad/s; at the end {_fmt(t['final_position_difference_rad'])} rad",
               "", "![difference](trajectory_difference.png)", "",

@@ -1,34 +1,38 @@
-#!/usr/bin/env python
-"""Regenerate every number the README quotes, or check that the README still says them.
+"""Every number the documentation quotes, as results files, and the checker that keeps them true.
 
-The README marks each generated figure: inline spans ``<!-- num:NAME -->6.50 s<!-- /num -->``
-and whole tables ``<!-- begin:NAME -->`` ... ``<!-- end:NAME -->``. For each marker this
-script computes the text afresh (through fts_mj's API: simulate, the theory, the dynamics
-report, the video writer, the sweep machinery, the benchmark) and either rewrites the span
-(``--write``) or compares it with what the README says (``--check``, exit 1 naming every
-drifted number: the README's text, the fresh value, the tolerance).
+The documentation quotes no measured figure by hand: each is a *span* (a phrase, or a whole
+Markdown table) that a study computes here through fts_mj's API (simulate, the theory, the
+dynamics report, the video writer, the sweep machinery, the benchmark) and stores in a results
+file ``<group>.json`` (:mod:`fts_mj.studies.results`); the pages render it with the ``{res}``
+role or the ``{results-table}`` directive (``docs/_ext/fts_docs.py``).
 
-Comparison: the span's words must be the same, and each number within its tolerance:
+    python -m fts_mj.studies.numbers --check                     # from the stored results: no rerun
+    python -m fts_mj.studies.numbers --check --rerun --quick     # recompute, compare with the stored
+    python -m fts_mj.studies.numbers --write --only run --out DIR  # compute, write DIR/run.json
+
+``--check`` alone reads ``results/`` and the pages: every span a page names exists, every stored
+span is quoted somewhere, and no page quotes a measured-looking number outside a span (exit 1
+naming each). ``--rerun`` also recomputes the selected groups and compares each span with its
+stored text: the words must be the same (a "never" where a time was is a drift) and each
+number within its tolerance:
 
   exact   deterministic physics and theory: relative 1e-3, or one unit in the last digit
-          the README prints (a value next to a rounding boundary may flip), or an absolute
-          floor for rounding-level quantities (stated per span, e.g. 1e-13 for M differences)
+          printed (a value next to a rounding boundary may flip), or an absolute floor for
+          rounding-level quantities (stated per span, e.g. 1e-13 for M differences)
   timing  wall times, steps/s, frames/s, speed-up ratios, and the whole benchmark table
           (its peak memory included): within a factor 2
   size    video file sizes: within +-50%
 
-Groups (``--only``): run (the paper's run, the phi-dot treatments), theory, dynamics, dt
-(the dt sweep, 10 runs), video (three renders of the paper's video; the frame count needs none),
-sweeps (the 300 + 200 run rest-ratio sweeps, 45 + 5 periodic runs of 60 s, cached under
-runs/readme-numbers/ and resumed like any sweep, and two 200 s runs; many minutes), bench
-(fts-mj bench and scripts/bench_video.py; minutes), jaco (scripts/jaco_study.py: seven 10 s runs of
-four Kinova Jacos).
-``--quick`` is every group but sweeps and bench. ``--no-timing`` skips the machine-dependent
-spans (timing, size), leaving what any machine must reproduce.
-
-    python scripts/readme_numbers.py --check --quick          # what CI can afford
-    python scripts/readme_numbers.py --write                  # everything, then review the diff
-    python scripts/readme_numbers.py --write --only sweeps    # one part
+``--write`` writes into its own ``--out`` folder, never into the repository's ``results/``
+unless that folder is named (a maintainer refreshing the committed results, then reviewing the
+diff). Groups (``--only``): run (the paper's run, the phi-dot treatments, the implicit law's
+peak), theory, dynamics, dt (the dt sweep, 10 runs), video (three renders of the paper's
+video), sweeps (the 300 + 200 run rest-ratio sweeps, 45 + 5 periodic runs of 60 s and two 200 s
+runs, cached under ``--cache`` and resumed like any sweep; many minutes), bench (fts-mj bench,
+scripts/bench_video.py, scripts/batch_vs_pool.py; minutes), jaco (fts_mj/studies/jaco.py).
+``--quick`` is every group but sweeps and bench; ``--no-timing`` leaves out the
+machine-dependent spans (timing, size). Groups with no code path here yet (robustness, links,
+compare, chattering: their scripts print the figures) are stored as transcribed records.
 """
 from __future__ import annotations
 
@@ -52,16 +56,19 @@ import numpy as np
 # fts_mj imports in one block (module paths may move into subpackages)
 import fts_mj
 from fts_mj.studies.bench import run_benchmark
+from fts_mj.studies.jaco import compute as jaco_compute
+from fts_mj.studies.periodic import periodic
+from fts_mj.studies.results import load_results, load_spans, repository_results, write_results
 from fts_mj.studies.dynamics import compute_report
 from fts_mj.studies.sweep import Vary, parse_vary, plan, results_rows, run_sweep, sweep_figures
 from fts_mj.analysis.plots import paper_figures
 from fts_mj.analysis.theory import analyse
 from fts_mj.media.video import frame_times, run_span, write_video
 
-ROOT = Path(__file__).resolve().parent.parent
-README = ROOT / "README.md"
-CACHE = ROOT / "runs" / "readme-numbers"
+ROOT = Path(__file__).resolve().parent.parent.parent  # the repository (scripts/, docs/, results/)
 GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench", "jaco")
+# studies whose figures their own scripts print, with no span code here yet: stored as transcribed
+TRANSCRIBED = ("robustness", "links", "compare", "chattering")
 QUICK = ("run", "theory", "dynamics", "dt", "video", "jaco")
 
 # -- tolerances -------------------------------------------------------------------------------
@@ -73,11 +80,14 @@ SIZE_REL = 0.5
 
 @dataclass(frozen=True)
 class Tol:
+    """The tolerance of a span: its kind (exact, timing, size) and an optional absolute floor."""
+
     kind: str  # "exact" | "timing" | "size"
     abs_floor: float = 0.0  # numbers this close are equal (exact: rounding-level quantities; timing:
     # differences of timings, whose noise is that of the terms, not a fraction of the difference)
 
     def ok(self, said: str, new: str) -> bool:
+        """Whether the number ``new`` (as printed) is within this tolerance of the stored ``said``."""
         a, b = _value(said), _value(new)
         if a == b:
             return True
@@ -138,10 +148,12 @@ def thousands(v: float, sig: int = 3) -> str:
 
 
 def settle(v, digits: int = 2) -> str:
+    """A settling time [s] as printed: '6.50 s', or 'never' for None (the word, not 'never s')."""
     return "never" if v is None else f"{v:.{digits}f} s"
 
 
 def minus(s: str) -> str:
+    """``s`` with hyphens as minus signs (−0.170)."""
     return s.replace("-", "−")
 
 
@@ -168,9 +180,13 @@ SYNCHRONIZED = 1e-4  # periodic table: final position error [rad] that counts as
 class Ctx:
     """Every computation a span may need, each done once on first use."""
 
-    def __init__(self, *, workers: int | None = None, progress: bool = False):
+    def __init__(self, *, workers: int | None = None, progress: bool = False, cache: Path | None = None,
+                 bench: dict | None = None):
         self.workers, self.progress = workers, progress
+        self.cache = Path("runs/numbers-cache") if cache is None else Path(cache)  # the sweeps' resumable runs
         self.base = fts_mj.load_scenario()
+        if bench is not None:  # a stored `fts-mj bench` object instead of a fresh benchmark
+            self.__dict__["bench"] = bench
 
     def _sim(self, over=None):
         with warnings.catch_warnings():
@@ -179,6 +195,7 @@ class Ctx:
 
     @cached_property
     def paper(self):
+        """The paper's run (a Result)."""
         return self._sim()
 
     @cached_property
@@ -189,7 +206,14 @@ class Ctx:
         return best.metrics["wall_time_s"], best.metrics["steps_per_second"]
 
     @cached_property
+    def implicit(self):
+        """The paper's run with the implicit discretization (a Result)."""
+        return self._sim({"controller.discretization": "implicit"})
+
+    @cached_property
     def treatments(self) -> dict:
+        """Treatment name -> the metrics of the paper's run under that φ̇ treatment, plus the
+        largest velocity error [rad/s] and |τ| [N m] after 12 s."""
         out = {}
         for name, over in TREATMENTS:
             r = self.paper if not over else self._sim(over)
@@ -200,14 +224,17 @@ class Ctx:
 
     @cached_property
     def theory(self):
+        """The paper's theory (a TheoryReport)."""
         return analyse(self.base)
 
     @cached_property
     def theory_path(self):
+        """The theory on the path 1-2-3-4 instead of the ring."""
         return analyse(self.base.replace({"network.topology": "path"}))
 
     @cached_property
     def dynamics(self) -> dict:
+        """The dynamics audit's report (fts_mj.studies.dynamics.compute_report)."""
         return compute_report(self.base)
 
     @cached_property
@@ -238,6 +265,7 @@ class Ctx:
 
     @cached_property
     def bench(self) -> dict:
+        """The `fts-mj bench` object, best of 5 (or the stored one given to Ctx)."""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", fts_mj.TheoryWarning)
             return run_benchmark(repeats=5)  # the best of 5: other jobs share this machine
@@ -267,27 +295,22 @@ class Ctx:
         specs = plan(base, varies, seeds)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", fts_mj.TheoryWarning)
-            result = run_sweep(specs, CACHE / name, workers=self.workers, progress=self.progress)
+            result = run_sweep(specs, self.cache / name, workers=self.workers, progress=self.progress)
         return results_rows(result, varies)
 
     @cached_property
     def rest_ratio(self) -> list[dict]:
+        """The rows of the rest-ratio sweep (300 runs, cached under the cache folder)."""
         return self._sweep("rest-ratio", self.base, [parse_vary(REST_RATIO)], SEEDS)
 
     @cached_property
     def rest_ratio_more(self) -> list[dict]:
+        """The rows of the rest-ratio sweep continued to 0.98 (200 runs)."""
         return self._sweep("rest-ratio-more", self.base, [parse_vary(REST_RATIO_MORE)], SEEDS)
-
-    def _periodic_fn(self):
-        sys.path.insert(0, str(ROOT / "scripts"))
-        from periodic_rest_ratio import periodic
-
-        return periodic
 
     @cached_property
     def periodic_exact(self) -> dict:
         """eps -> sweep row, periodic schedules of P = 2 s, the exact law, 60 s."""
-        periodic = self._periodic_fn()
         base = self.base.replace({"sim.t_final": 60.0})
         cases = {repr(periodic(e, 2.0, 60.0)): e for e in PERIODIC_EXACT_EPS}
         vary = Vary("schedule.rest_intervals", tuple(periodic(e, 2.0, 60.0) for e in PERIODIC_EXACT_EPS))
@@ -298,7 +321,6 @@ class Ctx:
     @cached_property
     def contradiction(self) -> dict:
         """P = 1 s, eps = 0.8, exact law, 200 s (and at dt = 2e-4): the run the theorem mispredicts."""
-        periodic = self._periodic_fn()
         over = {"sim.t_final": 200.0, "schedule.rest_intervals": periodic(0.8, 1.0, 200.0)}
         r = self._sim(over)
         fine = self._sim({**over, "sim.dt": 2e-4, "sim.log_every": 50})
@@ -312,16 +334,12 @@ class Ctx:
 
     @cached_property
     def jaco(self) -> dict:
-        """scripts/jaco_study.py's figures (four Jacos, 10 s: compensation, friction, sine leaders, speed)."""
-        sys.path.insert(0, str(ROOT / "scripts"))
-        import jaco_study
-
-        return jaco_study.compute()
+        """fts_mj/studies/jaco.py's figures (four Jacos, 10 s: compensation, friction, sine leaders, speed)."""
+        return jaco_compute()
 
     @cached_property
     def periodic(self) -> dict:
         """(P, eps) -> sweep row of the periodic schedules, boundary layer, 60 s."""
-        periodic = self._periodic_fn()
         base = self.base.replace({"sim.t_final": 60.0, "controller.sig_delta": 0.01})
         lo, hi, n = PERIODIC_EPS.split(":")
         eps = [float(f"{v:.12g}") for v in np.linspace(float(lo), float(hi), int(n))]
@@ -339,6 +357,8 @@ class Ctx:
 
 @dataclass(frozen=True)
 class Span:
+    """How a span is made: its study group, its tolerance, the function of a Ctx that prints it."""
+
     group: str
     tol: Tol
     make: Callable[[Ctx], str]
@@ -348,6 +368,7 @@ SPANS: dict[str, Span] = {}
 
 
 def span(name: str, group: str, tol: Tol = EXACT):
+    """Decorator: register the function as the maker of span ``name`` of ``group``."""
     def deco(fn):
         SPANS[name] = Span(group, tol, fn)
         return fn
@@ -374,7 +395,32 @@ def _settling_span(name: str, quantity: str, unit: str) -> None:
 
 _metric_span("res_lambda", "lambda_min_H", ".5f")
 _metric_span("res_eps_tolerable", "epsilon_tolerable", ".4f")
-_metric_span("res_torque", "max_abs_torque", ".0f", " N·m")
+
+
+def _peak(r) -> str:
+    """Where a run's largest |τ| is: 't = 0.111 s (agent 4, joint 1, ...)', 1-based as in the paper."""
+    tau = np.abs(r.trajectory.tau)
+    k, i, j = np.unravel_index(int(tau.argmax()), tau.shape)
+    t = float(r.trajectory.t[k])
+    rests = r.metrics["rest_intervals"]
+    where = ("inside the first communication interval" if rests and t < rests[0][0] else
+             "during a rest" if any(a <= t < b for a, b in rests) else "while communicating")
+    return f"t = {t:.3f} s (agent {i + 1}, joint {j + 1}, {where})"
+
+
+@span("res_torque_peak", "run")
+def _(c):
+    return f"{c.paper.metrics['max_abs_torque']:.1f} N·m at {_peak(c.paper)}"
+
+
+@span("res_first_tick_torque", "run")
+def _(c):  # the law's first commands (log_every = 1: row 0 is the first tick)
+    return f"{float(np.abs(c.paper.trajectory.tau[0]).max()):.1f} N·m"
+
+
+@span("implicit_peak", "run")
+def _(c):
+    return f"{c.implicit.metrics['max_abs_torque']:.0f} N·m at {_peak(c.implicit)}"
 _settling_span("res_position", "position", "rad")
 _settling_span("res_velocity", "velocity", "rad/s")
 
@@ -436,6 +482,49 @@ def _(c):
 @span("readings_lambda", "theory")
 def _(c):
     return f"{c.theory.lambda_min_H:.5f}"
+
+
+@span("readings_lambda_path", "theory")
+def _(c):
+    return f"{c.theory_path.lambda_min_H:.5f}"
+
+
+@span("readings_cycle_ratios", "theory")
+def _(c):
+    return ", ".join(f"{v:.4g}" for v in c.paper.metrics["rest_ratios"])
+
+
+@span("readings_limsup", "theory")
+def _(c):  # the lim sup read literally: the schedule communicates for good after 6.3 s, so epsilon = 0
+    r = analyse(c.base.replace({"schedule.rest_intervals": []}))
+    return f"T1 = {r.bound_T1:.2f} s and (26) = {r.bound_T:.2f} s"
+
+
+@span("readings_T1", "theory")
+def _(c):
+    return f"T1 = {c.theory.bound_T1:.2f} s"
+
+
+@span("readings_T1_error", "theory")
+def _(c):
+    return f"T1 = {analyse(c.base, v0_variable='error').bound_T1:.1f} s"
+
+
+@span("readings_eps_max", "theory")
+def _(c):
+    return f"{c.theory.epsilon_max_feasible:.5f}"
+
+
+@span("readings_periodic_l1_l2", "theory")
+def _(c):  # the theory of the P = 1 s, eps = 0.8 periodic schedule of the sweeps group (nothing simulated)
+    th = analyse(c.base.replace({"sim.t_final": 200.0, "schedule.rest_intervals": periodic(0.8, 1.0, 200.0)}))
+    return f"l1 = {th.bound_T_best_l1:.3g}, l2 = {th.bound_T_best_l2:.2g}"
+
+
+@span("implicit_residual", "run")
+def _(c):  # the implicit law's velocity error over the last 3 s of the paper's run (dt = 1 ms)
+    tr = c.implicit.trajectory
+    return f"{sci(float(tr.velocity_error[tr.t >= tr.t[-1] - 3.0].max()))} rad/s"
 
 
 @span("theory_table", "theory")
@@ -518,14 +607,22 @@ def _(c):
             f"a4 = {gr['paper_a4']:g}")
 
 
-@span("trajectories", "dynamics")
+# The separation of the two runs is rounding amplified by the non-Lipschitz sig: its size moved
+# from 1.6e-3 to 6.3e-4 rad between machines and builds, and whether it crosses 1e-3 rad at all
+# with it. What is stable is the order of magnitude, so the span states the largest difference
+# and is checked against a bound (absolute 5e-3 rad), not to its digits.
+@span("trajectories_rounding", "dynamics", Tol("exact", abs_floor=0.5))
 def _(c):
-    tr, s = c.dynamics["_trajectory"], c.dynamics["trajectory"]
+    tr = c.dynamics["_trajectory"]
     above = np.flatnonzero(tr["dx"] > 1e-12)
     t_round = float(tr["t"][above[0]]) if len(above) else float(tr["t"][-1])
-    return (f"(≤ 1e-12 rad) until {t_round:.1f} s; rounding differences are amplified by the non-Lipschitz `sig`\n"
-            f"  terms at each change of communication, the runs separate by {sci(s['threshold_rad'], 0)} rad at "
-            f"{s['separation_time_s']:.2f} s (largest\n  difference {sci(s['max_position_difference_rad'])} rad)")
+    return f"until {t_round:.1f} s"
+
+
+@span("trajectories_separation", "dynamics", Tol("exact", abs_floor=5e-3))
+def _(c):
+    s = c.dynamics["trajectory"]
+    return f"{sci(s['max_position_difference_rad'])} rad"
 
 
 @span("mismatch_printed", "dynamics")
@@ -767,7 +864,7 @@ def _(c):
             + f" s at {eps[0]:.2f}–{eps[-1]:.2f}")
 
 
-# jaco: four Kinova Jacos (scripts/jaco_study.py) ------------------------------------------------------
+# jaco: four Kinova Jacos (fts_mj/studies/jaco.py) ------------------------------------------------------
 
 def _s(v) -> str:
     return "never" if v is None else f"{v:.2f} s"
@@ -931,31 +1028,162 @@ def _(c):
     return f"{c.periodic['_runs']} runs"
 
 
-# -- markers --------------------------------------------------------------------------------------
-
-INLINE = re.compile(r"<!-- num:([\w]+) -->(.*?)<!-- /num -->", re.S)
-BLOCK = re.compile(r"<!-- begin:([\w]+) -->\n(.*?)\n?<!-- end:\1 -->", re.S)
-
+# -- drift ----------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class Drift:
+    """A span whose fresh text differs from the stored one beyond its tolerance."""
+
     name: str
     said: str
     new: str
     tol: str
 
     def __str__(self) -> str:
-        return f"{self.name}: README says {self.said!r}, now {self.new!r} (allowed: {self.tol})"
+        return f"{self.name}: stored {self.said!r}, now {self.new!r} (allowed: {self.tol})"
 
 
-def markers(text: str) -> list[tuple[str, str, re.Match]]:
-    """(name, content, match) of every marked span in ``text``."""
-    out = [(m.group(1), m.group(2), m) for m in INLINE.finditer(text)]
-    out += [(m.group(1), m.group(2), m) for m in BLOCK.finditer(text)]
+def selected(groups, *, timing: bool = True) -> list[str]:
+    """The span names of ``groups`` (without the machine-dependent ones unless ``timing``)."""
+    return [n for n, s in SPANS.items() if s.group in groups and (timing or s.tol.kind == "exact")]
+
+
+def compare(name: str, said: str, new: str, tol: Tol | None = None) -> list[Drift]:
+    """The drifts between the stored text of span ``name`` and the fresh one: different words
+    (a "never" where a number was counts), or a number outside the span's tolerance."""
+    tol = SPANS[name].tol if tol is None else tol
+    if NUM.sub("#", said).split() != NUM.sub("#", new).split():
+        return [Drift(name, said.strip(), new.strip(), "the words differ")]
+    return [Drift(name, a, b, str(tol)) for a, b in zip(NUM.findall(said), NUM.findall(new)) if not tol.ok(a, b)]
+
+
+def compute(ctx: Ctx, groups, *, timing: bool = True) -> dict[str, dict[str, dict[str, str]]]:
+    """group -> span name -> {"text", "tol"}, computed afresh; a span that cannot be computed here
+    (no OpenGL library for the video group, say) is left out with a line on stderr."""
+    out: dict[str, dict[str, dict[str, str]]] = {}
+    for name in selected(groups, timing=timing):
+        sp = SPANS[name]
+        try:
+            text = sp.make(ctx)
+        except fts_mj.FtsMjError as exc:
+            print(f"{name}: not computed: {exc}", file=sys.stderr)
+            continue
+        out.setdefault(sp.group, {})[name] = {"text": text, "tol": sp.tol.kind}
     return out
 
 
-# -- the figures in docs/ that the README shows, regenerated with --write -------------------------
+def rerun_drifts(ctx: Ctx, groups, stored: dict[str, dict], *, timing: bool = True) -> list[Drift | str]:
+    """Every span of ``groups`` recomputed and compared with its stored text in ``stored``
+    (span name -> {"text", ...}, as :func:`fts_mj.studies.results.load_spans` gives)."""
+    problems: list[Drift | str] = []
+    for group, spans in compute(ctx, groups, timing=timing).items():
+        for name, new in spans.items():
+            if name not in stored:
+                problems.append(f"{name}: computed by {group} but stored in no results file")
+            else:
+                problems += compare(name, stored[name]["text"], new["text"])
+    return problems
+
+
+# -- the pages: every span quoted, no number quoted outside a span ------------------------------
+
+ROLE = re.compile(r"\{res\}`([^`]+)`")
+DIRECTIVE = re.compile(r"^[ \t]*(?:`{3,}|:{3,})\{results-table\}[ \t]+(\S+)", re.M)
+# fenced blocks: code, and the generated or results directives (their numbers come from data)
+FENCE = re.compile(r"^[ \t]*(`{3,}|~{3,}|:{3,})[^\n]*\n.*?^[ \t]*\1[ \t]*$", re.M | re.S)
+PROSE_DIRECTIVE = re.compile(r"^[ \t]*(`{3,}|:{3,})\{(note|tip|warning|important|admonition|seealso)\}")
+INLINE_CODE = re.compile(r"(`+)(?!`).+?\1", re.S)
+ROLE_ANY = re.compile(r"\{[\w:-]+\}`[^`]*`")
+MATH = re.compile(r"\$[^$\n]+\$")
+LINK_TARGET = re.compile(r"\]\([^)]*\)|<!--.*?-->|^\s*\[[^\]]+\]:.*$", re.S | re.M)
+# what reads as a measured figure: a decimal of three or more significant digits (6.50, 0.186,
+# 665.3), a scientific number with a fractional mantissa (2.5e-6, not the 1e-2 of a tolerance),
+# a percentage, an integer with a unit of measurement (665 N·m, 47 µs, 621×). Inputs such as
+# dt = 1 ms, k1 = 8 or the 1e-2 rad tolerance do not read as one.
+MEASURED = re.compile(
+    r"(?<![\w.])(?:"
+    r"\d+\.\d+[eE][-−+]?\d+"  # 2.5e-6
+    r"|\d+\.\d*[1-9]\d*(?![\d.])"  # decimals, filtered by significant digits below
+    r"|\d+(?:\.\d+)?\s?%"  # 37%
+    r"|×\s?\d+\.\d+|\d+\.\d+\s?×|\d{2,}\s?×"  # ×8.8, 2.5×, 621× (not the 2×2 of a block)
+    r"|\d{2,}(?:[ ,]\d{3})*\s?(?:N·m|N m|µs|ms|frames/s|steps/s|MiB|MB|GiB|kB)(?!\w)"  # 665 N·m, 47 µs
+    r")")
+# inputs that read like measurements (numbers of the model, versions): pattern -> why; the text a
+# pattern matches is not scanned
+INPUTS = {
+    r"I1 = 1\.965 kg·m²": "the paper's arm's inertia, chosen to realise a1 (models/arm.xml)",
+    r"1\.08 m reach bound": "the Jaco's reach, from its MJCF",
+    r"Python ≥ 3\.10|Python 3\.10": "the Python version required",
+    r"±50%": "the checker's tolerance for video sizes",
+    r"ε = 0\.567 tolerable": "the paper's own printed claim, quoted as an erratum",
+    r"σ = 1\.25, 1\.5, 2": "the inputs of an experiment",
+}
+
+
+def _sig_digits(s: str) -> int:
+    return len(s.replace(".", "").lstrip("0"))
+
+
+def unmarked(text: str) -> list[tuple[int, str, str]]:
+    """(line number, number, line) of every measured-looking number of the Markdown ``text``
+    outside a result span, code, math, link targets and comments."""
+    def blank(m: re.Match) -> str:  # keep the line count so that line numbers stay true
+        if PROSE_DIRECTIVE.match(m.group(0)):
+            return m.group(0)
+        return "\n" * m.group(0).count("\n")
+
+    def spaces(m: re.Match) -> str:
+        return re.sub(r"[^\n]", " ", m.group(0))
+
+    t = FENCE.sub(blank, text)
+    for pat in (ROLE_ANY, INLINE_CODE, MATH, LINK_TARGET, *map(re.compile, INPUTS)):
+        t = pat.sub(spaces, t)
+    out = []
+    for k, line in enumerate(t.splitlines(), 1):
+        for m in MEASURED.finditer(line):
+            num = m.group(0).strip()
+            if re.fullmatch(r"\d+\.\d+", num) and _sig_digits(num) < 3:
+                continue
+            out.append((k, num, line.strip()))
+    return out
+
+
+def pages(docs: Path) -> list[Path]:
+    """The Markdown pages of the site (``docs/**/*.md``, build output left out)."""
+    return sorted(p for p in Path(docs).rglob("*.md") if "_build" not in p.parts)
+
+
+# a role or a piece of inline code, whichever starts first: a role spelt inside code (as on the
+# page that documents the role) is code, not a quote
+ROLE_OR_CODE = re.compile(r"\{res\}`([^`]+)`|(`+)(?!`).+?(?<!`)\2(?!`)", re.S)
+
+
+def references(text: str) -> list[str]:
+    """The span names a page quotes (roles and results-table directives), in order."""
+    prose = FENCE.sub(lambda m: m.group(0) if DIRECTIVE.match(m.group(0)) else "", text)
+    return [m.group(1) for m in ROLE_OR_CODE.finditer(prose) if m.group(1)] + DIRECTIVE.findall(prose)
+
+
+def check_stored(results: Path, docs: Path, readme: Path | None = None) -> list[str]:
+    """The problems found from the stored results alone, rerunning nothing: a quoted span that no
+    results file holds, a stored span no page quotes, a measured-looking number outside a span
+    (in the pages and the README, which quotes none)."""
+    spans = load_spans(results)
+    problems, quoted = [], set()
+    files = pages(docs) + ([Path(readme)] if readme else [])
+    for path in files:
+        text = path.read_text(encoding="utf-8")
+        for name in references(text):
+            quoted.add(name)
+            if name not in spans:
+                problems.append(f"{path}: quotes span {name!r}, which no results file in {results} holds")
+        for line, num, src in unmarked(text):
+            problems.append(f"{path}:{line}: number {num!r} is not rendered from a results file: {src[:120]}")
+    problems += [f"{name}: stored in {spans[name]['file']} but quoted by no page" for name in spans if name not in quoted]
+    return problems
+
+
+# -- figures: regenerated from the same runs as the numbers, into the --out folder ------------------
 
 def _paper_figure(name: str):
     def make(c: Ctx, out: Path) -> Path:
@@ -969,18 +1197,8 @@ def _rest_ratio_figure(c: Ctx, out: Path) -> Path:
     return out / "settling_time.png"
 
 
-# docs/<file> -> (group, function writing it into a folder and returning its path there)
-def _bench_json(ctx: Ctx, tmp: Path) -> Path:
-    """docs/bench.json: the whole `fts-mj bench` object the bench tables were made from."""
-    import json
-
-    out = tmp / "bench.json"
-    out.write_text(json.dumps(ctx.bench, indent=2) + "\n", encoding="utf-8")
-    return out
-
-
+# docs/<file> a group regenerates -> (group, function writing it into a folder and returning its path)
 FIGURES: dict[str, tuple[str, Callable[[Ctx, Path], Path]]] = {
-    "bench.json": ("bench", _bench_json),
     "fig3_estimator.png": ("run", _paper_figure("fig3_estimator.png")),
     "fig4_position.png": ("run", _paper_figure("fig4_position.png")),
     "fig5_velocity.png": ("run", _paper_figure("fig5_velocity.png")),
@@ -988,118 +1206,101 @@ FIGURES: dict[str, tuple[str, Callable[[Ctx, Path], Path]]] = {
 }
 
 
-def write_figures(ctx: Ctx, groups) -> list[Path]:
-    """Regenerate the docs/ figures of ``groups`` from the same runs as the numbers."""
+def write_figures(ctx: Ctx, groups, out: Path) -> list[Path]:
+    """The docs/ figures of ``groups``, regenerated into ``out/figures/`` (copy them into docs/ by hand)."""
     import shutil
 
     from fts_mj.atomic import atomic_path
 
     written = []
-    with tempfile.TemporaryDirectory(prefix="readme_figures.") as tmp:
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="numbers_figures.") as tmp:
         for name, (group, make) in FIGURES.items():
             if group in groups:
                 made = make(ctx, Path(tmp))
-                with atomic_path(ROOT / "docs" / name) as part:
+                with atomic_path(out / "figures" / name) as part:
                     shutil.copyfile(made, part)
-                written.append(ROOT / "docs" / name)
+                written.append(out / "figures" / name)
     return written
 
 
-def selected(groups, *, timing: bool = True) -> list[str]:
-    return [n for n, s in SPANS.items() if s.group in groups and (timing or s.tol.kind == "exact")]
+def _data(ctx: Ctx, group: str) -> dict:
+    """The raw figures stored beside a group's spans (what they were made from, where it is small)."""
+    import json
 
+    def plain(obj):
+        return json.loads(json.dumps(obj, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v)))
 
-def compare(name: str, said: str, new: str) -> list[Drift]:
-    """The drifts between the README's text of span ``name`` and the fresh one."""
-    tol = SPANS[name].tol
-    if NUM.sub("#", said).split() != NUM.sub("#", new).split():
-        return [Drift(name, said.strip(), new.strip(), "the words differ")]
-    out = []
-    for a, b in zip(NUM.findall(said), NUM.findall(new)):
-        if not tol.ok(a, b):
-            out.append(Drift(name, a, b, str(tol)))
-    return out
-
-
-def check(text: str, ctx: Ctx, groups, *, timing: bool = True) -> list[Drift | str]:
-    """Every drift of the README ``text`` (and every span missing or unknown) for ``groups``."""
-    found = markers(text)
-    problems: list[Drift | str] = [f"unknown marker {n!r}" for n, _, _ in found if n not in SPANS]
-    names = selected(groups, timing=timing)
-    seen = {n for n, _, _ in found}
-    problems += [f"{n}: no marker in the README" for n in names if n not in seen]
-    for name, said, _ in found:
-        if name in names:
-            try:
-                new = SPANS[name].make(ctx)
-            except fts_mj.FtsMjError as exc:  # e.g. no OpenGL library for the video group
-                problems.append(f"{name}: not computed: {exc}")
-                continue
-            problems += compare(name, said, new)
-    return problems
-
-
-def rewrite(text: str, ctx: Ctx, groups, *, timing: bool = True) -> str:
-    names = set(selected(groups, timing=timing))
-
-    def make(name):
-        try:
-            return SPANS[name].make(ctx)
-        except fts_mj.FtsMjError as exc:  # e.g. no OpenGL library for the video group
-            print(f"{name}: not computed, left as it was: {exc}", file=sys.stderr)
-            return None
-
-    def inline(m):
-        new = make(m.group(1)) if m.group(1) in names else None
-        return m.group(0) if new is None else f"<!-- num:{m.group(1)} -->{new}<!-- /num -->"
-
-    def block(m):
-        n = m.group(1)
-        new = make(n) if n in names else None
-        return m.group(0) if new is None else f"<!-- begin:{n} -->\n{new}\n<!-- end:{n} -->"
-
-    return BLOCK.sub(block, INLINE.sub(inline, text))
+    if group == "run":
+        return {"paper_metrics": plain(ctx.paper.metrics)}
+    if group == "bench":
+        return {"bench": plain(ctx.bench)}
+    return {}
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=__doc__.split("\n\n", 1)[1],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    """The command line (see the module's docstring); returns the exit status."""
+    ap = argparse.ArgumentParser(prog="python -m fts_mj.studies.numbers", description=__doc__.splitlines()[0],
+                                 epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     mode = ap.add_mutually_exclusive_group(required=True)
-    mode.add_argument("--check", action="store_true", help="compare the README's numbers with fresh ones; exit 1 on drift")
-    mode.add_argument("--write", action="store_true", help="rewrite the README's marked spans with fresh numbers")
+    mode.add_argument("--check", action="store_true", help="check the pages against the stored results; exit 1 on a problem")
+    mode.add_argument("--write", action="store_true", help="compute the selected groups and write OUT/<group>.json")
+    ap.add_argument("--rerun", action="store_true", help="with --check: recompute the selected groups and compare")
+    ap.add_argument("--out", type=Path, help="with --write: the folder to write the results files into (required)")
+    ap.add_argument("--results", type=Path, default=repository_results(), help="the stored results (default: the repository's)")
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs", help="the pages to check (default: the repository's docs/)")
+    ap.add_argument("--readme", type=Path, default=ROOT / "README.md", help="the README, checked like a page")
     ap.add_argument("--only", help=f"comma-separated groups of {','.join(GROUPS)} (default: all)")
     ap.add_argument("--quick", action="store_true", help=f"the groups {','.join(QUICK)} (no sweeps, no bench)")
     ap.add_argument("--no-timing", action="store_true", help="skip the machine-dependent spans (timings, sizes)")
-    ap.add_argument("--readme", type=Path, default=README, help="the README to check or rewrite (default: the repo's)")
+    ap.add_argument("--bench-from", type=Path, metavar="JSON",
+                    help="take the bench group's `fts-mj bench` object from this file (or a results file) instead of running it")
+    ap.add_argument("--cache", type=Path, help="where the sweeps keep their resumable runs (default: runs/numbers-cache)")
     ap.add_argument("--workers", type=int, default=None, help="sweep processes (default: all cores)")
     ap.add_argument("--progress", action="store_true", help="progress bars for sweeps and videos")
     a = ap.parse_args(argv)
     if a.only and a.quick:
         ap.error("--only and --quick exclude each other")
+    if a.write and a.out is None:
+        ap.error("--write needs --out DIR (a study run writes into its own folder)")
+    if a.rerun and not a.check:
+        ap.error("--rerun goes with --check")
     groups = QUICK if a.quick else tuple(GROUPS if not a.only else a.only.split(","))
-    bad = [x for x in groups if x not in GROUPS]
+    bad = [x for x in groups if x not in GROUPS + TRANSCRIBED]
     if bad:
-        ap.error(f"--only: unknown group(s) {', '.join(bad)}; the groups are {', '.join(GROUPS)}")
-    warnings.simplefilter("ignore", fts_mj.TheoryWarning)  # the paper's schedule is outside Theorem 2: known
-    ctx = Ctx(workers=a.workers, progress=a.progress)
-    text = a.readme.read_text(encoding="utf-8")
+        ap.error(f"--only: unknown group(s) {', '.join(bad)}; the groups are {', '.join(GROUPS + TRANSCRIBED)}")
     t0 = time.perf_counter()
+    if a.check and not a.rerun:
+        problems = check_stored(a.results, a.docs, a.readme if a.readme.exists() else None)
+        for p in problems:
+            print(p)
+        n = len(load_spans(a.results))
+        print(f"{n} stored spans, {len(pages(a.docs))} pages checked: "
+              + ("every quoted number is rendered from a results file" if not problems else f"{len(problems)} problems"))
+        return 1 if problems else 0
+    bench = None
+    if a.bench_from:
+        import json
+
+        obj = json.loads(a.bench_from.read_text(encoding="utf-8"))
+        bench = obj["data"]["bench"] if "spans" in obj else obj
+    warnings.simplefilter("ignore", fts_mj.TheoryWarning)  # the paper's schedule is outside Theorem 2: known
+    ctx = Ctx(workers=a.workers, progress=a.progress, cache=a.cache, bench=bench)
+    for g_ in groups:
+        if g_ in TRANSCRIBED:
+            print(f"{g_}: no code path here yet; its results file stays as transcribed", file=sys.stderr)
     if a.write:
-        rewrite(text, ctx, groups, timing=not a.no_timing)  # computes (and caches) every value: minutes
-        # the README may have been edited meanwhile: rewrite the spans of what it says now
-        text = a.readme.read_text(encoding="utf-8")
-        new = rewrite(text, ctx, groups, timing=not a.no_timing)
-        if new != text:
-            a.readme.write_text(new, encoding="utf-8")
-        figures = write_figures(ctx, groups) if a.readme == README else []
-        print(f"{a.readme}: {'rewritten' if new != text else 'unchanged'} ({', '.join(groups)}; "
-              f"{time.perf_counter() - t0:.0f} s); {len(figures)} figures in docs/ regenerated")
+        for group, spans in compute(ctx, groups, timing=not a.no_timing).items():
+            path = write_results(a.out, group, spans, data=_data(ctx, group))
+            print(f"wrote {path} ({len(spans)} spans)")
+        figures = write_figures(ctx, groups, a.out)
+        print(f"{len(figures)} figures in {a.out / 'figures'} ({time.perf_counter() - t0:.0f} s)")
         return 0
-    problems = check(text, ctx, groups, timing=not a.no_timing)
+    problems = rerun_drifts(ctx, groups, load_spans(a.results), timing=not a.no_timing)
     for p in problems:
         print(p)
     n = len(selected(groups, timing=not a.no_timing))
-    print(f"{n} spans of {', '.join(groups)} checked in {time.perf_counter() - t0:.0f} s: "
+    print(f"{n} spans of {', '.join(groups)} recomputed in {time.perf_counter() - t0:.0f} s: "
           + ("all within tolerance" if not problems else f"{len(problems)} drifted"))
     return 1 if problems else 0
 
