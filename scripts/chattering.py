@@ -20,7 +20,7 @@ plus the position settling time [s] and the run's wall time [s]; then, for the i
 implicit one's prediction is poor (:func:`elsewhere`). With ``--figure PATH`` it draws the
 first three against dt.
 
-    python scripts/chattering.py [--dts 0.25,0.5,1,2,4] [--figure docs/chattering.png] [--json out.json]
+    python scripts/chattering.py [--dts 0.25,0.5,1,2,4] [--figure runs/chattering.png] [--json out.json]
 """
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ most ``schedule.mu`` = 2 s, the default), seeds 0..K-1 drawing the schedules, fo
 paper, linear, mei_ren_ma and the example examples/pd_consensus.py, at the scenario's gains
 (OUT/paper_gains/); then linear and mei_ren_ma again with a faster leader-velocity estimator,
 gains.y1 = controller.params.gamma = --tuned-gain (OUT/<law>_gain_<g>/). Each folder gets
-compare.csv, compare.md, compare.png; docs/compare_laws.png draws all six. Prints, per law:
+compare.csv, compare.md, compare.png; OUT/compare_laws.png draws all six. Prints, per law:
 
 * the median position settling time [s] at each ε ("never": the median run does not settle
   within metrics.tol_position before sim.t_final);
@@ -64,7 +64,8 @@ def main(argv=None) -> None:
     ap.add_argument("--tuned-gain", type=float, default=5.0,
                     help="also run linear and mei_ren_ma with this leader-velocity estimator gain [1/s] "
                          "(gains.y1, controller.params.gamma); 0: skip")
-    ap.add_argument("--figure", default=str(ROOT / "docs" / "compare_laws.png"))
+    ap.add_argument("--figure", default=None,
+                    help="the figure of all laws (default OUT/compare_laws.png: never the committed docs/ copy)")
     a = ap.parse_args(argv)
     from fts_mj.studies.compare import compare_figure
     from fts_mj.studies.sweep import Vary
@@ -83,8 +84,8 @@ def main(argv=None) -> None:
                 r["law"] = label
             rows += tuned
             names[label] = label
-    if a.figure:
-        compare_figure(rows, [Vary("law", tuple(names)), vary], Path(a.figure))
+    a.figure = a.figure or str(out / "compare_laws.png")  # in the run's own folder, not docs/
+    compare_figure(rows, [Vary("law", tuple(names)), vary], Path(a.figure))
     eps = list(vary.values)
     print(f"median position settling time [s] per rest ratio ε; seeds 0-{a.seeds - 1}; figure {a.figure}")
     print("law | " + " | ".join(f"ε={e:g}" for e in eps) + " | largest ε: all seeds settle / median settles"

@@ -16,7 +16,7 @@ second [rad]); then the mean over the seeds that settled. Four studies:
 
 Runs with a delay or hold use the per-agent reference runtime (about 10 s per 15 s run); the
 others the compiled kernel (about 1 s). Prints markdown tables and writes the figure
-``docs/links_study.png``.
+``runs/links_study.png`` (the committed docs/links_study.png is replaced by hand, after review).
 
     python scripts/links_study.py --quick            # one seed, fewer points: a few minutes
     python scripts/links_study.py                    # 3 seeds, the paper's 15 s: about 10 minutes
@@ -206,7 +206,8 @@ def main(argv=None) -> None:
     ap.add_argument("--burst", type=float, default=5.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", default=",".join(STUDIES), help=f"studies to run, of {', '.join(STUDIES)}")
-    ap.add_argument("--figure", default=str(ROOT / "docs" / "links_study.png"))
+    ap.add_argument("--figure", default="runs/links_study.png",
+                    help="the figure (default runs/links_study.png: never the committed docs/ copy)")
     ap.add_argument("--json", default=None, help="also write every run's numbers here")
     ap.add_argument("--from-json", default=None, help="redraw the figure from a --json file, running nothing")
     ap.add_argument("--delays", dest="delays_arg", default=None, help="comma-separated delays [s] instead of the mode's")

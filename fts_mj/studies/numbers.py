@@ -58,6 +58,8 @@ import fts_mj
 from fts_mj.studies.bench import run_benchmark
 from fts_mj.studies.jaco import compute as jaco_compute
 from fts_mj.studies.periodic import periodic
+from fts_mj.studies.robustness import FACTORS as ROBUSTNESS_FACTORS
+from fts_mj.studies.robustness import compute as robustness_compute
 from fts_mj.studies.results import load_results, load_spans, repository_results, write_results
 from fts_mj.studies.dynamics import compute_report
 from fts_mj.studies.sweep import Vary, parse_vary, plan, results_rows, run_sweep, sweep_figures
@@ -66,7 +68,7 @@ from fts_mj.analysis.theory import analyse
 from fts_mj.media.video import frame_times, run_span, write_video
 
 ROOT = Path(__file__).resolve().parent.parent.parent  # the repository (scripts/, docs/, results/)
-GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench", "jaco")
+GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench", "jaco", "robustness_runs")
 # studies whose figures their own scripts print, with no span code here yet: stored as transcribed
 TRANSCRIBED = ("robustness", "links", "compare", "chattering")
 QUICK = ("run", "theory", "dynamics", "dt", "video", "jaco")
@@ -336,6 +338,11 @@ class Ctx:
     def jaco(self) -> dict:
         """fts_mj/studies/jaco.py's figures (four Jacos, 10 s: compensation, friction, sine leaders, speed)."""
         return jaco_compute()
+
+    @cached_property
+    def robustness(self) -> dict:
+        """fts_mj/studies/robustness.py's runs: factor -> [(value, seed, outcome), ...]."""
+        return robustness_compute(self.base)
 
     @cached_property
     def periodic(self) -> dict:
@@ -914,6 +921,26 @@ def _(c):
     j = c.jaco
     return (f"{j['us_run']:.0f} µs per step for the four arms, against {j['us_raw']:.0f} µs of plain mj_step replaying "
             f"the same torques ({j['us_run'] / j['us_raw']:.1f}×)")
+
+
+@span("robustness_table", "robustness_runs")
+def _(c):
+    L = ["| factor | value | position settles | residual, last 1 s | note |", "|---|---|---|---|---|"]
+    for key, rows in c.robustness.items():
+        label = ROBUSTNESS_FACTORS[key][3]
+        for v in dict.fromkeys(v for v, _, _ in rows):
+            outs = [o for v2, _, o in rows if v2 == v]
+            st = [o["settling"] for o in outs]
+            if any(x is None for x in st):
+                settles = "never" if all(x is None for x in st) else f"{sum(x is not None for x in st)} of {len(st)} seeds"
+            else:
+                lo, hi = min(st), max(st)
+                settles = f"{lo:.2f} s" if lo == hi else f"{lo:.2f}–{hi:.2f} s"
+            res = max(o["residual"] for o in outs)
+            shown = "off" if math.isinf(v) else f"{v:.3g}"
+            L.append(f"| {label} | {shown} | {settles} | {'diverged' if math.isinf(res) else sci(res) + ' rad'} | "
+                     f"{outs[0]['note']} |")
+    return "\n".join(L)
 
 
 def _distinct(c) -> list[dict]:
