@@ -56,6 +56,7 @@ def test_the_run_and_theory_results_are_what_the_code_computes(ctx, stored):
     ("res_position", "final 2.5e-6 rad", "final 2.7e-6 rad"),  # a final error
     ("theory_table", "| V0(0), c1, T1 | 0.11411", "| V0(0), c1, T1 | 0.11511"),  # a value in a table
     ("res_position", "from 6.50 s", "from never"),  # words instead of a number
+    ("res_torque_peak", "joint 1", "joint 2"),  # where the peak is
 ])
 def test_a_drifted_stored_number_is_reported(ctx, stored, name, old, new):
     assert stored[name]["text"].count(old) == 1
@@ -119,6 +120,7 @@ def test_tolerances():
     assert not exact.ok("1.3e-15", "1.8e-15")
     assert timing.ok("0.16", "0.3") and not timing.ok("0.16", "0.33")
     assert size.ok("0.38", "0.5") and not size.ok("0.38", "0.8")
+    assert not exact.ok("1", "2") and not exact.ok("0.8", "0.9")  # an index, a coarse value: not rounding
     assert [m for m in N.NUM.findall("x0 at 93 000 steps/s, −0.170, 2.5e-6, C1–C5")] == ["93 000", "−0.170", "2.5e-6"]
     # the trajectories' separation is rounding-amplified: a bound, not its digits
     sep = N.SPANS["trajectories_separation"].tol

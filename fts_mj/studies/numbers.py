@@ -97,7 +97,10 @@ class Tol:
             return (a > 0 and b > 0 and max(a, b) / min(a, b) <= TIMING_FACTOR) or abs(a - b) <= self.abs_floor
         if self.kind == "size":
             return abs(a - b) <= SIZE_REL * abs(b)
-        return abs(a - b) <= max(EXACT_REL * abs(b), _last_digit(said), _last_digit(new), self.abs_floor)
+        # one unit in the last printed digit absorbs a rounding flip, but not where that unit is
+        # a tenth of the value or more: "joint 1" against "joint 2" is not rounding
+        digit = max((d for d in (_last_digit(said), _last_digit(new)) if d < 0.1 * max(abs(a), abs(b))), default=0.0)
+        return abs(a - b) <= max(EXACT_REL * abs(b), digit, self.abs_floor)
 
     def __str__(self) -> str:
         if self.kind == "timing":
