@@ -122,6 +122,13 @@ class FtsKeys(SphinxDirective):
         return out
 
 
+def _help(text: str) -> nodes.literal_block:
+    """A --help text as a plain literal block (no syntax highlighting guessed for it)."""
+    block = nodes.literal_block(text=text.rstrip())
+    block["language"] = "text"
+    return block
+
+
 class FtsCli(SphinxDirective):
     """One section per `fts-mj` command holding its ``--help`` as argparse prints it."""
 
@@ -138,12 +145,12 @@ class FtsCli(SphinxDirective):
         out = []
         top = nodes.section(ids=["cli-fts-mj"], names=["cli-fts-mj"])
         top += nodes.title(text="fts-mj")
-        top += nodes.literal_block(text=parser.format_help().rstrip())
+        top += _help(parser.format_help())
         out.append(top)
         for name, p in sub.choices.items():
             sec = nodes.section(ids=[f"cli-{name}"], names=[f"cli-{name}"])
             sec += nodes.title(text=f"fts-mj {name}")
-            sec += nodes.literal_block(text=p.format_help().rstrip())
+            sec += _help(p.format_help())
             out.append(sec)
         return out
 
