@@ -78,6 +78,29 @@ def test_a_number_typed_into_a_page_is_caught(tmp_path):
     assert len(problems) == 1 and "quotes span 'no_such_span'" in problems[0], problems
 
 
+def test_a_block_generated_from_another_results_file_is_checked_for_its_file(tmp_path):
+    docs = tmp_path / "docs"
+    shutil.copytree(DOCS, docs, ignore=shutil.ignore_patterns("_build", "*.png"))
+    page = docs / "results" / "paper-run.md"
+    block = "<!-- numbers: results/{} (python -m some.tool) -->\n| law | 6.504 s |\n<!-- /numbers -->\n"
+    page.write_text(page.read_text(encoding="utf-8") + block.format("run.json"), encoding="utf-8")
+    assert N.check_stored(RESULTS, docs) == []
+    page.write_text(page.read_text(encoding="utf-8") + block.format("no_such.json"), encoding="utf-8")
+    problems = N.check_stored(RESULTS, docs)
+    assert len(problems) == 1 and "results/no_such.json, which does not exist" in problems[0], problems
+
+
+def test_other_json_in_the_results_folder_is_left_alone(tmp_path):
+    results = tmp_path / "results"
+    shutil.copytree(RESULTS, results)
+    (results / "another_tool.json").write_text('{"budget": 12, "rows": [1.234]}', encoding="utf-8")
+    texts = lambda spans: {n: s["text"] for n, s in spans.items()}  # noqa: E731
+    assert texts(load_spans(results)) == texts(load_spans(RESULTS))
+    (results / "broken.json").write_text("{", encoding="utf-8")
+    with pytest.raises(Exception, match="broken.json"):
+        load_spans(results)
+
+
 def test_what_reads_as_measured():
     found = [n for _, n, _ in N.unmarked(
         "settles at 6.50 s, error 2.5e-6 rad, 37% lost, 665 N·m, 621× faster, λ = 0.186\n"

@@ -1150,6 +1150,12 @@ INPUTS = {
 }
 
 
+# a block whose numbers another documented generator wrote from a file of the results folder:
+# <!-- numbers: results/FILE (how it is regenerated) --> ... <!-- /numbers -->; the checker
+# requires the file to exist and does not scan the block
+GENERATED = re.compile(r"<!-- numbers: (results/[\w./-]+)[^>]*-->(.*?)<!-- /numbers -->", re.S)
+
+
 def _sig_digits(s: str) -> int:
     return len(s.replace(".", "").lstrip("0"))
 
@@ -1166,6 +1172,7 @@ def unmarked(text: str) -> list[tuple[int, str, str]]:
         return re.sub(r"[^\n]", " ", m.group(0))
 
     t = FENCE.sub(blank, text)
+    t = GENERATED.sub(lambda m: "\n" * m.group(0).count("\n"), t)
     for pat in (ROLE_ANY, INLINE_CODE, MATH, LINK_TARGET, *map(re.compile, INPUTS)):
         t = pat.sub(spaces, t)
     out = []
@@ -1207,6 +1214,9 @@ def check_stored(results: Path, docs: Path, readme: Path | None = None) -> list[
             quoted.add(name)
             if name not in spans:
                 problems.append(f"{path}: quotes span {name!r}, which no results file in {results} holds")
+        for m in GENERATED.finditer(FENCE.sub("", text)):
+            if not (Path(results).parent / m.group(1)).exists():
+                problems.append(f"{path}: a block says its numbers come from {m.group(1)}, which does not exist")
         for line, num, src in unmarked(text):
             problems.append(f"{path}:{line}: number {num!r} is not rendered from a results file: {src[:120]}")
     problems += [f"{name}: stored in {spans[name]['file']} but quoted by no page" for name in spans if name not in quoted]

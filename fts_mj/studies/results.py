@@ -85,14 +85,19 @@ def write_results(folder: Path, study: str, spans: dict[str, dict[str, str]], *,
 
 
 def load_results(folder: Path) -> dict[str, dict[str, Any]]:
-    """study -> record of every ``*.json`` in ``folder``; a malformed file is an OutputError naming it."""
+    """study -> record of every results file (``*.json`` holding ``spans``) in ``folder``. Other
+    JSON files there (another tool's data, which a page may quote through a marked block, see
+    :func:`fts_mj.studies.numbers.unmarked`) are left alone; a file that is not JSON, or a
+    results file of another format, is an OutputError naming it."""
     out = {}
     for path in sorted(Path(folder).glob("*.json")):
         try:
             rec = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
             raise OutputError(f"results file {str(path)!r} cannot be read: {exc}") from None
-        if not isinstance(rec, dict) or rec.get("format") != FORMAT or not isinstance(rec.get("spans"), dict):
+        if not isinstance(rec, dict) or "spans" not in rec:
+            continue
+        if rec.get("format") != FORMAT or not isinstance(rec.get("spans"), dict):
             raise OutputError(f"results file {str(path)!r} is not a results file of format {FORMAT}")
         out[rec["study"]] = {**rec, "file": str(path)}
     return out
