@@ -21,6 +21,7 @@ from fts_mj.control.law import Exchange, Law, Param
 class PDConsensus(Law):
     """Linear PD consensus: tau_i = M_i u_i + h_i, u_i = -sum_j a_ij [kp (x_i - x_j) + kd (xd_i - xd_j)]."""
 
+    name = "PD consensus"  # the law's name in compare.csv and the legends (fts-mj compare, fts-mj study)
     exchanges = (Exchange("G"),)  # one exchange per tick, over G: each follower sends its x and xd
     params = {"kp": Param(20.0, "gain on position disagreement [1/s^2]", low=0.0),
               "kd": Param(10.0, "gain on velocity disagreement [1/s]", low=0.0)}

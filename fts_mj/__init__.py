@@ -1,5 +1,18 @@
 """fts-mj: a MuJoCo testbed for finite-time synchronization of multi-manipulator systems
-under aperiodically intermittent communication."""
+under aperiodically intermittent communication.
+
+The public API (``dir(fts_mj)`` lists it):
+
+- ``load_scenario(path=None, overrides=None)``: a :class:`Scenario` (the paper's by default);
+  ``scenario.replace({...})`` a changed copy; ``parse_override("k=v")``.
+- ``simulate(scenario)``: one run, a :class:`Result` (``.trajectory``, a :class:`Trajectory`;
+  ``.metrics``, a dict).
+- ``sweep(vary, ...)``, ``compare(laws, vary, ...)``, ``study(path, ...)``: many runs, planned,
+  run on a pool and resumed from ``out``, as the CLI's ``sweep``, ``compare`` and ``study``;
+  each returns ``(table, records)``: a pandas DataFrame (the CSV's rows) and the record files.
+- errors: :class:`FtsMjError` and its kinds; warnings: :class:`TheoryWarning`,
+  :class:`ReferencePathWarning`.
+"""
 
 # Off-screen rendering must be chosen before mujoco or dm_control is imported; EGL works on
 # CPU-only machines through Mesa, OSMesa where libEGL is missing (see media/glbackend.py).
@@ -13,11 +26,17 @@ from fts_mj.version import __version__  # noqa: E402
 
 # the simulation stack (mujoco, numba: about a second to import) is loaded on first use, so
 # that `fts-mj --version`, `--help` and `keys` answer at once
-_LAZY = {"simulate": "fts_mj.api", "Result": "fts_mj.api", "Trajectory": "fts_mj.trajectory"}
+_LAZY = {"simulate": "fts_mj.api", "Result": "fts_mj.api", "Trajectory": "fts_mj.trajectory",
+         "sweep": "fts_mj.studies.study", "compare": "fts_mj.studies.study", "study": "fts_mj.studies.study"}
+
+
+def __dir__() -> list[str]:
+    """The module's names with the lazy ones, so that ``dir(fts_mj)`` and ``help(fts_mj)`` list them."""
+    return sorted({*globals(), *_LAZY})
 
 
 def __getattr__(name: str):
-    """``fts_mj.simulate``, ``fts_mj.Result``, ``fts_mj.Trajectory``, imported when first asked for."""
+    """``fts_mj.simulate``, ``Result``, ``Trajectory``, ``sweep``, ``compare``, ``study``: imported when first asked for."""
     if name in _LAZY:
         import importlib
 
@@ -27,6 +46,6 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'fts_mj' has no attribute {name!r}")
 
 
-__all__ = ["Scenario", "load_scenario", "parse_override", "simulate", "Result", "Trajectory",
+__all__ = ["Scenario", "load_scenario", "parse_override", "simulate", "Result", "Trajectory", "sweep", "compare", "study",
            "FtsMjError", "ScenarioError", "GraphError", "ScheduleError", "ModelError", "OutputError",
            "DivergenceError", "TheoryWarning", "ReferencePathWarning", "__version__"]

@@ -584,7 +584,10 @@ class Scenario:
                 _set_dotted(data, f"{name}.{key}", value)
         for key, value in (overrides or {}).items():
             _set_dotted(data, key, value)
-        return scenario_from_dict(data, source=self.source)
+        changed = [*(f"{n}.{k}" for n, v in sections.items() for k in dict(v)), *(overrides or {})]
+        # the origin, truthfully: not the file's name alone once keys of it were replaced
+        source = f"{self.source} with {', '.join(changed)} replaced" if changed else self.source
+        return scenario_from_dict(data, source=source)
 
     def get(self, dotted: str) -> Any:
         """Value of a dotted key, e.g. ``scenario.get("gains.k1")``."""

@@ -56,6 +56,19 @@ class Trajectory:
     def __len__(self) -> int:
         return len(self.t)
 
+    def __repr__(self) -> str:
+        """A summary (size, time span, final errors, the arrays' names), not the arrays."""
+        if not len(self):
+            return f"Trajectory(empty: {self.n_agents} arms, {self.dof} joints)"
+        names = ", ".join(self.arrays())
+        return "\n".join([
+            f"Trajectory({self.n_agents} arms x {self.dof} joints, {len(self)} logged steps, "
+            f"t = {self.t[0]:g}..{self.t[-1]:g} s, {len(self.links)} links of G)",
+            f"  final errors: position {self.position_error[-1]:.3e} rad, velocity {self.velocity_error[-1]:.3e} rad/s; "
+            f"largest |tau| {float(np.abs(self.tau).max()):.1f} N m",
+            f"  arrays (rows, N, dof) unless noted: {names}",
+        ])
+
     def arrays(self) -> dict[str, np.ndarray]:
         """Every array by name, as saved (the optional ones only when present)."""
         out = {f.name: getattr(self, f.name) for f in self._array_fields() if getattr(self, f.name) is not None}

@@ -399,12 +399,12 @@ def test_compare_two_laws_three_values_gives_six_rows_on_pool_and_dask(paper, tm
     assert a == (tmp_path / "dask" / "compare.csv").read_text()
     rows = a.splitlines()
     assert len(rows) == 7 and rows[0].startswith("law,schedule.rest_ratio,seed,t_final,settling_time_position,")
-    assert [r.split(",")[0] for r in rows[1:]] == ["paper"] * 3 + [PD] * 3
+    assert [r.split(",")[0] for r in rows[1:]] == ["paper"] * 3 + ["PD consensus"] * 3  # the class's name
     assert all(r.split(",")[-2] == "True" for r in rows[1:])  # complete
     rms = rows[0].split(",").index("rms_torque")
     assert all(float(r.split(",")[rms]) > 1.0 for r in rows[1:])  # gravity alone needs a few N m
     table = (tmp_path / "local" / "compare.md").read_text().splitlines()
-    assert sum(line.startswith("| paper |") or line.startswith(f"| {PD} |") for line in table) == 6
+    assert sum(line.startswith("| paper |") or line.startswith("| PD consensus |") for line in table) == 6
     assert (tmp_path / "local" / "compare.png").stat().st_size > 1000
     again = run_sweep(specs, tmp_path / "local", workers=2, progress=False)
     assert again.computed == 0 and again.reused == 6

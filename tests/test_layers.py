@@ -23,8 +23,9 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("simulation", ("fts_mj.trajectory", "fts_mj.simulation", "fts_mj.fused")),
     ("analysis", ("fts_mj.analysis",)),
     ("media", ("fts_mj.media",)),
-    ("api", ("fts_mj.api", "fts_mj.outputs", "fts_mj")),  # fts_mj/__init__.py re-exports the api
+    ("api", ("fts_mj.api", "fts_mj.outputs")),
     ("studies", ("fts_mj.studies",)),
+    ("package", ("fts_mj",)),  # fts_mj/__init__.py re-exports the api and the studies (sweep, compare, study)
     ("cli", ("fts_mj.cli", "fts_mj.__main__")),
 ]
 

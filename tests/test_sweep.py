@@ -123,14 +123,14 @@ def test_sweep_command_takes_generator_targets_with_the_varied_rest_ratio(tmp_pa
     assert row[0] == "0.5" and "1 computed" in capsys.readouterr().out
 
 
-def test_warnings_that_differ_only_in_numbers_are_reported_once():
-    """A warning repeated at every varied value (e.g. each loss rate) is one line, which says how
-    many it stands for; different warnings stay apart."""
-    from fts_mj.studies.sweep import _one_per_kind
+def test_warnings_that_differ_only_in_numbers_are_reported_once_with_a_count():
+    """A warning repeated at every varied value (e.g. each loss rate) is one line, which says in
+    how many runs it came up; different warnings stay apart."""
+    from fts_mj.studies.sweep import counted_notes
 
-    notes = ["loss at rate 0.1: outside Theorem 2", "loss at rate 0.25: outside Theorem 2",
-             "loss at rate 3e-05: outside Theorem 2", "delay: outside Theorem 2"]
-    out = _one_per_kind(sorted(notes))
-    assert len(out) == 2
-    assert "delay: outside Theorem 2" in out
-    assert any(o.startswith("loss at rate") and o.endswith("(and 2 more like it at other values)") for o in out)
+    records = {"a": {"metrics": {"warnings": ["loss at rate 0.1: outside Theorem 2", "delay: outside Theorem 2"]}},
+               "b": {"metrics": {"warnings": ["loss at rate 0.25: outside Theorem 2"]}},
+               "c": {"metrics": {"warnings": ["loss at rate 3e-05: outside Theorem 2"]}},
+               "d": {"metrics": {"warnings": []}}}
+    out = counted_notes(records, "warnings", 4)
+    assert out == ["delay: outside Theorem 2 (in 1 of 4 runs)", "loss at rate 0.1: outside Theorem 2 (in 3 of 4 runs)"]

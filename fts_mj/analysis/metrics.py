@@ -139,7 +139,10 @@ SINE_LEADER_NOTE = ("leader.kind = 'sine': the leader's velocity varies in time,
 
 
 def theory_warnings(th, scenario=None) -> list[str]:
-    """Legal runs the paper's theory does not cover: worth a warning, not an error."""
+    """Legal runs the paper's theory does not cover: worth a warning, not an error. The theory
+    (Theorems 1-2) is about the paper's law: a run of another law (``controller.law``) gets none."""
+    if scenario is not None and scenario.controller.law != "paper":
+        return []
     out = []
     if scenario is not None and scenario.leader.kind == "sine":
         out.append(SINE_LEADER_NOTE)

@@ -18,6 +18,8 @@ COMMANDS = {
     "theory": "fts_mj.cli.theory",
     "sweep": "fts_mj.cli.sweep",
     "compare": "fts_mj.cli.compare",
+    "study": "fts_mj.cli.study",
+    "plot": "fts_mj.cli.plot",
     "video": "fts_mj.cli.video",
     "snapshot": "fts_mj.cli.video",
     "keys": "fts_mj.cli.keys",
@@ -33,6 +35,8 @@ EXAMPLES = {
     "sweep": "fts-mj sweep --vary schedule.rest_ratio=0.1:0.8:15 --seeds 20 --out runs/rest-ratio",
     "compare": "fts-mj compare --laws paper,linear,mei_ren_ma --vary schedule.rest_ratio=0.1:0.8:8 --seeds 5 "
                "--out runs/compare",
+    "study": "fts-mj study examples/researcher_study.toml --out runs/researcher",
+    "plot": "fts-mj plot study runs/researcher --out runs/researcher/figure.pdf",
     "video": "fts-mj video --from runs/paper --out runs/paper/sync.mp4 --speed 0.5",
     "snapshot": "fts-mj snapshot --from runs/paper --t 3.0 --out frame.png",
     "keys": "fts-mj keys --section gains        (or: fts-mj keys --json)",
@@ -67,6 +71,66 @@ def add_grid_args(p: argparse.ArgumentParser, *, vary_help: str) -> None:
                    help="seconds at the end of each run over which the residual errors are taken (default 3)")
 
 
+def add_study_args(p: argparse.ArgumentParser) -> None:
+    """--case and --keep, shared by ``sweep`` and ``compare``."""
+    p.add_argument("--case", action="append", default=[], metavar="'NAME: KEY=VALUE ...'",
+                   help="a named case: overrides applied together (e.g. 'impaired: links.loss=bernoulli "
+                        "links.loss_rate=0.2'; 'ideal:' for none); every case runs at every varied value (repeatable)")
+    p.add_argument("--keep", action="append", default=[], metavar="trajectories|FIELD=VALUE[,...]",
+                   help="keep the trajectory.npz of every run (trajectories) or of the runs matching every FIELD=VALUE "
+                        "(law, case, seed or a varied key, e.g. law=paper,seed=0) as runs/<key>.npz (repeatable)")
+
+
+def study_from_args(args, *, laws):
+    """The Study of a ``sweep`` or ``compare`` command line (``laws``: (label, law) pairs or None)."""
+    from fts_mj.errors import ScenarioError
+    from fts_mj.scenario import parse_override
+    from fts_mj.studies.study import make_study, parse_case, parse_keep
+    from fts_mj.studies.sweep import parse_vary
+
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError(f"--workers must be >= 1, got {args.workers}")
+    if not args.tail > 0:
+        raise ScenarioError(f"--tail must be a positive number of seconds, got {args.tail}")
+    return make_study(varies=[parse_vary(v) for v in args.vary], laws=laws, cases=[parse_case(c) for c in args.case],
+                      seeds=args.seeds, overrides=dict(parse_override(s) for s in args.overrides), config=args.config,
+                      tail=args.tail, keep=[parse_keep(k) for k in args.keep])
+
+
+def report_study(args, st, *, study_text: str | None = None) -> int:
+    """Run the study ``st`` as ``sweep``, ``compare`` or ``study`` do, and print what it did."""
+    from pathlib import Path
+
+    from fts_mj.errors import ScenarioError
+    from fts_mj.runfolder import handle_sigterm
+    from fts_mj.studies.study import run_study
+
+    handle_sigterm()  # like Ctrl-C: the pool's workers are ended, finished runs stay on disk
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError(f"--workers must be >= 1, got {args.workers}")
+    out = Path(args.out)
+    result, axes, rows, written = run_study(st, out, dask=args.dask, workers=args.workers, progress=not args.quiet,
+                                            plots=not args.no_plots, formats=args.figure_formats, dpi=args.dpi,
+                                            study_text=study_text, verbose=args.verbose > 0)
+    specs = result.specs
+    what = [f"{len(st.laws)} laws"] if st.laws else [f"{len({s.key for s in specs})} distinct scenarios"]
+    if st.cases:
+        what.append(f"{len(st.cases)} cases")
+    table = "compare.csv" if st.laws else "results.csv"
+    print(f"{len(specs)} runs ({', '.join(what)}): {result.reused} found in {out / 'runs'}, {result.computed} computed")
+    failed = [(s, r) for s, r in zip(specs, (result.records[s.key] for s in specs)) if r.get("error")]
+    if failed:  # each failed run is a row of the table naming its values, seed and error
+        s, r = failed[0]
+        named = ", ".join(f"{v.key}={val}" for v, val in zip(axes, s.values)) + f", seed {s.seed}"
+        print(f"{len(failed)} of {len(specs)} runs failed (see the error column of {table}), e.g. "
+              f"{(s.case + ', ') if s.case else ''}{named}: {r['error']}")
+    if result.kept:
+        print(f"kept {len(result.kept)} trajectories as {out / 'runs'}/<key>.npz (the trajectory column of {table})")
+    if not args.quiet:
+        print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
 def add_figure_args(p: argparse.ArgumentParser, *, dpi: int) -> None:
     """--figure-format and --dpi, shared by every command that draws figures."""
     from fts_mj.analysis.figures import parse_formats
@@ -86,12 +150,15 @@ def _positive_int(text: str) -> int:
     return v
 
 
-def one_line_warnings(prefix: str) -> None:
+def one_line_warnings(prefix: str, *, quiet: bool = False) -> None:
     """Print every warning from now on as one line ``PREFIX: warning: TEXT`` on stderr, each text once,
-    like the CLI's errors (the scripts call it too), instead of Python's two lines with the source."""
+    like the CLI's errors (the scripts call it too), instead of Python's two lines with the source;
+    with ``quiet``, none."""
     shown: set[str] = set()
 
     def show(message, *_a, **_k):
+        if quiet:
+            return
         if str(message) not in shown:
             shown.add(str(message))
             print(f"{prefix}: warning: {message}", file=sys.stderr)
@@ -107,6 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      epilog="example: fts-mj run    (then: fts-mj COMMAND --help)",
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    parser.add_argument("-q", "--quiet", action="store_true", help="print no warnings and no progress bars, only "
+                        "results and errors (accepted anywhere on the line)")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="a study's warnings in full: each "
+                        "distinct text, not one per kind with a count (accepted anywhere on the line)")
     parser.add_argument("--version", action="version", version=f"fts-mj {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module in COMMANDS.items():
@@ -123,12 +194,19 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line, not only before the command
-    argv = [a for a in argv if a != "--debug"]
+    quiet = any(a in ("-q", "--quiet") for a in argv)
+    verbose = sum(a in ("-v", "--verbose") for a in argv) + 2 * sum(a == "-vv" for a in argv)
+    argv = [a for a in argv if a not in ("--debug", "-q", "--quiet", "-v", "-vv", "--verbose")]
     parser = build_parser()
     args = parser.parse_args(argv)
-    args.debug = debug
+    args.debug, args.quiet, args.verbose = debug, quiet, verbose
+    if quiet and verbose:
+        print(f"fts-mj {args.command}: error: --quiet and --verbose contradict each other; give one", file=sys.stderr)
+        return 2
     if not debug:
-        one_line_warnings(f"fts-mj {args.command}")
+        one_line_warnings(f"fts-mj {args.command}", quiet=quiet)
+    elif quiet:
+        warnings.simplefilter("ignore")
     try:
         return int(args.func(args) or 0)
     except FtsMjError as exc:

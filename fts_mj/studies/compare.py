@@ -81,24 +81,52 @@ def _file_digest(law: str) -> str | None:
     return hashlib.sha256(Path(source).read_bytes()).hexdigest()[:20]
 
 
-def compare_rows(result: SweepResult, axes: list[Vary]) -> list[dict]:
-    """One dict per planned run: ``law``, the varied values, ``seed``, ``t_final`` [s], then :data:`COLUMNS`;
-    laws in the order given, then values and seeds sorted."""
+def law_labels(laws, labels: Mapping[str, str] | None = None) -> tuple[tuple[str, str], ...]:
+    """(label, law) for each law in ``laws`` (each a controller.law); ``labels`` maps a law to the
+    label the user gave (``--label``). Without one, the class's own ``name`` attribute, else the
+    law as written (a file law as FILE.py:CLASS, no folders). Two laws may not share a label."""
+    from fts_mj.control.law import resolve_law
+
+    given = dict(labels or {})
+    out = []
+    for spec in laws:
+        label = given.get(spec)
+        if label is None:
+            cls = resolve_law(spec)
+            label = vars(cls).get("name") or law_label(spec)  # a subclass does not inherit its parent's name
+        out.append((str(label), spec))
+    names = [lb for lb, _ in out]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise LawError(f"two laws are labelled {dup[0]!r}; give each its own with --label NAME=LAW")
+    return tuple(out)
+
+
+def compare_rows(result: SweepResult, axes: list[Vary], labels: dict[str, str] | None = None) -> list[dict]:
+    """One dict per planned run: ``law`` (its label: ``labels[law]``, else :func:`law_labels`),
+    ``case`` (when the study names cases), the varied values, ``seed``, ``t_final`` [s], then
+    :data:`COLUMNS` (and ``trajectory`` with --keep); laws in the order given, then cases, values
+    and seeds."""
+    labels = {**{spec: lb for lb, spec in law_labels(axes[0].values)}, **(labels or {})}
     rows = []
     for r in results_rows(result, axes):
-        row = {"law": r[LAW_KEY], **{v.key: r[v.key] for v in axes[1:]}, "seed": r["seed"], "t_final": r["t_final"]}
+        spec = r[LAW_KEY]
+        row = {"law": labels.get(spec, law_label(spec)), **({"case": r["case"]} if "case" in r else {}),
+               **{v.key: r[v.key] for v in axes[1:]}, "seed": r["seed"], "t_final": r["t_final"]}
         metrics = result.records[r["run"]].get("metrics", {})
         row.update({c: r[c] if c in r else metrics.get(c) for c in COLUMNS})
-        rows.append(row)
+        if "trajectory" in r:
+            row["trajectory"] = r["trajectory"]
+        rows.append((spec, row))
     order = {law: k for k, law in enumerate(axes[0].values)}  # the order of --laws, not alphabetical
-    return sorted(rows, key=lambda r: order[r["law"]])  # stable: values and seeds stay sorted
+    return [row for _, row in sorted(rows, key=lambda sr: order[sr[0]])]  # stable: cases, values, seeds stay
 
 
 def median_table(rows: list[dict], axes: list[Vary]) -> str:
     """compare.md: per law and varied value, the runs, how many completed and settled, and the
     medians over seeds of the settling times [s], final errors, largest and RMS torque [N m]. A run
     that never settled counts as +inf in a median ("never")."""
-    keys = [v.key for v in axes[1:]]
+    keys = (["case"] if rows and "case" in rows[0] else []) + [v.key for v in axes[1:]]
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
         groups.setdefault((row["law"], *(repr(row[k]) for k in keys)), []).append(row)
@@ -124,56 +152,16 @@ def median_table(rows: list[dict], axes: list[Vary]) -> str:
 
 
 def compare_figure(rows: list[dict], axes: list[Vary], path: Path, *, formats=("png",), dpi: int = 110):
-    """compare.png: settling time of the position error [s] (left) and the RMS torque [N m]
-    (right) against the first varied key, one curve per law (and per value of any further
-    varied key): median over seeds, min-max shaded; runs whose median never settles are marked
-    at the top. Returns the paths written."""
-    import matplotlib
-    import numpy as np
-
-    from fts_mj.analysis.figures import new_figure, outside_legend, save_figure
-    from fts_mj.scenario import axis_label
-    from fts_mj.studies.sweep import _seeds_text
+    """compare.png: settling time of the position error [s] and the RMS torque [N m] against the
+    first varied key, one curve per law and case (and value of any further varied key), drawn by
+    :func:`fts_mj.analysis.plots.study_figure`. Returns the paths written."""
+    from fts_mj.analysis.plots import save_paper_figure, study_figure
 
     if not rows:
         return []
-    key = axes[1].key
-    numeric = all(isinstance(r[key], (int, float)) and not isinstance(r[key], bool) for r in rows)
-    cats = list(dict.fromkeys(repr(r[key]) for r in rows))
-    xpos = (lambda v: float(v)) if numeric else (lambda v: float(cats.index(repr(v))))
-    series: dict[tuple, dict] = {}
-    for r in rows:
-        label = (r["law"], *((v.key, r[v.key]) for v in axes[2:]))
-        series.setdefault(label, {}).setdefault(repr(r[key]), (r[key], []))[1].append(r)
-    colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
-    fig = new_figure(figsize=(11, 4.4))
-    ax_t, ax_tau = fig.subplots(1, 2)
-    t_end = max(float(r["t_final"]) for r in rows)
-    for n, (label, points) in enumerate(series.items()):
-        col = colours[n % len(colours)]
-        name = law_label(label[0]) + "".join(f", {axis_label(k).split(' [')[0]} = {v}" for k, v in label[1:])
-        pts = list(points.values())
-        xs = np.array([xpos(p[0]) for p in pts])
-        for ax, metric, style in ((ax_t, "settling_time_position", "-o"), (ax_tau, "rms_torque", "-s")):
-            st = np.array([_stats([r[metric] for r in p[1]]) for p in pts])
-            med = np.where(np.isfinite(st[:, 0]), st[:, 0], np.nan)
-            ax.plot(xs, med, style, color=col, ms=4, label=name)
-            ax.fill_between(xs, st[:, 1], st[:, 2], color=col, alpha=0.15, lw=0)
-        never = np.array([not math.isfinite(_stats([r["settling_time_position"] for r in p[1]])[0]) for p in pts])
-        if never.any():
-            ax_t.plot(xs[never], np.full(never.sum(), t_end), "x", color=col, ms=8, mew=2, clip_on=False)
-    ax_t.axhline(t_end, color="0.5", lw=1)
-    ax_t.set_ylabel("settling time of the position error [s]")
-    ax_t.set_title(f"grey line: end of the run ({t_end:g} s); x: the median run never settles", fontsize=8)
-    ax_tau.set_ylabel("RMS torque over the run, joints and arms [N m]")
-    for ax in (ax_t, ax_tau):
-        ax.set_xlabel(axis_label(key))
-        if not numeric:
-            ax.set_xticks(range(len(cats)), cats)
-        ax.grid(True, which="both", alpha=0.3)
-    outside_legend(ax_tau, fontsize=8)
-    fig.suptitle(f"laws compared: median and min-max over {_seeds_text(rows)}", fontsize=10)
-    return save_figure(fig, path, formats=formats, dpi=dpi)
+    fig = study_figure(rows, axes[1].key, metrics=("settling_time_position", "rms_torque"),
+                       by=("law", "case", *(v.key for v in axes[2:])))
+    return save_paper_figure(fig, path, formats=formats, dpi=dpi)
 
 
 def law_label(law: str) -> str:
@@ -183,13 +171,13 @@ def law_label(law: str) -> str:
 
 
 def write_compare(result: SweepResult, axes: list[Vary], *, plots: bool = True, formats=("png",),
-                  dpi: int = 110) -> list[Path]:
+                  dpi: int = 110, labels: dict[str, str] | None = None) -> list[Path]:
     """Write compare.csv, compare.md and (with ``plots``) compare.png into the sweep's folder;
-    returns their paths."""
+    ``labels`` maps a law to its display name. Returns their paths."""
     from fts_mj.atomic import write_text
     from fts_mj.studies.sweep import results_csv
 
-    rows = compare_rows(result, axes)
+    rows = compare_rows(result, axes, labels)
     out = result.out
     write_text(out / CSV, results_csv(rows))
     write_text(out / TABLE, median_table(rows, axes))

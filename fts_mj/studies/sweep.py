@@ -55,6 +55,7 @@ class RunSpec:
     toml: str  # the resolved scenario
     key: str  # hash of ``toml``
     error: str | None = None  # why this seed's scenario was refused (its schedule); then not run
+    case: str | None = None  # the named case (fts_mj.studies.study.Case) this run belongs to, if any
 
 
 @dataclass
@@ -66,6 +67,7 @@ class SweepResult:
     computed: int  # runs simulated by this call
     reused: int  # runs found on disk
     out: Path
+    kept: frozenset = frozenset()  # keys whose trajectory is kept as runs/<key>.npz (--keep)
 
 
 # -- planning ---------------------------------------------------------------------------------
@@ -223,8 +225,10 @@ def _sort_key(v: Any):
 
 # -- one run (executed by a worker) ---------------------------------------------------------------
 
-def run_one(toml: str, tail: float) -> dict:
-    """Simulate one resolved scenario; the record of its metrics (no trajectory).
+def run_one(toml: str, tail: float, keep: bool = False) -> dict:
+    """Simulate one resolved scenario; the record of its metrics (with ``keep``, also its
+    trajectory as the bytes of a ``.npz`` under ``"trajectory_npz"``, which the sweep writes
+    beside the record: a Dask worker may have no access to the sweep's folder).
 
     A run that diverges, or any error of the project's (a generated schedule refused, an MJCF
     that does not load...), is a record with ``complete = false`` and the error's message, not
@@ -281,8 +285,15 @@ def run_one(toml: str, tail: float) -> dict:
         if record["error"] is None:
             record["error"] = str(exc)
     metrics["complete"] = record["error"] is None
-    metrics.pop("rest_intervals", None)
+    rest = metrics.pop("rest_intervals", None)
     record["metrics"] = {k: _json_safe(v) for k, v in metrics.items()}
+    if keep and traj is not None and len(traj):
+        record["rest_intervals"] = rest  # for a time-series figure of the kept trajectory
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            traj.save(Path(tmp) / "trajectory.npz")
+            record["trajectory_npz"] = (Path(tmp) / "trajectory.npz").read_bytes()
     return record
 
 
@@ -409,22 +420,37 @@ def code_fingerprint() -> str:
     return h.hexdigest()[:16]
 
 
-def _one_per_kind(notes: list[str]) -> list[str]:
-    """``notes`` with those that differ only in their numbers (the same warning at each varied
-    value) merged into the first of them, which then says how many it stands for."""
+def _kinds(notes) -> dict[str, list[str]]:
+    """``notes`` grouped by their text with the numbers blanked out, in order."""
     import re
 
     groups: dict[str, list[str]] = {}
     for note in notes:
         groups.setdefault(re.sub(r"\d+(?:\.\d+)?(?:e[-+]?\d+)?", "#", note), []).append(note)
-    return [g[0] if len(g) == 1 else f"{g[0]} (and {len(g) - 1} more like it at other values)"
-            for g in groups.values()]
+    return groups
+
+
+def counted_notes(records: dict[str, dict], field: str, total: int) -> list[str]:
+    """One line per kind of note the records carry (``metrics[field]``, a list or one text):
+    the first of its kind and in how many of the ``total`` runs a note of that kind came up."""
+    runs: dict[str, set] = {}
+    first: dict[str, str] = {}
+    for key, rec in records.items():
+        got = rec.get("metrics", {}).get(field) or []
+        for kind, notes in _kinds([got] if isinstance(got, str) else got).items():
+            runs.setdefault(kind, set()).add(key)
+            first.setdefault(kind, notes[0])
+    return [f"{first[k]} (in {len(runs[k])} of {total} runs)" for k in sorted(first, key=first.get)]
 
 
 def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = None, tail: float = 3.0,
-              progress: bool = True) -> SweepResult:
-    """Compute the runs of ``specs`` not already in ``out/runs``; write results and plots."""
-    from fts_mj.atomic import write_json
+              progress: bool = True, keep=frozenset(), verbose: bool = False) -> SweepResult:
+    """Compute the runs of ``specs`` not already in ``out/runs``; write results and plots.
+
+    ``keep``: run keys whose trajectories are kept as ``out/runs/<key>.npz`` (a run on disk
+    without its kept trajectory is computed again). Each kind of warning the runs raised is
+    warned once, with the count of runs (``verbose``: each distinct text once)."""
+    from fts_mj.atomic import atomic_path, write_json
 
     out = Path(out)
     runs = out / RUNS_DIR  # created by the first record written
@@ -438,7 +464,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
                                  "seed": spec.seed, "metrics": {"complete": False}}
             continue
         rec = load_record(runs / f"{spec.key}.json", tail)
-        if rec is None:
+        if rec is None or (spec.key in keep and not (runs / f"{spec.key}.npz").is_file()):
             todo[spec.key] = spec
         else:
             records[spec.key] = rec
@@ -454,12 +480,16 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
             while pending or in_flight:
                 while pending and len(in_flight) < backend.workers:
                     spec = pending.pop(0)
-                    in_flight[backend.submit(run_one, spec.toml, tail)] = spec
+                    in_flight[backend.submit(run_one, spec.toml, tail, spec.key in keep)] = spec
                 bar.set_postfix_str(f"running {len(in_flight)}, left {len(pending)}")
                 for fut in backend.wait_any(list(in_flight)):
                     spec = in_flight.pop(fut)
                     rec = fut.result()
                     rec.update(values=list(spec.values), seed=spec.seed)  # a failed run names both
+                    npz = rec.pop("trajectory_npz", None)
+                    if npz is not None:  # before the record: a record on disk means its run is whole
+                        with atomic_path(runs / f"{spec.key}.npz") as tmp:
+                            tmp.write_bytes(npz)
                     write_json(runs / f"{spec.key}.json", rec)  # atomic: a killed sweep leaves whole files
                     records[spec.key] = rec
                     computed += 1
@@ -469,14 +499,19 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
         finally:
             bar.close()
             backend.close() if finished else backend.abort()
-    notes = sorted({w for rec in records.values() for w in rec.get("metrics", {}).get("warnings") or []})
-    for note in _one_per_kind(notes):  # once per sweep, not once per run or per varied value
-        warnings.warn(TheoryWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
-    paths = sorted({r for rec in records.values() if (r := rec.get("metrics", {}).get("controller_path_reason"))})
+    ran = records
+    if verbose:  # every distinct text once
+        notes = sorted({w for rec in ran.values() for w in rec.get("metrics", {}).get("warnings") or []})
+        paths = sorted({r for rec in ran.values() if (r := rec.get("metrics", {}).get("controller_path_reason"))})
+    else:  # once per kind and study, with a count: not once per run or per varied value
+        notes = counted_notes(ran, "warnings", len(records))
+        paths = counted_notes(ran, "controller_path_reason", len(records))
+    for note in notes:
+        warnings.warn(TheoryWarning(note), stacklevel=2)
     for why in paths:
-        warnings.warn(ReferencePathWarning(f"{why} (in some runs of this sweep)"), stacklevel=2)
-    result = SweepResult(specs, records, computed, reused, out)
-    return result
+        warnings.warn(ReferencePathWarning(why), stacklevel=2)
+    kept = frozenset(k for k in keep if (runs / f"{k}.npz").is_file())
+    return SweepResult(specs, records, computed, reused, out, kept)
 
 
 def _bar(total: int, initial: int, enabled: bool):
@@ -489,16 +524,21 @@ def _bar(total: int, initial: int, enabled: bool):
 
 
 def results_rows(result: SweepResult, varies: list[Vary]) -> list[dict]:
-    """One dict per planned run: varied values, seed, t_final [s], run key, then METRIC_COLUMNS."""
+    """One dict per planned run: its case (when the study names cases), varied values, seed,
+    t_final [s], run key, then METRIC_COLUMNS."""
     rows = []
+    cases = any(spec.case is not None for spec in result.specs)
     for spec in result.specs:
         m = result.records[spec.key]["metrics"]
-        row = {v.key: val for v, val in zip(varies, spec.values)}
+        row = {"case": spec.case} if cases else {}  # a column only in a study with named cases
+        row.update({v.key: val for v, val in zip(varies, spec.values)})
         row["seed"] = spec.seed
         row["t_final"] = _scenario_value(spec.toml, "sim", "t_final")
         row["run"] = spec.key
         for col in METRIC_COLUMNS:
             row[col] = result.records[spec.key].get("error") if col == "error" else m.get(col)
+        if result.kept:  # --keep: where the run's trajectory is, relative to the study's folder
+            row["trajectory"] = f"{RUNS_DIR}/{spec.key}.npz" if spec.key in result.kept else None
         rows.append(row)
     return rows
 
@@ -548,12 +588,12 @@ def write_results(result: SweepResult, varies: list[Vary], *, plots: bool = True
 # -- figures --------------------------------------------------------------------------------------
 
 def _series(rows: list[dict], varies: list[Vary]):
-    """Rows grouped into series (one per combination of the 2nd.. varied keys), each a list of
-    (x value, [rows over seeds]) in sweep order."""
+    """Rows grouped into series (one per case and combination of the 2nd.. varied keys), each a
+    list of (x value, [rows over seeds]) in sweep order."""
     groups: dict[tuple, dict] = {}
     first = varies[0].key
     for row in rows:
-        label = tuple((v.key, row[v.key]) for v in varies[1:])
+        label = ((("case", row["case"]),) if "case" in row else ()) + tuple((v.key, row[v.key]) for v in varies[1:])
         groups.setdefault(label, {}).setdefault(repr(row[first]), (row[first], []))[1].append(row)
     return [(label, list(points.values())) for label, points in groups.items()]
 
@@ -594,7 +634,7 @@ def _seeds_text(rows: list[dict]) -> str:
 def _series_name(label) -> str:
     from fts_mj.scenario import axis_label
 
-    return ", ".join(f"{axis_label(k).split(' [')[0]} = {v}" for k, v in label)
+    return ", ".join(str(v) if k == "case" else f"{axis_label(k).split(' [')[0]} = {v}" for k, v in label)
 
 
 def sweep_figures(rows: list[dict], varies: list[Vary], out: Path, *, formats=("png",), dpi: int = 110,
