@@ -88,28 +88,37 @@ class FolderLock:
         folder = self.folder
         if folder.exists() and not folder.is_dir():
             raise OutputError(f"{self.option} {str(folder)!r} exists and is not a folder")
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
-        except OSError as exc:
-            raise OutputError(f"{self.option} {str(folder)!r} cannot be used: {exc.strerror}") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+        while True:
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+                fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+            except OSError as exc:
+                raise OutputError(f"{self.option} {str(folder)!r} cannot be used: {exc.strerror}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+                os.close(fd)
+                raise OutputError(f"{self.option} {str(folder)!r} is being written by another fts-mj process "
+                                  f"(pid {holder}); wait for it to finish or choose another folder") from None
+            try:  # the writer before us removes the file when it is done: lock the one at the path now
+                same = os.stat(folder / LOCK).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
             os.close(fd)
-            raise OutputError(f"{self.option} {str(folder)!r} is being written by another fts-mj process "
-                              f"(pid {holder}); wait for it to finish or choose another folder") from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self.fd = fd
         return self
 
     def release(self) -> None:
-        """Release the lock (emptying the pid in it); does nothing when not held."""
+        """Release the lock and remove the lock file (a finished writer leaves none behind); does
+        nothing when not held."""
         if self.fd is not None:
             with contextlib.suppress(OSError):
-                os.ftruncate(self.fd, 0)  # no pid of a finished writer left behind
+                os.unlink(self.folder / LOCK)  # while held: a writer that opened it retries (see acquire)
             os.close(self.fd)  # the kernel releases the flock
             self.fd = None
 
@@ -136,14 +145,15 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def write_manifest(folder, names) -> Path:
-    """``folder/manifest.json`` listing ``names`` (files in ``folder``) with bytes and SHA-256."""
+def write_manifest(folder, names, **meta) -> Path:
+    """``folder/manifest.json`` listing ``names`` (files in ``folder``) with bytes and SHA-256, and
+    the entries of ``meta`` (e.g. ``code``: the fingerprint of the code that made the set)."""
     from fts_mj.version import __version__
     from fts_mj.atomic import write_json
 
     folder = Path(folder)
     files = {n: {"bytes": (folder / n).stat().st_size, "sha256": _sha256(folder / n)} for n in sorted(names)}
-    write_json(folder / MANIFEST, {"fts_mj": __version__, "files": files})
+    write_json(folder / MANIFEST, {"fts_mj": __version__, **meta, "files": files})
     return folder / MANIFEST
 
 
@@ -163,7 +173,7 @@ def add_to_manifest(folder, name: str) -> None:
     """Record ``name``, just written into ``folder``, in its manifest (if the folder has one)."""
     m = read_manifest(folder)
     if m is not None:
-        write_manifest(folder, {*m["files"], name})
+        write_manifest(folder, {*m["files"], name}, **{k: v for k, v in m.items() if k not in ("fts_mj", "files")})
 
 
 def folder_state(folder) -> tuple[str, list[str]]:
@@ -215,10 +225,11 @@ class RunFolder:
     without ``publish()`` (an error, Ctrl-C, SIGTERM) deletes the staging folder: the folder keeps
     what it held."""
 
-    def __init__(self, out, scenario_toml: str, *, force: bool = False):
+    def __init__(self, out, scenario_toml: str, *, force: bool = False, code: str | None = None):
         self.out = Path(out)
         self.toml = scenario_toml
         self.force = force
+        self.code = code  # the fingerprint of the code writing the set, kept in its manifest
         self.lock = FolderLock(self.out)
         self.staging = self.out / f"{STAGING}{os.getpid()}"
         self.state = "empty"
@@ -253,10 +264,25 @@ class RunFolder:
         """Whether the folder held a complete run when it was locked (one a failed run must not replace)."""
         return self.state == "complete"
 
+    def complete_as(self, names) -> bool:
+        """Whether the folder already holds this very run, complete: a whole set of the same
+        scenario, made by the same code (``code``), with every file of ``names`` and a run that
+        finished (metrics.json ``complete``). Then there is nothing to recompute."""
+        if self.state != "complete" or self.code is None:
+            return False
+        m = read_manifest(self.out)
+        old = self.out / "scenario.toml"
+        try:
+            finished = json.loads((self.out / "metrics.json").read_text()).get("complete") is True
+        except (OSError, ValueError):
+            finished = False
+        return (m is not None and m.get("code") == self.code and set(names) <= set(m["files"]) and finished
+                and old.is_file() and old.read_text() == self.toml)
+
     def publish(self) -> list[Path]:
         """Move the staged outputs in as one set, replacing the old run's files; return their paths."""
         names = sorted(p.name for p in self.staging.iterdir() if p.name != MANIFEST)
-        write_manifest(self.staging, names)
+        write_manifest(self.staging, names, **({"code": self.code} if self.code else {}))
         old_dir = self.out / f"{OLD}{os.getpid()}"
         with _signals_held():
             replaced = set(folder_state(self.out)[1]) | {n for n in names if (self.out / n).exists()}

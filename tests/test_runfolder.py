@@ -41,9 +41,10 @@ def fts(*args, **kw):
 
 
 def stalled_writer(tmp_path, out, *extra):
-    """A ``fts-mj run`` into ``out``, stopped while writing its outputs (lock held)."""
+    """A ``fts-mj run --force`` into ``out`` (a folder already holding this run would be left as it
+    is without), stopped while writing its outputs (lock held)."""
     flag = tmp_path / f"writing-{time.monotonic_ns()}"
-    p = subprocess.Popen([sys.executable, "-c", STALL, str(flag), "run", "--out", str(out), *SHORT, *extra],
+    p = subprocess.Popen([sys.executable, "-c", STALL, str(flag), "run", "--out", str(out), *SHORT, "--force", *extra],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while not flag.exists():
@@ -103,6 +104,32 @@ def test_two_writers_at_once_never_mix_their_outputs(tmp_path):
     assert json.loads((out / "metrics.json").read_text())["t_final"] == t_final
 
 
+# ---- a rerun of a complete folder ---------------------------------------------------------------
+def test_a_complete_folder_is_not_recomputed_and_no_lock_file_is_left(tmp_path, capsys, monkeypatch):
+    """The same scenario, code and outputs: "already complete", exit 0, not a byte rewritten
+    (metrics.json holds the wall time, so a recompute would change it). --force, another
+    output asked for, or other code (another fingerprint) recompute."""
+    import fts_mj.studies.sweep as sweep
+
+    out = tmp_path / "run"
+    assert main(["run", "--out", str(out), *SHORT]) == 0
+    assert not (out / LOCK).exists()  # the writer removed its lock file
+    before = snapshot(out)
+    capsys.readouterr()
+    assert main(["run", "--out", str(out), *SHORT]) == 0
+    assert "already complete" in capsys.readouterr().out and snapshot(out) == before
+    assert sorted(p.name for p in out.iterdir()) == sorted(before)
+    assert main(["run", "--out", str(out), *SHORT, "--force"]) == 0
+    assert "already complete" not in capsys.readouterr().out and snapshot(out)["metrics.json"] != before["metrics.json"]
+    again = snapshot(out)
+    assert main(["run", "--out", str(out), *SHORT, "--csv"]) == 0  # an output the set lacks
+    assert "trajectory.csv" in snapshot(out) and snapshot(out)["metrics.json"] != again["metrics.json"]
+    again = snapshot(out)
+    monkeypatch.setattr(sweep, "code_fingerprint", lambda: "other code")
+    assert main(["run", "--out", str(out), *SHORT, "--csv"]) == 0
+    assert "already complete" not in capsys.readouterr().out and snapshot(out)["metrics.json"] != again["metrics.json"]
+
+
 # ---- --force and failed runs --------------------------------------------------------------------
 def test_force_with_a_failing_run_keeps_the_old_run_byte_identical(tmp_path, capsys):
     out = tmp_path / "run"
@@ -117,7 +144,7 @@ def test_force_with_a_failing_run_keeps_the_old_run_byte_identical(tmp_path, cap
     err = capsys.readouterr().err
     assert "diverged" in err and f"the run in {out} is kept" in err
     assert snapshot(out) == before
-    assert sorted(p.name for p in out.iterdir()) == sorted([*before, LOCK])  # no staging left
+    assert sorted(p.name for p in out.iterdir()) == sorted(before)  # no staging left, no lock file
 
 
 def test_force_replaces_the_old_set_entirely(tmp_path):
@@ -148,7 +175,7 @@ def test_killed_while_writing_then_the_identical_rerun_succeeds(tmp_path, sig):
         assert not list(out.rglob("*.part")) and not list(out.glob(".staging-*"))
     assert snapshot(out) == before  # the interrupted run left the old one whole
     assert main(["run", "--out", str(out), *SHORT]) == 0
-    assert sorted(p.name for p in out.iterdir()) == sorted([*before, LOCK]) and folder_state(out)[0] == "complete"
+    assert sorted(p.name for p in out.iterdir()) == sorted(before) and folder_state(out)[0] == "complete"
     same = lambda d: {k: v for k, v in d.items() if k not in ("metrics.json", MANIFEST)}  # noqa: E731 (wall time)
     assert same(snapshot(out)) == same(before)
 

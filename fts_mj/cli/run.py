@@ -14,7 +14,8 @@ def add_parser(sub, name):
     p = sub.add_parser(name, help="simulate a scenario (default: the paper's) and write its outputs")
     add_scenario_args(p)
     p.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
-    p.add_argument("--force", action="store_true", help="replace a folder's run by a different one (the old run stays until the new one is complete)")
+    p.add_argument("--force", action="store_true", help="replace a folder's run by a different one (the old run stays "
+                   "until the new one is complete), or recompute a folder that already holds this run complete")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-video", action="store_true", help="skip the video <out>/sync.mp4")
     p.add_argument("--csv", action="store_true",
@@ -24,10 +25,10 @@ def add_parser(sub, name):
 
 
 class _Progress:
-    def __init__(self, total_time: float):
+    def __init__(self, total_time: float, *, quiet: bool = False):
         from tqdm import tqdm
 
-        self.bar = tqdm(total=round(total_time, 3), unit="sim-s", desc="simulating", disable=None,
+        self.bar = tqdm(total=round(total_time, 3), unit="sim-s", desc="simulating", disable=True if quiet else None,
                         file=sys.stderr, bar_format="{desc} {bar} {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
         self.last = 0.0
         self.total_time = total_time
@@ -47,15 +48,25 @@ def main(args) -> int:
     from fts_mj.api import simulate
     from fts_mj.errors import DivergenceError
     from fts_mj.outputs import write_outputs
-    from fts_mj.runfolder import RunFolder, handle_sigterm
+    from fts_mj.runfolder import FIGURES, RunFolder, handle_sigterm
+    from fts_mj.studies.sweep import code_fingerprint
 
     handle_sigterm()
     scenario = scenario_from_args(args)
     out = Path(args.out)
+    # the files this command line writes: a folder holding them all, of this scenario and this
+    # code, is this run already
+    wanted = ["metrics.json", "trajectory.npz", "scenario.toml",
+              *([] if args.no_figures else [f"{f}.{fmt}" for f in FIGURES for fmt in args.figure_formats]),
+              *(["trajectory.csv"] if args.csv else []), *([] if args.no_video else ["sync.mp4"])]
     # locked for the whole run; outputs built in a staging folder and moved in as one set,
     # so a failed or interrupted run (or --force) never loses the run the folder held
-    with RunFolder(out, scenario.to_toml(), force=args.force) as folder:
-        bar = _Progress(scenario.sim.t_final)
+    with RunFolder(out, scenario.to_toml(), force=args.force, code=code_fingerprint()) as folder:
+        if not args.force and folder.complete_as(wanted):
+            print(f"{out}/ already complete: the same scenario, made by the same code, with every output asked for; "
+                  "nothing recomputed (--force recomputes)")
+            return 0
+        bar = _Progress(scenario.sim.t_final, quiet=getattr(args, "quiet", False))
         try:
             result = simulate(scenario, progress=bar)
         except DivergenceError as exc:
