@@ -325,3 +325,29 @@ def test_saturated_joints_are_marked(paper):
     assert red(marked) > red(plain) + 20
     unlimited = fts_mj.simulate(paper.replace({"sim.t_final": 0.3})).trajectory
     assert frame_states(paper, unlimited, [0.2], links=links)[0].saturated is None
+
+
+def test_a_row_of_jacos_is_framed_large_with_its_links_apart_and_the_leader_above_the_floor():
+    """Four Jacos in a row on the floor: the arms span at least half the frame's height; the
+    ring's links (1-2, 2-3, 3-4 and 4-1 along the row) are drawn apart (the middle of each is
+    clear of every other by 10 px); the leader's marker is wholly above the floor."""
+    from fts_mj.media.render import LEADER_RADIUS, FrameState
+
+    jaco = fts_mj.load_scenario("jaco")
+    links = [(0, 1), (1, 2), (2, 3), (3, 4), (1, 4)]
+    x = np.array(jaco.initial.x, dtype=float)
+    state = FrameState(t=0.0, x=x, x0=np.array(jaco.leader.position, dtype=float), links=np.zeros(len(links), bool),
+                       communicating=False, error=0.0)
+    with SceneRenderer(jaco, links=links, width=640, height=360) as r:
+        r.render(state, hud=False)  # poses the arms (mj_forward)
+        on_arms = r.model.geom_bodyid > 0  # every geom of a body, not the floor's
+        rows = r.project(r.data.geom_xpos[on_arms])[:, 1]  # the geoms' centres: a lower bound of the extent
+        assert 0 <= rows.min() and rows.max() <= r.height and rows.max() - rows.min() >= 0.5 * r.height, rows
+        assert r.leader_pos[2] - LEADER_RADIUS > 0.0
+        paths = {ab: r.project(r.link_path(*ab)) for ab in links[1:]}
+        for ab, path in paths.items():
+            middle = path[len(path) // 2] if len(path) > 2 else path.mean(axis=0)
+            for other, q in paths.items():
+                if other != ab:
+                    dense = np.concatenate([np.linspace(p0, p1, 20) for p0, p1 in zip(q[:-1], q[1:])])
+                    assert np.linalg.norm(dense - middle, axis=1).min() > 10.0, (ab, other)

@@ -224,7 +224,7 @@ def study_figure(rows, x: str, *, metrics=("settling_time_position", "tail_veloc
         n = len(metrics)
         cols = n if w > 5 else 1
         nrows = -(-n // cols)
-        fig = new_figure(figsize=(w, height or (2.3 * nrows + 0.35 * (1 + len(series) // 3))))
+        fig = new_figure(figsize=(w, height or (2.3 * nrows + 0.18 * (1 + len(series)))))
         axes = np.atleast_1d(fig.subplots(nrows, cols, squeeze=False).ravel())
         xs_all = sorted({xpos(r[x]) for r in rows})
         span = (xs_all[-1] - xs_all[0]) if len(xs_all) > 1 else 1.0
@@ -243,7 +243,7 @@ def study_figure(rows, x: str, *, metrics=("settling_time_position", "tail_veloc
                 ax.fill_between(xs, st[:, 1], st[:, 2], color=col, alpha=0.15, lw=0)
                 bad = ~np.isfinite(st[:, 0])
                 if settling and bad.any():  # side by side in the "never" row: no mark hides another
-                    dodge = (k - (len(series) - 1) / 2) * 0.018 * span
+                    dodge = (k - (len(series) - 1) / 2) * 0.028 * span
                     ax.plot(xs[bad] + dodge, np.full(bad.sum(), never_y), linestyle="none", marker=mk, color=col,
                             mfc="none", mew=1.0, clip_on=False)
             ax.set_ylabel(METRIC_LABELS.get(metric, metric))
@@ -266,13 +266,15 @@ def study_figure(rows, x: str, *, metrics=("settling_time_position", "tail_veloc
                     ax.set_ylim(lo / 1.6, hi * 1.6)  # from the data only: nothing far off squashes it
                     log_axis_labels(ax)
             if numeric and len(xs_all) > 1:
-                pad = 0.06 * span
+                pad = 0.06 * span + 0.028 * span * (len(series) - 1) / 2  # room for the shifted "never" marks
                 ax.set_xlim(xs_all[0] - pad, xs_all[-1] + pad)
         for ax in axes[n:]:
             ax.set_visible(False)
         handles, labels = axes[0].get_legend_handles_labels()
-        if any(labels):
-            fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4 if w > 5 else 2))
+        if any(labels):  # columns as wide as the longest entry allows
+            longest = max(len(t) for t in labels)
+            ncol = max(1, min(len(labels), int(w / (0.3 + 0.055 * longest))))
+            fig.legend(handles, labels, loc="outside lower center", ncol=ncol)
     return fig
 
 

@@ -44,6 +44,16 @@ STATUS_OFF = (120, 120, 120)
 HUD_TEXT = (255, 255, 255)
 SKY = ((0.97, 0.98, 1.0), (0.78, 0.82, 0.9))  # gradient, top to horizon
 MARGIN = 0.25  # [m] free space around what the camera frames
+# arms standing in a row on the floor (model.layout = "row") are filmed from the front-left and
+# above, so that a long row fills the frame's height, not only its width; the links between them
+# are drawn as arcs rising from the floor behind the row, each as high as its span makes it, so
+# that the links of a row (a ring's 4-1 along 1-2, 2-3, 3-4) never lie on top of one another
+ROW_AZIMUTH = 62.0  # [deg] the camera's view direction from the row's normal (+y) toward +x
+ROW_ELEVATION = 10.0  # [deg] the camera looks down by this angle
+ROW_FOVY = 18.0  # [deg] a long lens from afar: the far arms are drawn nearly as large as the near ones
+ROW_LATERAL = 0.4  # the arms' sideways extent framed, in units of their reach (they stand upright)
+ROW_ARC = 0.15  # an arc's height per metre of the link's span
+ROW_ARC_SEGMENTS = 12
 # the first legend that fits the frame's width is drawn
 LEGENDS = ("ghost: leader's pose x0(t) on every arm   gold link: delivering   grey link: rest",
            "ghost: leader's pose x0(t)   gold: delivering   grey: rest",
@@ -208,10 +218,18 @@ class SceneRenderer:
         self.last_boxes: dict[str, tuple[int, int, int, int]] = {}
 
     # ---- layout -------------------------------------------------------------------------
+    @property
+    def row(self) -> bool:
+        """Arms in a row on the floor (filmed obliquely, links drawn as arcs), not a wall grid."""
+        return self.scenario.model.layout == "row"
+
     def _leader_position(self) -> np.ndarray:
-        """Left of the grid, level with the top row: clear of every arm's workspace."""
+        """Left of the grid, level with the top row: clear of every arm's workspace. Left of a
+        row on the floor, at a third of the arms' height: above the floor, not in it."""
         lo = self.bases.min(axis=0)
         top = self.bases[:, 2].max()
+        if self.row:  # before the first arm, behind the row: it hides no arm from the front-left
+            return np.array([lo[0] - 0.5 * self.reach, EDGE_DEPTH + self.reach, top + max(self.reach / 3, 2 * LEADER_RADIUS)])
         return np.array([lo[0] - self.reach - 0.6, EDGE_DEPTH, top])
 
     def _hud_bands(self) -> tuple[int, int]:
@@ -224,6 +242,8 @@ class SceneRenderer:
     def _frame_camera(self) -> None:
         """Move the camera (its orientation kept: facing the x-z plane) so that the arms'
         workspaces and the leader marker fill the rows between the HUD and the legend."""
+        if self.row:
+            return self._frame_row()
         m = self.model
         lo = np.minimum(self.bases.min(axis=0) - self.reach, self.leader_pos - LEADER_RADIUS)
         lo[2] = max(lo[2], 0.0)  # nothing below the floor (z = 0) needs framing: arms standing on it
@@ -241,11 +261,79 @@ class SceneRenderer:
         shift = (top + rows / 2 - self.height / 2) * dist / f
         m.cam_pos[self.cam_id] = ((lo[0] + hi[0]) / 2, -dist, (lo[2] + hi[2]) / 2 + shift)
 
+    def _frame_row(self) -> None:
+        """Aim the camera at a row of arms from the front-left and above (:data:`ROW_AZIMUTH`,
+        :data:`ROW_ELEVATION`) and place it as near as the arms, the leader marker and the links'
+        arcs allow, all inside the rows between the HUD and the legend (perspective included)."""
+        import mujoco
+
+        m = self.model
+        az, el = math.radians(ROW_AZIMUTH), math.radians(ROW_ELEVATION)
+        fwd = np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), -math.sin(el)])
+        right = np.cross(fwd, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, fwd)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.column_stack([right, up, -fwd]).ravel())
+        m.cam_quat[self.cam_id] = quat
+        m.cam_fovy[self.cam_id] = ROW_FOVY
+        side = ROW_LATERAL * self.reach
+        pts = [self.leader_pos + d for d in (np.eye(3) * LEADER_RADIUS).tolist() + (-np.eye(3) * LEADER_RADIUS).tolist()]
+        for b in self.bases:
+            for dx in (-side, side):
+                for dy in (-side, side):
+                    for z in (b[2], b[2] + self.reach):
+                        pts.append(np.array([b[0] + dx, b[1] + dy, z]))
+        for a, b in self.links:
+            pts += list(self.link_path(a, b))
+        pts = np.array(pts)
+        centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
+        rel = pts - centre
+        xr, yu, zf = rel @ right, rel @ up, rel @ fwd
+        top, bottom = self._hud_bands()
+        rows = self.height - top - bottom
+        if rows < self.height / 2:
+            top = bottom = 0
+            rows = self.height
+        f = (self.height / 2) / math.tan(math.radians(m.cam_fovy[self.cam_id]) / 2)
+        target = self.height / 2 - (top + rows / 2)  # the free rows' centre, up from the frame's centre [px]
+
+        def place(dist):  # the camera's offsets (right, up) that centre the content, and whether it fits
+            a = b = 0.0
+            for _ in range(4):
+                depth = dist + zf
+                if (depth <= 0.05).any():
+                    return a, b, False
+                u, v = f * (xr - a) / depth, f * (yu - b) / depth
+                a += (u.min() + u.max()) / 2 * dist / f
+                b += ((v.min() + v.max()) / 2 - target) * dist / f
+            depth = dist + zf
+            u, v = f * (xr - a) / depth, f * (yu - b) / depth
+            return a, b, (u.max() - u.min() <= self.width - 2 * self.hud_margin and v.max() - v.min() <= rows)
+
+        lo_d, hi_d = 0.1, 10.0 * (np.ptp(pts, axis=0).max() + 1.0)
+        for _ in range(50):  # bisection: the nearest distance that still fits
+            mid = (lo_d + hi_d) / 2
+            lo_d, hi_d = (lo_d, mid) if place(mid)[2] else (mid, hi_d)
+        a, b, _ = place(hi_d)
+        m.cam_pos[self.cam_id] = centre - hi_d * fwd + a * right + b * up
+
+    def link_path(self, a: int, b: int) -> np.ndarray:
+        """(k, 3) points [m] along which the link between nodes a and b is drawn: a straight
+        segment, or in a row of arms an arc behind the row, as high as its span makes it."""
+        pa, pb = self.node_position(a), self.node_position(b)
+        if not self.row or a == 0 or b == 0:
+            return np.array([pa, pb])
+        s = np.linspace(0.0, 1.0, ROW_ARC_SEGMENTS + 1)[:, None]
+        bulge = ROW_ARC * abs(pb[0] - pa[0]) * np.sin(np.pi * s)
+        return pa + (pb - pa) * s + bulge * np.array([0.0, 0.0, 1.0])
+
     def node_position(self, node: int) -> np.ndarray:
         """Where a graph node is drawn: 0 the leader marker, i the base of arm i (behind it)."""
         if node == 0:
             return self.leader_pos
-        return self.bases[node - 1] + np.array([0.0, EDGE_DEPTH, 0.0])
+        # on a floor, the links lie on it (their radius above it), not half in it
+        return self.bases[node - 1] + np.array([0.0, EDGE_DEPTH, EDGE_WIDTH_ON if self.row else 0.0])
 
     # ---- camera projection (for labels and for tests) ---------------------------------------
     def project(self, points) -> np.ndarray:
@@ -301,8 +389,10 @@ class SceneRenderer:
             state = link_state(bool(on), None if ages is None else float(ages[e]))
             rgba, width = {"delivering": (EDGE_ON, EDGE_WIDTH_ON), "dropped": (EDGE_OFF, EDGE_WIDTH_OFF),
                            "held": (held_rgba(float(ages[e])) if state == "held" else None, EDGE_WIDTH_HELD)}[state]
-            g = self._add_geom(cap, rgba, connect=(self.node_position(a), self.node_position(b)), width=width)
-            g.transparent = rgba[3] < 1
+            path = self.link_path(a, b)
+            for p, q in zip(path[:-1], path[1:]):
+                g = self._add_geom(cap, rgba, connect=(p, q), width=width)
+                g.transparent = rgba[3] < 1
         self._add_geom(mujoco.mjtGeom.mjGEOM_SPHERE, LEADER_RGBA, size=(LEADER_RADIUS, 0, 0), pos=self.leader_pos)
 
     def _add_saturation(self, saturated: np.ndarray) -> None:
@@ -360,7 +450,8 @@ class SceneRenderer:
                         continue
                     label = age_text(age)
                     w, h = text_size(label, s)
-                    u, v = self.project((self.node_position(a) + self.node_position(b)) / 2)[0]
+                    path = self.link_path(a, b)
+                    u, v = self.project(path[len(path) // 2] if len(path) > 2 else path.mean(axis=0))[0]
                     draw_label(frame, label, int(round(u - w / 2)) - 2, int(round(v - h / 2)) - 2, s,
                                color=AGE_TEXT if not state.links[e] else (110, 80, 0), background=(255, 255, 255),
                                opacity=0.8, pad=2)
