@@ -17,43 +17,70 @@ import nbformat
 NOTEBOOK = Path(__file__).with_name("paper.ipynb")
 
 CELLS = [
-    ("md", """# fts-mj: the paper's scenario in a notebook
+    ("md", """# fts-mj: the paper's scenario, a law of your own, a comparison and a figure
 
 Four two-link arms follow a virtual leader under aperiodically intermittent communication
-(the paper's Section 4). This notebook runs a shortened version (2 s instead of 15 s, so it
-executes in seconds), plots it, changes the communication topology, and sweeps one gain over
-two values. Every key a scenario accepts is listed by `fts-mj keys`."""),
+(the paper's Section 4). This notebook runs the paper's scenario long enough to synchronize,
+writes a law of its own (a plug-in class in a file), compares it with the paper's law with
+ideal links and under 20 % message loss and a 2 ms delay, and draws a figure for a paper.
+Every key a scenario accepts is listed by `fts-mj keys`."""),
     ("code", """%matplotlib inline
-import warnings
-
 import fts_mj
-from fts_mj.analysis.plots import estimator_figure, position_figure
+from fts_mj.analysis.plots import series_figure, study_figure
 
-# plotting functions return matplotlib Figures, which the notebook shows inline;
-# a 2 s run rests for 3/4 of its first cycle, beyond what Theorem 2 covers: fts-mj says so
-# with a TheoryWarning, which is expected here
-warnings.simplefilter("ignore", fts_mj.TheoryWarning)
-
-# the paper's scenario, shortened: rest intervals past the end are cut there
-scenario = fts_mj.load_scenario(overrides={"sim.t_final": 2.0})
+# the paper's scenario, all 15 s of it: the arms synchronize with the leader at about 6.5 s
+scenario = fts_mj.load_scenario()
 result = fts_mj.simulate(scenario)
 result"""),
-    ("code", """# Fig. 4 of the paper: joint angles and the leader (rest intervals shaded)
-position_figure(result.trajectory, result.metrics["rest_intervals"])"""),
-    ("code", """# the same run on a complete graph: every follower hears every other
-complete = fts_mj.simulate(scenario.replace({"network.topology": "complete"}))
-for name, r in (("ring", result), ("complete", complete)):
-    print(f"{name:8s} final position error {r.metrics['final_position_error']:.3e} rad, "
-          f"lambda_min(H) = {r.metrics['lambda_min_H']:.3f}")"""),
-    ("code", """# a sweep of two values of the gain k1 (what `fts-mj sweep --vary gains.k1=4,8` runs, here in-process)
-rows = []
-for k1 in (4.0, 8.0):
-    m = fts_mj.simulate(scenario.replace({"gains.k1": k1})).metrics
-    rows.append((k1, m["final_position_error"], m["max_abs_torque"]))
-    print(f"k1 = {k1:g}: final position error {m['final_position_error']:.3e} rad, max |tau| {m['max_abs_torque']:.1f} N m")
-assert len(rows) == 2"""),
-    ("code", """# Fig. 3: the velocity estimator's error (log scale); given a path, the figure is also saved
-estimator_figure(result.trajectory, result.metrics["rest_intervals"])"""),
+    ("code", """# the largest position error over arms and joints, rest intervals shaded (IEEE single column)
+series_figure(result.trajectory, "position_error", result.metrics["rest_intervals"])"""),
+    ("md", """## A law of your own
+
+A law is a class with `send` (what a follower tells its neighbours) and `torque`; its `name`
+is how tables and legends call it. This one is linear PD consensus, written to a file so that
+the worker processes of a comparison can import it."""),
+    ("code", """%%writefile my_law.py
+import numpy as np
+
+from fts_mj.control.law import Exchange, Law, Param
+
+
+class PD(Law):
+    \"\"\"tau_i = M_i u_i + h_i, u_i = -sum_j a_ij [kp (x_i - x_j) + kd (xd_i - xd_j)] over the messages delivered.\"\"\"
+
+    name = "PD consensus"
+    exchanges = (Exchange("G"),)
+    params = {"kp": Param(20.0, "gain on position disagreement [1/s^2]", low=0.0),
+              "kd": Param(10.0, "gain on velocity disagreement [1/s]", low=0.0)}
+
+    def send(self, exchange, state, inbox):
+        return {"x": state.x, "xd": state.xd}
+
+    def torque(self, state, inbox):
+        u = np.zeros(self.agent.dof)
+        for m in inbox[0]:  # nothing is delivered during rest: the arm coasts
+            a = self.agent.weights[m.sender]
+            u -= a * (self.p.kp * (state.x - m.payload["x"]) + self.p.kd * (state.xd - m.payload["xd"]))
+        return state.M @ u + state.h"""),
+    ("md", """## The two laws compared, with ideal and with impaired links
+
+`fts_mj.compare` is `fts-mj compare` in Python: the same keywords, the same table (a pandas
+DataFrame, one row per run). Cases run alongside the varied key: each case at each rest ratio,
+its keys applied together. The runs stay in `out`, so running the cell again computes nothing."""),
+    ("code", """table, records = fts_mj.compare(
+    laws=["paper", "my_law.py:PD"],
+    vary={"schedule.rest_ratio": [0.3, 0.6]},
+    cases={"ideal": {}, "impaired": {"links.loss": "bernoulli", "links.loss_rate": 0.2,
+                                     "links.delay": "constant", "links.delay_min": 0.002}},
+    overrides={"sim.t_final": 8.0}, tail=2.0, out="runs/notebook-compare", progress=False)
+table[["law", "case", "schedule.rest_ratio", "settling_time_position", "tail_velocity_error", "rms_torque"]]"""),
+    ("code", """# the figure for the paper: settling time and residual against the rest ratio, per law and case
+# (a run that never settles is marked in the "never" row); saved as a vector PDF as well
+from fts_mj.analysis.plots import save_paper_figure
+
+fig = study_figure(table, "schedule.rest_ratio", width="double")
+save_paper_figure(fig, "laws.pdf")
+fig"""),
 ]
 
 

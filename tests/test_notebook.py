@@ -27,13 +27,17 @@ def test_notebook_executes_and_shows_its_figures(tmp_path, monkeypatch):
     nb = nbformat.read(NOTEBOOK, as_version=4)
     # the kernel imports this checkout's fts_mj, whatever is installed
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
+    client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                                      resources={"metadata": {"path": str(tmp_path)}})
     client.execute()  # raises CellExecutionError, naming the cell, if any cell fails
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
     images = [o for o in outputs if "image/png" in o.get("data", {})]
-    assert len(images) == 2  # Fig. 4 and Fig. 3, shown inline from the returned Figures
+    assert len(images) == 2  # the position error and the comparison, shown inline from the returned Figures
     text = "".join(o.get("text", "") + o.get("data", {}).get("text/plain", "") for o in outputs)
-    assert "Result(complete: 4 arms, 2000 logged steps" in text
-    assert "complete final position error" in text and text.count("k1 = ") == 2
+    # long enough to synchronize: the paper's settling time (the anchor of tests/test_paper_anchor.py)
+    assert "Result(complete: 4 arms, 15000 logged steps" in text and "settling: position 6.504 s" in text
+    assert "Writing my_law.py" in text
+    table = next(o["data"]["text/plain"] for o in outputs if "schedule.rest_ratio" in o.get("data", {}).get("text/plain", ""))
+    assert table.count("PD consensus") == 4 and table.count("impaired") == 4  # 2 laws x 2 cases x 2 values
+    assert (tmp_path / "laws.pdf").read_bytes().startswith(b"%PDF")
