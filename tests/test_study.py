@@ -151,3 +151,36 @@ def test_label_errors_are_one_line(tmp_path):
 
     with pytest.raises(LawError, match="two laws are labelled 'x'"):
         law_labels(["paper", "linear"], {"paper": "x", "linear": "x"})
+
+
+def test_plot_draws_series_study_and_torque_figures_in_the_paper_style(cli_compare, tmp_path, capsys):
+    import numpy as np
+    import pandas as pd
+
+    from fts_mj.analysis.plots import series_figure, study_figure
+    from fts_mj.trajectory import Trajectory
+
+    _tmp, out = cli_compare
+    npz = out / pd.read_csv(out / "compare.csv")["trajectory"][0]
+    assert main(["plot", "series", str(npz), "--array", "x", "--agents", "1,2", "--joints", "1",
+                 "--out", str(tmp_path / "s.pdf")]) == 0
+    assert main(["plot", "study", str(out), "--width", "double", "--out", str(tmp_path / "t.pdf")]) == 0
+    assert main(["plot", "torque", str(npz), "--out", str(tmp_path / "q.svg")]) == 0
+    assert all((tmp_path / f).read_bytes().startswith(m) for f, m in (("s.pdf", b"%PDF"), ("t.pdf", b"%PDF"),
+                                                                       ("q.svg", b"<?xml")))
+    capsys.readouterr()
+    assert main(["plot", "series", str(npz), "--array", "nope", "--out", str(tmp_path / "x.pdf")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--array 'nope' is not a logged array" in err and len(err.splitlines()) == 1
+    fig = series_figure(Trajectory.load(npz), "x", [(0.1, 0.2)], agents=[1, 2], joints=[1])
+    ax = fig.axes[0]
+    assert tuple(fig.get_size_inches())[0] == 3.5 and ax.yaxis.label.get_fontfamily()[0] == "serif"
+    assert "[rad]" in ax.get_ylabel() and "[s]" in ax.get_xlabel() and ax.get_title() == ""
+    assert [t.get_text() for lg in fig.legends for t in lg.get_texts()] == ["rest (no communication)", "arm 1",
+                                                                            "arm 2", "leader"]
+    # two laws that never settle at the same rest ratios: their marks in the "never" row lie apart
+    rows = [{"law": law, "schedule.rest_ratio": x, "seed": 0, "t_final": 1.0, "settling_time_position": None,
+             "tail_velocity_error": 0.1} for law in ("a", "b") for x in (0.2, 0.4)]
+    marks = [np.asarray(line.get_xdata()) for line in study_figure(rows, "schedule.rest_ratio").axes[0].lines
+             if line.get_linestyle() == "None"]
+    assert len(marks) == 2 and (np.abs(marks[0] - marks[1]) > 0.005).all()
