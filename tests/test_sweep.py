@@ -134,3 +134,18 @@ def test_warnings_that_differ_only_in_numbers_are_reported_once_with_a_count():
                "d": {"metrics": {"warnings": []}}}
     out = counted_notes(records, "warnings", 4)
     assert out == ["delay: outside Theorem 2 (in 1 of 4 runs)", "loss at rate 0.1: outside Theorem 2 (in 3 of 4 runs)"]
+
+
+def test_a_far_off_bound_does_not_squash_the_measured_settling_times(tmp_path):
+    """A bound of 1565 s beside settling times of 5-8 s in 15 s runs: the axis spans the data and
+    the run's end, and the bound's legend entry says it runs off the axis and how far."""
+    from fts_mj.studies.sweep import Vary, sweep_figures
+
+    rows = [{"schedule.rest_ratio": eps, "seed": seed, "t_final": 15.0, "settling_time_position": 5.0 + eps + seed,
+             "settling_time_velocity": 7.0 + eps, "bound_T": b, "bound_T_best": b / 2, "tail_velocity_error": 1e-3,
+             "complete": True, "rest_ratio_max": None} for eps, b in ((0.2, 20.0), (0.5, 1565.0)) for seed in (0, 1)]
+    ax = sweep_figures(rows, [Vary("schedule.rest_ratio", (0.2, 0.5))], tmp_path, paths=False)[0].axes[0]
+    lo, hi = ax.get_ylim()
+    assert lo == pytest.approx(5.2 / 1.6) and hi == pytest.approx(1.6 * 15.0)
+    labels = [line.get_label() for line in ax.get_lines()]
+    assert "bound (26), scenario's l1, l2 (off the axis, up to 1565 s)" in labels

@@ -682,6 +682,16 @@ def sweep_figures(rows: list[dict], varies: list[Vary], out: Path, *, formats=("
     ax.axhline(t_end, color="0.5", lw=1, label=f"end of the run ({t_end:g} s)")
     ax.set_yscale("log")
     _theory_lines(ax, rows, key, numeric)
+    # the axis spans the measured times and the run's end: a bound far above them would squash
+    # the data, so it runs off the axis and its legend entry says how far
+    seen = [float(r[m]) for r in rows for m in ("settling_time_position", "settling_time_velocity")
+            if r[m] is not None and float(r[m]) > 0]
+    top = 1.6 * max([t_end, *seen])
+    ax.set_ylim(min([t_end, *seen]) / 1.6, top)
+    for line in ax.get_lines():
+        y = np.asarray(line.get_ydata(), dtype=float)
+        if line.get_label().startswith("bound") and np.isfinite(y).any() and np.nanmax(y) > top:
+            line.set_label(f"{line.get_label()} (off the axis, up to {np.nanmax(y):.4g} s)")
     lo, hi = ax.get_ylim()
     for n, (label, points) in enumerate(series):  # runs whose median never settled: marks at the top
         xs = np.array([xpos(p[0]) for p in points])
