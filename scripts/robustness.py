@@ -59,6 +59,9 @@ def main() -> None:
     ap.add_argument("--figure", default=None, help="write the figure there (e.g. docs/robustness.png)")
     ap.add_argument("--t-final", type=float, default=15.0, help="run length [s] (the paper's 15 s by default)")
     args = ap.parse_args()
+    from fts_mj.cli import one_line_warnings
+
+    one_line_warnings("robustness.py")  # each warning once, one line, no source path
     base = fts_mj.load_scenario().replace({"sim.t_final": args.t_final})
     tol = base.metrics.tol_position
     results = {}
