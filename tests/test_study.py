@@ -184,3 +184,37 @@ def test_plot_draws_series_study_and_torque_figures_in_the_paper_style(cli_compa
     marks = [np.asarray(line.get_xdata()) for line in study_figure(rows, "schedule.rest_ratio").axes[0].lines
              if line.get_linestyle() == "None"]
     assert len(marks) == 2 and (np.abs(marks[0] - marks[1]) > 0.005).all()
+
+
+def test_a_study_file_of_a_sweep_with_cases_runs_and_a_rerun_computes_nothing(tmp_path, capsys):
+    """No laws: a sweep of the scenario's own law, two cases x two values = 4 rows with a case
+    column; the study file is copied beside its table; the rerun resumes every run."""
+    study = tmp_path / "s.toml"
+    study.write_text('tail = 0.2\n[set]\n"sim.t_final" = 0.5\n"schedule.clip_to_run" = true\n"schedule.mu" = 0.4\n'
+                     '[vary]\n"schedule.rest_ratio" = [0.2, 0.3]\n[cases.ideal]\n[cases.lossy]\n'
+                     'links.loss = "bernoulli"\nlinks.loss_rate = 0.2\n')
+    out = tmp_path / "out"
+    assert main(["study", str(study), "--out", str(out), "--workers", "1", "--no-plots"]) == 0
+    assert "4 runs" in capsys.readouterr().out
+    lines = (out / "results.csv").read_text().splitlines()
+    assert lines[0].startswith("case,schedule.rest_ratio,seed,") and len(lines) == 5
+    assert [line.split(",")[:2] for line in lines[1:]] == [["ideal", "0.2"], ["ideal", "0.3"], ["lossy", "0.2"],
+                                                           ["lossy", "0.3"]]
+    assert (out / "study.toml").read_text() == study.read_text()
+    assert main(["study", str(study), "--out", str(out), "--workers", "1", "--no-plots"]) == 0
+    assert "4 found in" in (again := capsys.readouterr().out) and "0 computed" in again
+
+
+def test_the_public_api_is_listed_and_printed_briefly(paper):
+    import pydoc
+
+    import fts_mj
+    from conftest import blank_trajectory
+
+    assert {"simulate", "Result", "Trajectory", "sweep", "compare", "study"} <= set(dir(fts_mj))
+    text = pydoc.render_doc(fts_mj, renderer=pydoc.plaintext)
+    assert all(f"{name}(" in text for name in ("simulate", "sweep", "compare", "study"))
+    shown = repr(blank_trajectory(5, 4))
+    assert len(shown.splitlines()) <= 4 and "array(" not in shown and "4 arms x 2 joints, 5 logged steps" in shown
+    assert paper.replace({"sim.t_final": 2.0}).source.endswith("paper.toml with sim.t_final replaced")
+    assert paper.replace().source == paper.source
