@@ -14,6 +14,11 @@ A folder written by ``fts-mj run`` (or ``video``, ``sweep``) holds:
 The moves of a publish take milliseconds, with SIGINT and SIGTERM held back; a SIGKILL in
 between is repaired by the next writer (the staged set is complete, so it is moved in).
 Whatever a killed writer left (staging folders, ``.part`` files) is removed by the next one.
+
+Only the set's own files are ever replaced: run-file names with neither a manifest nor a
+scenario.toml (a user's own files), a file a complete run's manifest does not list, and links,
+FIFOs or devices of a run file's name are refused in one line (:class:`RunFolder`). Every file
+moves in through the one writer, :mod:`fts_mj.atomic`.
 """
 from __future__ import annotations
 
@@ -88,17 +93,28 @@ class FolderLock:
         folder = self.folder
         if folder.exists() and not folder.is_dir():
             raise OutputError(f"{self.option} {str(folder)!r} exists and is not a folder")
+        if folder.is_symlink() and not folder.exists():  # mkdir would say "File exists"
+            raise OutputError(f"{self.option} {str(folder)!r} is a symbolic link to nothing, or a loop of links: "
+                              "remove it, or choose another folder")
+        from fts_mj.atomic import open_lock
+
+        self.made = not folder.exists()  # made here: removed again if nothing was put in it
         while True:
             try:
                 folder.mkdir(parents=True, exist_ok=True)
-                fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+                fd = open_lock(folder / LOCK)  # never through a link: it would truncate the file linked to
             except OSError as exc:
                 raise OutputError(f"{self.option} {str(folder)!r} cannot be used: {exc.strerror}") from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
-                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
                 os.close(fd)
+                if not holder:  # the writer released and emptied it, but a child it forked still holds the lock
+                    raise OutputError(f"{self.option} {str(folder)!r} is locked by a process that left no pid: a "
+                                      f"child that a finished fts-mj process forked (a plug-in law's, say) still "
+                                      f"holds {str(folder / LOCK)!r}; end it (fuser -k {str(folder / LOCK)!r}) or "
+                                      "choose another folder") from None
                 raise OutputError(f"{self.option} {str(folder)!r} is being written by another fts-mj process "
                                   f"(pid {holder}); wait for it to finish or choose another folder") from None
             try:  # the writer before us removes the file when it is done: lock the one at the path now
@@ -114,11 +130,16 @@ class FolderLock:
         return self
 
     def release(self) -> None:
-        """Release the lock and remove the lock file (a finished writer leaves none behind); does
-        nothing when not held."""
+        """Release the lock and remove the lock file (a finished writer leaves none behind; a folder
+        it made and put nothing in goes too); does nothing when not held."""
         if self.fd is not None:
             with contextlib.suppress(OSError):
+                os.ftruncate(self.fd, 0)  # no pid of a finished writer left behind
+            with contextlib.suppress(OSError):
                 os.unlink(self.folder / LOCK)  # while held: a writer that opened it retries (see acquire)
+            if getattr(self, "made", False):
+                with contextlib.suppress(OSError):
+                    self.folder.rmdir()  # only when empty: a writer refused before it wrote anything
             os.close(self.fd)  # the kernel releases the flock
             self.fd = None
 
@@ -145,15 +166,23 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def write_manifest(folder, names, **meta) -> Path:
-    """``folder/manifest.json`` listing ``names`` (files in ``folder``) with bytes and SHA-256, and
-    the entries of ``meta`` (e.g. ``code``: the fingerprint of the code that made the set)."""
+def _entry(path: Path) -> dict:
+    """A manifest's line for the file ``path``: its bytes and SHA-256."""
+    return {"bytes": path.stat().st_size, "sha256": _sha256(path)}
+
+
+def write_manifest(folder, names, *, kept_in=None, kept=(), code: str | None = None) -> Path:
+    """``folder/manifest.json`` listing ``names`` (files in ``folder``) and ``kept`` (files in
+    the folder ``kept_in``, staying where they are) with bytes and SHA-256, and ``code``: the
+    fingerprint of the code that made the set, when given."""
     from fts_mj.version import __version__
     from fts_mj.atomic import write_json
 
     folder = Path(folder)
-    files = {n: {"bytes": (folder / n).stat().st_size, "sha256": _sha256(folder / n)} for n in sorted(names)}
-    write_json(folder / MANIFEST, {"fts_mj": __version__, **meta, "files": files})
+    files = {n: _entry(folder / n) for n in names}
+    files.update({n: _entry(Path(kept_in) / n) for n in kept})
+    write_json(folder / MANIFEST, {"fts_mj": __version__, **({"code": code} if code else {}),
+                                   "files": dict(sorted(files.items()))})
     return folder / MANIFEST
 
 
@@ -164,27 +193,21 @@ def read_manifest(folder) -> dict | None:
         m = json.loads((folder / MANIFEST).read_text())
         files = m["files"]
         ok = all((folder / n).stat().st_size == f["bytes"] for n, f in files.items())
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
     return m if ok else None
-
-
-def add_to_manifest(folder, name: str) -> None:
-    """Record ``name``, just written into ``folder``, in its manifest (if the folder has one)."""
-    m = read_manifest(folder)
-    if m is not None:
-        write_manifest(folder, {*m["files"], name}, **{k: v for k, v in m.items() if k not in ("fts_mj", "files")})
 
 
 def folder_state(folder) -> tuple[str, list[str]]:
     """("empty" | "complete" | "incomplete", the run files present).
 
-    complete: a manifest whose files are all there; incomplete: run files without one."""
+    complete: a manifest whose files are all there (the files it lists); incomplete: run files
+    without one (a link of a run file's name counts as present, whatever it points to)."""
     folder = Path(folder)
     m = read_manifest(folder)
     if m is not None:
         return "complete", sorted(m["files"])
-    present = [f for f in RUN_FILES if (folder / f).exists()]
+    present = [f for f in RUN_FILES if os.path.lexists(folder / f)]
     return ("incomplete" if present else "empty"), present
 
 
@@ -206,12 +229,14 @@ def recover(folder) -> None:
 
 
 def _move_in(staging: Path, folder: Path) -> None:
-    """Move the staged files into ``folder``, the manifest last."""
+    """Move the staged files into ``folder`` through the writer, the manifest last."""
+    from fts_mj.atomic import move_in
+
     names = sorted(p.name for p in staging.iterdir() if p.name != MANIFEST)
     for n in names:
-        os.replace(staging / n, folder / n)
+        move_in(staging / n, folder / n)
     if (staging / MANIFEST).exists():
-        os.replace(staging / MANIFEST, folder / MANIFEST)
+        move_in(staging / MANIFEST, folder / MANIFEST)
 
 
 # -- a run folder ----------------------------------------------------------------------------------
@@ -223,16 +248,28 @@ class RunFolder:
     leftovers and refuses (OutputError) a folder holding a run of another scenario unless
     ``force``; the outputs go to ``f.staging``; ``f.publish()`` moves them in. Leaving the block
     without ``publish()`` (an error, Ctrl-C, SIGTERM) deletes the staging folder: the folder keeps
-    what it held."""
+    what it held.
 
-    def __init__(self, out, scenario_toml: str, *, force: bool = False, code: str | None = None):
+    Refused whatever ``force`` says, since they are not fts-mj's to replace: run-file names that
+    are links, FIFOs or devices; run files with neither a manifest nor a scenario.toml (a user's
+    own ``sync.mp4`` in ``--out .``); beside a complete run, a file its manifest does not list
+    of a name the new set writes.
+
+    ``adding=True`` (a video added to its run): when the folder holds a complete run of the same
+    scenario, the staged files join that run's set, whose other files stay; otherwise (an empty
+    folder, or ``force`` over another run) the set is the staged files and the scenario.toml."""
+
+    def __init__(self, out, scenario_toml: str, *, force: bool = False, adding: bool = False,
+                 code: str | None = None):
         self.out = Path(out)
         self.toml = scenario_toml
         self.force = force
+        self.adding = adding
         self.code = code  # the fingerprint of the code writing the set, kept in its manifest
         self.lock = FolderLock(self.out)
         self.staging = self.out / f"{STAGING}{os.getpid()}"
         self.state = "empty"
+        self.same = False  # the folder holds a run of this scenario
         self.published = False
 
     def __enter__(self) -> "RunFolder":
@@ -248,16 +285,35 @@ class RunFolder:
         return self
 
     def _check(self, present: list[str]) -> None:
-        if self.state == "empty" or self.force:
-            return
+        from fts_mj.atomic import check_replaceable
+
+        for n in (MANIFEST, *present):  # a link or a FIFO of a run file's name is not ours to replace
+            check_replaceable(self.out / n)
         old = self.out / "scenario.toml"
-        same = old.is_file() and old.read_text() == self.toml
+        self.same = old.is_file() and old.read_text() == self.toml
         if self.state == "incomplete" and not old.is_file():
-            return  # a set cut before its scenario.toml: nothing that names a run to protect
-        if not same:
-            what = "a different run" if self.state == "complete" else "an incomplete set of a different run"
-            raise OutputError(f"--out {str(self.out)!r} holds {what} ({', '.join(present)}); "
-                              "choose another folder or pass --force to overwrite it")
+            raise OutputError(f"--out {str(self.out)!r} holds {', '.join(present)}, which fts-mj did not write as a "
+                              "run (no manifest.json, no scenario.toml); move them away or choose another folder")
+        if self.state == "complete":
+            self._refuse_strangers(["trajectory.npz", "metrics.json", "scenario.toml"], present)
+        if self.state == "empty" or self.force or self.same:
+            return
+        if not present:  # a manifest that lists nothing: "holds a different run ()"
+            raise OutputError(f"--out {str(self.out)!r} holds a {MANIFEST} that lists no files (empty or written by "
+                              f"hand), so it cannot say which run it is: remove it, choose another folder or pass "
+                              "--force")
+        what = "a different run" if self.state == "complete" else "an incomplete set of a different run"
+        todo = (f"film it with --from {str(self.out)!r}, choose another --out, or pass --force to replace its run"
+                if self.adding else "choose another folder or pass --force to overwrite it")
+        raise OutputError(f"--out {str(self.out)!r} holds {what} ({', '.join(present)}); {todo}")
+
+    def _refuse_strangers(self, names, listed) -> None:
+        """Refuse when a file of ``names`` is in the folder but not among ``listed`` (its run's files)."""
+        strangers = [n for n in names if n not in listed and os.path.lexists(self.out / n)]
+        if strangers:
+            raise OutputError(f"--out {str(self.out)!r} holds {', '.join(strangers)}, which the run there does not "
+                              f"list in its {MANIFEST}; move {'it' if len(strangers) == 1 else 'them'} away or "
+                              "choose another folder")
 
     @property
     def holds_complete_run(self) -> bool:
@@ -268,35 +324,45 @@ class RunFolder:
         """Whether the folder already holds this very run, complete: a whole set of the same
         scenario, made by the same code (``code``), with every file of ``names`` and a run that
         finished (metrics.json ``complete``). Then there is nothing to recompute."""
-        if self.state != "complete" or self.code is None:
+        if self.state != "complete" or self.code is None or not self.same:
             return False
         m = read_manifest(self.out)
-        old = self.out / "scenario.toml"
         try:
             finished = json.loads((self.out / "metrics.json").read_text()).get("complete") is True
         except (OSError, ValueError):
             finished = False
-        return (m is not None and m.get("code") == self.code and set(names) <= set(m["files"]) and finished
-                and old.is_file() and old.read_text() == self.toml)
+        return m is not None and m.get("code") == self.code and set(names) <= set(m["files"]) and finished
 
     def publish(self) -> list[Path]:
         """Move the staged outputs in as one set, replacing the old run's files; return their paths."""
+        from fts_mj.atomic import write_text
+
+        state, present = folder_state(self.out)
+        old_set = set(present)  # complete: the manifest's files; incomplete: the run files there
         names = sorted(p.name for p in self.staging.iterdir() if p.name != MANIFEST)
-        write_manifest(self.staging, names, **({"code": self.code} if self.code else {}))
+        self._refuse_strangers(names, old_set)
+        keep = sorted(old_set - set(names)) if self.adding and self.same and state == "complete" else []
+        if "scenario.toml" not in names and "scenario.toml" not in keep:
+            write_text(self.staging / "scenario.toml", self.toml)  # every set names its scenario
+            names.append("scenario.toml")
+        code = self.code
+        if code is None and keep:  # files joining a kept set: the set is still the code's that made it
+            code = (read_manifest(self.out) or {}).get("code")
+        write_manifest(self.staging, names, kept_in=self.out, kept=keep, code=code)
         old_dir = self.out / f"{OLD}{os.getpid()}"
         with _signals_held():
-            replaced = set(folder_state(self.out)[1]) | {n for n in names if (self.out / n).exists()}
+            replaced = (old_set | {n for n in names if os.path.lexists(self.out / n)}) - set(keep)
             old_dir.mkdir()
             if (self.out / MANIFEST).exists():  # first: the old set stops being complete
                 os.replace(self.out / MANIFEST, old_dir / MANIFEST)
             for n in sorted(replaced - {MANIFEST}):
-                if (self.out / n).exists():
+                if os.path.lexists(self.out / n):
                     os.replace(self.out / n, old_dir / n)
             _move_in(self.staging, self.out)
             self.staging.rmdir()
             shutil.rmtree(old_dir, ignore_errors=True)
         self.published = True
-        return [self.out / n for n in names] + [self.out / MANIFEST]
+        return [self.out / n for n in [*names, *keep]] + [self.out / MANIFEST]
 
     def shown(self, text: str) -> str:
         """``text`` with the staging folder's name replaced by the folder's (for messages)."""
@@ -311,19 +377,6 @@ class RunFolder:
         if isinstance(exc, OutputError) and str(self.staging) in str(exc):
             raise OutputError(self.shown(str(exc))) from None  # name the file as the user knows it
         return False
-
-
-@contextlib.contextmanager
-def writing_into(folder):
-    """Lock ``folder`` while a file is written into it, if it is a run folder (else do nothing);
-    the file is then added to the folder's manifest. Yields a callback ``added(name)``."""
-    folder = Path(folder)
-    if not is_run_folder(folder):
-        yield lambda name: None
-        return
-    with FolderLock(folder):
-        recover(folder)
-        yield lambda name: add_to_manifest(folder, name)
 
 
 # -- worker processes -------------------------------------------------------------------------------
@@ -343,7 +396,7 @@ def watch_parent(parent_pid: int, *, interval: float = 0.5) -> None:
     threading.Thread(target=watch, name="fts-mj-watch-parent", daemon=True).start()
 
 
-__all__ = ["FolderLock", "RunFolder", "Terminated", "handle_sigterm", "writing_into", "watch_parent",
+__all__ = ["FolderLock", "RunFolder", "Terminated", "handle_sigterm", "watch_parent",
            "folder_state", "read_manifest", "write_manifest", "recover", "is_run_folder",
            "LOCK", "MANIFEST", "RUN_FILES"]
 

@@ -17,11 +17,12 @@ from typing import Callable, Literal
 import numpy as np
 
 from fts_mj.control.reference import ReferenceFollowers
-from fts_mj.errors import DivergenceError, ModelError, ScenarioError
+from fts_mj.errors import DivergenceError, LawError, ModelError, ScenarioError
+from fts_mj.interrupts import deferred
 from fts_mj.model.plant import Plant
-from fts_mj.network.build import build_schedule
-from fts_mj.network.gate import Gate, IntermittentGate
-from fts_mj.network.graph import EdgeList, Graph, build_graph, estimator_graph
+from fts_mj.network.build import build_gate, build_graphs, links_channel, run_schedule
+from fts_mj.network.gate import Gate
+from fts_mj.network.graph import EdgeList, Graph
 from fts_mj.network.schedule import Schedule
 from fts_mj.control.compiled import LOG_FIELDS  # columns of the log buffer
 from fts_mj.control.params import LawParams
@@ -58,7 +59,7 @@ class Run:
     steps_done: int  # steps whose torque was applied
     wall_time_s: float  # [s] of the stepping loop alone
     max_abs_torque: float  # [N m] over every step, logged or not
-    error: DivergenceError | None  # why the run stopped early; None when it reached t_final
+    error: DivergenceError | LawError | None  # why the run stopped early; None when it reached t_final
     mujoco_warnings: list[str]
     constraint_peak: np.ndarray | None = None  # (N,) max |qfrc_constraint| on each arm's joints [N m]
     loop: str = "python"  # which loop stepped it: "fused" (fts_mj.fused) or "python" (this module's)
@@ -198,6 +199,21 @@ def log_bytes(scenario: Scenario, *, n_links: int, dof: int = 2) -> int:
     return logged_rows(scenario) * (arrays * n * dof * 8 + masks + ages)
 
 
+def table_bytes(scenario: Scenario, *, n_links: int) -> int:
+    """Bytes [B] of the per-step tables a run builds before its first step, one row per step
+    (not per logged step): the global schedule's column as the fused loop tabulates it (the
+    times and the mask, 19 B), a :class:`~fts_mj.network.links.LinkGate`'s times, schedules,
+    losses and delivery table (32 + 5 B per link), and a channel's delays, data in use and
+    ages (50 B per link)."""
+    steps = int(round(scenario.sim.t_final / scenario.sim.dt))
+    per_step = 19
+    if not links_default(scenario):
+        per_step += 32 + 5 * n_links
+    if links_channel(scenario):
+        per_step += 50 * n_links
+    return steps * per_step
+
+
 def available_memory() -> int | None:
     """Memory [B] the system can still give this process (MemAvailable), or None if unknown."""
     try:
@@ -213,53 +229,50 @@ def available_memory() -> int | None:
         return None
 
 
-def check_log_fits(scenario: Scenario, *, n_links: int, dof: int = 2, fraction: float = 0.8) -> None:
-    """Refuse, before the plant and the log are built, a run whose log would not fit in
-    ``fraction`` of the available memory, and say which ``sim.log_every`` would make it fit."""
-    need = log_bytes(scenario, n_links=n_links, dof=dof)
+def check_log_fits(scenario: Scenario, *, n_links: int, dof: int | None = 2, fraction: float = 0.8) -> None:
+    """Refuse, before they are built, a run whose log and per-step tables (:func:`log_bytes`,
+    :func:`table_bytes`) would not fit in ``fraction`` of the available memory, and say what
+    would make it fit: a larger ``sim.log_every`` for the log, a shorter run or a larger
+    ``sim.dt`` for the tables. :func:`setup` asks before the schedule and the scene with
+    ``dof = None`` (the arms' joints unknown yet: the log's link masks only) and again with
+    the arms' joints."""
+    log, tables = log_bytes(scenario, n_links=n_links, dof=dof or 0), table_bytes(scenario, n_links=n_links)
+    need = log + tables
     have = available_memory()
     if have is None or need <= fraction * have:
         return
-    every = scenario.sim.log_every * math.ceil(need / (fraction * have))
-    raise ScenarioError(f"the run's log would take {need / 2**30:.1f} GiB ({logged_rows(scenario)} logged steps of "
-                        f"{scenario.network.n_agents} arms), more than the {fraction * have / 2**30:.1f} GiB of memory "
-                        f"available; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
+    room = fraction * have
+    gib = lambda b: f"{b / 2**30:.3g} GiB"  # noqa: E731  (3 digits, not 300 for t_final = 1e300)
+    steps = int(round(scenario.sim.t_final / scenario.sim.dt))
+    what = (f"the run's log and per-step tables would take {gib(need)} ({logged_rows(scenario)} logged steps of "
+            f"{scenario.network.n_agents} arms: {gib(log)}; tables of {steps:.3g} steps: {gib(tables)}), more than "
+            f"the {gib(room)} of memory available")
+    if dof is not None and tables < room:
+        every = scenario.sim.log_every * math.ceil(log / (room - tables))
+        raise ScenarioError(f"{what}; log fewer steps with --set sim.log_every={every} (or shorten sim.t_final)")
+    raise ScenarioError(f"{what}; shorten sim.t_final or raise sim.dt (the tables have one row per step, whatever "
+                        "sim.log_every)")
 
 
+@deferred()  # the scene, MjData, the gate: Ctrl-C is held back to the end (fts_mj.interrupts)
 def setup(scenario: Scenario) -> Setup:
-    """Build the graphs, schedule, gate, plant and initial state of ``scenario``."""
+    """Build the graphs, schedule, gate, plant and initial state of ``scenario``: the one place a
+    run is made from a scenario. Its graphs, global schedule and gate come from
+    :mod:`fts_mj.network.build`, as every other caller's do."""
     from fts_mj.model.scene import compile_scene
 
-    graph = build_graph(scenario.network, seed=scenario.sim.seed)
-    gb = estimator_graph(scenario.network, graph, seed=scenario.sim.seed)
-    sched_cfg = scenario.schedule
-    if scenario.links.schedule == "per_link":  # the generator draws the links' schedules; the global one is listed
-        import dataclasses
-
-        sched_cfg = dataclasses.replace(sched_cfg, rest_ratio=None, rho=None, mu=None)
-    schedule = build_schedule(sched_cfg, t_final=scenario.sim.t_final, seed=scenario.sim.seed, dt=scenario.sim.dt)
+    graph, gb = build_graphs(scenario.network, seed=scenario.sim.seed)
+    n_links = len(graph.edges) + len(gb.edges)
+    check_log_fits(scenario, n_links=n_links, dof=None)  # before the schedule, the scene and the tables
+    schedule = run_schedule(scenario)
     scene = compile_scene(scenario)
-    check_log_fits(scenario, n_links=len(graph.edges) + len(gb.edges), dof=scene.dof)  # before MjData, the log
+    check_log_fits(scenario, n_links=n_links, dof=scene.dof)  # before MjData, the log
     plant = make_plant(scenario, scene)
     model = make_controller_model(scenario, plant, scene)
     x, xd, vhat = initial_state(scenario, scene.dof)
     Leader(scenario, scene.dof)  # its dimension is checked before anything runs
-    return Setup(scenario, graph, gb, schedule, make_gate(scenario, schedule, graph, gb), plant, model, x, xd, vhat,
+    return Setup(scenario, graph, gb, schedule, build_gate(scenario, schedule, graph, gb), plant, model, x, xd, vhat,
                  scene)
-
-
-def links_default(scenario: Scenario) -> bool:
-    """True when [links] is the paper's network: one global schedule, no loss, no delay, no
-    held data, no link resting on its own."""
-    lk = scenario.links
-    return (lk.schedule == "global" and (lk.loss == "none" or lk.loss_rate == 0.0) and not lk.rest_intervals
-            and not links_channel(scenario))
-
-
-def links_channel(scenario: Scenario) -> bool:
-    """True when messages go through the stateful channel (links.delay or links.stale = "hold")."""
-    lk = scenario.links
-    return lk.delay != "none" or lk.stale == "hold"
 
 
 def controller_path(scenario: Scenario) -> tuple[str, str | None]:
@@ -273,21 +286,6 @@ def controller_path(scenario: Scenario) -> tuple[str, str | None]:
         return "reference", (f"{what} needs the per-agent reference runtime (the compiled kernel has no delayed or "
                              "held messages); controller.implementation = 'compiled' ran as 'reference'")
     return impl, None
-
-
-def make_gate(scenario: Scenario, schedule: Schedule, graph: Graph, gb: Graph) -> Gate:
-    """The paper's :class:`IntermittentGate`, or a :class:`~fts_mj.network.links.LinkGate` when
-    [links] asks for per-link schedules or loss (on every link of G and G_B), inside a
-    :class:`~fts_mj.network.channel.Channel` with a delay or held data."""
-    if links_default(scenario):
-        return IntermittentGate(schedule)
-    from fts_mj.network.channel import build_channel
-    from fts_mj.network.links import build_link_gate
-
-    pairs = list(zip(graph.edges.send, graph.edges.recv)) + list(zip(gb.edges.send, gb.edges.recv))
-    gate = build_link_gate(scenario.links, scenario.schedule, schedule, pairs, t_final=scenario.sim.t_final,
-                           dt=scenario.sim.dt, seed=scenario.sim.seed)
-    return build_channel(scenario.links, gate, seed=scenario.sim.seed)
 
 
 class _ReferenceTick:
@@ -423,7 +421,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
         xm_log = np.zeros((rows, n, dof)) if sensors is not None else None
         xdm_log = np.zeros((rows, n, dof)) if sensors is not None else None
         mask = bmask = None
-    error: DivergenceError | None = None
+    error: DivergenceError | LawError | None = None
     fast, note = _fused(st, loop, model=model, sensors=sensors, law=kernel_law(scenario, control, law), lead=lead, log=log, delivered=delivered,
                         delivered_b=delivered_b, delivered_s=delivered_s, every=every, rows=rows, steps=steps,
                         hold=hold, tlim=tlim, cmd_log=cmd_log if general else None)
@@ -519,6 +517,9 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
                 break
             if progress is not None and k % 1000 == 0:
                 progress(k, steps)
+    failure = getattr(control, "failure", None)
+    if failure is not None:  # a plug-in law raised, exited or returned NaN: its message, its partial run
+        error = failure
     warnings: list[str] = list(alarms)
     wall = _time.perf_counter() - wall0
     if progress is not None:
@@ -526,9 +527,11 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     done = k + 1 if error is None else k  # steps whose torque was applied
     logged = rows_written  # the failing tick's row is logged too when its state was sound
     traj = _trajectory(log[:logged], logged_k[:logged] * dt, lead, e, eb, delivered[:logged],
-                       delivered_b[:logged])
+                       delivered_b[:logged], st.schedule)
     if two:
         traj.delivered_s = delivered_s[:logged]
+    for name in getattr(control, "absent", ()):  # φ, ψ, s are the paper's law's log: a law without them has none
+        setattr(traj, name, None)
     if extra_log is not None:
         traj.law = {f"law_{name}": extra_log[:logged, :, c] for c, name in enumerate(control.log_names)}
     if aged:
@@ -587,11 +590,13 @@ def _fused(st: Setup, loop: str, *, model, sensors, **arrays):
 
 
 def _trajectory(log: np.ndarray, t: np.ndarray, lead: Leader, e: EdgeList, eb: EdgeList, delivered: np.ndarray,
-                delivered_b: np.ndarray) -> Trajectory:
+                delivered_b: np.ndarray, schedule: Schedule) -> Trajectory:
     f = {name: log[:, c] for c, name in enumerate(LOG_FIELDS)}  # views: no second copy of the log
     x0, xd0 = lead.series(t)
+    # schedule_up is a function of time: tabulated here at the logged t = k dt, the same
+    # comparisons the gate makes (Schedule.communicating_at), so no step of the loop logs it
     return Trajectory(t=t, x0=x0, xd0=xd0,
-                      communicating=delivered.any(axis=1), **f,
+                      communicating=delivered.any(axis=1), schedule_up=schedule.communicating_at(t), **f,
                       links=np.stack([e.send, e.recv], axis=1).astype(np.int64), link_weights=e.weight.copy(),
                       delivered=delivered,
                       estimator_links=np.stack([eb.send, eb.recv], axis=1).astype(np.int64),

@@ -132,7 +132,7 @@ def test_warnings_that_differ_only_in_numbers_are_reported_once_with_a_count():
                "b": {"metrics": {"warnings": ["loss at rate 0.25: outside Theorem 2"]}},
                "c": {"metrics": {"warnings": ["loss at rate 3e-05: outside Theorem 2"]}},
                "d": {"metrics": {"warnings": []}}}
-    out = counted_notes(records, "warnings", 4)
+    out = counted_notes(records, lambda rec: rec["metrics"]["warnings"], 4)
     assert out == ["delay: outside Theorem 2 (in 1 of 4 runs)", "loss at rate 0.1: outside Theorem 2 (in 3 of 4 runs)"]
 
 

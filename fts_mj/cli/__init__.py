@@ -23,6 +23,8 @@ COMMANDS = {
     "video": "fts_mj.cli.video",
     "snapshot": "fts_mj.cli.video",
     "keys": "fts_mj.cli.keys",
+    "check": "fts_mj.cli.check",
+    "falsify": "fts_mj.cli.falsify",
 }
 
 # the example each command's --help ends with (argparse epilog)
@@ -40,6 +42,9 @@ EXAMPLES = {
     "video": "fts-mj video --from runs/paper --out runs/paper/sync.mp4 --speed 0.5",
     "snapshot": "fts-mj snapshot --from runs/paper --t 3.0 --out frame.png",
     "keys": "fts-mj keys --section gains        (or: fts-mj keys --json)",
+    "check": "fts-mj check --config examples/requirements.toml    (exit 0: every requirement holds; 1: one fails)",
+    "falsify": "fts-mj falsify --space rest --eps 0.8 --require 'sync: eventually[0, 10] always (e_x <= 0.01)' "
+               "--budget 300 --out runs/falsify-eps08",
 }
 
 
@@ -133,21 +138,11 @@ def report_study(args, st, *, study_text: str | None = None) -> int:
 
 def add_figure_args(p: argparse.ArgumentParser, *, dpi: int) -> None:
     """--figure-format and --dpi, shared by every command that draws figures."""
-    from fts_mj.analysis.figures import parse_formats
+    from fts_mj.analysis.figures import parse_dpi, parse_formats
 
     p.add_argument("--figure-format", dest="figure_formats", type=parse_formats, default=("png",),
                    metavar="FMT[,FMT]", help="figure file formats, any of png, pdf, svg (default: png)")
-    p.add_argument("--dpi", type=_positive_int, default=dpi, help=f"resolution of raster figures (default: {dpi})")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
+    p.add_argument("--dpi", type=parse_dpi, default=dpi, help=f"resolution of raster figures (default: {dpi})")
 
 
 def one_line_warnings(prefix: str, *, quiet: bool = False) -> None:
@@ -188,41 +183,67 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# the modules a command's run imports (mujoco, dm_control, numba under them): imported while
+# Ctrl-C is held back (fts_mj.interrupts), since one landing inside an extension's
+# initialisation comes out as an ImportError or a TypeError, not as an interruption
+PRELOAD = {name: ("fts_mj.api", "fts_mj.model.scene") for name in COMMANDS if name != "keys"}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run `fts-mj` on ``argv`` (default: sys.argv[1:]); returns the exit status."""
-    from fts_mj.errors import FtsMjError
+    # first of all, before the heavy imports: SIGTERM ends a command like Ctrl-C (its cleanup
+    # runs), and both are held back until the imports are done
+    from fts_mj.interrupts import deferred
+    from fts_mj.runfolder import handle_sigterm
 
+    handle_sigterm()
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line, not only before the command
     quiet = any(a in ("-q", "--quiet") for a in argv)
     verbose = sum(a in ("-v", "--verbose") for a in argv) + 2 * sum(a == "-vv" for a in argv)
     argv = [a for a in argv if a not in ("--debug", "-q", "--quiet", "-v", "-vv", "--verbose")]
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    args.debug, args.quiet, args.verbose = debug, quiet, verbose
-    if quiet and verbose:
-        print(f"fts-mj {args.command}: error: --quiet and --verbose contradict each other; give one", file=sys.stderr)
-        return 2
-    if not debug:
-        one_line_warnings(f"fts-mj {args.command}", quiet=quiet)
-    elif quiet:
-        warnings.simplefilter("ignore")
+    command = next((a for a in argv if a in COMMANDS), None)  # for the messages, until parsed
     try:
-        return int(args.func(args) or 0)
-    except FtsMjError as exc:
-        if args.debug:
-            raise
-        print(f"fts-mj {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # an output path that cannot be written, a full disk...
-        if args.debug:
-            raise
-        where = f" ({exc.filename})" if exc.filename else ""
-        print(f"fts-mj {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM where a command turns it into this
+        with deferred():
+            from fts_mj.errors import FtsMjError
+
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            command = args.command
+            for module in PRELOAD.get(command, ()):
+                importlib.import_module(module)
+        args.debug, args.quiet, args.verbose = debug, quiet, verbose
+        if quiet and verbose:
+            print(f"fts-mj {args.command}: error: --quiet and --verbose contradict each other; give one",
+                  file=sys.stderr)
+            return 2
+        if not debug:
+            one_line_warnings(f"fts-mj {args.command}", quiet=quiet)
+        elif quiet:
+            warnings.simplefilter("ignore")
+        try:
+            return int(args.func(args) or 0)
+        except FtsMjError as exc:
+            if args.debug:
+                raise
+            print(f"fts-mj {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+        except OSError as exc:  # an output path that cannot be written, a full disk...
+            if args.debug:
+                raise
+            where = f" ({exc.filename})" if exc.filename else ""
+            print(f"fts-mj {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+            return 2
+        except SystemExit as exc:  # raised by user code a command ran (a plug-in law): a failure, not our exit
+            if args.debug:
+                raise
+            print(f"fts-mj {args.command}: error: code the command ran (a plug-in law?) called sys.exit({exc.code!r}); "
+                  "the command did not finish", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM turned into this (runfolder.Terminated)
         status = getattr(exc, "exit_status", 130)
-        print(f"fts-mj {args.command}: {'terminated' if status != 130 else 'interrupted'}", file=sys.stderr)
+        prog = f"fts-mj {command}" if command else "fts-mj"
+        print(f"{prog}: {'terminated' if status != 130 else 'interrupted'}", file=sys.stderr)
         return status
 
 

@@ -198,7 +198,7 @@ def resolve_law(spec: str) -> type:
         except ModuleNotFoundError as exc:
             raise LawError(f"{where}: no module {exc.name!r} can be imported (is the package installed, or did you "
                            "mean FILE.py:CLASS?)") from None
-        except Exception as exc:  # the module itself raised while importing
+        except (Exception, SystemExit) as exc:  # the module itself raised (or exited) while importing
             raise LawError(f"{where}: importing module {source!r} raised {_one_line(exc)}") from None
     cls = getattr(module, cls_name, None)
     if cls is None:
@@ -225,7 +225,7 @@ def _import_file(path: str, where: str):
     sys.modules[name] = module  # dataclasses and pickling look a class's module up here
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:  # a sys.exit() in the file is its import's failure, not ours
         sys.modules.pop(name, None)
         raise LawError(f"{where}: importing {path!r} raised {_one_line(exc)}") from None
     _FILE_MODULES[key] = module
@@ -266,6 +266,8 @@ def bind_params(cls, table: Mapping[str, Any], where: str) -> SimpleNamespace:
     :class:`LawError` naming ``controller.params.<name>`` otherwise."""
     declared = {k: v if isinstance(v, Param) else Param(v) for k, v in cls.params.items()}
     name = law_name(cls)
+    for key, par in declared.items():
+        _check_declared(par, f"{where}: {cls.__name__}.params[{key!r}]")
     for key in table:
         if key not in declared:
             import difflib
@@ -281,13 +283,32 @@ def bind_params(cls, table: Mapping[str, Any], where: str) -> SimpleNamespace:
     return SimpleNamespace(**values)
 
 
+def _check_declared(par: Param, where: str) -> None:
+    """A law's own declaration is sound: bounds only on a number, numbers themselves, low <= high."""
+    kind = par.kind()
+    if par.low is None and par.high is None:
+        return
+    if kind not in (int, float):
+        raise LawError(f"{where} declares bounds (low={par.low!r}, high={par.high!r}) but its type is "
+                       f"{kind.__name__} (default {par.default!r}): bounds apply to int or float parameters only")
+    for side in ("low", "high"):
+        v = getattr(par, side)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v)):
+            raise LawError(f"{where}: {side} = {v!r} must be a number")
+    if par.low is not None and par.high is not None and par.low > par.high:
+        raise LawError(f"{where}: low = {par.low!r} is above high = {par.high!r}")
+
+
 def _typed(value, par: Param, key: str, law: str):
     kind = par.kind()
     words = {float: "a number", int: "an integer", bool: "true or false", str: "a string", tuple: "a list"}
     bad = LawError(f"{key} = {value!r} must be {words.get(kind, kind.__name__)} for {law}")
     if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise bad
+        if not math.isfinite(value):  # a number, but not one a law can use (even where no bound is declared)
+            raise LawError(f"{key} = {value!r} must be a finite number for {law}; give a finite value"
+                           + (f" {_bounds(par)}" if _bounds(par) else ""))
         value = float(value)
     elif kind is int:
         if isinstance(value, bool) or not (isinstance(value, int) or isinstance(value, float) and value.is_integer()):
@@ -300,12 +321,24 @@ def _typed(value, par: Param, key: str, law: str):
     elif not isinstance(value, kind):
         raise bad
     if par.low is not None and not value >= par.low or par.high is not None and not value <= par.high:
-        span = f"[{par.low if par.low is not None else '-inf'}, {par.high if par.high is not None else 'inf'}]"
-        raise LawError(f"{key} = {value!r} must lie in {span} for {law}")
+        raise LawError(f"{key} = {value!r} must be {_bounds(par)} for {law}")
     return value
 
 
+def _bounds(par: Param) -> str:
+    """A parameter's declared bounds in words: "in [0, 1]", ">= 0" or "<= 5" ("" when none);
+    a one-sided bound is not written [0, inf], which reads as if inf were allowed."""
+    if par.low is not None and par.high is not None:
+        return f"in [{par.low}, {par.high}]"
+    if par.low is not None:
+        return f">= {par.low}"
+    return f"<= {par.high}" if par.high is not None else ""
+
+
 def _one_line(exc: BaseException) -> str:
+    """``exc`` as one line: its class and message; a SystemExit as the ``sys.exit(code)`` it was."""
+    if isinstance(exc, SystemExit):
+        return f"sys.exit({exc.code!r}) (a law's exit is its run's failure)"
     return f"{type(exc).__name__}: {exc}".replace("\n", " ").strip()
 
 

@@ -16,7 +16,8 @@ import math
 from pathlib import Path
 
 from fts_mj.errors import LawError
-from fts_mj.studies.sweep import RunSpec, SweepResult, Vary, _stats, plan, results_rows, scenario_key
+from fts_mj.studies.sweep import (ROBUSTNESS_PREFIX, RunSpec, SweepResult, Vary, _stats, plan, results_rows,
+                                  scenario_key)
 
 LAW_KEY = "controller.law"
 CSV = "compare.csv"
@@ -115,6 +116,7 @@ def compare_rows(result: SweepResult, axes: list[Vary], labels: dict[str, str] |
                **{v.key: r[v.key] for v in axes[1:]}, "seed": r["seed"], "t_final": r["t_final"]}
         metrics = result.records[r["run"]].get("metrics", {})
         row.update({c: r[c] if c in r else metrics.get(c) for c in COLUMNS})
+        row.update({c: v for c, v in r.items() if c.startswith(ROBUSTNESS_PREFIX)})  # one per requirement
         if "trajectory" in r:
             row["trajectory"] = r["trajectory"]
         rows.append((spec, row))

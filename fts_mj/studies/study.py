@@ -312,6 +312,12 @@ def run_study(st: Study, out, *, dask=None, workers: int | None = None, progress
     out = Path(out)
     labels = {spec: lb for lb, spec in st.laws or ()}
     with FolderLock(out):  # one writer per folder: two would compute the same runs twice
+        from fts_mj.atomic import check_replaceable
+        from fts_mj.studies.compare import CSV, FIGURE, TABLE
+        from fts_mj.studies.sweep import RESULTS
+
+        for name in ((CSV, TABLE, FIGURE) if st.kind == "compare" else (RESULTS,)) + (STUDY_FILE,):
+            check_replaceable(out / name)  # a link or FIFO there: refused before the runs, not after
         result = run_sweep(specs, out, dask=dask, workers=workers, tail=st.tail, progress=progress, keep=keep,
                            verbose=verbose)
         written = []
