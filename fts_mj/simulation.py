@@ -20,7 +20,7 @@ from fts_mj.control.reference import ReferenceFollowers
 from fts_mj.errors import DivergenceError, LawError, ModelError, ScenarioError
 from fts_mj.interrupts import deferred
 from fts_mj.model.plant import Plant
-from fts_mj.network.build import build_gate, build_graphs, links_channel, run_schedule
+from fts_mj.network.build import build_gate, build_graphs, links_channel, links_default, run_schedule
 from fts_mj.network.gate import Gate
 from fts_mj.network.graph import EdgeList, Graph
 from fts_mj.network.schedule import Schedule
