@@ -227,8 +227,10 @@ def make_study(*, varies, laws=None, cases=(), seeds=1, overrides=None, config=N
             raise ScenarioError(f"case {c.name!r} sets {clash[0]}, which the study varies; a case runs at every "
                                 "varied value, so it may not set a varied key")
     runs = (len(laws) if laws else 1) * max(1, len(cases)) * math.prod(len(v.values) for v in varies) * seeds
-    if runs > MAX_RUNS:
-        raise ScenarioError(f"the study would make {runs} runs, more than the {MAX_RUNS} allowed")
+    if runs > MAX_RUNS:  # before planning: planning resolves and validates every run
+        parts = ([f"{len(laws)} laws"] if laws else []) + ([f"{len(cases)} cases"] if cases else []) + [
+            " x ".join(str(len(v.values)) for v in varies) + " values", f"{seeds} seeds"]
+        raise ScenarioError(f"the study would make {runs} runs ({' x '.join(parts)}), more than the {MAX_RUNS} allowed")
     return Study(varies=tuple(varies), laws=None if laws is None else tuple(laws), cases=tuple(cases), seeds=seeds,
                  overrides=dict(overrides or {}), config=config, tail=float(tail), keep=tuple(keep))
 
