@@ -337,7 +337,7 @@ def test_a_row_of_jacos_is_framed_large_with_its_links_apart_and_the_leader_abov
     links = [(0, 1), (1, 2), (2, 3), (3, 4), (1, 4)]
     x = np.array(jaco.initial.x, dtype=float)
     state = FrameState(t=0.0, x=x, x0=np.array(jaco.leader.position, dtype=float), links=np.zeros(len(links), bool),
-                       communicating=False, error=0.0)
+                       schedule_up=False, error=0.0)
     with SceneRenderer(jaco, links=links, width=640, height=360) as r:
         r.render(state, hud=False)  # poses the arms (mj_forward)
         on_arms = r.model.geom_bodyid > 0  # every geom of a body, not the floor's
