@@ -99,38 +99,47 @@ class FolderLock:
         from fts_mj.atomic import open_lock
 
         self.made = not folder.exists()  # made here: removed again if nothing was put in it
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            fd = open_lock(folder / LOCK)  # never through a link: it would truncate the file linked to
-        except OSError as exc:
-            raise OutputError(f"{self.option} {str(folder)!r} cannot be used: {exc.strerror}") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
+        while True:
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+                fd = open_lock(folder / LOCK)  # never through a link: it would truncate the file linked to
+            except OSError as exc:
+                raise OutputError(f"{self.option} {str(folder)!r} cannot be used: {exc.strerror}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
+                os.close(fd)
+                if not holder:  # the writer released and emptied it, but a child it forked still holds the lock
+                    raise OutputError(f"{self.option} {str(folder)!r} is locked by a process that left no pid: a "
+                                      f"child that a finished fts-mj process forked (a plug-in law's, say) still "
+                                      f"holds {str(folder / LOCK)!r}; end it (fuser -k {str(folder / LOCK)!r}) or "
+                                      "choose another folder") from None
+                raise OutputError(f"{self.option} {str(folder)!r} is being written by another fts-mj process "
+                                  f"(pid {holder}); wait for it to finish or choose another folder") from None
+            try:  # the writer before us removes the file when it is done: lock the one at the path now
+                same = os.stat(folder / LOCK).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
             os.close(fd)
-            if not holder:  # the writer released and emptied it, but a child it forked still holds the lock
-                raise OutputError(f"{self.option} {str(folder)!r} is locked by a process that left no pid: a child "
-                                  f"that a finished fts-mj process forked (a plug-in law's, say) still holds "
-                                  f"{str(folder / LOCK)!r}; end it (fuser -k {str(folder / LOCK)!r}) or choose "
-                                  "another folder") from None
-            raise OutputError(f"{self.option} {str(folder)!r} is being written by another fts-mj process "
-                              f"(pid {holder}); wait for it to finish or choose another folder") from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self.fd = fd
         return self
 
     def release(self) -> None:
-        """Release the lock (emptying the pid in it); does nothing when not held."""
+        """Release the lock and remove the lock file (a finished writer leaves none behind; a folder
+        it made and put nothing in goes too); does nothing when not held."""
         if self.fd is not None:
             with contextlib.suppress(OSError):
                 os.ftruncate(self.fd, 0)  # no pid of a finished writer left behind
-            if getattr(self, "made", False) and [p.name for p in self.folder.iterdir()] == [LOCK]:
-                # a writer interrupted or refused before it wrote anything leaves no folder it made
+            with contextlib.suppress(OSError):
+                os.unlink(self.folder / LOCK)  # while held: a writer that opened it retries (see acquire)
+            if getattr(self, "made", False):
                 with contextlib.suppress(OSError):
-                    (self.folder / LOCK).unlink()
-                    self.folder.rmdir()
+                    self.folder.rmdir()  # only when empty: a writer refused before it wrote anything
             os.close(self.fd)  # the kernel releases the flock
             self.fd = None
 
@@ -162,16 +171,18 @@ def _entry(path: Path) -> dict:
     return {"bytes": path.stat().st_size, "sha256": _sha256(path)}
 
 
-def write_manifest(folder, names, *, kept_in=None, kept=()) -> Path:
+def write_manifest(folder, names, *, kept_in=None, kept=(), code: str | None = None) -> Path:
     """``folder/manifest.json`` listing ``names`` (files in ``folder``) and ``kept`` (files in
-    the folder ``kept_in``, staying where they are) with bytes and SHA-256."""
+    the folder ``kept_in``, staying where they are) with bytes and SHA-256, and ``code``: the
+    fingerprint of the code that made the set, when given."""
     from fts_mj.version import __version__
     from fts_mj.atomic import write_json
 
     folder = Path(folder)
     files = {n: _entry(folder / n) for n in names}
     files.update({n: _entry(Path(kept_in) / n) for n in kept})
-    write_json(folder / MANIFEST, {"fts_mj": __version__, "files": dict(sorted(files.items()))})
+    write_json(folder / MANIFEST, {"fts_mj": __version__, **({"code": code} if code else {}),
+                                   "files": dict(sorted(files.items()))})
     return folder / MANIFEST
 
 
@@ -248,11 +259,13 @@ class RunFolder:
     scenario, the staged files join that run's set, whose other files stay; otherwise (an empty
     folder, or ``force`` over another run) the set is the staged files and the scenario.toml."""
 
-    def __init__(self, out, scenario_toml: str, *, force: bool = False, adding: bool = False):
+    def __init__(self, out, scenario_toml: str, *, force: bool = False, adding: bool = False,
+                 code: str | None = None):
         self.out = Path(out)
         self.toml = scenario_toml
         self.force = force
         self.adding = adding
+        self.code = code  # the fingerprint of the code writing the set, kept in its manifest
         self.lock = FolderLock(self.out)
         self.staging = self.out / f"{STAGING}{os.getpid()}"
         self.state = "empty"
@@ -307,6 +320,19 @@ class RunFolder:
         """Whether the folder held a complete run when it was locked (one a failed run must not replace)."""
         return self.state == "complete"
 
+    def complete_as(self, names) -> bool:
+        """Whether the folder already holds this very run, complete: a whole set of the same
+        scenario, made by the same code (``code``), with every file of ``names`` and a run that
+        finished (metrics.json ``complete``). Then there is nothing to recompute."""
+        if self.state != "complete" or self.code is None or not self.same:
+            return False
+        m = read_manifest(self.out)
+        try:
+            finished = json.loads((self.out / "metrics.json").read_text()).get("complete") is True
+        except (OSError, ValueError):
+            finished = False
+        return m is not None and m.get("code") == self.code and set(names) <= set(m["files"]) and finished
+
     def publish(self) -> list[Path]:
         """Move the staged outputs in as one set, replacing the old run's files; return their paths."""
         from fts_mj.atomic import write_text
@@ -319,7 +345,10 @@ class RunFolder:
         if "scenario.toml" not in names and "scenario.toml" not in keep:
             write_text(self.staging / "scenario.toml", self.toml)  # every set names its scenario
             names.append("scenario.toml")
-        write_manifest(self.staging, names, kept_in=self.out, kept=keep)
+        code = self.code
+        if code is None and keep:  # files joining a kept set: the set is still the code's that made it
+            code = (read_manifest(self.out) or {}).get("code")
+        write_manifest(self.staging, names, kept_in=self.out, kept=keep, code=code)
         old_dir = self.out / f"{OLD}{os.getpid()}"
         with _signals_held():
             replaced = (old_set | {n for n in names if os.path.lexists(self.out / n)}) - set(keep)
