@@ -86,7 +86,7 @@ def _bad(range_text: str) -> float:
     """A number outside each range of the schema."""
     return {"> 0, finite": -1.0, "(0, 1)": 1.0, "[0, 1]": 1.5, "finite": math.nan, "integer >= 1": 0,
             "integer >= 0": -1, ">= 0, finite (0 = exact sig)": -0.1, ">= 0, finite": -0.5,
-            "[0, 1)": 1.0, ">= 1, finite": 0.5}[range_text]
+            "[0, 1)": 1.0, ">= 1, finite": 0.5, "integer in 1..4096": 4097}[range_text]
 
 
 def _with_first_number(row, bad):
