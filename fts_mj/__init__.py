@@ -1,6 +1,25 @@
 """fts-mj: a MuJoCo testbed for finite-time synchronization of multi-manipulator systems
 under aperiodically intermittent communication."""
 
+import sys as _sys
+
+# In the `fts-mj` process (the console script, or python -m fts_mj), Ctrl-C and SIGTERM are
+# held back from the first line on, through the imports of the start-up (fts_mj.interrupts:
+# one landing inside an extension's initialisation is not a KeyboardInterrupt any more);
+# fts_mj.cli.main ends the hold once it is ready to report "interrupted". A library import
+# is left alone.
+_mp = _sys.modules.get("multiprocessing")  # a pool's worker is given its parent's argv: not the CLI
+if _sys.argv[:1] and (_sys.argv[0].rsplit("/", 1)[-1] == "fts-mj"
+                      or _sys.argv[0] == "-m" and "fts_mj" in getattr(_sys, "orig_argv", ())) \
+        and not (_mp is not None and _mp.parent_process() is not None):
+    from fts_mj import interrupts as _interrupts
+
+    _interrupts.hold()
+    from fts_mj.runfolder import handle_sigterm as _handle_sigterm
+
+    _handle_sigterm()  # SIGTERM ends the command like Ctrl-C (its cleanup runs) ...
+    _interrupts.hold()  # ... and is held back too
+
 # Off-screen rendering must be chosen before mujoco or dm_control is imported; EGL works on
 # CPU-only machines through Mesa, OSMesa where libEGL is missing (see media/glbackend.py).
 from fts_mj.media import glbackend as _glbackend  # noqa: E402
@@ -8,12 +27,14 @@ from fts_mj.media import glbackend as _glbackend  # noqa: E402
 _glbackend.choose()
 
 from fts_mj.errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError, TheoryWarning, ReferencePathWarning  # noqa: E402
-from fts_mj.scenario import Scenario, load_scenario, parse_override  # noqa: E402
 from fts_mj.version import __version__  # noqa: E402
 
 # the simulation stack (mujoco, numba: about a second to import) is loaded on first use, so
-# that `fts-mj --version`, `--help` and `keys` answer at once
-_LAZY = {"simulate": "fts_mj.api", "Result": "fts_mj.api", "Trajectory": "fts_mj.trajectory"}
+# that `fts-mj --version`, `--help` and `keys` answer at once; the scenario schema too
+# (numpy, half a second on a loaded machine), so that the CLI's entry point holds Ctrl-C
+# back (fts_mj.interrupts) before anything heavy is imported
+_LAZY = {"simulate": "fts_mj.api", "Result": "fts_mj.api", "Trajectory": "fts_mj.trajectory",
+         "Scenario": "fts_mj.scenario", "load_scenario": "fts_mj.scenario", "parse_override": "fts_mj.scenario"}
 
 
 def __getattr__(name: str):

@@ -164,7 +164,11 @@ def test_an_incomplete_set_is_completed_by_the_same_scenario(tmp_path, capsys):
     assert "incomplete set of a different run" in capsys.readouterr().err
     assert main(["run", "--out", str(out), *SHORT]) == 0 and folder_state(out)[0] == "complete"
     (out / MANIFEST).unlink()
-    (out / "scenario.toml").unlink()  # cut before scenario.toml: nothing names the run
+    (out / "scenario.toml").unlink()  # nothing names a run: as likely a user's own files, refused
+    kept = snapshot(out)
+    assert main(["run", "--out", str(out), *SHORT, "--force"]) == 2
+    assert "did not write as a run" in capsys.readouterr().err and snapshot(out) == kept
+    (out / "scenario.toml").write_text(toml)  # named again: the same scenario completes it
     assert main(["run", "--out", str(out), *SHORT]) == 0
     assert (out / "scenario.toml").read_text() == toml and folder_state(out)[0] == "complete"
 
@@ -304,7 +308,6 @@ def test_a_schedule_refused_for_some_seeds_is_a_record_not_a_stop(paper, monkeyp
 def test_a_schedule_refused_in_a_run_is_a_record(paper, monkeypatch):
     """The worker side: a ScheduleError raised while running is a record, not an exception."""
     import fts_mj.network.build
-    import fts_mj.simulation
     from fts_mj.errors import ScheduleError
     from fts_mj.studies.sweep import run_one
 
@@ -313,8 +316,7 @@ def test_a_schedule_refused_in_a_run_is_a_record(paper, monkeypatch):
     def refuse(*a, **k):
         raise ScheduleError("rest interval [0.1, 0.1004] is shorter than sim.dt = 0.001")
 
-    monkeypatch.setattr(fts_mj.network.build, "build_schedule", refuse)
-    monkeypatch.setattr(fts_mj.simulation, "build_schedule", refuse)
+    monkeypatch.setattr(fts_mj.network.build, "build_schedule", refuse)  # every caller's schedule is built there
     rec = run_one(toml, 3.0)
     assert rec["metrics"]["complete"] is False and "shorter than sim.dt" in rec["error"] and rec["seed"] == 3
     json.dumps(rec, allow_nan=False)

@@ -3,15 +3,19 @@
 A sweep is planned up front (every scenario resolved and validated before the first run),
 then its runs go to a local process pool (spawn context) or a Dask distributed cluster.
 Each finished run is written atomically to ``OUT/runs/<key>.json`` where ``key`` hashes the
-resolved scenario TOML, so an interrupted sweep resumes and recomputes nothing already on
-disk; runs whose scenario is the same (a seed that changes nothing, say) are computed once.
-The key is the scenario only: after changing the code, delete ``OUT/runs`` to recompute.
+resolved scenario TOML and the content of the files the run reads outside the package (an
+arm outside models/, a plug-in law and the user's modules it imports:
+:mod:`fts_mj.studies.inputs`, which also says what is not covered), so an interrupted sweep
+resumes and recomputes nothing already on disk; runs whose scenario is the same (a seed that
+changes nothing, say) are computed once. A record made by other package code (its
+``code`` fingerprint) is recomputed.
 ``results.csv`` (one row per planned run, sorted by varied values then seed) and the plots
 are made from those files only, so they do not depend on where or in which order runs
 finished.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import functools
 import hashlib
@@ -20,12 +24,14 @@ import itertools
 import json
 import math
 import os
+import signal
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from fts_mj.errors import ExecutorError, ReferencePathWarning, ScenarioError, ScheduleError, TheoryWarning
+from fts_mj.workers import usable_cores  # the pool's default size: every core this process is given
 
 RUNS_DIR = "runs"
 RESULTS = "results.csv"
@@ -88,9 +94,12 @@ def parse_vary(text: str) -> Vary:
     key, raw = key.strip(), raw.strip()
     if not sep or not key or not raw:
         raise ScenarioError(f"--vary expects {VARY_SYNTAX}, got {text!r}")
-    if ":" in raw and raw.count(":") != 2:
+    # a string key's values may hold colons themselves (controller.law = FILE.py:CLASS,
+    # model.arm = PACKAGE:PATH): for it a colon is never a range
+    ranged = ":" in raw and _takes_numbers(key)
+    if ranged and raw.count(":") != 2:
         raise ScenarioError(f"--vary {text!r}: a range is start:stop:count (three parts)")
-    if raw.count(":") == 2:
+    if ranged:
         parts = raw.split(":")
         try:
             a, b = float(parts[0]), float(parts[1])
@@ -118,6 +127,24 @@ def parse_vary(text: str) -> Vary:
     if len(set(map(repr, values))) != len(values):
         raise ScenarioError(f"--vary {text!r} lists a value twice")
     return Vary(key, values)
+
+
+def _takes_numbers(key: str) -> bool:
+    """Whether the scenario key ``key`` takes a number (a range start:stop:count can fill it);
+    law parameters (controller.params.NAME) and unknown keys count as numbers."""
+    import types
+    import typing
+
+    from fts_mj.scenario import SECTIONS
+
+    section, _, name = key.partition(".")
+    cls = SECTIONS.get(section)
+    hints = typing.get_type_hints(cls) if cls is not None else {}
+    if name not in hints:
+        return True
+    tp = hints[name]
+    args = typing.get_args(tp) if typing.get_origin(tp) in (typing.Union, types.UnionType) else (tp,)
+    return any(a in (float, int) for a in args)
 
 
 def _check_types(text: str, key: str, values: tuple) -> None:
@@ -160,8 +187,25 @@ def _split_values(raw: str) -> list[str]:
 
 
 def scenario_key(toml: str) -> str:
-    """The run key: the first 20 hex digits of the SHA-256 of the resolved scenario TOML."""
-    return hashlib.sha256(toml.encode()).hexdigest()[:20]
+    """The run key: the first 20 hex digits of the SHA-256 of the resolved scenario TOML and of
+    the files the run reads outside the package, by path and content
+    (:func:`fts_mj.studies.inputs.external_inputs`: an arm outside models/ and what it
+    includes, a plug-in law's source and the user's modules it imports). Editing one of them
+    changes the key, so its old records are not reused. The paper's runs read none: their key
+    is the TOML's alone."""
+    return _key_and_inputs(toml)[0]
+
+
+def _key_and_inputs(toml: str) -> tuple[str, dict[str, str]]:
+    from fts_mj.scenario import tomllib
+    from fts_mj.studies.inputs import external_inputs
+
+    try:
+        inputs = external_inputs(tomllib.loads(toml))
+    except tomllib.TOMLDecodeError:  # not a scenario: keyed on its text, refused when it runs
+        inputs = {}
+    text = toml + "".join(f"\n# input {path} sha256 {digest}" for path, digest in inputs.items())
+    return hashlib.sha256(text.encode()).hexdigest()[:20], inputs
 
 
 def plan(base, varies: list[Vary], seeds: int = 1) -> list[RunSpec]:
@@ -234,34 +278,43 @@ def run_one(toml: str, tail: float) -> dict:
     an exception: a sweep maps where things fail, and one failed run never stops it."""
     import numpy as np
 
-    from fts_mj.errors import DivergenceError, FtsMjError
+    from fts_mj.atomic import json_safe
+    from fts_mj.errors import FtsMjError
     from fts_mj.scenario import scenario_from_dict, tomllib
-    from fts_mj.network.build import build_schedule
+    from fts_mj.network.build import run_schedule
     from fts_mj.api import simulate
     from fts_mj.analysis.theory import analyse
     from fts_mj.fused import FusedLoopWarning
 
-    record: dict[str, Any] = {"key": scenario_key(toml), "tail_s": tail, "error": None,
-                              "code": code_fingerprint()}
+    from fts_mj.studies.inputs import NOT_COVERED
+
+    key, inputs = _key_and_inputs(toml)
+    # what the key covers besides the scenario and the package, and what it does not
+    record: dict[str, Any] = {"key": key, "tail_s": tail, "error": None, "code": code_fingerprint(),
+                              "inputs": inputs, "inputs_not_covered": NOT_COVERED}
     metrics: dict[str, Any] = {}
     scenario = traj = None
     data = tomllib.loads(toml)
     record["seed"] = data.get("sim", {}).get("seed")
+    caught: list = []
     try:
         scenario = scenario_from_dict(data, source="<sweep>")
-        with warnings.catch_warnings():  # recorded in the metrics; the sweep reports them once
+        # any other warning (numpy's RuntimeWarning...) is kept in the record and reported once
+        # by the sweep, in one line: a worker would print Python's two lines with the source
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
             warnings.simplefilter("ignore", TheoryWarning)
             warnings.simplefilter("ignore", ReferencePathWarning)  # metrics say controller_path_reason
             warnings.simplefilter("ignore", FusedLoopWarning)  # metrics["loop_note"] says why
             result = simulate(scenario)
         metrics, traj = result.metrics, result.trajectory
-    except DivergenceError as exc:
+    except FtsMjError as exc:  # diverged, a law failed mid-run (both with the partial run), or refused
         partial = getattr(exc, "result", None)
         metrics = dict(partial.metrics) if partial is not None else {}
         traj = partial.trajectory if partial is not None else None
         record["error"] = str(exc)
-    except FtsMjError as exc:
-        record["error"] = str(exc)
+    except SystemExit as exc:  # user code the run called (a law's module) exited: this run failed
+        record["error"] = f"the run's code called sys.exit({exc.code!r}); the run did not finish"
     if traj is not None and len(traj) and record["error"] is None:
         # residual chattering: the largest errors and torque over the last ``tail`` seconds
         win = traj.t >= traj.t[-1] - tail
@@ -271,8 +324,7 @@ def run_one(toml: str, tail: float) -> dict:
         metrics["rms_torque"] = float(np.sqrt(np.mean(traj.tau ** 2)))  # effort over the run, joints and arms
     try:
         if scenario is not None:
-            schedule = build_schedule(scenario.schedule, t_final=scenario.sim.t_final, seed=scenario.sim.seed,
-                                      dt=scenario.sim.dt)
+            schedule = run_schedule(scenario)  # the global schedule the run used (per_link: the listed one)
             if "bound_T_best" not in metrics:  # simulate() computed the theory unless it refused the run
                 th = analyse(scenario, schedule=schedule)
                 metrics.update(bound_T_best=th.bound_T_best, bound_T1=th.bound_T1, bound_T=th.bound_T,
@@ -284,26 +336,15 @@ def run_one(toml: str, tail: float) -> dict:
         if record["error"] is None:
             record["error"] = str(exc)
     metrics["complete"] = record["error"] is None
+    record["warnings"] = sorted({f"{w.category.__name__}: {w.message}".replace("\n", " ") for w in caught})
     metrics.pop("rest_intervals", None)
-    record["metrics"] = {k: _json_safe(v) for k, v in metrics.items()}
-    return record
-
-
-def _json_safe(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, list):
-        return [_json_safe(x) for x in v]
-    return v
+    record["metrics"] = metrics
+    # as it will be on disk (a non-finite number null, named under "non_finite"): a resumed
+    # sweep reads the same record a fresh one made
+    return json_safe(record)
 
 
 # -- executors ------------------------------------------------------------------------------------
-
-def usable_cores() -> int:
-    """Cores this process may run on (its CPU affinity, which os.cpu_count() ignores): the
-    pool's default size, so a sweep uses every core it is given."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
 
 class LocalPool:
     """A process pool in the spawn context (no fork of a process holding MuJoCo state).
@@ -318,8 +359,27 @@ class LocalPool:
         from fts_mj.runfolder import watch_parent
 
         self.workers = workers or usable_cores()
-        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=watch_parent, initargs=(os.getpid(),))
+        self.attributes = False  # a dead worker fails every run in flight: the sweep finds which one it was
+        self._make = lambda: ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                                 initializer=watch_parent, initargs=(os.getpid(),))
+        self.pool = self._make()
+
+    def lost(self, fut) -> str | None:
+        """Why ``fut`` has no result because its worker process died (kill -9, a law's
+        os._exit, the OOM killer), or None when it has one (or raised an error of its own)."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        if not isinstance(fut.exception(), BrokenProcessPool):
+            return None
+        procs = (getattr(self.pool, "_processes", None) or {}).values()
+        codes = sorted({p.exitcode for p in procs if p.exitcode not in (None, 0, -signal.SIGTERM)})
+        return ("its worker process died" + (f" ({', '.join(_exit_text(c) for c in codes)})" if codes else "")
+                + " while it was the only run in flight")
+
+    def rebuild(self) -> None:
+        """A fresh pool in place of a broken one (whose workers are gone already)."""
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        self.pool = self._make()
 
     def submit(self, fn, *args):
         """Submit fn(*args) to the pool; returns its future."""
@@ -345,6 +405,14 @@ class LocalPool:
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _exit_text(code: int) -> str:
+    if code < 0:
+        with contextlib.suppress(ValueError):
+            return f"killed by signal {-code}, {signal.Signals(-code).name}"
+        return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
 class DaskBackend:
     """Runs on a Dask distributed scheduler: ``address`` is ``tcp://host:port``, or a
     cluster / Client object (tests pass a LocalCluster)."""
@@ -365,6 +433,24 @@ class DaskBackend:
                                     f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); "
                                     "give tcp://HOST:PORT of a running scheduler") from None
         self.workers = workers or max(1, sum(self.client.nthreads().values()))
+        self.attributes = True  # the scheduler retries a task whose worker died, and names the one that kills
+
+    def lost(self, fut) -> str | None:
+        """Why ``fut`` has no result because the workers running it died (Dask's KilledWorker,
+        after its own retries on other workers), or None."""
+        try:
+            from distributed import KilledWorker
+        except ImportError:  # pragma: no cover - older layout
+            from distributed.scheduler import KilledWorker
+        if fut.status != "error":
+            return None
+        exc = fut.exception()
+        if not isinstance(exc, KilledWorker):
+            return None
+        return f"the Dask workers running it died (KilledWorker: {' '.join(str(exc).split())[:200]})"
+
+    def rebuild(self) -> None:
+        """Nothing to do: the cluster's nannies restart dead workers."""
 
     def submit(self, fn, *args):
         """Submit fn(*args) to the cluster (not pure: never deduplicated); returns its future."""
@@ -433,6 +519,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
 
     out = Path(out)
     runs = out / RUNS_DIR  # created by the first record written
+    _check_out(out)  # before anything is computed, not when the first record is written
     records: dict[str, dict] = {}
     todo: dict[str, RunSpec] = {}
     for spec in specs:
@@ -455,22 +542,52 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
             backend = DaskBackend(dask, workers) if dask is not None else LocalPool(workers)
         bar = _bar(len(records) + len(todo), len(records), progress)
         pending = list(todo.values())
+        # runs in flight when a pool worker died: each is rerun alone, so that the one whose
+        # run kills its worker (a law's os._exit) is found and the others complete
+        suspects: list[RunSpec] = []
         in_flight: dict[Any, RunSpec] = {}
         finished = False
+
+        def record(spec: RunSpec, rec: dict) -> None:
+            nonlocal computed
+            rec.update(values=list(spec.values), seed=spec.seed)  # a failed run names both
+            write_json(runs / f"{spec.key}.json", rec)  # atomic: a killed sweep leaves whole files
+            records[spec.key] = rec
+            computed += 1
+            bar.update(1)
+
         try:
-            while pending or in_flight:
-                while pending and len(in_flight) < backend.workers:
+            while pending or in_flight or suspects:
+                if suspects and not in_flight:
+                    spec = suspects.pop(0)
+                    in_flight[backend.submit(run_one, spec.toml, tail)] = spec
+                while not suspects and pending and len(in_flight) < backend.workers:
                     spec = pending.pop(0)
                     in_flight[backend.submit(run_one, spec.toml, tail)] = spec
-                bar.set_postfix_str(f"running {len(in_flight)}, left {len(pending)}")
+                bar.set_postfix_str(f"running {len(in_flight)}, left {len(pending) + len(suspects)}")
+                alone = len(in_flight) == 1
+                dead = []
                 for fut in backend.wait_any(list(in_flight)):
                     spec = in_flight.pop(fut)
-                    rec = fut.result()
-                    rec.update(values=list(spec.values), seed=spec.seed)  # a failed run names both
-                    write_json(runs / f"{spec.key}.json", rec)  # atomic: a killed sweep leaves whole files
-                    records[spec.key] = rec
-                    computed += 1
-                    bar.update(1)
+                    why = backend.lost(fut)
+                    if why is None:
+                        record(spec, fut.result())
+                    else:
+                        dead.append((spec, why))
+                if dead and not backend.attributes:  # the whole pool went down with the worker
+                    for fut in list(in_flight):  # the rest of the pool's runs fail at once
+                        spec = in_flight.pop(fut)
+                        why = backend.lost(fut)
+                        if why is None:
+                            record(spec, fut.result())
+                        else:
+                            dead.append((spec, why))
+                    backend.rebuild()
+                for spec, why in dead:
+                    if backend.attributes or alone:  # this run's worker died, and no other was running
+                        record(spec, lost_record(spec, why, tail))
+                    else:
+                        suspects.append(spec)
             bar.set_postfix_str("running 0, left 0")
             finished = True
         finally:
@@ -480,11 +597,38 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
     notes = sorted({w for rec in records.values() for w in rec.get("metrics", {}).get("warnings") or []})
     for note in _one_per_kind(notes):  # once per sweep, not once per run or per varied value
         warnings.warn(TheoryWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
+    other = sorted({w for rec in records.values() for w in rec.get("warnings") or []})
+    for note in _one_per_kind(other):  # what the runs' code warned of, once, as one line
+        warnings.warn(UserWarning(f"{note} (in some runs of this sweep)"), stacklevel=2)
     paths = sorted({r for rec in records.values() if (r := rec.get("metrics", {}).get("controller_path_reason"))})
     for why in paths:
         warnings.warn(ReferencePathWarning(f"{why} (in some runs of this sweep)"), stacklevel=2)
     result = SweepResult(specs, records, computed, reused, out)
     return result
+
+
+def lost_record(spec: RunSpec, why: str, tail: float) -> dict:
+    """The record of a run whose worker process died under it (no metrics to keep): a failed
+    run like any other, naming its values and seed."""
+    return {"key": spec.key, "tail_s": tail, "code": code_fingerprint(), "seed": spec.seed,
+            "error": f"the run did not finish: {why}; nothing of it was kept",
+            "metrics": {"complete": False}}
+
+
+def _check_out(out: Path) -> None:
+    """Refuse, in one line, a sweep folder or its runs/ that cannot hold records: a file, or a
+    symbolic link to nothing or to itself (mkdir said "File exists")."""
+    from fts_mj.errors import OutputError
+
+    for p in (out, out / RUNS_DIR):
+        if p.is_symlink() and not p.exists():
+            raise OutputError(f"{str(p)!r} is a symbolic link to nothing, or a loop of links: remove it, or give "
+                              "another --out")
+        if p.exists() and not p.is_dir():
+            raise OutputError(f"{str(p)!r} is a file, not a folder: a sweep keeps its records in {str(out / RUNS_DIR)!r}; "
+                              "move the file, or give another --out")
+        if not p.exists():
+            break  # made by the first record written
 
 
 def _bar(total: int, initial: int, enabled: bool):
