@@ -228,9 +228,9 @@ def worst_figure(results: dict, out: Path) -> list[Path]:
                 tr = simulate(s).trajectory
             except DivergenceError as exc:
                 tr = exc.result.trajectory
-        from fts_mj.network.build import build_schedule
+        from fts_mj.network.build import run_schedule
 
-        sched = build_schedule(s.schedule, t_final=s.sim.t_final, seed=s.sim.seed, dt=s.sim.dt)  # generated or listed
+        sched = run_schedule(s)  # the schedule the run used: generated or listed
         for a, b in sched.rest:
             ax.axvspan(a, b, color="0.85", lw=0)
         ax.semilogy(tr.t, np.maximum(tr.position_error, 1e-12), lw=1)
