@@ -20,7 +20,10 @@ import warnings
 
 import numpy as np
 
-import fts_mj
+from fts_mj.api import simulate
+from fts_mj.errors import TheoryWarning
+from fts_mj.scenario import load_scenario
+from fts_mj.atomic import write_text
 from fts_mj.model.scene import compile_scene, resolve_arm
 
 
@@ -34,10 +37,10 @@ SINES = ((0.2, 0.1), (0.4, 0.2))  # (amplitude [rad], frequency [Hz]): slow, and
 
 
 def simulate(s):
-    """fts_mj.simulate with the TheoryWarnings of a scenario outside the theory silenced."""
+    """simulate with the TheoryWarnings of a scenario outside the theory silenced."""
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", fts_mj.TheoryWarning)
-        return fts_mj.simulate(s)
+        warnings.simplefilter("ignore", TheoryWarning)
+        return simulate(s)
 
 
 def residual(r, last: float = 1.0) -> float:
@@ -50,13 +53,12 @@ def residual(r, last: float = 1.0) -> float:
 def frictionless_arm(folder: str) -> str:
     """dm_control's Jaco with frictionloss 0 on every joint, in ``folder`` (its common.xml and
     mesh folder linked, not copied)."""
-    src = resolve_arm(fts_mj.load_scenario("jaco").model.arm)
+    src = resolve_arm(load_scenario("jaco").model.arm)
     text = src.read_text().replace('frictionloss="2"', 'frictionloss="0"').replace('frictionloss="1"', 'frictionloss="0"')
     for name in ("common.xml", "meshes_decimated"):
         os.symlink(src.parent / name, os.path.join(folder, name))
     out = os.path.join(folder, "jaco_frictionless.xml")
-    with open(out, "w") as fh:
-        fh.write(text)
+    write_text(out, text)
     return out
 
 
@@ -92,7 +94,7 @@ def _summary(r) -> dict:
 def compute(*, speed: bool = True) -> dict:
     """Every figure of the study as plain numbers (what the Jaco results page quotes,
     through fts_mj.studies.numbers); ``speed`` False skips the timing."""
-    jaco = fts_mj.load_scenario("jaco")
+    jaco = load_scenario("jaco")
     out = {"scenario": jaco}
     runs = {c: simulate(jaco.replace({"plant.compensate": c})) for c in ("bias", "bias+passive")}
     out["bias"], out["passive"] = _summary(runs["bias"]), _summary(runs["bias+passive"])

@@ -54,7 +54,9 @@ from typing import Callable
 import numpy as np
 
 # fts_mj imports in one block (module paths may move into subpackages)
-import fts_mj
+from fts_mj.api import simulate
+from fts_mj.errors import FtsMjError, TheoryWarning
+from fts_mj.scenario import load_scenario
 from fts_mj.studies.bench import run_benchmark
 from fts_mj.studies.jaco import compute as jaco_compute
 from fts_mj.studies.periodic import periodic
@@ -189,14 +191,14 @@ class Ctx:
                  bench: dict | None = None):
         self.workers, self.progress = workers, progress
         self.cache = Path("runs/numbers-cache") if cache is None else Path(cache)  # the sweeps' resumable runs
-        self.base = fts_mj.load_scenario()
+        self.base = load_scenario()
         if bench is not None:  # a stored `fts-mj bench` object instead of a fresh benchmark
             self.__dict__["bench"] = bench
 
     def _sim(self, over=None):
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", fts_mj.TheoryWarning)
-            return fts_mj.simulate(self.base.replace(over or {}))
+            warnings.simplefilter("ignore", TheoryWarning)
+            return simulate(self.base.replace(over or {}))
 
     @cached_property
     def paper(self):
@@ -272,7 +274,7 @@ class Ctx:
     def bench(self) -> dict:
         """The `fts-mj bench` object, best of 5 (or the stored one given to Ctx)."""
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", fts_mj.TheoryWarning)
+            warnings.simplefilter("ignore", TheoryWarning)
             return run_benchmark(repeats=5)  # the best of 5: other jobs share this machine
 
     @cached_property
@@ -299,7 +301,7 @@ class Ctx:
     def _sweep(self, name: str, base, varies: list[Vary], seeds: int) -> list[dict]:
         specs = plan(base, varies, seeds)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", fts_mj.TheoryWarning)
+            warnings.simplefilter("ignore", TheoryWarning)
             result = run_sweep(specs, self.cache / name, workers=self.workers, progress=self.progress)
         return results_rows(result, varies)
 
@@ -1095,7 +1097,7 @@ def compute(ctx: Ctx, groups, *, timing: bool = True) -> dict[str, dict[str, dic
         sp = SPANS[name]
         try:
             text = sp.make(ctx)
-        except fts_mj.FtsMjError as exc:
+        except FtsMjError as exc:
             print(f"{name}: not computed: {exc}", file=sys.stderr)
             continue
         out.setdefault(sp.group, {})[name] = {"text": text, "tol": sp.tol.kind}
@@ -1324,7 +1326,7 @@ def main(argv=None) -> int:
 
         obj = json.loads(a.bench_from.read_text(encoding="utf-8"))
         bench = obj["data"]["bench"] if "spans" in obj else obj
-    warnings.simplefilter("ignore", fts_mj.TheoryWarning)  # the paper's schedule is outside Theorem 2: known
+    warnings.simplefilter("ignore", TheoryWarning)  # the paper's schedule is outside Theorem 2: known
     ctx = Ctx(workers=a.workers, progress=a.progress, cache=a.cache, bench=bench)
     for g_ in groups:
         if g_ in TRANSCRIBED:

@@ -49,7 +49,7 @@ def _git_revision() -> str | None:
 
 def stamp() -> dict[str, Any]:
     """What made a results file now: code fingerprint, git revision, Python and library versions."""
-    from fts_mj import __version__
+    from fts_mj.version import __version__
     from fts_mj.studies.sweep import code_fingerprint
 
     versions = {"python": platform.python_version(), "fts-mj": __version__}

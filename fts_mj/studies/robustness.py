@@ -15,10 +15,13 @@ from __future__ import annotations
 
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 
-import fts_mj
+from fts_mj.api import simulate
+from fts_mj.errors import TheoryWarning
+from fts_mj.analysis.figures import save_figure
 from fts_mj.errors import DivergenceError
 
 TWO_PI = 2 * math.pi
@@ -41,9 +44,9 @@ def one(base, key: str, value: float, extra: dict, seed: int) -> dict:
     if not (key == "actuator.torque_limit" and math.isinf(value)):
         over[key] = value
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", fts_mj.TheoryWarning)
+        warnings.simplefilter("ignore", TheoryWarning)
         try:
-            r = fts_mj.simulate(base.replace(over))
+            r = simulate(base.replace(over))
         except DivergenceError as exc:
             return {"settling": None, "residual": math.inf, "note": f"diverged at {exc.time:.2f} s"}
     tr = r.trajectory
@@ -95,5 +98,5 @@ def figure(results: dict, path: str, tol: float) -> None:
         ax.axis("off")
     fig.suptitle("The paper's scenario, one broken assumption at a time (x: never settles; dotted: tolerance)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, formats=(Path(path).suffix.lstrip(".") or "png",), dpi=110)
     print(f"figure written to {path}")
