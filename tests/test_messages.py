@@ -132,5 +132,5 @@ def test_warnings_of_sweep_workers_are_one_line_each(tmp_path):
     assert p.returncode == 0, p.stderr
     lines = [ln for ln in p.stderr.splitlines() if "overflow" in ln]
     assert lines == ["fts-mj sweep: warning: RuntimeWarning: overflow encountered in scalar multiply "
-                     "(in some runs of this sweep)"], p.stderr
+                     "(in 2 of 2 runs)"], p.stderr
     assert "np.float64(1e308)" not in p.stderr  # no source line
