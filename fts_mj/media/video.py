@@ -139,9 +139,21 @@ def _frames(scenario, links, states, width, height, samples, workers, renderer=N
         return
     import multiprocessing as mp
 
-    # spawn: a forked child would inherit the parent's GL context, which is not fork-safe
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(scenario, links, width, height, samples)) as pool:
+    from fts_mj.interrupts import deferred
+
+    pool = None
+    try:
+        # spawn: a forked child would inherit the parent's GL context, which is not fork-safe.
+        # A Ctrl-C inside Pool() would leave a half-built pool (workers started, no handle to
+        # end them) whose finalizer could hang the exit: held back until pool is assigned
+        with deferred():
+            pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker,
+                                                initargs=(scenario, links, width, height, samples))
         yield from pool.imap(_render_in_worker, states, chunksize=4)
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
 
 
 def _progress(total: int, desc: str, enabled: bool):
