@@ -316,6 +316,7 @@ class LocalPool:
         self._make = lambda: ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
                                                  initializer=watch_parent, initargs=(os.getpid(),))
         self.pool = self._make()
+        self._procs: dict = {}  # pid -> Process: ours to read exit codes from after the pool forgets them
 
     def lost(self, fut) -> str | None:
         """Why ``fut`` has no result because its worker process died (kill -9, a law's
@@ -324,7 +325,9 @@ class LocalPool:
 
         if not isinstance(fut.exception(), BrokenProcessPool):
             return None
-        procs = (getattr(self.pool, "_processes", None) or {}).values()
+        procs = {**self._procs, **(getattr(self.pool, "_processes", None) or {})}.values()
+        for p in procs:
+            p.join(1.0)  # dead already, or being ended by the broken pool: reap it for its exit code
         codes = sorted({p.exitcode for p in procs if p.exitcode not in (None, 0, -signal.SIGTERM)})
         return ("its worker process died" + (f" ({', '.join(_exit_text(c) for c in codes)})" if codes else "")
                 + " while it was the only run in flight")
@@ -333,10 +336,13 @@ class LocalPool:
         """A fresh pool in place of a broken one (whose workers are gone already)."""
         self.pool.shutdown(wait=True, cancel_futures=True)
         self.pool = self._make()
+        self._procs = {}
 
     def submit(self, fn, *args):
         """Submit fn(*args) to the pool; returns its future."""
-        return self.pool.submit(fn, *args)
+        fut = self.pool.submit(fn, *args)
+        self._procs.update(getattr(self.pool, "_processes", None) or {})
+        return fut
 
     def wait_any(self, futures):
         """Block until some of ``futures`` finish; returns the finished ones."""
