@@ -8,10 +8,12 @@ import sys as _sys
 # one landing inside an extension's initialisation is not a KeyboardInterrupt any more);
 # fts_mj.cli.main ends the hold once it is ready to report "interrupted". A library import
 # is left alone.
-_mp = _sys.modules.get("multiprocessing")  # a pool's worker is given its parent's argv: not the CLI
+# a spawned pool worker is given its parent's argv and imports the parent's script before it
+# knows its parent (multiprocessing.parent_process() is still None then): its spawn_main
+# module is the sign it is not the CLI
 if _sys.argv[:1] and (_sys.argv[0].rsplit("/", 1)[-1] == "fts-mj"
                       or _sys.argv[0] == "-m" and "fts_mj" in getattr(_sys, "orig_argv", ())) \
-        and not (_mp is not None and _mp.parent_process() is not None):
+        and "multiprocessing.spawn" not in _sys.modules and "__mp_main__" not in _sys.modules:
     from fts_mj import interrupts as _interrupts
 
     _interrupts.hold()

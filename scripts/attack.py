@@ -132,8 +132,8 @@ def run_case(case: dict) -> dict:
                 return verdict("SILENT", f"exit 0 where {rcs} was due")
             return verdict("UNCLEAR", f"exit {p.returncode} (allowed {rcs}): {p.stderr.strip()[-300:]}")
         if p.returncode != 0:
-            lines = [ln for ln in p.stderr.strip().splitlines()
-                     if ln.strip() and "Warning" not in ln and not ln.startswith("  ")]
+            lines = [ln for ln in p.stderr.strip().splitlines()  # warnings (Python's, the CLI's one-liners) aside
+                     if ln.strip() and "Warning" not in ln and ": warning: " not in ln and not ln.startswith("  ")]
             last = lines[-1] if lines else ""
             if "message" in case and not re.search(case["message"], last):
                 return verdict("UNCLEAR", f"last line {last!r} does not match {case['message']!r}")
