@@ -1149,6 +1149,10 @@ INPUTS = {
     r"±50%": "the checker's tolerance for video sizes",
     r"ε = 0\.567 tolerable": "the paper's own printed claim, quoted as an erratum",
     r"σ = 1\.25, 1\.5, 2": "the inputs of an experiment",
+    r"80 % of the available memory": "the share of memory a run's log and tables may take (simulation.check_log_fits)",
+    r"20 % message loss and a 2 ms delay": "the inputs of the researcher's study (examples/researcher_study.toml)",
+    r"7\.16 in": "IEEE's double-column figure width",
+    r"doi:10\.1051/ijmqe/2025003": "the paper's DOI",
 }
 
 
