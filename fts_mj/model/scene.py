@@ -102,9 +102,9 @@ def resolve_arm(name: str) -> Path:
     return model_path(name)
 
 
-def _load(path: Path):
-    from dm_control import mjcf
-
+def _check_file(path: Path) -> None:
+    """ModelError, in one line, unless ``path`` is a non-empty regular file (MuJoCo's and
+    dm_control's own words for the rest are "could not find decoder for resource ...")."""
     if not path.exists():
         raise ModelError(f"MJCF file {str(path)!r} does not exist (relative names are looked up in "
                          f"{str(MODELS_DIR)!r}, then in the working directory)")
@@ -116,6 +116,12 @@ def _load(path: Path):
         raise ModelError(f"MJCF file {str(path)!r} is not a regular file (a device or a pipe): give an MJCF .xml file")
     if path.stat().st_size == 0:
         raise ModelError(f"MJCF file {str(path)!r} is empty: give an MJCF .xml file with a <mujoco> model")
+
+
+def _load(path: Path):
+    from dm_control import mjcf
+
+    _check_file(path)
     try:
         return mjcf.from_path(str(path))
     except Exception as exc:  # dm_control raises several types; keep MuJoCo's message
@@ -240,17 +246,7 @@ def _load_spec(path: Path):
     """``path`` parsed by MuJoCo's own MJCF parser into an ``MjSpec``; ModelError if it cannot be."""
     import mujoco
 
-    if not path.exists():
-        raise ModelError(f"MJCF file {str(path)!r} does not exist (relative names are looked up in "
-                         f"{str(MODELS_DIR)!r}, then in the working directory)")
-    # dm_control's words for these are "could not find decoder for resource ..."
-    if path.is_dir():
-        raise ModelError(f"MJCF file {str(path)!r} is a folder, not an .xml file (an empty model.arm or model.scene "
-                         f"names the models folder itself): give an MJCF file, e.g. model.arm = \"arm.xml\"")
-    if not path.is_file():
-        raise ModelError(f"MJCF file {str(path)!r} is not a regular file (a device or a pipe): give an MJCF .xml file")
-    if path.stat().st_size == 0:
-        raise ModelError(f"MJCF file {str(path)!r} is empty: give an MJCF .xml file with a <mujoco> model")
+    _check_file(path)
     try:
         return mujoco.MjSpec.from_file(str(path))
     except Exception as exc:

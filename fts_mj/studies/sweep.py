@@ -597,7 +597,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
             while pending or in_flight or suspects:
                 if suspects and not in_flight:
                     spec = suspects.pop(0)
-                    in_flight[backend.submit(run_one, spec.toml, tail)] = spec
+                    in_flight[backend.submit(run_one, spec.toml, tail, spec.key in keep)] = spec
                 while not suspects and pending and len(in_flight) < backend.workers:
                     spec = pending.pop(0)
                     in_flight[backend.submit(run_one, spec.toml, tail, spec.key in keep)] = spec
