@@ -101,20 +101,55 @@ def test_a_sweep_whose_runs_is_a_file_is_refused_before_computing(tmp_path, caps
 
 
 def test_a_lock_held_by_a_forked_child_says_what_holds_it(tmp_path):
-    from fts_mj.runfolder import FolderLock
+    """A process that holds the folder's lock file but left no pid in it (a plug-in law's child
+    that inherited the lock of a writer killed before it could release) is named as such."""
+    import fcntl
+
+    from fts_mj.runfolder import LOCK, FolderLock
 
     folder = tmp_path / "r"
-    folder.mkdir()  # not made by the lock (a folder it made and left empty is removed on release)
-    lock = FolderLock(folder, option="--out").acquire()
+    folder.mkdir()
+    (folder / LOCK).write_text("")
     pid = os.fork()
-    if pid == 0:  # the child keeps the inherited lock, as a plug-in law's child would
+    if pid == 0:  # the child holds the lock of the file, with no pid written in it
+        fd = os.open(folder / LOCK, os.O_RDWR)
+        fcntl.flock(fd, fcntl.LOCK_EX)
         time.sleep(30)
         os._exit(0)
     try:
-        lock.release()  # the parent is done: its pid is emptied, the child still holds the flock
+        for _ in range(100):  # until the child holds it
+            try:
+                fd = os.open(folder / LOCK, os.O_RDWR)
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fd, fcntl.LOCK_UN)
+                os.close(fd)
+                time.sleep(0.05)
+            except BlockingIOError:
+                os.close(fd)
+                break
         with pytest.raises(OutputError) as exc:
             FolderLock(folder, option="--out").acquire()
         assert "locked by a process that left no pid" in str(exc.value) and "unknown" not in str(exc.value)
+    finally:
+        os.kill(pid, 9)
+        os.waitpid(pid, 0)
+
+
+def test_a_child_that_inherited_a_released_lock_does_not_block_the_next_writer(tmp_path):
+    """A writer removes its lock file on release: a forked child still holding the old file's
+    lock holds nothing a later writer waits for."""
+    from fts_mj.runfolder import FolderLock
+
+    folder = tmp_path / "r"
+    folder.mkdir()
+    lock = FolderLock(folder, option="--out").acquire()
+    pid = os.fork()
+    if pid == 0:
+        time.sleep(30)
+        os._exit(0)
+    try:
+        lock.release()
+        FolderLock(folder, option="--out").acquire().release()
     finally:
         os.kill(pid, 9)
         os.waitpid(pid, 0)

@@ -216,7 +216,8 @@ def make_study(*, varies, laws=None, cases=(), seeds=1, overrides=None, config=N
     if not varies:
         raise ScenarioError("a study varies at least one key (--vary KEY=..., or [vary] in a study file)")
     if any(v.key == "controller.law" for v in varies):
-        raise ScenarioError("give the laws with --laws (or [laws]), not --vary controller.law")
+        raise ScenarioError("laws are not a varied key: compare them with 'fts-mj compare --laws A,B' (or [laws] in "
+                            "a study file), not --vary controller.law")
     names = [c.name for c in cases]
     if len(set(names)) != len(names):
         raise ScenarioError(f"two cases are named {next(n for n in names if names.count(n) > 1)!r}")
