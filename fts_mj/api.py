@@ -48,13 +48,17 @@ class Result:
 
         tr = self.trajectory
         span = f"t = {tr.t[0]:g}..{tr.t[-1]:g} s" if len(tr) else "empty"
+        # a law with no velocity estimate (metrics "estimator": false) has nothing to settle
+        est = m.get("estimator", True) is not False
+        est_t = t("settling_time_estimator") if est else "none (the law has no v̂)"
+        est_e = f"{e('final_estimator_error')} rad/s" if est else "none"
         return "\n".join([
             f"Result({'complete' if self.complete else 'INCOMPLETE'}: {tr.n_agents} arms, {len(tr)} logged steps, "
             f"{span}, scenario {self.scenario.source})",
             f"  settling: position {t('settling_time_position')}, velocity {t('settling_time_velocity')}, "
-            f"estimator {t('settling_time_estimator')}",
+            f"estimator {est_t}",
             f"  final errors: position {e('final_position_error')} rad, velocity {e('final_velocity_error')} rad/s, "
-            f"estimator {e('final_estimator_error')} rad/s",
+            f"estimator {est_e}",
             "  .trajectory (arrays), .metrics (dict), .scenario" + (f"; {len(self.warnings)} warnings" if self.warnings else ""),
         ])
 

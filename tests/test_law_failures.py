@@ -6,6 +6,7 @@ law is given is read-only: it cannot rewrite the saved trajectory."""
 import csv
 import json
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -173,3 +174,14 @@ def test_compare_keeps_the_paper_laws_rows_when_another_law_exits(laws, tmp_path
     exited = [r for r in rows if r["law"] != "paper"]
     assert len(paper) == 2 and all(r["complete"] == "True" and r["error"] == "" for r in paper), paper
     assert len(exited) == 2 and all("sys.exit(0)" in r["error"] for r in exited), exited
+
+
+def test_a_result_of_a_law_without_an_estimate_prints_no_estimator_settling():
+    """The PD example has no v̂: its Result says so instead of 'estimator never' (a failure to settle)."""
+    import fts_mj
+
+    r = fts_mj.simulate(fts_mj.load_scenario(overrides={
+        "controller.law": str(Path(__file__).resolve().parent.parent / "examples" / "pd_consensus.py") + ":PDConsensus",
+        "sim.t_final": 0.05}))
+    text = repr(r)
+    assert "estimator none (the law has no v̂)" in text and "estimator never" not in text
