@@ -235,7 +235,8 @@ def test_choose_backend(monkeypatch):
 def test_no_gl_backend_is_a_one_line_error(tmp_path, value, advice):
     if value == "osmesa" and ctypes.util.find_library("OSMesa"):
         pytest.skip("libOSMesa is installed here")
-    env = dict(os.environ, MUJOCO_GL=value)
+    env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}  # mujoco sets it on import
+    env["MUJOCO_GL"] = value
     p = subprocess.run([sys.executable, "-m", "fts_mj", "snapshot", "--t", "0.2", "--out", str(tmp_path / "f.png"),
                         "--set", "sim.t_final=0.5", "--set", "schedule.clip_to_run=true"],
                        env=env, capture_output=True, text=True, timeout=120)
