@@ -5,7 +5,6 @@ divergence; in a sweep or a comparison it is a failed record and the other runs 
 law is given is read-only: it cannot rewrite the saved trajectory."""
 import csv
 import json
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -15,90 +14,15 @@ import fts_mj
 from fts_mj.cli import main
 from fts_mj.errors import LawError
 
-T_FAIL = 0.1  # [s] when the laws below misbehave (on agent 2)
-LAWS = textwrap.dedent(f'''
-    import sys
-
-    import numpy as np
-
-    from fts_mj.control.law import Law
-
-
-    class Base(Law):
-        """Linear PD consensus until t = {T_FAIL} s, then ``fail`` on agent 2."""
-
-        def setup(self):
-            self.vhat = np.zeros(self.agent.dof)
-
-        def send(self, exchange, state, inbox):
-            return {{"x": state.x, "xd": state.xd}}
-
-        def torque(self, state, inbox):
-            u = np.zeros(self.agent.dof)
-            for m in inbox[0]:
-                a = self.agent.weights[m.sender]
-                u -= a * (20.0 * (state.x - m.payload["x"]) + 10.0 * (state.xd - m.payload["xd"]))
-            tau = state.M @ u + state.h
-            if state.t >= {T_FAIL} - 1e-9 and self.agent.id == 2:
-                return self.fail(tau)
-            return tau
-
-        def fail(self, tau):
-            return tau
-
-
-    class Exit0(Base):
-        def fail(self, tau):
-            sys.exit(0)
-
-
-    class Exit3(Base):
-        def fail(self, tau):
-            sys.exit(3)
-
-
-    class Raise(Base):
-        def fail(self, tau):
-            raise RuntimeError("boom")
-
-
-    class NaNTorque(Base):
-        def fail(self, tau):
-            return np.full_like(tau, np.nan)
-
-
-    class NaNVhat(Base):
-        def fail(self, tau):
-            self.vhat = np.full_like(tau, np.nan)
-            return tau
-
-
-    class Write(Base):
-        def torque(self, state, inbox):
-            state.x[:] = 99.0
-            return super().torque(state, inbox)
-
-
-    class Exiting:
-        tau = np.zeros((4, 2))  # the paper's 4 two-link arms
-
-        def tick(self, *a):
-            sys.exit(0)
-
-
-    class FastExit(Base):
-        @classmethod
-        def fast_path(cls, scenario, params, edges, estimator_edges, vhat0):
-            return Exiting()
-''')
+# the misbehaving laws, shared with the attack harness (scripts/attacks/law.toml)
+LAWS = Path(__file__).resolve().parent.parent / "scripts" / "attacks" / "laws.py"
+T_FAIL = 0.1  # [s] when they misbehave (on agent 2), as laws.py says
 SHORT = {"sim.t_final": 0.3, "schedule.clip_to_run": True}
 
 
 @pytest.fixture(scope="module")
-def laws(tmp_path_factory):
-    path = tmp_path_factory.mktemp("laws") / "laws.py"
-    path.write_text(LAWS)
-    return path
+def laws():
+    return LAWS
 
 
 def failing(laws, name, **over):

@@ -2,7 +2,8 @@
 
 Each is a linear PD consensus (a sound law) until then: ``Exit0`` / ``Exit3`` call
 ``sys.exit``, ``Raise`` raises, ``NaNTorque`` returns NaN, ``NaNVhat`` sets a NaN estimate;
-``Write`` writes 99 into the state it is given at every tick."""
+``Write`` writes 99 into the state it is given at every tick; ``FastExit``'s compiled fast
+path calls ``sys.exit`` on its first tick."""
 import sys
 
 import numpy as np
@@ -61,3 +62,16 @@ class Write(Base):
     def torque(self, state, inbox):
         state.x[:] = 99.0
         return super().torque(state, inbox)
+
+
+class Exiting:
+    tau = np.zeros((4, 2))  # the paper's 4 two-link arms
+
+    def tick(self, *a):
+        sys.exit(0)
+
+
+class FastExit(Base):
+    @classmethod
+    def fast_path(cls, scenario, params, edges, estimator_edges, vhat0):
+        return Exiting()
