@@ -604,21 +604,19 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
                 bar.set_postfix_str(f"running {len(in_flight)}, left {len(pending) + len(suspects)}")
                 alone = len(in_flight) == 1
                 dead = []
-                for fut in backend.wait_any(list(in_flight)):
-                    spec = in_flight.pop(fut)
-                    why = backend.lost(fut)
-                    if why is None:
-                        record(spec, fut.result())
-                    else:
-                        dead.append((spec, why))
-                if dead and not backend.attributes:  # the whole pool went down with the worker
-                    for fut in list(in_flight):  # the rest of the pool's runs fail at once
+
+                def settle(futures) -> None:  # record each finished run; a lost one joins ``dead``
+                    for fut in futures:
                         spec = in_flight.pop(fut)
                         why = backend.lost(fut)
                         if why is None:
                             record(spec, fut.result())
                         else:
                             dead.append((spec, why))
+
+                settle(backend.wait_any(list(in_flight)))
+                if dead and not backend.attributes:  # the whole pool went down with the worker
+                    settle(list(in_flight))  # the rest of the pool's runs fail at once
                     backend.rebuild()
                 for spec, why in dead:
                     if backend.attributes or alone:  # this run's worker died, and no other was running
