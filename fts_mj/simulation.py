@@ -369,23 +369,39 @@ def control_steps(scenario: Scenario) -> int:
     return 1 if period is None else int(round(period / scenario.sim.dt))
 
 
-def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
-        loop: Literal["auto", "fused", "python"] = "auto") -> Run:
-    """Step ``st`` to ``sim.t_final``, or until the state or torque stops being finite or
-    bounded (then ``Run.error`` says where, and the trajectory ends at that step).
+@dataclass
+class Parts:
+    """One run's bundles (docs/architecture.md, "The bundles"), built from a :class:`Setup` by
+    :func:`run_parts`: ``cfg`` (:class:`~fts_mj.fused.Steps`), the channel ``wire`` and ``dl``,
+    the log ``out`` (``log`` (rows, 7, N, dof) and ``delivered`` (rows, E) are its arrays),
+    the actuator ``act``, the law's last tick row ``tick_log`` (1, 7, N, dof), the measured
+    state ``meas`` (N * dof,) x2, the ``sensors`` (or None), the torque limits ``tlim`` (dof,)
+    [N m] (or None), the logged steps ``logged_k`` (rows,) and the links ``e``, ``eb``."""
 
-    ``progress(k, steps)`` is called every 1000 steps. ``loop``: "auto" takes the fused loop
-    (:mod:`fts_mj.fused`, compiled, bitwise the same trajectory) when the run is eligible, else
-    this module's Python loop, with a :class:`~fts_mj.fused.FusedLoopWarning` saying why when
-    the compiled controller was asked for; "python" always this module's loop; "fused" raises
-    :class:`ScenarioError` when the run is not eligible."""
-    from fts_mj.fused import Actuator, Out, Steps, actuate, log_step, row_of
+    cfg: object
+    wire: object
+    dl: object
+    log: np.ndarray
+    delivered: np.ndarray
+    out: object
+    act: object
+    tick_log: np.ndarray
+    meas: tuple
+    sensors: object
+    tlim: np.ndarray | None
+    logged_k: np.ndarray
+    e: EdgeList
+    eb: EdgeList
+
+
+def run_parts(st: Setup) -> Parts:
+    """The bundles a run of ``st`` steps through, zeroed: built here only, for :func:`run` and
+    for every other driver of the same stages (:mod:`fts_mj.envs`)."""
+    from fts_mj.fused import Actuator, Out, Steps
     from fts_mj.model.scene import torque_limits
     from fts_mj.model.sensors import Sensors, sensors_on
-    from fts_mj.network.delivery import build_wire, deliver, new_delivery
+    from fts_mj.network.delivery import build_wire, new_delivery
 
-    if loop not in ("auto", "fused", "python"):
-        raise ScenarioError(f"run(loop={loop!r}): use 'auto', 'fused' or 'python'")
     scenario = st.scenario
     sim = scenario.sim
     dt, n = sim.dt, scenario.network.n_agents
@@ -398,7 +414,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     dof = st.dof
     e, eb = st.graph.edges, st.estimator_graph.edges
     same_links = eb is e  # G_B = G (the paper's reading): one delivered log serves both
-    gate, plant, model = st.gate, st.plant, st.model
+    gate = st.gate
     two = bool(getattr(gate, "two_exchanges", False))  # exchange 2 (s) may be delivered otherwise than 1
     aged = hasattr(gate, "ages")  # delay or held data: the age of the data in use is logged
     hold = control_steps(scenario)
@@ -406,7 +422,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     sensors = Sensors(scenario, n, dof, hold * dt) if sensors_on(scenario) else None
     # the run's bundles: constants, the channel's tables and deliveries, the log, the actuator
     cfg = Steps(steps, every, rows, hold, float(dt), float(sim.max_torque), two, same_links, aged, tlim is not None,
-                sensors is not None, model is not None)
+                sensors is not None, st.model is not None)
     wire = build_wire(gate, steps, dt, e, eb)
     dl = new_delivery(len(e.send), len(eb.send))
     log = np.zeros((rows, 7, n, dof))  # x, xd, vhat, tau, phi, psi, s (LOG_FIELDS)
@@ -421,6 +437,31 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
                    np.zeros((n, dof)))
     tick_log = np.zeros((1, 7, n, dof))  # the controller's row of its last tick
     meas = (sensors.state.xm, sensors.state.vm) if sensors is not None else (np.zeros(n * dof), np.zeros(n * dof))
+    return Parts(cfg, wire, dl, log, delivered, out, act, tick_log, meas, sensors, tlim, logged_k, e, eb)
+
+
+def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
+        loop: Literal["auto", "fused", "python"] = "auto") -> Run:
+    """Step ``st`` to ``sim.t_final``, or until the state or torque stops being finite or
+    bounded (then ``Run.error`` says where, and the trajectory ends at that step).
+
+    ``progress(k, steps)`` is called every 1000 steps. ``loop``: "auto" takes the fused loop
+    (:mod:`fts_mj.fused`, compiled, bitwise the same trajectory) when the run is eligible, else
+    this module's Python loop, with a :class:`~fts_mj.fused.FusedLoopWarning` saying why when
+    the compiled controller was asked for; "python" always this module's loop; "fused" raises
+    :class:`ScenarioError` when the run is not eligible."""
+    from fts_mj.fused import actuate, log_step, row_of
+    from fts_mj.network.delivery import deliver
+
+    if loop not in ("auto", "fused", "python"):
+        raise ScenarioError(f"run(loop={loop!r}): use 'auto', 'fused' or 'python'")
+    scenario = st.scenario
+    sim = scenario.sim
+    p = run_parts(st)  # the bundles (docs/architecture.md)
+    cfg, wire, dl, out, act, tick_log, meas, sensors = p.cfg, p.wire, p.dl, p.out, p.act, p.tick_log, p.meas, p.sensors
+    dt, n, dof, steps, every, rows, hold = cfg.dt, scenario.network.n_agents, st.dof, cfg.steps, cfg.every, cfg.rows, \
+        cfg.hold
+    plant, model = st.plant, st.model
 
     law = LawParams.from_scenario(scenario)
     plant.reset(st.x_init, st.xd_init)
@@ -492,23 +533,34 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
         progress(steps if error is None else k, steps)
     done = k + 1 if error is None else k  # steps whose torque was applied
     logged = int(out.count[0])  # the failing tick's row is logged too when its state was sound
-    traj = _trajectory(log[:logged], logged_k[:logged] * dt, lead, e, eb, delivered[:logged],
+    traj = run_trajectory(st, p, logged, lead, control=control, extra_log=extra_log)
+    peaks = getattr(plant, "constraint_peak", None)
+    return Run(traj, done, wall, float(peak_max), error, warnings, None if peaks is None else peaks.copy(),
+               loop="python" if fast is None else "fused", loop_note=note)
+
+
+def run_trajectory(st: Setup, p: Parts, logged: int, lead: Leader, *, control=None,
+                   extra_log: np.ndarray | None = None) -> Trajectory:
+    """The :class:`~fts_mj.trajectory.Trajectory` of the first ``logged`` rows of ``p``'s log
+    (views, no copy): the leader's series at the logged times, the schedule, the delivered masks,
+    exchange 2's, the ages, the commanded and measured states where the run logs them; the
+    quantities ``control.absent`` names are None, a plug-in law's ``extra_log`` its columns."""
+    out, cfg = p.out, p.cfg
+    traj = _trajectory(p.log[:logged], p.logged_k[:logged] * cfg.dt, lead, p.e, p.eb, p.delivered[:logged],
                        out.delivered_b[:logged], st.schedule)
-    if two:
+    if cfg.two:
         traj.delivered_s = out.delivered_s[:logged]
     for name in getattr(control, "absent", ()):  # φ, ψ, s are the paper's law's log: a law without them has none
         setattr(traj, name, None)
     if extra_log is not None:
         traj.law = {f"law_{name}": extra_log[:logged, :, c] for c, name in enumerate(control.log_names)}
-    if aged:
+    if cfg.aged:
         traj.age = out.age[:logged]
-    if tlim is not None:
+    if p.tlim is not None:
         traj.tau_command = out.cmd_log[:logged]
-    if sensors is not None:
+    if p.sensors is not None:
         traj.x_measured, traj.xd_measured = out.xm_log[:logged], out.xdm_log[:logged]
-    peaks = getattr(plant, "constraint_peak", None)
-    return Run(traj, done, wall, float(peak_max), error, warnings, None if peaks is None else peaks.copy(),
-               loop="python" if fast is None else "fused", loop_note=note)
+    return traj
 
 
 def _fused(st: Setup, loop: str, *, compiled, model, sensors, cfg, wire, dl, out, act, tick_log, lead):
