@@ -363,6 +363,16 @@ def make_controller(scenario: Scenario, st: Setup, law: LawParams, *, depth: int
     return wrapped, (lambda: wrapped.tau), None
 
 
+def law_source(st: Setup, xm: np.ndarray, xdm: np.ndarray, eye_q: np.ndarray, eye_M: np.ndarray) -> tuple:
+    """The dynamics-source stage of the Python loop at a control tick: the controller's ``src``
+    = (x, ẋ, M, h flat, ``eye_q``, ``eye_q``, ``eye_M``) for the measured ``xm``, ``xdm`` (N, dof),
+    with M, h the plant's (after its ``prepare``) or the controller model's at the measured state;
+    ``eye_q`` (N, dof), ``eye_M`` (N, dof, dof) the flat indices 0.. of each arm's entries."""
+    M, h = st.plant.dynamics() if st.model is None else st.model.dynamics(xm, xdm)
+    return (np.ascontiguousarray(xm).reshape(-1), np.ascontiguousarray(xdm).reshape(-1),
+            np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1), eye_q, eye_q, eye_M)
+
+
 def control_steps(scenario: Scenario) -> int:
     """Physics steps per control tick: control.period / sim.dt (1 when the period is "step")."""
     period = scenario.control.period
@@ -497,9 +507,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
             true = (np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(xd).reshape(-1), eye_q, eye_q)
             if k % hold == 0:  # a control tick: measure, deliver, run the law, the actuator
                 xm, xdm = (x, xd) if sensors is None else sensors.measure(x, xd)
-                M, h = plant.dynamics() if model is None else model.dynamics(xm, xdm)
-                src = (np.ascontiguousarray(xm).reshape(-1), np.ascontiguousarray(xdm).reshape(-1),
-                       np.ascontiguousarray(M).reshape(-1), np.ascontiguousarray(h).reshape(-1), eye_q, eye_q, eye_M)
+                src = law_source(st, xm, xdm, eye_q, eye_M)
                 lead.at(t)
                 deliver(k, wire, dl)
                 peak = control(t, src, dl, x0, xd0, tick_log, 0)

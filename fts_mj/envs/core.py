@@ -1,0 +1,317 @@
+"""The environments' engine: a run of a scenario, stepped one control tick at a time from outside.
+
+:class:`SyncCore` builds the run exactly as :func:`fts_mj.simulation.run` does
+(:func:`~fts_mj.simulation.setup`, :func:`~fts_mj.simulation.run_parts`: the same gate, the
+same channel tables, the same bundles) and drives the same stages in the same order as the
+Python loop (docs/architecture.md): at a control tick ``mj_step1``, the sensors, the channel
+(:func:`~fts_mj.network.delivery.deliver`), then it stops and hands out what the channel
+delivered; the torque it gets back goes through the divergence check, the actuator
+(:func:`~fts_mj.fused.actuate`), the log (:func:`~fts_mj.fused.log_step`) and ``mj_step2``,
+and the steps between ticks are stepped with the command held. Only the law is replaced:
+by an action.
+
+The observation of follower i is built from the tick's :class:`~fts_mj.network.delivery.Delivery`
+alone: for each of its in-links in G (slot 0 the leader, then its neighbours in G's link
+order, padded to the largest in-degree) the payload (x, ẋ) of the data the link has in use
+(the send tick's, from a payload ring as the law kernel reads it), whether data is in use,
+whether a new message arrived at this tick, and the data's age. What the gate withholds is
+not observable: a slot with no data in use is zeros.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fts_mj.errors import DivergenceError, ScenarioError
+from fts_mj.scenario import Scenario, load_scenario
+
+
+def as_scenario(scenario) -> Scenario:
+    """A :class:`~fts_mj.scenario.Scenario` from a Scenario, a TOML path or a shipped name
+    (``"jaco"``), or the paper's when None."""
+    if scenario is None or isinstance(scenario, (str, bytes)) or hasattr(scenario, "__fspath__"):
+        return load_scenario(scenario)
+    if isinstance(scenario, Scenario):
+        return scenario
+    raise ScenarioError(f"scenario {scenario!r} is not a Scenario, a TOML path or a shipped scenario's name "
+                        "(paper, jaco, hetero)")
+
+
+def tracking_reward(x: np.ndarray, xd: np.ndarray, x0: np.ndarray, xd0: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """The default reward (N,): minus each follower's tracking error ‖x_i − x0‖₂ [rad] at the
+    tick the step ends on (true states ``x`` (N, dof), leader ``x0`` (dof,); ``xd``, ``xd0``
+    [rad/s] and the applied torque ``tau`` (N, dof) [N m] are unused)."""
+    return -np.sqrt(((x - x0) ** 2).sum(axis=1))
+
+
+@dataclass
+class Tick:
+    """What the law of a run reads at the current control tick (:meth:`SyncCore.law_inputs`):
+    ``t`` [s], its ``src`` (:func:`fts_mj.simulation.law_source`), the channel's delivery
+    ``dl``, the leader ``x0``, ``xd0`` (dof,), and ``tick_log`` (1, 7, N, dof), the row the law
+    writes (v̂, φ, ψ, s) and the log keeps."""
+
+    t: float
+    src: tuple
+    dl: object
+    x0: np.ndarray
+    xd0: np.ndarray
+    tick_log: np.ndarray
+
+
+class SyncCore:
+    """One scenario's run, stepped one control tick at a time (see the module docstring).
+
+    ``scenario``: a :class:`~fts_mj.scenario.Scenario`, a TOML path or a shipped name (None:
+    the paper's). ``reward(x, xd, x0, xd0, tau) -> (N,)``: :func:`tracking_reward` by default.
+    Call :meth:`reset` first."""
+
+    def __init__(self, scenario=None, *, reward=None):
+        self.scenario = as_scenario(scenario)
+        self.reward_fn = reward or tracking_reward
+        self.seed = int(self.scenario.sim.seed)
+        self._setups: dict[int, object] = {}
+        self.episode = 0  # counts resets: a policy that keeps state rebuilds it on a new episode
+        self.st = None
+        self._shape()
+
+    # ---- shapes -------------------------------------------------------------------------
+    def _shape(self) -> None:
+        """N, dof, the slot table and the torque bound, from the scenario's setup (its seed)."""
+        from fts_mj.model.scene import torque_limits
+
+        st = self._setup(self.seed)
+        sc = self.scenario
+        self.n, self.dof = sc.network.n_agents, st.dof
+        e = st.graph.edges
+        self.send, self.recv = np.asarray(e.send, dtype=np.int64), np.asarray(e.recv, dtype=np.int64)
+        lim = torque_limits(sc, self.dof)
+        # the action's bound: the motors' limit, else the divergence bound (a larger |tau| stops the run)
+        self.torque_bound = np.full(self.dof, float(sc.sim.max_torque)) if lim is None else np.asarray(lim, float)
+        self.hold = int(round(sc.control.period / sc.sim.dt)) if sc.control.period is not None else 1
+        self.steps = int(round(sc.sim.t_final / sc.sim.dt))
+
+    def slots(self, st) -> tuple[np.ndarray, int]:
+        """(slot_edge (N, S) int64: G's link feeding follower i's slot s, -1 for a padded slot;
+        S = 1 + the largest number of followers feeding one follower). Slot 0 is the leader's
+        link (-1 when the follower is not pinned), slots 1.. its follower neighbours in G's
+        link order. Depends on the graph, so on the seed for a random topology."""
+        e = st.graph.edges
+        send, recv = np.asarray(e.send), np.asarray(e.recv)
+        n = self.scenario.network.n_agents
+        deg = max([int(((recv == i + 1) & (send != 0)).sum()) for i in range(n)] + [0])
+        table = np.full((n, 1 + deg), -1, dtype=np.int64)
+        for i in range(n):
+            mine = [int(k) for k in np.flatnonzero(recv == i + 1)]
+            lead = [k for k in mine if send[k] == 0]
+            if lead:
+                table[i, 0] = lead[0]
+            for s, k in enumerate(k for k in mine if send[k] != 0):
+                table[i, 1 + s] = k
+        return table, 1 + deg
+
+    # ---- episodes -----------------------------------------------------------------------
+    def _setup(self, seed: int):
+        """The :class:`~fts_mj.simulation.Setup` of the scenario with ``sim.seed = seed``, built
+        once per seed (setup is the expensive part; each episode gets fresh bundles and state)."""
+        from fts_mj.simulation import setup
+
+        if seed not in self._setups:
+            if len(self._setups) > 4:  # a long-lived env reset with many seeds keeps a few
+                self._setups.pop(next(iter(self._setups)))
+            sc = self.scenario if seed == self.scenario.sim.seed else self.scenario.replace(sim={"seed": seed})
+            self._setups[seed] = setup(sc)
+        return self._setups[seed]
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start an episode at t = 0: seed ``seed`` replaces ``sim.seed`` (every stream the run
+        draws from: random graphs and initial states, loss, delay, sensor noise), None keeps the
+        last one. Then the first control tick's stages up to the channel run."""
+        from fts_mj.network.delivery import new_ring
+        from fts_mj.simulation import Leader, run_parts
+
+        if seed is not None:
+            if not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ScenarioError(f"reset(seed={seed!r}): a seed is a non-negative integer (sim.seed)")
+            self.seed = int(seed)
+        st = self._setup(self.seed)
+        self.st = st
+        self.p = p = run_parts(st)
+        self.slot_edge, self.n_slots = self.slots(st)
+        st.plant.reset(st.x_init, st.xd_init)
+        self.lead = Leader(st.scenario, st.dof)
+        self.ring = new_ring(p.wire.depth, self.n, self.dof)[:, :2]  # x, ẋ of the leader and each follower
+        n, dof = self.n, self.dof
+        self.eye_q = np.arange(dof * n, dtype=np.intp).reshape(n, dof)
+        self.eye_M = np.arange(dof * dof * n, dtype=np.intp).reshape(n, dof, dof)
+        self.k = 0
+        self.peak = 0.0
+        self.error: DivergenceError | None = None
+        self.done = False
+        self.episode += 1
+        self._src = None
+        self._warn_base = self._warnings()
+        with self._watch() as self._alarms:
+            self._before_law()
+
+    # ---- the stages ---------------------------------------------------------------------
+    def _warnings(self) -> int:
+        d = getattr(self.st.plant, "data", None)
+        return 0 if d is None else int(d.warning.number.sum())
+
+    def _warned(self, t: float) -> bool:
+        """MuJoCo raised a warning since the episode began: the run stops at t [s] (as run()'s)."""
+        if self._warnings() == self._warn_base:
+            return False
+        plant = self.st.plant
+        self.error = plant.warning_error((self._alarms or plant.warnings() or ["MuJoCo warning"])[0], t)
+        return True
+
+    def _watch(self):
+        """MuJoCo's warnings collected (not printed) while the stages run, as run() does."""
+        import contextlib
+
+        watch = getattr(self.st.plant, "watch_warnings", None)
+        return watch() if watch is not None else contextlib.nullcontext([])
+
+    def _true(self):
+        x, xd = self.st.plant.state()
+        return x, xd, (np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(xd).reshape(-1), self.eye_q,
+                       self.eye_q)
+
+    def _before_law(self) -> None:
+        """At control tick k: ``mj_step1``, the sensors, the leader, the channel; then the
+        tick's own payloads (x, ẋ measured; the leader's x0, ẋ0) go into the ring."""
+        from fts_mj.network.delivery import deliver
+
+        st, p, k = self.st, self.p, self.k
+        t = k * p.cfg.dt
+        st.plant.prepare()
+        if self._warned(t):
+            self.done = True
+            return
+        x, xd, _ = self._true()
+        self.xm, self.xdm = (x, xd) if p.sensors is None else p.sensors.measure(x, xd)
+        self._src = None
+        self.lead.at(t)
+        deliver(k, p.wire, p.dl)
+        r = self.ring[p.dl.slot[0]]
+        r[0, 0], r[1, 0] = self.lead.x0, self.lead.xd0
+        r[0, 1:], r[1, 1:] = self.xm, self.xdm
+
+    def law_inputs(self) -> Tick:
+        """What a run's law reads at this tick (for :mod:`fts_mj.envs.policies`)."""
+        from fts_mj.simulation import law_source
+
+        if self._src is None:  # M, h only when a law asks (a learning policy does not read them)
+            self._src = law_source(self.st, self.xm, self.xdm, self.eye_q, self.eye_M)
+        return Tick(self.k * self.p.cfg.dt, self._src, self.p.dl, self.lead.x0, self.lead.xd0, self.p.tick_log)
+
+    def step(self, tau: np.ndarray) -> None:
+        """Apply the torques ``tau`` (N, dof) [N m] from this tick to the next one (or to the end
+        of the run): the divergence check (|tau| not finite or above ``sim.max_torque``), the
+        actuator, the log, ``mj_step2``; the steps between ticks with the command held; then the
+        next tick's stages up to the channel. Sets :attr:`done` and :attr:`error`."""
+        if self.done:
+            raise ScenarioError("step() after the episode ended (truncated at sim.t_final or terminated): "
+                                "call reset()")
+        with self._watch() as self._alarms:
+            self._step(tau)
+
+    def _step(self, tau) -> None:
+        from fts_mj.fused import actuate, log_step, row_of
+        from fts_mj.simulation import _divergence
+
+        st, p = self.st, self.p
+        cfg, out, act = p.cfg, p.out, p.act
+        plant = st.plant
+        tau = np.ascontiguousarray(tau, dtype=float)
+        if tau.shape != (self.n, self.dof):
+            raise ScenarioError(f"torques of shape {tau.shape}: give ({self.n}, {self.dof}), one row per arm")
+        k = self.k
+        t = k * cfg.dt
+        x, xd, true = self._true()
+        row = row_of(k, cfg.every, cfg.steps, cfg.rows)
+        peak = float(np.abs(tau).max()) if np.isfinite(tau).all() else float("nan")
+        if not peak <= cfg.limit:
+            self.error = _divergence(t, tau, x, xd, cfg.limit)
+            if row >= 0:  # the failing tick's row, as run() logs it
+                log_step(row, k, true, p.meas, p.tick_log[0], tau, tau, cfg, out, p.dl, p.wire)
+            self.done = True
+            return
+        applied = actuate(tau, act)
+        self.peak = max(self.peak, applied)
+        while True:  # this step, then the steps to the next tick with the command held
+            if row >= 0:
+                log_step(row, k, true, p.meas, p.tick_log[0], act.tau_out, act.tau_cmd, cfg, out, p.dl, p.wire)
+            plant.apply(act.tau_out)
+            if self._warned(k * cfg.dt):
+                self.done = True
+                return
+            k += 1
+            self.k = k
+            if k >= cfg.steps:
+                self.done = True
+                return
+            if k % cfg.hold == 0:
+                break
+            plant.prepare()
+            if self._warned(k * cfg.dt):
+                self.done = True
+                return
+            x, xd, true = self._true()
+            row = row_of(k, cfg.every, cfg.steps, cfg.rows)
+        self._before_law()
+        if not self.done:
+            x, _, _ = self._true()
+            if not np.isfinite(x).all():
+                self.error = _divergence(self.k * cfg.dt, act.tau_out, *plant.state(), cfg.limit)
+                self.done = True
+
+    # ---- what an agent sees -------------------------------------------------------------
+    @property
+    def truncated(self) -> bool:
+        """The run reached sim.t_final (no error)."""
+        return self.done and self.error is None
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """The tick's observations of all followers, fresh arrays (see the module docstring):
+        ``state`` (N, 2, dof) own measured x [rad], ẋ [rad/s]; ``payload`` (N, S, 2, dof) the data
+        in use per slot; ``in_use`` (N, S) int8 1 where a slot has data in use; ``fresh`` (N, S)
+        int8 1 where a new message arrived this tick; ``age`` (N, S) [s] the data's age (0 where
+        none is in use)."""
+        p, se = self.p, self.slot_edge
+        dl = p.dl
+        n, s = se.shape
+        valid = se >= 0
+        edge = np.where(valid, se, 0)
+        use = dl.mask[edge] & valid
+        payload = self.ring[dl.gslot[edge], :, self.send[edge]]  # (N, S, 2, dof)
+        payload[~use] = 0.0
+        age = np.zeros((n, s))
+        if p.wire.in_use.shape[0]:  # a channel: the send tick of the data in use
+            k = min(self.k, p.cfg.steps - 1)
+            u = p.wire.in_use[k, p.wire.cols[edge], 0]
+            age = np.where(use, (k - u) * p.cfg.dt, 0.0)
+        state = np.stack([np.asarray(self.xm, float).reshape(n, -1), np.asarray(self.xdm, float).reshape(n, -1)],
+                         axis=1)
+        if self.done:  # the end of the run: own state as it is now, the last tick's data
+            x, xd = self.st.plant.state()
+            state = np.stack([np.array(x, dtype=float), np.array(xd, dtype=float)], axis=1)
+        return {"state": state, "payload": payload, "in_use": use.astype(np.int8),
+                "fresh": (dl.got[edge] & valid).astype(np.int8), "age": age}
+
+    def rewards(self) -> np.ndarray:
+        """(N,) the reward function at the current state (true x, ẋ) and leader."""
+        x, xd = self.st.plant.state()
+        self.lead.at(self.k * self.p.cfg.dt)
+        return np.asarray(self.reward_fn(np.asarray(x), np.asarray(xd), self.lead.x0, self.lead.xd0,
+                                         self.p.act.tau_out), dtype=float).reshape(self.n)
+
+    def trajectory(self):
+        """The episode's log so far as a :class:`~fts_mj.trajectory.Trajectory`, as
+        :func:`fts_mj.simulation.run` returns it (the same rows for the same torques)."""
+        from fts_mj.simulation import Leader, run_trajectory
+
+        return run_trajectory(self.st, self.p, int(self.p.out.count[0]), Leader(self.st.scenario, self.dof))
