@@ -98,8 +98,11 @@ def test_observation_is_what_the_channel_delivered():
                 want = traj.x0[sent] if j == 0 else traj.x[sent, j - 1]
                 np.testing.assert_array_equal(a["payload"][s_, 0], want)
                 checked += 1
-        if 0.5 + 0.006 <= k * sc.sim.dt < 0.7:  # deep in the rest: every held datum has aged past the hold
-            assert all(o[f"arm_{i + 1}"]["fresh"].sum() == 0 for i in range(4))
+        if 0.5 + 0.006 <= k * sc.sim.dt < 0.7:  # in the rest: nothing new, every link holds data sent before 0.5 s
+            for i in range(4):
+                a, real = o[f"arm_{i + 1}"], edges[i] >= 0
+                assert a["fresh"].sum() == 0 and (a["in_use"][real] == 1).all()
+                assert (a["age"][real] >= k * sc.sim.dt - 0.5 - 1e-12).all()
     assert checked > 1000
     ages = np.concatenate([o[f"arm_{i + 1}"]["age"] for _, o in seen for i in range(4)])
     assert ages.max() >= 0.002 and np.isin(np.round(ages[ages > 0] / sc.sim.dt), np.arange(2, 700)).all()

@@ -25,6 +25,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("analysis", ("fts_mj.analysis",)),
     ("media", ("fts_mj.media",)),
     ("api", ("fts_mj.api", "fts_mj.outputs")),
+    ("envs", ("fts_mj.envs",)),  # PettingZoo / Gymnasium environments on the run's stages
     ("studies", ("fts_mj.studies",)),
     ("package", ("fts_mj",)),  # fts_mj/__init__.py re-exports the api and the studies (sweep, compare, study)
     ("cli", ("fts_mj.cli", "fts_mj.__main__")),
