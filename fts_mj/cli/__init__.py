@@ -13,6 +13,7 @@ import warnings
 COMMANDS = {
     "run": "fts_mj.cli.run",
     "export-model": "fts_mj.cli.export",
+    "export": "fts_mj.cli.record",
     "dynamics": "fts_mj.cli.dynamics",
     "bench": "fts_mj.cli.bench",
     "theory": "fts_mj.cli.theory",
@@ -31,6 +32,7 @@ COMMANDS = {
 EXAMPLES = {
     "run": "fts-mj run --set sim.t_final=5 --set schedule.clip_to_run=true --out runs/short --csv --figure-format png,pdf",
     "export-model": "fts-mj export-model --out scene.xml",
+    "export": "fts-mj export rerun runs/paper --out runs/paper/run.rrd",
     "dynamics": "fts-mj dynamics --states 200 --no-closed-loop --out runs/dynamics-quick",
     "bench": "fts-mj bench --quick --repeats 1",
     "theory": "fts-mj theory --set schedule.rest_ratio=0.3 --json",
