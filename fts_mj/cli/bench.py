@@ -22,6 +22,9 @@ def add_parser(sub, name):
                    help="only the feature table: per-step time of the paper's run with one realistic feature on "
                         "(loss, implicit law, nominal model, sensors, plug-in laws, delay, held data, printed "
                         "gravity), relative to the plain paper run, side by side")
+    p.add_argument("--envs", action="store_true",
+                   help="only the environments' figures: fts_mj.envs.SyncParallelEnv steps per second with 4 arms, "
+                        "the per-step cost of the physics and of the rest, the share outside the physics")
     p.set_defaults(func=main)
 
 
@@ -36,6 +39,11 @@ def main(args) -> int:
     if not args.scipy_timeout > 0:
         raise ScenarioError(f"--scipy-timeout must be a positive number of seconds, got {args.scipy_timeout}")
     warnings.simplefilter("ignore", TheoryWarning)  # the scaling rings are outside Theorem 2; not news here
+    if args.envs:
+        from fts_mj.studies.bench import env_benchmark
+
+        print(json.dumps(env_benchmark(repeats=args.repeats, ticks=1000 if args.quick else 3000), indent=2))
+        return 0
     if args.features:
         from fts_mj.studies.bench import feature_table
 

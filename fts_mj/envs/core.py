@@ -151,29 +151,42 @@ class SyncCore:
         self.done = False
         self.episode += 1
         self._src = None
-        self._warn_base = self._warnings()
-        with self._watch() as self._alarms:
-            self._before_law()
+        d = getattr(st.plant, "data", None)
+        self._warn = np.zeros(1, dtype=np.int64) if d is None else d.warning.number  # a view of the counters
+        self._warn_base = int(self._warn.sum())
+        self._alarms: list[str] = []
+        self._plain = getattr(st.plant, "watch_warnings", None) is None  # an analytic plant: no MuJoCo warnings
+        self._caught(self._before_law)
+        self._obs_tables()
 
     # ---- the stages ---------------------------------------------------------------------
-    def _warnings(self) -> int:
-        d = getattr(self.st.plant, "data", None)
-        return 0 if d is None else int(d.warning.number.sum())
-
     def _warned(self, t: float) -> bool:
-        """MuJoCo raised a warning since the episode began: the run stops at t [s] (as run()'s)."""
-        if self._warnings() == self._warn_base:
+        """MuJoCo raised a warning since the episode began (this MjData's counters): the run stops
+        at t [s], as run()'s does, with the warning's text when this env's handler caught it."""
+        if self._warn.sum() == self._warn_base:
             return False
         plant = self.st.plant
         self.error = plant.warning_error((self._alarms or plant.warnings() or ["MuJoCo warning"])[0], t)
         return True
 
-    def _watch(self):
-        """MuJoCo's warnings collected (not printed) while the stages run, as run() does."""
-        import contextlib
+    def _caught(self, stage) -> None:
+        """Run ``stage()`` with MuJoCo's warnings collected in this episode's list instead of
+        printed (as run() does: MujocoPlant.watch_warnings); the handler is process-wide, so it
+        is this env's only while its own stages run."""
+        if self._plain:
+            stage()
+            return
+        import mujoco
 
-        watch = getattr(self.st.plant, "watch_warnings", None)
-        return watch() if watch is not None else contextlib.nullcontext([])
+        previous = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self._alarms.append)
+        try:
+            stage()
+        finally:
+            mujoco.set_mju_user_warning(previous)
+
+    def close(self) -> None:
+        """Nothing is held between calls (the warning handler is set per step)."""
 
     def _true(self):
         x, xd = self.st.plant.state()
@@ -216,8 +229,7 @@ class SyncCore:
         if self.done:
             raise ScenarioError("step() after the episode ended (truncated at sim.t_final or terminated): "
                                 "call reset()")
-        with self._watch() as self._alarms:
-            self._step(tau)
+        self._caught(lambda: self._step(tau))
 
     def _step(self, tau) -> None:
         from fts_mj.fused import actuate, log_step, row_of
@@ -263,11 +275,9 @@ class SyncCore:
             x, xd, true = self._true()
             row = row_of(k, cfg.every, cfg.steps, cfg.rows)
         self._before_law()
-        if not self.done:
-            x, _, _ = self._true()
-            if not np.isfinite(x).all():
-                self.error = _divergence(self.k * cfg.dt, act.tau_out, *plant.state(), cfg.limit)
-                self.done = True
+        if not self.done and not np.isfinite(self.xm).all():
+            self.error = _divergence(self.k * cfg.dt, act.tau_out, *plant.state(), cfg.limit)
+            self.done = True
 
     # ---- what an agent sees -------------------------------------------------------------
     @property
@@ -275,37 +285,44 @@ class SyncCore:
         """The run reached sim.t_final (no error)."""
         return self.done and self.error is None
 
+    def _obs_tables(self) -> None:
+        """What :meth:`observe` gathers through, once per episode: each slot's link, sender and
+        link column (0 for a padded slot, masked by ``_valid``)."""
+        se = self.slot_edge
+        self._valid = se >= 0
+        self._edge = np.where(self._valid, se, 0)
+        self._sender = self.send[self._edge]
+        self._col = self.p.wire.cols[self._edge]
+
     def observe(self) -> dict[str, np.ndarray]:
         """The tick's observations of all followers, fresh arrays (see the module docstring):
         ``state`` (N, 2, dof) own measured x [rad], ẋ [rad/s]; ``payload`` (N, S, 2, dof) the data
         in use per slot; ``in_use`` (N, S) int8 1 where a slot has data in use; ``fresh`` (N, S)
         int8 1 where a new message arrived this tick; ``age`` (N, S) [s] the data's age (0 where
         none is in use)."""
-        p, se = self.p, self.slot_edge
+        p, edge, valid = self.p, self._edge, self._valid
         dl = p.dl
-        n, s = se.shape
-        valid = se >= 0
-        edge = np.where(valid, se, 0)
         use = dl.mask[edge] & valid
-        payload = self.ring[dl.gslot[edge], :, self.send[edge]]  # (N, S, 2, dof)
-        payload[~use] = 0.0
-        age = np.zeros((n, s))
+        payload = self.ring[dl.gslot[edge], :, self._sender]  # (N, S, 2, dof), a copy
+        payload *= use[:, :, None, None]
         if p.wire.in_use.shape[0]:  # a channel: the send tick of the data in use
             k = min(self.k, p.cfg.steps - 1)
-            u = p.wire.in_use[k, p.wire.cols[edge], 0]
-            age = np.where(use, (k - u) * p.cfg.dt, 0.0)
-        state = np.stack([np.asarray(self.xm, float).reshape(n, -1), np.asarray(self.xdm, float).reshape(n, -1)],
-                         axis=1)
+            age = np.where(use, (k - p.wire.in_use[k, self._col, 0]) * p.cfg.dt, 0.0)
+        else:
+            age = np.zeros(use.shape)
+        state = np.empty((self.n, 2, self.dof))
         if self.done:  # the end of the run: own state as it is now, the last tick's data
-            x, xd = self.st.plant.state()
-            state = np.stack([np.array(x, dtype=float), np.array(xd, dtype=float)], axis=1)
-        return {"state": state, "payload": payload, "in_use": use.astype(np.int8),
-                "fresh": (dl.got[edge] & valid).astype(np.int8), "age": age}
+            state[:, 0], state[:, 1] = self.st.plant.state()
+        else:
+            state[:, 0], state[:, 1] = self.xm, self.xdm
+        return {"state": state, "payload": payload, "in_use": use.view(np.int8),
+                "fresh": (dl.got[edge] & valid).view(np.int8), "age": age}
 
     def rewards(self) -> np.ndarray:
         """(N,) the reward function at the current state (true x, ẋ) and leader."""
         x, xd = self.st.plant.state()
-        self.lead.at(self.k * self.p.cfg.dt)
+        if self.done:  # between ticks the leader is where the last tick put it
+            self.lead.at(self.k * self.p.cfg.dt)
         return np.asarray(self.reward_fn(np.asarray(x), np.asarray(xd), self.lead.x0, self.lead.xd0,
                                          self.p.act.tau_out), dtype=float).reshape(self.n)
 

@@ -141,7 +141,8 @@ class SyncParallelEnv(ParallelEnv):
         return self._renderer.render(frame_states(self.scenario, traj, [traj.t[-1]], links=self._renderer.links)[0])
 
     def close(self):
-        """Release the renderer."""
+        """Release the renderer and MuJoCo's warning handler (held while an episode runs)."""
+        self.core.close()
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

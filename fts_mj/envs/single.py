@@ -77,6 +77,7 @@ class SingleArmEnv(gym.Env):
         return self._view.render()
 
     def close(self):
-        """Release the renderer."""
+        """Release the renderer and MuJoCo's warning handler (held while an episode runs)."""
+        self.core.close()
         if self._view is not None:
             self._view.close()

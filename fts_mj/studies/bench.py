@@ -231,6 +231,77 @@ def sweep_efficiency(scenario, *, runs: int, workers: int, repeats: int = 3) -> 
             "runs_per_s_all_workers": best[workers], "efficiency": best[workers] / (workers * best[1])}
 
 
+def env_benchmark(*, repeats: int = 3, ticks: int = 3000, n: int = 4) -> dict:
+    """Environment steps per second of :class:`fts_mj.envs.SyncParallelEnv` with ``n`` arms (the
+    paper's scenario, its ring for other sizes), the physics' share of a step and what the rest
+    costs, measured side by side, each the best of ``repeats`` runs of ``ticks`` steps [us/step]:
+
+    * ``env``: ``env.step(actions)``, the actions prepared up front (no policy);
+    * ``core``: the same stages without PettingZoo's dictionaries (:class:`fts_mj.envs.SyncCore`);
+    * ``physics``: MuJoCo's ``mj_step1`` + ``mj_step2`` on the same scene from Python, per step of
+      the environment (``control.period`` physics steps);
+    * ``law_policy``: ``env.step(LawPolicy(env)(obs))``, the paper's law as the policy."""
+    import mujoco
+
+    from fts_mj.envs import LawPolicy, SyncParallelEnv
+    from fts_mj.scenario import load_scenario
+
+    paper = load_scenario()
+    sc = paper if n == paper.network.n_agents else ring_scenario(paper, n, 1.0)
+    sc = sc.replace({"sim.t_final": (ticks + 1) * sc.sim.dt * (1 if sc.control.period is None else
+                                                               round(sc.control.period / sc.sim.dt)),
+                     "schedule.clip_to_run": True})
+    env = SyncParallelEnv(sc)
+    env.reset()
+    core = env.core
+    hold = core.hold
+    zero = {a: np.zeros(core.dof) for a in env.possible_agents}
+    tau = np.zeros((core.n, core.dof))
+
+    def t_env():
+        env.reset()
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            env.step(zero)
+        return (time.perf_counter() - t0) / ticks * 1e6
+
+    def t_core():
+        core.reset()
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            core.step(tau)
+        return (time.perf_counter() - t0) / ticks * 1e6
+
+    def t_physics():
+        m, d = core.st.plant.model, mujoco.MjData(core.st.plant.model)
+        t0 = time.perf_counter()
+        for _ in range(ticks * hold):
+            mujoco.mj_step1(m, d)
+            mujoco.mj_step2(m, d)
+        return (time.perf_counter() - t0) / ticks * 1e6
+
+    def t_law():
+        obs, _ = env.reset()
+        policy = LawPolicy(env)
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            obs, *_ = env.step(policy(obs))
+        return (time.perf_counter() - t0) / ticks * 1e6
+
+    t_env(), t_core(), t_law()  # compile and warm up before timing
+    best = {"env": [], "core": [], "physics": [], "law_policy": []}
+    for _ in range(repeats):  # interleaved: a disturbance hits every figure of a round alike
+        for name, f in (("env", t_env), ("core", t_core), ("physics", t_physics), ("law_policy", t_law)):
+            best[name].append(f())
+    us = {k: min(v) for k, v in best.items()}
+    return {"n_agents": n, "ticks": ticks, "physics_steps_per_env_step": hold,
+            "env_steps_per_s": 1e6 / us["env"], "law_policy_env_steps_per_s": 1e6 / us["law_policy"],
+            "us_per_env_step": {"env": us["env"], "core": us["core"], "physics": us["physics"],
+                                "pettingzoo_dicts": us["env"] - us["core"], "stages_outside_physics":
+                                us["core"] - us["physics"], "law_policy": us["law_policy"]},
+            "share_outside_physics": 1.0 - us["physics"] / us["env"]}
+
+
 def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeout_s: float = 600.0,
                   quick: bool = False) -> dict:
     """The benchmark as a JSON-ready dict: native and closed-loop steps/s on the paper's scene,
@@ -299,6 +370,7 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
     out.update({"horizon_s": horizon, "fts_mj_s": fts, "scipy_rk45_s": sec, "scipy_rk45_finished": finished,
                 "scipy_rk45_rhs_calls": calls, "scipy_over_fts_mj": sec / fts})
     out["features"] = feature_table(repeats=max(repeats, 2), t_final=1.0 if quick else 3.0)
+    out["envs"] = env_benchmark(repeats=repeats, ticks=1000 if quick else 3000)
     mem_n = 256 if max(sizes) >= 256 else max(sizes)
     mem = peak_memory_subprocess(mem_n, 1.0 if quick else paper.sim.t_final)
     out["peak_memory"] = {"n_agents": mem_n, **mem}
