@@ -162,6 +162,11 @@ def test_rewards_bounds_truncation_termination():
     with pytest.raises(ScenarioError, match="reset"):
         env.step({a: np.zeros(2) for a in env.possible_agents})
     env.reset()
+    with pytest.raises(ScenarioError, match=r"arm_2': \(3,\).*\(2,\) \[N m\]"):
+        env.step({a: np.zeros(3 if a == "arm_2" else 2) for a in env.possible_agents})
+    with pytest.raises(ScenarioError, match="no action for arm_4"):
+        env.step({a: np.zeros(2) for a in env.possible_agents[:3]})
+    env.reset()
     bad = {a: np.zeros(2) for a in env.agents}
     bad["arm_3"] = np.array([0.0, 2e6])  # above sim.max_torque: the run diverges, every agent terminates
     obs, rew, term, trunc, info = env.step(bad)
@@ -187,6 +192,10 @@ def test_custom_reward_and_single_arm_law():
 
 
 def test_render_rgb_array():
+    from fts_mj.media import glbackend
+
+    if glbackend.problem:
+        pytest.skip("no off-screen OpenGL library: rendering needs one")
     env = SyncParallelEnv(PAPER, render_mode="rgb_array", width=64, height=48)
     env.reset()
     env.step({a: np.zeros(2) for a in env.agents})

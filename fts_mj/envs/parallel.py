@@ -106,7 +106,13 @@ class SyncParallelEnv(ParallelEnv):
         if missing:
             raise ScenarioError(f"step() got no action for {', '.join(missing)}: every live agent acts each step")
         core = self.core
-        tau = np.stack([np.asarray(actions[a], dtype=float).reshape(core.dof) for a in self.possible_agents])
+        try:
+            tau = np.array([actions[a] for a in self.possible_agents], dtype=float)
+        except ValueError:
+            tau = np.zeros(0)
+        if tau.shape != (core.n, core.dof):
+            shapes = {a: np.shape(actions[a]) for a in self.possible_agents}
+            raise ScenarioError(f"step() actions of shapes {shapes}: each agent's torques are ({core.dof},) [N m]")
         core.step(tau)
         live = self.agents
         obs = self._observations()
