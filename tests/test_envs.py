@@ -202,3 +202,9 @@ def test_render_rgb_array():
     frame = env.render()
     env.close()
     assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 0
+    single = SingleArmEnv(PAPER, render_mode="rgb_array", width=64, height=48)
+    single.reset()
+    single.step(np.zeros(2))
+    other = single.render()
+    assert other.shape == frame.shape and other.std() > 0
+    single.close()

@@ -34,6 +34,30 @@ def action_space(bound: np.ndarray) -> spaces.Box:
     return spaces.Box(-bound, bound, (len(bound),), np.float64)
 
 
+class Frames:
+    """The video's renderer (:class:`fts_mj.media.render.SceneRenderer`) on an environment's
+    episode: :meth:`render` draws its last logged state, as ``fts-mj snapshot`` would."""
+
+    def __init__(self, core: SyncCore, width: int, height: int):
+        self.core, self.width, self.height, self._r = core, width, height, None
+
+    def render(self) -> np.ndarray:
+        """(height, width, 3) uint8: the arms, the leader's ghost, the links and the HUD."""
+        from fts_mj.media.render import SceneRenderer, graph_links
+        from fts_mj.media.video import frame_states
+
+        traj = self.core.trajectory()
+        if self._r is None:
+            self._r = SceneRenderer(self.core.scenario, links=graph_links(traj), width=self.width, height=self.height)
+        return self._r.render(frame_states(self.core.scenario, traj, [traj.t[-1]], links=self._r.links)[0])
+
+    def close(self) -> None:
+        """Release the renderer's GL context."""
+        if self._r is not None:
+            self._r.close()
+            self._r = None
+
+
 class SyncParallelEnv(ParallelEnv):
     """A PettingZoo ParallelEnv: one agent per follower of ``scenario`` (a Scenario, a TOML
     path or a shipped name; None: the paper's Section 4), one step per control tick.
@@ -137,14 +161,9 @@ class SyncParallelEnv(ParallelEnv):
         ``render_mode="rgb_array"``."""
         if self.render_mode is None:
             return None
-        from fts_mj.media.render import SceneRenderer, graph_links
-        from fts_mj.media.video import frame_states
-
-        traj = self.trajectory()
         if self._renderer is None:
-            self._renderer = SceneRenderer(self.scenario, links=graph_links(traj), width=self.width,
-                                           height=self.height)
-        return self._renderer.render(frame_states(self.scenario, traj, [traj.t[-1]], links=self._renderer.links)[0])
+            self._renderer = Frames(self.core, self.width, self.height)
+        return self._renderer.render()
 
     def close(self):
         """Release the renderer and MuJoCo's warning handler (held while an episode runs)."""

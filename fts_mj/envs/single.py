@@ -5,7 +5,7 @@ import gymnasium as gym
 import numpy as np
 
 from fts_mj.envs.core import SyncCore
-from fts_mj.envs.parallel import action_space, observation_space
+from fts_mj.envs.parallel import Frames, action_space, observation_space
 from fts_mj.envs.policies import LawPolicy
 from fts_mj.errors import ScenarioError
 
@@ -68,16 +68,13 @@ class SingleArmEnv(gym.Env):
         """The current state as the video draws it, (height, width, 3) uint8."""
         if self.render_mode is None:
             return None
-        from fts_mj.envs.parallel import SyncParallelEnv
-
-        if self._view is None:  # the parallel env's renderer on this env's core
-            self._view = SyncParallelEnv.__new__(SyncParallelEnv)
-            self._view.scenario, self._view.core, self._view.render_mode = self.scenario, self.core, "rgb_array"
-            self._view.width, self._view.height, self._view._renderer = self.width, self.height, None
+        if self._view is None:
+            self._view = Frames(self.core, self.width, self.height)
         return self._view.render()
 
     def close(self):
-        """Release the renderer and MuJoCo's warning handler (held while an episode runs)."""
+        """Release the renderer."""
         self.core.close()
         if self._view is not None:
             self._view.close()
+            self._view = None
