@@ -208,3 +208,14 @@ def test_render_rgb_array():
     other = single.render()
     assert other.shape == frame.shape and other.std() > 0
     single.close()
+
+
+def test_bench_envs_reports_the_split():
+    """`fts-mj bench --envs`'s figures exist and add up (their size is the benchmark's business)."""
+    from fts_mj.studies.bench import env_benchmark
+
+    b = env_benchmark(repeats=1, ticks=20)
+    u = b["us_per_env_step"]
+    assert b["n_agents"] == 4 and b["env_steps_per_s"] == pytest.approx(1e6 / u["env"])
+    assert u["env"] == pytest.approx(u["physics"] + u["stages_outside_physics"] + u["pettingzoo_dicts"])
+    assert b["share_outside_physics"] == pytest.approx(1 - u["physics"] / u["env"])
