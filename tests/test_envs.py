@@ -2,6 +2,9 @@
 and on a lossy Jaco scenario (short horizons: a few dozen ticks each)."""
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -42,6 +45,14 @@ def test_registered_and_default_is_the_paper():
     assert obs["state"].shape == (2, 2) and env.action_space.shape == (2,)
     assert env.unwrapped.scenario.network.n_agents == 4
     assert SyncParallelEnv().possible_agents == ["arm_1", "arm_2", "arm_3", "arm_4"]
+    from fts_mj.scenario import scenario_file
+
+    assert SyncParallelEnv(scenario_file("jaco")).action_space("arm_1").shape == (6,)  # a TOML path
+    # without importing fts_mj.envs first: gymnasium's "module:id" form imports it
+    code = ("import gymnasium; e = gymnasium.make('fts_mj.envs:fts_mj/SingleArm-v0'); "
+            "print(e.reset(seed=0)[0]['state'].shape)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "(2, 2)", out.stderr[-2000:]
 
 
 @pytest.mark.parametrize("scenario", [
@@ -189,6 +200,13 @@ def test_custom_reward_and_single_arm_law():
     np.testing.assert_allclose(single.trajectory().x, run(setup(PAPER)).trajectory.x, rtol=0, atol=1e-12)
     with pytest.raises(ScenarioError, match="1..4"):
         SingleArmEnv(PAPER, arm=5)
+    linear = SingleArmEnv(PAPER, law="linear")  # the others run the linear consensus law
+    linear.reset()
+    linear.step(np.zeros(2))
+    assert linear.scenario.controller.law == "linear" and linear.policy.control is not None
+    env.reset()
+    env.step({a: np.zeros(2) for a in env.agents})
+    assert env.trajectory().vhat is None and env.trajectory().x.shape == (1, 4, 2)  # no law ran: no v̂
 
 
 def test_render_rgb_array():

@@ -150,6 +150,7 @@ class SyncCore:
         self.error: DivergenceError | None = None
         self.done = False
         self.episode += 1
+        self.law = None  # the controller of a LawPolicy driving this episode (its tick row is logged)
         self._src = None
         d = getattr(st.plant, "data", None)
         self._warn = np.zeros(1, dtype=np.int64) if d is None else d.warning.number  # a view of the counters
@@ -328,7 +329,13 @@ class SyncCore:
 
     def trajectory(self):
         """The episode's log so far as a :class:`~fts_mj.trajectory.Trajectory`, as
-        :func:`fts_mj.simulation.run` returns it (the same rows for the same torques)."""
+        :func:`fts_mj.simulation.run` returns it (the same rows for the same torques). v̂, φ, ψ
+        and s are the law's when a :class:`~fts_mj.envs.policies.LawPolicy` drove the episode
+        (None for those its law lacks), else None."""
         from fts_mj.simulation import Leader, run_trajectory
 
-        return run_trajectory(self.st, self.p, int(self.p.out.count[0]), Leader(self.st.scenario, self.dof))
+        traj = run_trajectory(self.st, self.p, int(self.p.out.count[0]), Leader(self.st.scenario, self.dof),
+                              control=self.law)
+        if self.law is None:  # no law ran (the actions came from elsewhere): no v̂, φ, ψ, s to log
+            traj.vhat = traj.phi = traj.psi = traj.s = None
+        return traj

@@ -30,6 +30,7 @@ class LawPolicy:
         law = LawParams.from_scenario(st.scenario)
         self.control, self.last_tau, _ = make_controller(st.scenario, st, law, depth=self.core.p.wire.depth)
         self._episode = self.core.episode
+        self.core.law = self.control  # the episode's log holds this law's v̂, φ, ψ, s
 
     def torques(self) -> np.ndarray:
         """The law's torques (N, dof) [N m] at the environment's current tick (the law's tick
