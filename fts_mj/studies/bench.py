@@ -240,7 +240,9 @@ def env_benchmark(*, repeats: int = 3, ticks: int = 3000, n: int = 4) -> dict:
     * ``core``: the same stages without PettingZoo's dictionaries (:class:`fts_mj.envs.SyncCore`);
     * ``physics``: MuJoCo's ``mj_step1`` + ``mj_step2`` on the same scene from Python, per step of
       the environment (``control.period`` physics steps);
-    * ``law_policy``: ``env.step(LawPolicy(env)(obs))``, the paper's law as the policy."""
+    * ``law_policy``: ``env.step(LawPolicy(env)(obs))``, the paper's law as the policy;
+    * ``run_python_loop``: :func:`fts_mj.simulation.run`'s Python loop on the same scenario (the
+      same stages with the law, no observation), per control tick."""
     import mujoco
 
     from fts_mj.envs import LawPolicy, SyncParallelEnv
@@ -288,17 +290,23 @@ def env_benchmark(*, repeats: int = 3, ticks: int = 3000, n: int = 4) -> dict:
             obs, *_ = env.step(policy(obs))
         return (time.perf_counter() - t0) / ticks * 1e6
 
-    t_env(), t_core(), t_law()  # compile and warm up before timing
-    best = {"env": [], "core": [], "physics": [], "law_policy": []}
+    def t_run():  # run()'s own Python loop over the same stages, the law in it, per tick
+        return closed_us_per_step(core.st, loop="python") * hold
+
+    t_env(), t_core(), t_law(), t_run()  # compile and warm up before timing
+    best = {"env": [], "core": [], "physics": [], "law_policy": [], "python_loop": []}
     for _ in range(repeats):  # interleaved: a disturbance hits every figure of a round alike
-        for name, f in (("env", t_env), ("core", t_core), ("physics", t_physics), ("law_policy", t_law)):
+        for name, f in (("env", t_env), ("core", t_core), ("physics", t_physics), ("law_policy", t_law),
+                        ("python_loop", t_run)):
             best[name].append(f())
     us = {k: min(v) for k, v in best.items()}
     return {"n_agents": n, "ticks": ticks, "physics_steps_per_env_step": hold,
             "env_steps_per_s": 1e6 / us["env"], "law_policy_env_steps_per_s": 1e6 / us["law_policy"],
             "us_per_env_step": {"env": us["env"], "core": us["core"], "physics": us["physics"],
                                 "pettingzoo_dicts": us["env"] - us["core"], "stages_outside_physics":
-                                us["core"] - us["physics"], "law_policy": us["law_policy"]},
+                                us["core"] - us["physics"], "law_policy": us["law_policy"],
+                                "run_python_loop": us["python_loop"]},
+            "env_over_run_python_loop": us["env"] / us["python_loop"],
             "share_outside_physics": 1.0 - us["physics"] / us["env"]}
 
 
