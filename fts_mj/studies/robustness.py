@@ -2,7 +2,7 @@
 robustness results page.
 
     python scripts/robustness.py [--figure runs/robustness.png] [--t-final 15]   (prints the runs)
-    python -m fts_mj.studies.numbers --write --only robustness_runs --out DIR    (DIR/robustness_runs.json)
+    python -m fts_mj.studies.numbers --write --only robustness --out DIR    (DIR/robustness.json)
 
 Factors (each alone, everything else the paper's): actuator.torque_limit; sensor.position_noise
 (seeds 0, 1, 2); sensor.encoder_resolution; control.period (1, 2, 5, 10, 20 ms); plant.payload
@@ -10,6 +10,8 @@ Factors (each alone, everything else the paper's): actuator.torque_limit; sensor
 and plant.joint_damping (not compensated). For each run it prints the position settling time
 (metrics.tol_position) and the residual: the largest position error over the last second
 [rad]. Synchronization counts as lost when the position never settles (or the run diverges).
+:data:`VARIANTS` are two payload runs beside the factors: without gravity, and with a law that
+reads the payload (controller.model = "plant").
 """
 from __future__ import annotations
 
@@ -48,18 +50,30 @@ def one(base, key: str, value: float, extra: dict, seed: int) -> dict:
         try:
             r = simulate(base.replace(over))
         except DivergenceError as exc:
-            return {"settling": None, "residual": math.inf, "note": f"diverged at {exc.time:.2f} s"}
+            return {"settling": None, "residual": math.inf, "saturated": None, "note": f"diverged at {exc.time:.2f} s"}
     tr = r.trajectory
     last = tr.t >= tr.t[-1] - 1.0
     sat = r.metrics.get("torque_saturated_fraction")
     return {"settling": r.metrics["settling_time_position"], "residual": float(tr.position_error[last].max()),
-            "note": "" if sat is None else f"saturated {100 * sat:.1f}% of steps"}
+            "saturated": sat, "note": "" if sat is None else f"saturated {100 * sat:.1f}% of steps"}
+
+
+# runs beside the factors: why a payload breaks synchronization (name -> key, value, overrides)
+VARIANTS = {
+    "payload, no gravity": ("plant.payload", 0.05, {"controller.model": "nominal", "plant.gravity": "none"}),
+    "payload, read by the law": ("plant.payload", 1.0, {"controller.model": "plant"}),
+}
 
 
 def compute(base) -> dict:
     """factor key -> [(value, seed, one(...)), ...] over :data:`FACTORS`, on ``base``."""
     return {key: [(v, seed, one(base, key, v, extra, seed)) for v in values for seed in seeds]
             for key, (values, extra, seeds, _) in FACTORS.items()}
+
+
+def compute_variants(base) -> dict:
+    """variant name -> one(...) of each of :data:`VARIANTS` (seed 0), on ``base``."""
+    return {name: one(base, key, v, extra, 0) for name, (key, v, extra) in VARIANTS.items()}
 
 
 def figure(results: dict, path: str, tol: float) -> None:
