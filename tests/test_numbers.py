@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from fts_mj.studies import numbers as N
-from fts_mj.studies.results import load_spans, write_results
+from fts_mj.studies.results import load_results, load_spans, write_results
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS, DOCS, README = ROOT / "results", ROOT / "docs", ROOT / "README.md"
@@ -41,9 +41,17 @@ def test_every_quoted_number_is_rendered_from_a_results_file():
 
 
 def test_every_span_of_the_code_is_stored_once(stored):
-    assert sorted(n for n in N.SPANS) == sorted(n for n in stored if n in N.SPANS)
-    transcribed = {n for n, s in stored.items() if s["study"] in N.TRANSCRIBED}
-    assert set(stored) == set(N.SPANS) | transcribed  # nothing stored that no code or record explains
+    """A computed results file holds exactly its group's spans; a transcribed one (an earlier
+    record kept until its study is rerun) holds what it holds, but its group has code here."""
+    records = load_results(RESULTS)
+    assert set(N.GROUPS) <= set(records)  # every group has its results file
+    assert not set(records) - set(N.GROUPS)  # and no results file lacks its code path
+    for group, rec in records.items():
+        code = {n for n, s in N.SPANS.items() if s.group == group}
+        if rec["provenance"] == "computed":
+            assert set(rec["spans"]) == code, group
+        else:
+            assert rec["provenance"] == "transcribed" and rec["note"], group
 
 
 def test_the_run_and_theory_results_are_what_the_code_computes(ctx, stored):
@@ -148,3 +156,124 @@ def test_tolerances():
     # the trajectories' separation is rounding-amplified: a bound, not its digits
     sep = N.SPANS["trajectories_separation"].tol
     assert sep.ok("1.6e-3", "6.3e-4") and not sep.ok("1.6e-3", "8.0e-3")
+
+
+# -- the README's span blocks: its text is the stored span's, and --render rewrites it ---------------
+
+def _repo_copy(tmp_path) -> tuple[Path, Path, Path]:
+    results, docs = tmp_path / "results", tmp_path / "docs"
+    shutil.copytree(RESULTS, results)
+    shutil.copytree(DOCS, docs, ignore=shutil.ignore_patterns("_build", "*.png"))
+    readme = tmp_path / "README.md"
+    shutil.copyfile(README, readme)
+    return results, docs, readme
+
+
+def test_the_readme_carries_a_span_block_the_checker_reads():
+    blocks = list(N.SPAN_BLOCK.finditer(README.read_text(encoding="utf-8")))
+    assert [m.group(3) for m in blocks] == ["bench_features"]
+
+
+def test_a_stale_readme_block_is_caught_and_rendered(tmp_path, capsys):
+    results, docs, readme = _repo_copy(tmp_path)
+    text = readme.read_text(encoding="utf-8")
+    m = next(N.SPAN_BLOCK.finditer(text))
+    stale = text.replace(m.group(0), m.group(1) + "| paper | fused | 1.00 |\n" + m.group(5))
+    readme.write_text(stale, encoding="utf-8")
+    problems = N.check_stored(results, docs, readme)
+    assert len(problems) == 1 and "block of span 'bench_features' is not its stored text" in problems[0], problems
+    assert N.main(["--render", "--results", str(results), "--readme", str(readme)]) == 0
+    assert readme.read_text(encoding="utf-8") == text  # the stored text, and nothing else touched
+    assert N.check_stored(results, docs, readme) == []
+    readme.write_text(stale.replace("span=bench_features", "span=no_such_span"), encoding="utf-8")
+    problems = N.check_stored(results, docs, readme)
+    assert any("span 'no_such_span', which no results file" in p for p in problems), problems
+
+
+# -- the benchmark tables show what the bench object has ---------------------------------------------
+
+@pytest.fixture(scope="module")
+def bench():
+    return json.loads((RESULTS / "bench.json").read_text(encoding="utf-8"))["data"]["bench"]
+
+
+def test_the_bench_table_leaves_out_missing_rows_and_lists_new_figures(bench):
+    full = N.SPANS["bench_table"].make(N.Ctx(bench=bench))
+    assert "Jaco: native / closed loop" in full and "`" + "video" not in full
+    lacking = {k: v for k, v in bench.items() if k not in ("jaco", "peak_memory")}
+    lacking["video"] = {"frames_per_s": {"hd": 12.34, "vga": 40.0}, "note": "text is not a figure"}
+    lacking["envs_steps_per_s"] = 98765.0
+    text = N.SPANS["bench_table"].make(N.Ctx(bench=lacking))
+    assert "Jaco" not in text and "peak memory" not in text
+    assert "| `video.frames_per_s.hd` | 12.3 |  |" in text and "| `envs_steps_per_s` | 9.88e4 |  |" in text
+    assert "text is not a figure" not in text
+    assert len(text.splitlines()) == len(full.splitlines()) - 3 + 3  # two Jaco rows and memory out, three figures in
+
+
+def test_the_feature_table_is_the_bench_objects(bench):
+    rows = [{"run": "paper", "loop": "fused", "us_per_step": 5.0, "x_paper": 1.0, "note": None},
+            {"run": "links.stale hold", "loop": "python", "us_per_step": 50.0, "x_paper": 10.04, "note": "why"}]
+    text = N.SPANS["bench_features"].make(N.Ctx(bench={**bench, "features": rows}))
+    assert text.splitlines()[2:] == ["| paper | fused | 1.00 |", "| links.stale hold | python | 10.04 |"]
+    assert len(N.SPANS["bench_features"].make(N.Ctx(bench={k: v for k, v in bench.items() if k != "features"}))
+               .splitlines()) == 2  # no feature table yet: the header alone
+
+
+# -- the long studies: their stored spans are what the code renders from their stored data -----------
+
+@pytest.mark.parametrize("group", list(N.STORED))
+def test_a_long_studys_spans_are_rendered_from_its_stored_data(group, stored):
+    rec = json.loads((RESULTS / f"{group}.json").read_text(encoding="utf-8"))
+    if rec["provenance"] != "computed":
+        pytest.skip(f"results/{group}.json is a transcribed record until its study is rerun")
+    assert set(rec["data"]) == set(N.STORED[group])
+    ctx = N.Ctx(stored=rec["data"])
+    for name in N.selected([group]):
+        assert N.SPANS[name].make(ctx) == stored[name]["text"], name
+
+
+def test_from_data_rerenders_without_running(tmp_path):
+    assert N.main(["--write", "--only", "robustness", "--from-data", str(RESULTS), "--out", str(tmp_path)]) == 0
+    new = json.loads((tmp_path / "robustness.json").read_text(encoding="utf-8"))
+    old = json.loads((RESULTS / "robustness.json").read_text(encoding="utf-8"))
+    assert new["spans"] == old["spans"] and new["made"] == old["made"] and new["data"] == old["data"]
+
+
+def test_from_data_refuses_a_folder_without_the_data(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        N.main(["--write", "--only", "links", "--from-data", str(tmp_path), "--out", str(tmp_path / "o")])
+    assert "no results file there stores the data of links" in capsys.readouterr().err
+
+
+# -- what a findings span says follows the runs -------------------------------------------------------
+
+def _robust(outcomes):
+    """A robustness data set for control.period only: value -> (settling, residual)."""
+    rows = [[v, 0, {"settling": st, "residual": res, "saturated": None, "note": ""}] for v, (st, res) in outcomes.items()]
+    return {"control.period": rows}
+
+
+def test_a_factor_span_says_where_synchronization_is_lost():
+    make = N.SPANS["robustness_control_period"].make
+    c = N.Ctx(stored={"robustness": _robust({1e-3: (6.5, 2e-6), 2e-3: (6.6, 1.2e-5), 5e-3: (None, 1.1e-2),
+                                             1e-2: (None, 0.46)})})
+    assert make(c) == "kept up to 2 ms (residual 1.2e-5 rad); lost from 5 ms (residual 1.1e-2 rad; 0.46 rad at 10 ms)"
+    c = N.Ctx(stored={"robustness": _robust({1e-3: (6.5, 2e-6), 2e-3: (6.6, 1.2e-5)})})
+    assert make(c) == "never lost up to 2 ms (residual 1.2e-5 rad)"
+
+
+def test_a_loss_break_follows_the_seeds():
+    def rows(settle_at_07):
+        out = []
+        for x, st in ((0.0, 6.5), (0.6, 11.0), (0.7, settle_at_07), (0.8, None)):
+            for seed in (0, 1, 2):
+                settled = st if (seed or x != 0.7) else None  # seed 0 never settles at 0.7
+                out.append({"study": "loss", "series": "Bernoulli", "x": x, "seed": seed,
+                            "settling": settled, "residual": 0.03 if settled is None else 1e-3})
+        return out
+    c = N.Ctx(stored={"links": rows(None)})
+    assert N.SPANS["links_break_bernoulli"].make(c) == "between 0.6 and 0.7"
+    assert N.SPANS["links_break_bernoulli_detail"].make(c) == (
+        "at 0.6 the seeds settle in 11.0 s; at 0.7 no seed settles and the residual is 0.03 rad")
+    c = N.Ctx(stored={"links": rows(12.0)})  # two of three seeds settle at 0.7: it still breaks there
+    assert N.SPANS["links_break_bernoulli_detail"].make(c).endswith("at 0.7 2 of 3 seeds settle and the residual is 0.03 rad")

@@ -15,8 +15,7 @@ over the last second [rad]), with what the links did. Four studies:
   of the links;
 * ``stale``: drop against hold, on the paper's schedule, under loss, delay and per-link schedules.
 
-Runs with a delay or hold use the per-agent reference runtime (about ten times the compiled
-kernel's time). :func:`compute` returns one row per (case, seed), JSON-ready;
+:func:`compute` returns one row per (case, seed), JSON-ready;
 ``python -m fts_mj.studies.numbers --write --only links --out DIR`` stores them with the spans
 the pages quote, and ``python scripts/links_study.py`` prints them as tables.
 """

@@ -25,14 +25,28 @@ number within its tolerance:
 
 ``--write`` writes into its own ``--out`` folder, never into the repository's ``results/``
 unless that folder is named (a maintainer refreshing the committed results, then reviewing the
-diff). Groups (``--only``): run (the paper's run, the phi-dot treatments, the implicit law's
-peak), theory, dynamics, dt (the dt sweep, 10 runs), video (three renders of the paper's
-video), sweeps (the 300 + 200 run rest-ratio sweeps, 45 + 5 periodic runs of 60 s and two 200 s
-runs, cached under ``--cache`` and resumed like any sweep; many minutes), bench (fts-mj bench,
-scripts/bench_video.py, scripts/batch_vs_pool.py; minutes), jaco (fts_mj/studies/jaco.py).
-``--quick`` is every group but sweeps and bench; ``--no-timing`` leaves out the
-machine-dependent spans (timing, size). Groups with no code path here yet (robustness, links,
-compare, chattering: their scripts print the figures) are stored as transcribed records.
+diff; the README's span blocks are then rewritten from them, as ``--render`` does). Groups
+(``--only``): run (the paper's run, the phi-dot treatments, the implicit law's peak), theory,
+dynamics, dt (the dt sweep, 10 runs), video (three renders of the paper's video), sweeps (the
+300 + 200 run rest-ratio sweeps, 45 + 5 periodic runs of 60 s and two 200 s runs, cached under
+``--cache`` and resumed like any sweep; many minutes), bench (fts-mj bench, its feature table,
+scripts/bench_video.py, scripts/batch_vs_pool.py; minutes), jaco (fts_mj/studies/jaco.py),
+robustness (fts_mj/studies/robustness.py, about 40 runs), links (fts_mj/studies/links.py,
+about 150 runs, a third of them on the reference runtime; the longest after sweeps), compare
+(fts_mj/studies/compare_laws.py, 240 runs cached under ``--cache``, and 6 more), chattering
+(fts_mj/studies/chattering.py, 19 runs). ``--quick`` is every group but sweeps, bench, links and
+compare; ``--no-timing`` leaves out the machine-dependent spans (timing, size).
+
+The studies whose runs take long store their figures as the data of their results file
+(:data:`STORED`): ``--from-data DIR`` renders their spans from DIR's files instead of rerunning
+them (after rewording a span, or to check one against the stored data), keeping each file's
+stamp. While such a study runs, its figures are also kept in ``<cache>/data/`` as soon as they
+are computed, so that a span that fails to render loses no run.
+
+``--render`` rewrites the README's span blocks (``<!-- numbers: results/FILE span=NAME -->``,
+:data:`SPAN_BLOCK`) from the stored results: the README is read on GitHub, where no role is
+rendered, so it carries the span's text itself, and ``--check`` fails when that text is not the
+stored one.
 """
 from __future__ import annotations
 
@@ -55,13 +69,17 @@ import numpy as np
 
 # fts_mj imports in one block (module paths may move into subpackages)
 from fts_mj.api import simulate
-from fts_mj.errors import FtsMjError, TheoryWarning
+from fts_mj.errors import FtsMjError, OutputError, TheoryWarning
 from fts_mj.scenario import load_scenario
 from fts_mj.studies.bench import run_benchmark
 from fts_mj.studies.jaco import compute as jaco_compute
 from fts_mj.studies.periodic import periodic
+from fts_mj.studies import chattering as chattering_study
+from fts_mj.studies import compare_laws as compare_study
+from fts_mj.studies import links as links_study
 from fts_mj.studies.robustness import FACTORS as ROBUSTNESS_FACTORS
 from fts_mj.studies.robustness import compute as robustness_compute
+from fts_mj.studies.robustness import compute_variants as robustness_variants
 from fts_mj.studies.results import load_results, load_spans, repository_results, write_results
 from fts_mj.studies.dynamics import compute_report
 from fts_mj.studies.sweep import Vary, parse_vary, plan, results_rows, run_sweep, sweep_figures
@@ -70,10 +88,12 @@ from fts_mj.analysis.theory import analyse
 from fts_mj.media.video import frame_times, run_span, write_video
 
 ROOT = Path(__file__).resolve().parent.parent.parent  # the repository (scripts/, docs/, results/)
-GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench", "jaco", "robustness_runs")
-# studies whose figures their own scripts print, with no span code here yet: stored as transcribed
-TRANSCRIBED = ("robustness", "links", "compare", "chattering")
-QUICK = ("run", "theory", "dynamics", "dt", "video", "jaco")
+GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench", "jaco", "robustness", "links", "compare",
+          "chattering")
+QUICK = ("run", "theory", "dynamics", "dt", "video", "jaco", "robustness", "chattering")
+# group -> the Ctx figures stored as its results file's data (what --from-data renders the spans from)
+STORED = {"bench": ("bench", "batch_vs_pool", "bench_video"), "robustness": ("robustness", "robustness_variants"), "links": ("links",),
+          "compare": ("compare",), "chattering": ("chattering",)}
 
 # -- tolerances -------------------------------------------------------------------------------
 
@@ -184,14 +204,28 @@ PERIODIC_EXACT_EPS = (0.8, 0.84, 0.85, 0.9, 0.95)
 SYNCHRONIZED = 1e-4  # periodic table: final position error [rad] that counts as synchronized
 
 
+def _script(name: str, *args: str) -> str:
+    """The stdout of ``scripts/<name>``; a failed script is an OutputError naming its last line of
+    stderr (so that one benchmark script without, say, an OpenGL library costs its own spans only)."""
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args], capture_output=True, text=True)
+    if done.returncode != 0:
+        why = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
+        raise OutputError(f"scripts/{name} failed: {why}")
+    return done.stdout
+
+
 class Ctx:
     """Every computation a span may need, each done once on first use."""
 
     def __init__(self, *, workers: int | None = None, progress: bool = False, cache: Path | None = None,
-                 bench: dict | None = None):
+                 bench: dict | None = None, stored: dict | None = None):
         self.workers, self.progress = workers, progress
         self.cache = Path("runs/numbers-cache") if cache is None else Path(cache)  # the sweeps' resumable runs
         self.base = load_scenario()
+        # figures computed before (name -> value, as a results file's data holds them): each stands
+        # in for its cached property, so the spans are rendered from it and nothing is rerun
+        for name, value in (stored or {}).items():
+            self.__dict__[name] = value
         if bench is not None:  # a stored `fts-mj bench` object instead of a fresh benchmark
             self.__dict__["bench"] = bench
 
@@ -282,15 +316,12 @@ class Ctx:
         """The JSON of scripts/batch_vs_pool.py: mujoco.batch.Batch against the process pool."""
         import json
 
-        out = subprocess.run([sys.executable, str(ROOT / "scripts" / "batch_vs_pool.py")],
-                             check=True, capture_output=True, text=True).stdout
-        return json.loads(out)
+        return json.loads(_script("batch_vs_pool.py"))
 
     @cached_property
     def bench_video(self) -> list[tuple[str, float]]:
         """(variant, frames/s) from scripts/bench_video.py --repeat 3."""
-        out = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_video.py"), "--repeat", "3"],
-                             check=True, capture_output=True, text=True).stdout
+        out = _script("bench_video.py", "--repeat", "3")
         rows = []
         for line in out.splitlines():
             m = re.match(r"\s+(.+?)\s+([\d.]+) frames/s$", line)
@@ -348,6 +379,33 @@ class Ctx:
     def robustness(self) -> dict:
         """fts_mj/studies/robustness.py's runs: factor -> [(value, seed, outcome), ...]."""
         return robustness_compute(self.base)
+
+    @cached_property
+    def robustness_variants(self) -> dict:
+        """fts_mj/studies/robustness.py's two payload variants: name -> outcome."""
+        return robustness_variants(self.base)
+
+    def _kept(self, group: str, name: str, value):
+        """``value``, also kept as the data of ``<cache>/data/<group>.json`` (a results file with
+        no spans): a long study's figures survive a span that fails to render (``--from-data``)."""
+        write_results(self.cache / "data", group, {}, data={name: _plain(value)})
+        return value
+
+    @cached_property
+    def links(self) -> list[dict]:
+        """fts_mj/studies/links.py's runs (3 seeds, 15 s): one row per (case, seed)."""
+        return self._kept("links", "links", links_study.compute(workers=self.workers or 2))
+
+    @cached_property
+    def compare(self) -> dict:
+        """fts_mj/studies/compare_laws.py's comparison (240 runs, resumed under the cache folder)."""
+        return self._kept("compare", "compare", compare_study.compute(self.cache / "compare", workers=self.workers,
+                                                                      progress=self.progress))
+
+    @cached_property
+    def chattering(self) -> dict:
+        """fts_mj/studies/chattering.py's runs: dt x treatment, the implicit orbit, where it fails."""
+        return self._kept("chattering", "chattering", chattering_study.compute(self.base))
 
     @cached_property
     def periodic(self) -> dict:
@@ -726,37 +784,92 @@ _video_spans("hd_msaa0", "_msaa0")
 
 # bench ------------------------------------------------------------------------------------------
 
+# The benchmark's rows, each a function of (the bench object, the Ctx) giving (figure, value,
+# target). A row whose figures the object lacks (an older bench, or one another change has not
+# added yet) raises KeyError and is left out: the table shows what the object has. Top-level
+# figures no row names are listed after them under their own keys (BENCH_SHOWN says which are named).
+def _bench_rows(b: dict, c) -> list:
+    sc = b["scaling"] if "scaling" in b else {}
+    ns = list(sc)
+    dt = c.base.sim.dt
+
+    def scipy_row():
+        return (f"paper's closed loop for {b['horizon_s']:g} s: scipy `solve_ivp` RK45 (rtol 1e-6, atol 1e-8, consistent "
+                "analytic model, same law)", f"{b['scipy_rk45_s']:.1f} s ({thousands(b['scipy_rk45_rhs_calls'], 6)} right-hand sides)"
+                + ("" if b["scipy_rk45_finished"] else ", stopped unfinished"), "")
+
+    def memory_row():
+        mem = b["peak_memory"]
+        return (f"N = {mem['n_agents']}, {mem['steps'] * dt:g} s at dt = {dt * 1e3:g} ms: peak memory (fresh process)",
+                f"**{mem['peak_memory_mb']:.0f} MiB** ({mem['wall_time_s']:.1f} s wall)", "≤ 4 GiB")
+
+    def sweep_row():
+        sw = b["sweep_efficiency"]
+        return (f"sweep: runs/s on {sw['workers']} workers / ({sw['workers']} × one worker)", f"**{sw['efficiency']:.2f}**", "≥ 0.8")
+
+    return [
+        lambda: ("native stepping, paper's 4-arm scene (`mj_step(m, d, nstep)`)", f"{thousands(b['native_steps_per_s'])} steps/s", ""),
+        lambda: ("closed loop, paper's scenario (fused loop: controller, gate, logging, checks)",
+                 f"{thousands(b['closed_loop_steps_per_s'], 2)} steps/s", ""),
+        lambda: ("the same on the Python loop (`run(..., loop=\"python\")`)", f"{thousands(b['python_loop_steps_per_s'], 2)} steps/s", ""),
+        lambda: ("closed loop / native throughput", f"**{b['closed_over_native']:.2f}**", "≥ 0.7"),
+        lambda: (f"µs per arm-step, N = {' / '.join(ns)}, native", " / ".join(f"{sc[n]['raw_us_per_arm_step']:.2f}" for n in ns), ""),
+        lambda: (f"µs per arm-step, N = {' / '.join(ns)}, closed loop",
+                 " / ".join(f"{sc[n]['closed_loop_us_per_arm_step']:.2f}" for n in ns), ""),
+        lambda: (f"N = {ns[-1]}: closed loop / native, per arm-step", f"**{sc[ns[-1]]['closed_over_raw']:.2f}**", "≤ 1.3"),
+        lambda: (f"N = {ns[-1]}: setting the run up (scene composed and compiled, graph, schedule)",
+                 f"{sc[ns[-1]]['setup_s']:.1f} s", ""),
+        lambda: (f"Jaco scene ({b['jaco']['n_agents']} arms): µs per arm-step, native replay of the same motion / closed loop",
+                 f"{b['jaco']['raw_us_per_arm_step']:.2f} / {b['jaco']['closed_loop_us_per_arm_step']:.2f}", ""),
+        lambda: ("Jaco: native / closed loop", f"**{b['jaco']['raw_over_closed']:.2f}**", "≥ 0.8"),
+        sweep_row,
+        scipy_row,
+        lambda: ("the same with fts-mj", f"{b['fts_mj_s']:.2g} s", ""),
+        lambda: ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 1000×"),
+        memory_row,
+    ]
+
+
+# the top-level keys of the bench object the rows above (or other spans) print, or that are not figures
+BENCH_SHOWN = {"machine", "paper_steps", "native_steps_per_s", "closed_loop_steps_per_s", "closed_over_native",
+               "python_loop_steps_per_s", "loop", "profile_us_per_step", "scaling",
+               "closed_us_per_arm_step_ratio_largest_to_smallest", "jaco", "sweep_efficiency", "horizon_s", "fts_mj_s",
+               "scipy_rk45_s", "scipy_rk45_finished", "scipy_rk45_rhs_calls", "scipy_over_fts_mj", "peak_memory",
+               "features"}
+
+
+def _figures(key: str, v) -> list[tuple[str, str, str]]:
+    """Rows for a bench figure no row names: a number under its key, a table of numbers one row
+    per entry (``key.entry``), nested as deep as it goes; anything else is left out."""
+    if isinstance(v, bool) or v is None:
+        return []
+    if isinstance(v, (int, float)):
+        return [(f"`{key}`", g(float(v), 3), "")]
+    if isinstance(v, dict):
+        return [row for k, x in v.items() for row in _figures(f"{key}.{k}", x)]
+    return []
+
+
 @span("bench_table", "bench", TIMING)
 def _(c):
     b = c.bench
-    sc = b["scaling"]
-    ns = list(sc)
-    mem, jaco, sw = b["peak_memory"], b["jaco"], b["sweep_efficiency"]
-    rows = [
-        ("native stepping, paper's 4-arm scene (`mj_step(m, d, nstep)`)", f"{thousands(b['native_steps_per_s'])} steps/s", ""),
-        ("closed loop, paper's scenario (fused loop: controller, gate, logging, checks)",
-         f"{thousands(b['closed_loop_steps_per_s'], 2)} steps/s", ""),
-        ("the same on the Python loop (`run(..., loop=\"python\")`)", f"{thousands(b['python_loop_steps_per_s'], 2)} steps/s", ""),
-        ("closed loop / native throughput", f"**{b['closed_over_native']:.2f}**", "≥ 0.7"),
-        (f"µs per arm-step, N = {' / '.join(ns)}, native", " / ".join(f"{sc[n]['raw_us_per_arm_step']:.2f}" for n in ns), ""),
-        (f"µs per arm-step, N = {' / '.join(ns)}, closed loop",
-         " / ".join(f"{sc[n]['closed_loop_us_per_arm_step']:.2f}" for n in ns), ""),
-        (f"N = {ns[-1]}: closed loop / native, per arm-step", f"**{sc[ns[-1]]['closed_over_raw']:.2f}**", "≤ 1.3"),
-        (f"N = {ns[-1]}: setting the run up (scene composed and compiled, graph, schedule)",
-         f"{sc[ns[-1]]['setup_s']:.1f} s", ""),
-        (f"Jaco scene ({jaco['n_agents']} arms): µs per arm-step, native replay of the same motion / closed loop",
-         f"{jaco['raw_us_per_arm_step']:.2f} / {jaco['closed_loop_us_per_arm_step']:.2f}", ""),
-        ("Jaco: native / closed loop", f"**{jaco['raw_over_closed']:.2f}**", "≥ 0.8"),
-        (f"sweep: runs/s on {sw['workers']} workers / ({sw['workers']} × one worker)", f"**{sw['efficiency']:.2f}**", "≥ 0.8"),
-        (f"paper's closed loop for {b['horizon_s']:g} s: scipy `solve_ivp` RK45 (rtol 1e-6, atol 1e-8, consistent "
-         "analytic model, same law)", f"{b['scipy_rk45_s']:.1f} s ({thousands(b['scipy_rk45_rhs_calls'], 6)} right-hand sides)"
-         + ("" if b["scipy_rk45_finished"] else ", stopped unfinished"), ""),
-        ("the same with fts-mj", f"{b['fts_mj_s']:.2g} s", ""),
-        ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 1000×"),
-        (f"N = {mem['n_agents']}, {mem['steps'] * c.base.sim.dt:g} s at dt = {c.base.sim.dt * 1e3:g} ms: peak memory (fresh process)",
-         f"**{mem['peak_memory_mb']:.0f} MiB** ({mem['wall_time_s']:.1f} s wall)", "≤ 4 GiB"),
-    ]
+    rows = []
+    for row in _bench_rows(b, c):
+        try:
+            rows.append(row())
+        except (KeyError, IndexError, TypeError):
+            continue  # a figure this bench object does not have
+    rows += [r for k, v in b.items() if k not in BENCH_SHOWN for r in _figures(k, v)]
     return "\n".join(["| figure | value | target |", "|---|---|---|"] + [f"| {a} | {v} | {t} |" for a, v, t in rows])
+
+
+@span("bench_features", "bench", TIMING)
+def _(c):
+    """`fts-mj bench --features`: each feature's closed-loop time per step over the paper run's, side by side."""
+    rows = c.bench.get("features") or []
+    L = ["| the paper's scenario with | loop | time per step / the paper's run |", "|---|---|---|"]
+    L += [f"| {r['run']} | {r['loop']} | {r['x_paper']:.2f} |" for r in rows]
+    return "\n".join(L)
 
 
 # "the rest" is closed loop - MuJoCo's step - the law, each measured on its own: a difference of
@@ -928,7 +1041,7 @@ def _(c):
             f"the same torques ({j['us_run'] / j['us_raw']:.1f}×)")
 
 
-@span("robustness_table", "robustness_runs")
+@span("robustness_table", "robustness")
 def _(c):
     L = ["| factor | value | position settles | residual, last 1 s | note |", "|---|---|---|---|---|"]
     for key, rows in c.robustness.items():
@@ -946,6 +1059,624 @@ def _(c):
             L.append(f"| {label} | {shown} | {settles} | {'diverged' if math.isinf(res) else sci(res) + ' rad'} | "
                      f"{outs[0]['note']} |")
     return "\n".join(L)
+
+
+# links: networks as they are (fts_mj/studies/links.py) -------------------------------------------
+
+def _settled_mean(rows) -> float | None:
+    return links_study.summary(rows)[0]
+
+
+def _mean_s(v, digits: int = 3) -> str:
+    return "never" if v is None else f"{v:.{digits}f}"
+
+
+def _pct(v: float) -> str:
+    return f"{100 * v:.0f}%"
+
+
+def _x_label(study: str, x: float) -> str:
+    if study == "delay":
+        return "0" if x == 0 else f"{x * 1e3:g} ms"
+    return f"{x:g}"
+
+
+def _links_table(c, study: str, series: list[tuple[str, str]], value, head: str) -> str:
+    """A table of the links study: one column per varied value, one line per (series, label);
+    ``value(rows)`` prints a cell from the rows of one series at one value."""
+    rows = [r for r in c.links if r["study"] == study]
+    xs = sorted({r["x"] for r in rows})
+    L = [f"| {head} | " + " | ".join(_x_label(study, x) for x in xs) + " |", "| --- |" + " --- |" * len(xs)]
+    for name, label in series:
+        L.append(f"| {label} | " + " | ".join(value(links_study.select(rows, study, name, x)) for x in xs) + " |")
+    return "\n".join(L)
+
+
+@span("links_loss_table", "links")
+def _(c):
+    return _links_table(c, "loss", [("Bernoulli", "Bernoulli [s]"), ("Gilbert-Elliott", "Gilbert-Elliott [s]")],
+                        lambda rs: _mean_s(_settled_mean(rs)), "loss rate")
+
+
+@span("links_delay_table", "links")
+def _(c):
+    return _links_table(c, "delay", [("constant, drop", "constant d"),
+                                     ("uniform [0, d], drop", "uniform [0, d], mean of 3 seeds")],
+                        lambda rs: sci(float(np.mean([r["residual"] for r in rs])), 1), "delay d")
+
+
+@span("links_schedules_table", "links")
+def _(c):
+    return _links_table(c, "schedules", [("global", "global [s]"), ("per_link", "per_link [s]")],
+                        lambda rs: _mean_s(_settled_mean(rs)), "ε")
+
+
+def _stale_cell(rs) -> str:
+    """A drop/hold cell: the mean settling [s] when every seed settles, else how many did and the
+    residual (range over seeds) [rad]."""
+    settled = [r for r in rs if r["settling"] is not None]
+    if len(settled) == len(rs):
+        return f"{_settled_mean(rs):.3f}"
+    lo, hi = min(r["residual"] for r in rs), max(r["residual"] for r in rs)
+    res = g(lo) if g(lo) == g(hi) else f"{g(lo)} to {g(hi)}"
+    head = "never" if not settled else f"{len(settled)} of {len(rs)} seeds settle"
+    return f"{head} ({res} rad)"
+
+
+@span("links_stale_table", "links")
+def _(c):
+    rows = [r for r in c.links if r["study"] == "stale"]
+    L = ["| case | drop | hold |", "| --- | --- | --- |"]
+    for x in sorted({r["x"] for r in rows}):
+        at = [r for r in rows if r["x"] == x]
+        L.append(f"| {at[0]['variant']} | " + " | ".join(_stale_cell([r for r in at if r["series"] == s])
+                                                         for s in ("drop", "hold")) + " |")
+    return "\n".join(L)
+
+
+def _loss_break(c, series: str) -> tuple[float | None, float | None]:
+    """(the largest loss rate up to which every seed settles, the next rate; None where there is none)."""
+    rows = links_study.select(c.links, "loss", series)
+    xs = sorted({r["x"] for r in rows})
+    for k, x in enumerate(xs):
+        if not all(r["settling"] is not None for r in links_study.select(rows, "loss", series, x)):
+            return (xs[k - 1] if k else None), x
+    return xs[-1], None
+
+
+def _loss_break_span(name: str, series: str) -> None:
+    """Where a loss series loses synchronization ('between 0.6 and 0.7'), and what happens at the two rates."""
+    def bracket(c):
+        a, b = _loss_break(c, series)
+        return "beyond every rate measured" if b is None else f"already at {b:g}" if a is None else f"between {a:g} and {b:g}"
+    span(name, "links")(bracket)
+
+    def detail(c):
+        a, b = _loss_break(c, series)
+        if b is None or a is None:
+            return "every seed settles at every rate" if b is None else "no rate measured keeps every seed"
+        at_a = [r["settling"] for r in links_study.select(c.links, "loss", series, a)]
+        at_b = links_study.select(c.links, "loss", series, b)
+        k = sum(r["settling"] is not None for r in at_b)
+        res = [r["residual"] for r in at_b if r["settling"] is None]
+        spread = g(min(res)) if g(min(res)) == g(max(res)) else f"{g(min(res))} to {g(max(res))}"
+        return (f"at {a:g} the seeds settle in {_range(at_a)}; at {b:g} "
+                + ("no seed settles" if k == 0 else f"{k} of {len(at_b)} seeds settle")
+                + f" and the residual is {spread} rad")
+    span(name + "_detail", "links")(detail)
+
+
+_loss_break_span("links_break_bernoulli", "Bernoulli")
+_loss_break_span("links_break_ge", "Gilbert-Elliott")
+
+
+@span("links_lossless", "links")
+def _(c):
+    return f"{_settled_mean(links_study.select(c.links, 'loss', 'Bernoulli', 0.0)):.3f} s"
+
+
+@span("links_loss_small", "links")
+def _(c):  # the largest change of the mean settling time up to a loss rate of 0.2, either series
+    ref = _settled_mean(links_study.select(c.links, "loss", "Bernoulli", 0.0))
+    dev = [abs(m - ref) for r in ("Bernoulli", "Gilbert-Elliott") for x in (0.1, 0.2)
+           for m in [_settled_mean(links_study.select(c.links, "loss", r, x))] if m is not None]
+    return f"{max(dev):.2f} s"
+
+
+@span("links_loss_half", "links")
+def _(c):
+    b, ge = (_settled_mean(links_study.select(c.links, "loss", r, 0.5)) for r in ("Bernoulli", "Gilbert-Elliott"))
+    return f"{_mean_s(b, 2)} s (independent) against {_mean_s(ge, 2)} s (bursts)"
+
+
+def _delay_one_step(c) -> dict:
+    return links_study.select(c.links, "delay", "constant, drop", c.base.sim.dt)[0]
+
+
+@span("links_delay_lag", "links")
+def _(c):
+    lag = _delay_one_step(c)["lag"]
+    return f"{min(lag):.3f} to {max(lag):.3f} rad"
+
+
+@span("links_delay_lag_ratio", "links")
+def _(c):  # the lag over the leader's motion during one step's delay, Q d (its fastest joint)
+    q = max(abs(v) for v in c.base.leader.velocity) * c.base.sim.dt
+    lag = _delay_one_step(c)["lag"]
+    return f"{min(lag) / q:.0f} to {max(lag) / q:.0f}"
+
+
+@span("links_delay_drift", "links")
+def _(c):  # a rounding-level change is stated as its bound, not its digits
+    return f"less than 1e{math.ceil(math.log10(max(_delay_one_step(c)['drift'], 1e-300)))} rad"
+
+
+@span("links_delay_chatter", "links")
+def _(c):
+    return f"{sci(_delay_one_step(c)['chatter'], 0)} rad/s"
+
+
+@span("links_constant_settles", "links")
+def _(c):
+    rows = [r for r in links_study.select(c.links, "delay", "constant, drop") if r["x"] > 0]
+    k = sum(r["settling"] is not None for r in rows)
+    return "no constant delay settles" if k == 0 else f"{k} of the {len(rows)} constant delays settle"
+
+
+@span("links_uniform", "links")
+def _(c):
+    rows = links_study.select(c.links, "delay", "uniform [0, d], drop")
+    xs = sorted({r["x"] for r in rows if r["x"] > 0})
+    ok = [x for x in xs if all(r["settling"] is not None for r in links_study.select(rows, "delay", None, x))]
+    none = [x for x in xs if all(r["settling"] is None for r in links_study.select(rows, "delay", None, x))]
+    up = [x for x in xs if x in ok and (not none or x < none[0])]
+    text = (f"settle up to d = {up[-1] * 1e3:g} ms (" + ", ".join(
+        f"{_settled_mean(links_study.select(rows, 'delay', None, x)):.2f} s at {x * 1e3:g} ms" for x in up)
+        + ", all seeds)") if up else "settle at no d measured"
+    if none and all(x in none for x in xs if x >= none[0]):
+        text += f"; from {none[0] * 1e3:g} ms on nothing settles"
+    return text
+
+
+@span("links_hold_same", "links")
+def _(c):  # constant delays: hold against drop, the largest relative difference of the residuals
+    d = [(links_study.select(c.links, "delay", "constant, drop", x)[0]["residual"],
+          links_study.select(c.links, "delay", "constant, hold", x)[0]["residual"]) for x in links_study.DELAYS if x > 0]
+    return f"{sci(max(abs(a - b) / a for a, b in d), 0)}"
+
+
+@span("links_discarded", "links")
+def _(c):
+    rows = links_study.select(c.links, "delay", "uniform [0, d], drop")
+    parts = []
+    for x in (0.002, 0.005, 0.02):
+        share = [r["discarded_share"] for r in links_study.select(rows, "delay", None, x)]
+        parts.append(f"{_pct(float(np.mean(share)))} at [0, {x * 1e3:g} ms]")
+    return parts[0].replace(" at", " of the messages that got through at", 1) + ", " + ", ".join(parts[1:])
+
+
+@span("links_rest_fraction", "links")
+def _(c):
+    rows = links_study.select(c.links, "schedules")
+    xs = sorted({r["x"] for r in rows})
+    mean = {(x, s): float(np.mean([r["rest_fraction"] for r in links_study.select(rows, "schedules", s, x)]))
+            for x in xs for s in ("global", "per_link")}
+    diff = max(abs(mean[x, "global"] - mean[x, "per_link"]) for x in xs)
+    at = [r["rest_fraction"] for r in links_study.select(rows, "schedules", None, 0.3)]
+    return f"the same within {diff:.2f} for both, e.g. {min(at):.2f}–{max(at):.2f} at ε = 0.3"
+
+
+@span("links_per_link_cost", "links")
+def _(c):
+    rows = links_study.select(c.links, "schedules")
+    xs = sorted({r["x"] for r in rows})
+    d = [(_settled_mean(links_study.select(rows, "schedules", "per_link", x)) or math.inf)
+         - (_settled_mean(links_study.select(rows, "schedules", "global", x)) or math.inf) for x in xs]
+    slower = sum(v > 0 for v in d)
+    head = "slower at every ε" if slower == len(xs) else f"slower at {slower} of the {len(xs)} ε"
+    return (f"{head} (by {d[0]:.2f} s at {xs[0]:g}, by {min(d[2:]):.1f} to {max(d[2:]):.1f} s from {xs[2]:g} "
+            f"to {xs[-1]:g})")
+
+
+@span("links_schedules_settle", "links")
+def _(c):
+    rows = links_study.select(c.links, "schedules")
+    k = sum(r["settling"] is not None for r in rows)
+    top = max(r["x"] for r in rows)
+    return f"every run settles, up to ε = {top:g}" if k == len(rows) else f"{k} of the {len(rows)} runs settle"
+
+
+@span("links_hold_delay", "links")
+def _(c):
+    drop, hold = (_settled_mean(links_study.select(c.links, "stale", s, 0.0)) for s in ("drop", "hold"))
+    return f"{hold - drop:.1f} s"
+
+
+# compare: the paper's law against the baselines (fts_mj/studies/compare_laws.py) ------------------
+
+@span("compare_table", "compare")
+def _(c):
+    d, summ = c.compare, compare_study.summary(c.compare)
+    eps = d["values"]
+    head = (["law"] + [f"ε = {eps[0]:g}"] + [f"{e:g}" for e in eps[1:]]
+            + ["largest ε where every seed settles", "median max \\|τ\\| [N m]",
+               f"median RMS τ at ε = {eps[0]:g} / {eps[-1]:g} [N m]", "median max \\|τ\\|, last 3 s [N m]"])
+    L = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    best = [min(s["settling"][k] for s in summ.values()) for k in range(len(eps))]
+    for law, s in summ.items():
+        cells = []
+        for k, v in enumerate(s["settling"]):
+            txt = "never" if not math.isfinite(v) else f"{v:.2f}"
+            cells.append(f"**{txt}**" if math.isfinite(v) and v == best[k] else txt)
+        label = {f"linear, estimator gain {d['tuned_gain']:g}": f"linear, y1 = {d['tuned_gain']:g}",
+                 f"mei_ren_ma, estimator gain {d['tuned_gain']:g}": f"mei_ren_ma, γ = {d['tuned_gain']:g}"}.get(law, law)
+        top = "none" if s["all_settle"] is None else f"{s['all_settle']:g}"
+        L.append(f"| {label} | " + " | ".join(cells) + f" | {top} | "
+                 f"{s['max_tau']:.1f} | {s['rms'][0]:.2f} / {s['rms'][-1]:.2f} | {s['tail_tau']:.2f} |")
+    return "\n".join(L)
+
+
+def _laws(c) -> tuple[dict, list[float], float]:
+    """(compare_laws.summary, the ε values, the tuned estimator gain) of the comparison."""
+    return compare_study.summary(c.compare), c.compare["values"], c.compare["tuned_gain"]
+
+
+def _tuned(law: str, gain: float) -> str:
+    return f"{law}, estimator gain {gain:g}"
+
+
+def _range(vals, digits: int = 1, unit: str = " s") -> str:
+    lo, hi = min(vals), max(vals)
+    return f"{lo:.{digits}f}{unit}" if f"{lo:.{digits}f}" == f"{hi:.{digits}f}" else f"{lo:.{digits}f}–{hi:.{digits}f}{unit}"
+
+
+@span("compare_paper_fastest", "compare")
+def _(c):
+    summ, eps, _ = _laws(c)
+    p = summ["paper"]["settling"]
+    fastest = sum(all(p[k] <= s["settling"][k] for s in summ.values()) for k in range(len(eps)))
+    k7 = eps.index(min(eps, key=lambda e: abs(e - 0.7)))
+    head = "settles fastest at every rest ratio" if fastest == len(eps) else f"settles fastest at {fastest} of the {len(eps)} rest ratios"
+    return f"{head}: {p[0]:.1f} s at ε = {eps[0]:g}, {p[k7]:.1f} s at ε = {eps[k7]:g}"
+
+
+@span("compare_paper_top", "compare")
+def _(c):
+    summ, eps, _ = _laws(c)
+    top = summ["paper"]["all_settle"]
+    if top is None:
+        return "none (at no ε measured does every seed settle)"
+    return f"{top:g} (every seed settles, median {summ['paper']['settling'][eps.index(top)]:.2f} s)"
+
+
+def _median_settles(s: dict, eps) -> str:
+    at = [(e, v) for e, v in zip(eps, s["settling"]) if math.isfinite(v)]
+    if not at:
+        return "at no ε measured"
+    if len(at) == 1:
+        return f"only at ε = {at[0][0]:g}, in {at[0][1]:.2f} s"
+    return "at ε = " + ", ".join(f"{e:g}" for e, _ in at)
+
+
+@span("compare_baselines_paper_gains", "compare")
+def _(c):
+    summ, eps, _ = _laws(c)
+    return (f"`linear` settles (median within 15 s) {_median_settles(summ['linear'], eps)}, and `mei_ren_ma` "
+            f"{_median_settles(summ['mei_ren_ma'], eps)}")
+
+
+@span("compare_estimator_rate", "compare")
+def _(c):
+    x = c.compare["extras"]
+    return f"{x['y1']:g} × {x['lambda_LB']:.3f} = {x['y1'] * x['lambda_LB']:.2f} /s"
+
+
+@span("compare_continuous", "compare")
+def _(c):
+    x = c.compare["extras"]["continuous"]
+    return " and ".join(settle(x[law]["settling_time_position"], 1) for law in ("linear", "mei_ren_ma"))
+
+
+@span("baselines_continuous", "compare")
+def _(c):
+    x = c.compare["extras"]["continuous"]
+    li, mr = x["linear"], x["mei_ren_ma"]
+    return (f"position settling at {settle(li['settling_time_position'])} (linear) and "
+            f"{settle(mr['settling_time_position'])} (Mei-Ren-Ma); final errors {sci(li['final_position_error'])} and "
+            f"{sci(mr['final_position_error'])} rad, {sci(li['final_velocity_error'])} and "
+            f"{sci(mr['final_velocity_error'])} rad/s")
+
+
+@span("compare_tuned_top", "compare")
+def _(c):
+    summ, eps, gain = _laws(c)
+    tops = [summ[_tuned(law, gain)]["all_settle"] for law, _ in compare_study.TUNED]
+    if all(t == eps[-1] for t in tops):
+        return f"both tolerate ε = {eps[-1]:g} too (every seed settles)"
+    return "every seed settles up to ε = " + " and ".join("none" if t is None else f"{t:g}" for t in tops)
+
+
+@span("compare_tuned_range", "compare")
+def _(c):
+    summ, eps, gain = _laws(c)
+    below = range(len(eps) - 1)
+    vals = [summ[_tuned(law, gain)]["settling"][k] for law, _ in compare_study.TUNED for k in below]
+    ratio = [summ[_tuned(law, gain)]["settling"][k] / summ["paper"]["settling"][k]
+             for law, _ in compare_study.TUNED for k in below]
+    return f"{_range(vals)} up to ε = {eps[-2]:g}, {min(ratio):.1f} to {max(ratio):.1f} times slower than the paper"
+
+
+@span("compare_tuned_last", "compare")
+def _(c):
+    summ, eps, gain = _laws(c)
+    li, mr = (summ[_tuned(law, gain)]["settling"][-1] for law, _ in compare_study.TUNED)
+    return (f"at ε = {eps[-1]:g} in {settle(li, 1)} (linear) and {settle(mr, 1)} (Mei-Ren-Ma), against "
+            f"{settle(summ['paper']['settling'][-1], 1)}")
+
+
+@span("compare_pd_top", "compare")
+def _(c):
+    summ, eps, _ = _laws(c)
+    pd = summ[compare_study.LABELS[compare_study.PD]]
+    top = pd["all_settle"]
+    return "no ε measured" if top is None else f"ε = {top:g} (median {settle(pd['settling'][eps.index(top)], 1)})"
+
+
+@span("compare_pd_range", "compare")
+def _(c):
+    summ, eps, _ = _laws(c)
+    pd = summ[compare_study.LABELS[compare_study.PD]]["settling"]
+    return f"{settle(pd[0], 1)} at ε = {eps[0]:g}, {settle(pd[-2], 1)} at ε = {eps[-2]:g}"
+
+
+@span("compare_peaks", "compare")
+def _(c):
+    summ, _, _ = _laws(c)
+    return (f"{summ['paper']['max_tau']:.0f} N m peak, against {summ['mei_ren_ma']['max_tau']:.0f} N m for Mei-Ren-Ma and "
+            f"{summ[compare_study.LABELS[compare_study.PD]]['max_tau']:.0f} N m for PD")
+
+
+@span("compare_rms", "compare")
+def _(c):
+    summ, _, _ = _laws(c)
+    pd = compare_study.LABELS[compare_study.PD]
+    return (f"the paper's law needs {_range(summ['paper']['rms'], 0, ' N m')} and `linear` "
+            f"{_range(summ['linear']['rms'], 0, ' N m')}, against {_range(summ['mei_ren_ma']['rms'] + summ[pd]['rms'], 1, ' N m')} "
+            "for Mei-Ren-Ma and PD")
+
+
+def _torque_share_span(name: str, law: str) -> None:
+    def make(c):
+        t = c.compare["extras"]["torque"][law]
+        return (f"{_pct(t['early_share'])} of its Σ τ² falls in the first {compare_study.EARLY:g} s, and from "
+                f"t = {compare_study.LATE:g} s its RMS is {t['late_rms']:.1f} N m")
+    span(name, "compare")(make)
+
+
+_torque_share_span("compare_linear_start", "linear")
+_torque_share_span("compare_paper_start", "paper")
+
+
+@span("compare_tail", "compare")
+def _(c):
+    summ, _, _ = _laws(c)
+    others = [s["tail_tau"] for law, s in summ.items() if law != "paper"]
+    return f"a {summ['paper']['tail_tau']:.0f} N m torque residual over the last 3 s, where the other laws hold {_range(others, 1, ' N m')}"
+
+
+@span("compare_paper_rms", "compare")
+def _(c):
+    rms = compare_study.summary(c.compare)["paper"]["rms"]
+    return f"{rms[0]:.1f} to {rms[-1]:.1f} N m"
+
+
+@span("compare_mrm_cost", "compare")
+def _(c):
+    summ, eps, gain = _laws(c)
+    mr, p = summ[_tuned("mei_ren_ma", gain)], summ["paper"]
+    rms = [a / b for a, b in zip(mr["rms"], p["rms"])]
+    slower = [a / b for a, b in zip(mr["settling"][:-1], p["settling"][:-1])]
+    return (f"{min(rms):.2f} to {max(rms):.2f} of the paper's RMS torque and {mr['max_tau'] / p['max_tau']:.2f} of its peak. "
+            f"It settles {min(slower):.1f} to {max(slower):.1f} times slower below ε = {eps[-1]:g}")
+
+
+# chattering: dt against the explicit law, the boundary layer and the implicit law -------------------
+
+@span("chattering_table", "chattering")
+def _(c):  # the physics: exact
+    return chattering_study.table(c.chattering, [r for r in chattering_study.ROWS if r[1] != "wall_s"])
+
+
+@span("chattering_times", "chattering", TIMING)
+def _(c):  # the wall times of the same runs: a shared machine's, checked as timings
+    return chattering_study.table(c.chattering, [r for r in chattering_study.ROWS if r[1] == "wall_s"])
+
+
+def _chat(c, treatment: str, dt: float) -> dict:
+    d = c.chattering
+    return d["runs"][treatment][min(range(len(d["dts"])), key=lambda k: abs(d["dts"][k] - dt))]
+
+
+TARGET_VELOCITY = 1e-4  # [rad/s] the velocity residual the implicit law was built to reach at dt = 1 ms
+
+
+@span("chat_implicit_margin", "chattering")
+def _(c):
+    return f"{thousands(TARGET_VELOCITY / _chat(c, 'implicit', 1e-3)['velocity_residual'], 2)} times"
+
+
+@span("chat_at_coarsest", "chattering")
+def _(c):
+    dt = max(c.chattering["dts"])
+    ok = [t for t in chattering_study.TREATMENTS
+          if "error" not in _chat(c, t, dt) and _chat(c, t, dt)["velocity_residual"] <= TARGET_VELOCITY]
+    who = "no treatment" if not ok else (f"{ok[0]} alone" if len(ok) == 1 else " and ".join(ok))
+    return f"by {who} at dt = {dt * 1e3:g} ms"
+
+
+@span("chat_layer_vs_implicit", "chattering")
+def _(c):
+    lay, imp = (_chat(c, t, 1e-3)["velocity_residual"] for t in ("boundary layer δ = 0.01", "implicit"))
+    return f"{sci(lay)} against {sci(imp)} rad/s at 1 ms"
+
+
+@span("chat_implicit_tail_tau", "chattering")
+def _(c):
+    return f"{_chat(c, 'implicit', 1e-3)['tail_max_abs_torque']:.1f} N·m"
+
+
+@span("chat_settling_cost", "chattering")
+def _(c):
+    ex, lay, imp = (_chat(c, t, 1e-3)["settling_time_position"] for t in chattering_study.TREATMENTS)
+    return (f"{imp - ex:.1f} s later than explicit at 1 ms ({imp:.2f} s against {ex:.2f} s; the boundary layer's cost is "
+            f"{lay - ex:.2f} s)")
+
+
+@span("chat_orbit_error", "chattering")
+def _(c):
+    o = c.chattering["orbit"]
+    vals = [f"{e:.3g}" for _, e in o["at"]]
+    times = ", ".join(f"{t:.0f}" for t, _ in o["at"][:-1]) + f" and {o['at'][-1][0]:.0f}"
+    if len(set(vals)) == 1:
+        return f"{sci(o['at'][0][1], 2)} rad/s at {times} s"
+    return ", ".join(f"{sci(e, 2)} rad/s at {t:.0f} s" for t, e in o["at"])
+
+
+@span("chat_orbit_flips", "chattering")
+def _(c):
+    o = c.chattering["orbit"]
+    every = o["flips"] >= o["steps"] - 1  # a sign change needs two samples: steps - 1 of them at most
+    return (f"at every one of the last {o['steps']} steps" if every else f"{o['flips']} times in the last {o['steps']} steps")
+
+
+@span("chat_orbit_amplitude", "chattering")
+def _(c):
+    return f"below 1e{math.ceil(math.log10(c.chattering['orbit']['amplitude']))} rad"
+
+
+@span("chat_solver_cost", "chattering", TIMING)
+def _(c):
+    d = c.chattering
+    r = [i["wall_s"] / e["wall_s"] for i, e in zip(d["runs"]["implicit"], d["runs"]["explicit"]) if "error" not in i and "error" not in e]
+    return f"{max(r):.1f}×"
+
+
+def _both(d: dict) -> str:
+    """'explicit settles at 7.92 s (final position error 7.3e-5 rad); implicit never settles (0.69 rad)'."""
+    def one(disc: str, first: bool) -> str:
+        v = d[disc]
+        err = f"final position error {g(v['final'])} rad" if first else f"{g(v['final'])} rad"
+        return f"{disc} " + ("never settles" if v["settling"] is None else f"settles at {v['settling']:.2f} s") + f" ({err})"
+    return one("explicit", True) + "; " + one("implicit", False)
+
+
+@span("chat_random16", "chattering")
+def _(c):
+    return _both(c.chattering["elsewhere"]["random16"])
+
+
+@span("chat_random16_degrees", "chattering")
+def _(c):
+    lo, hi = c.chattering["elsewhere"]["random16"]["degrees"]
+    return f"{lo} to {hi}"
+
+
+@span("chat_jaco", "chattering")
+def _(c):
+    return _both(c.chattering["elsewhere"]["jaco"])
+
+
+# robustness: one broken assumption at a time (fts_mj/studies/robustness.py) -----------------------
+
+_SUPERSCRIPT = str.maketrans("0123456789", "⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _factor_value(key: str, v: float) -> str:
+    """A factor's value with its unit, as the page states it (2π/2¹⁰ rad, 5 ms, 0.05 kg)."""
+    if key == "sensor.encoder_resolution":
+        k = round(math.log2(2 * math.pi / v))
+        return f"2π/2{str(k).translate(_SUPERSCRIPT)} rad"
+    if key == "control.period":
+        return f"{v * 1e3:g} ms"
+    unit = {"actuator.torque_limit": "N m", "sensor.position_noise": "rad", "plant.payload": "kg",
+            "plant.frictionloss": "N m", "plant.joint_damping": "N m s/rad"}[key]
+    return f"{v:g} {unit}"
+
+
+def _residual(v: float) -> str:
+    return "diverged" if math.isinf(v) else (sci(v) if v < 0.1 else f"{v:.2g}") + " rad"
+
+
+def _by_value(rows) -> dict:
+    """value -> the outcomes over seeds, in the factor's order (least broken first)."""
+    out: dict = {}
+    for v, _, o in rows:
+        out.setdefault(v, []).append(o)
+    return out
+
+
+def _factor_span(key: str) -> None:
+    """Where the factor ``key`` loses synchronization: 'kept up to A (residual); lost from B
+    (residual, the next values' residuals)', or 'never lost up to A (residual)'; the first
+    value of the factor (the paper's own) is the reference and not listed."""
+    def make(c):
+        by = _by_value(c.robustness[key])
+        vals = list(by)[1:]
+        lost = [v for v in vals if any(o["settling"] is None for o in by[v])]
+        worst = {v: max(o["residual"] for o in by[v]) for v in vals}
+        if not lost:
+            return f"never lost up to {_factor_value(key, vals[-1])} (residual {_residual(worst[vals[-1]])})"
+        first = vals.index(lost[0])
+        kept = vals[first - 1] if first else None
+        shown = lost[1:] if len(lost) <= 3 else lost[-1:]  # a long list: the last, most broken value
+        more = ", ".join(f"{_residual(worst[v])} at {_factor_value(key, v)}" for v in shown)
+        head = f"kept up to {_factor_value(key, kept)} (residual {_residual(worst[kept])}); " if kept is not None else ""
+        return head + f"lost from {_factor_value(key, lost[0])} (residual {_residual(worst[lost[0]])}" + (
+            f"; {more})" if more else ")")
+    span(f"robustness_{key.replace('.', '_')}", "robustness")(make)
+
+
+for _key in ("sensor.position_noise", "sensor.encoder_resolution", "control.period", "plant.payload",
+             "plant.frictionloss", "plant.joint_damping"):
+    _factor_span(_key)
+
+
+def _variant_span(name: str, variant: str) -> None:
+    """'<value> settles at <t> s' (or 'never settles') of one of robustness.VARIANTS."""
+    def make(c):
+        from fts_mj.studies.robustness import VARIANTS
+
+        key, v, _ = VARIANTS[variant]
+        st = c.robustness_variants[variant]["settling"]
+        return f"{_factor_value(key, v)} " + ("never settles" if st is None else f"settles at {st:.2f} s")
+    span(name, "robustness")(make)
+
+
+_variant_span("robustness_payload_no_gravity", "payload, no gravity")
+_variant_span("robustness_payload_plant", "payload, read by the law")
+
+
+@span("robustness_torque_limit", "robustness")
+def _(c):
+    by = _by_value(c.robustness["actuator.torque_limit"])
+    free = by[math.inf][0]
+    vals = [v for v in by if not math.isinf(v)]
+    kept = [v for v in vals if all(o["settling"] is not None for o in by[v])]
+    lost = [v for v in vals if v not in kept]
+    low = min(kept)
+    o = by[low][0]
+    text = (f"kept at {low:g} N m (saturated {_pct(o['saturated'])} of the steps, settling {o['settling']:.1f} s instead of "
+            f"{free['settling']:.1f} s, residual {_residual(o['residual'])})")
+    if lost:
+        hi = max(lost)
+        text += f"; lost at {hi:g} N m ({_pct(by[hi][0]['saturated'])} saturated)"
+    first = max((v for v in kept if (by[v][0]["saturated"] or 0) > 0), default=None)
+    if first is not None:
+        f = by[first][0]
+        same = abs(f["settling"] - free["settling"]) < 0.005
+        text += (f"; a limit of {first:g} N m already clips {100 * f['saturated']:.1f}% of the steps "
+                 + ("without changing the settling time" if same else f"and settles at {f['settling']:.2f} s"))
+    return text
 
 
 def _distinct(c) -> list[dict]:
@@ -1160,6 +1891,11 @@ INPUTS = {
 # <!-- numbers: results/FILE (how it is regenerated) --> ... <!-- /numbers -->; the checker
 # requires the file to exist and does not scan the block
 GENERATED = re.compile(r"<!-- numbers: (results/[\w./-]+)[^>]*-->(.*?)<!-- /numbers -->", re.S)
+# a block that is the text of one span, for a page that cannot render roles (the README, read on
+# GitHub): <!-- numbers: results/FILE span=NAME --> ... <!-- /numbers -->; the checker requires
+# the block to be the span's stored text, and ``--render`` (or ``--write --out`` the results
+# folder) rewrites it from there
+SPAN_BLOCK = re.compile(r"(<!-- numbers: (results/[\w./-]+) span=(\w+)[^>]*-->\n)(.*?)(<!-- /numbers -->)", re.S)
 
 
 def _sig_digits(s: str) -> int:
@@ -1223,10 +1959,44 @@ def check_stored(results: Path, docs: Path, readme: Path | None = None) -> list[
         for m in GENERATED.finditer(FENCE.sub("", text)):
             if not (Path(results).parent / m.group(1)).exists():
                 problems.append(f"{path}: a block says its numbers come from {m.group(1)}, which does not exist")
+        for m in SPAN_BLOCK.finditer(FENCE.sub("", text)):
+            name = m.group(3)
+            quoted.add(name)
+            if name not in spans:
+                problems.append(f"{path}: a block is span {name!r}, which no results file in {results} holds")
+            elif Path(spans[name]["file"]).name != Path(m.group(2)).name:
+                problems.append(f"{path}: the block of span {name!r} names {m.group(2)}, but the span is in {spans[name]['file']}")
+            elif m.group(4).strip() != spans[name]["text"].strip():
+                problems.append(f"{path}: the block of span {name!r} is not its stored text "
+                                "(python -m fts_mj.studies.numbers --render rewrites it)")
         for line, num, src in unmarked(text):
             problems.append(f"{path}:{line}: number {num!r} is not rendered from a results file: {src[:120]}")
     problems += [f"{name}: stored in {spans[name]['file']} but quoted by no page" for name in spans if name not in quoted]
     return problems
+
+
+def render_blocks(path: Path, results: Path) -> list[str]:
+    """Rewrite every span block of the page ``path`` (:data:`SPAN_BLOCK`) with its span's text
+    stored in ``results``; returns the names of the blocks that changed. A block naming a span
+    the results lack is left as it is (``--check`` reports it)."""
+    from fts_mj.atomic import atomic_path
+
+    spans = load_spans(results)
+    text = Path(path).read_text(encoding="utf-8")
+    changed = []
+
+    def sub(m: re.Match) -> str:
+        span = spans.get(m.group(3))
+        if span is None or m.group(4).strip() == span["text"].strip():
+            return m.group(0)
+        changed.append(m.group(3))
+        return m.group(1) + span["text"].strip() + "\n" + m.group(5)
+
+    new = SPAN_BLOCK.sub(sub, text)
+    if new != text:
+        with atomic_path(Path(path)) as tmp:
+            Path(tmp).write_text(new, encoding="utf-8")
+    return changed
 
 
 # -- figures: regenerated from the same runs as the numbers, into the --out folder ------------------
@@ -1243,12 +2013,43 @@ def _rest_ratio_figure(c: Ctx, out: Path) -> Path:
     return out / "settling_time.png"
 
 
-# docs/<file> a group regenerates -> (group, function writing it into a folder and returning its path)
+def _links_figure(c: Ctx, out: Path) -> Path:
+    links_study.figure(c.links, out / "links_study.png", c.base.metrics.tol_position)
+    return out / "links_study.png"
+
+
+def _chattering_figure(c: Ctx, out: Path) -> Path:
+    chattering_study.figure(c.chattering, str(out / "chattering.png"))
+    return out / "chattering.png"
+
+
+def _compare_figure(c: Ctx, out: Path) -> Path:
+    from fts_mj.studies.compare import compare_figure
+
+    rows = c.compare["rows"]
+    laws = Vary("law", tuple(dict.fromkeys(r["law"] for r in rows)))
+    compare_figure(rows, [laws, Vary("schedule.rest_ratio", tuple(c.compare["values"]))], out / "compare_laws.png")
+    return out / "compare_laws.png"
+
+
+def _robustness_figure(c: Ctx, out: Path) -> Path:
+    from fts_mj.studies.robustness import figure
+
+    figure(c.robustness, str(out / "robustness.png"), c.base.metrics.tol_position)
+    return out / "robustness.png"
+
+
+# docs/<file> a group regenerates -> (group, function writing it into a folder and returning its path);
+# the long studies' figures are drawn from their data, so --from-data redraws them without a run
 FIGURES: dict[str, tuple[str, Callable[[Ctx, Path], Path]]] = {
     "fig3_estimator.png": ("run", _paper_figure("fig3_estimator.png")),
     "fig4_position.png": ("run", _paper_figure("fig4_position.png")),
     "fig5_velocity.png": ("run", _paper_figure("fig5_velocity.png")),
     "rest_ratio_settling.png": ("sweeps", _rest_ratio_figure),
+    "links_study.png": ("links", _links_figure),
+    "chattering.png": ("chattering", _chattering_figure),
+    "compare_laws.png": ("compare", _compare_figure),
+    "robustness.png": ("robustness", _robustness_figure),
 }
 
 
@@ -1272,16 +2073,22 @@ def write_figures(ctx: Ctx, groups, out: Path) -> list[Path]:
 
 def _data(ctx: Ctx, group: str) -> dict:
     """The raw figures stored beside a group's spans (what they were made from, where it is small)."""
+    if group == "run":
+        return {"paper_metrics": _plain(ctx.paper.metrics)}
+    out = {}
+    for name in STORED.get(group, ()):
+        try:
+            out[name] = _plain(getattr(ctx, name))
+        except FtsMjError:  # not computed here (its spans said so): the file stores the rest
+            continue
+    return out
+
+
+def _plain(obj):
+    """``obj`` as plain JSON values (arrays as lists, anything else unknown as its str)."""
     import json
 
-    def plain(obj):
-        return json.loads(json.dumps(obj, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v)))
-
-    if group == "run":
-        return {"paper_metrics": plain(ctx.paper.metrics)}
-    if group == "bench":
-        return {"bench": plain(ctx.bench)}
-    return {}
+    return json.loads(json.dumps(obj, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v)))
 
 
 def main(argv=None) -> int:
@@ -1290,7 +2097,9 @@ def main(argv=None) -> int:
                                  epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--check", action="store_true", help="check the pages against the stored results; exit 1 on a problem")
-    mode.add_argument("--write", action="store_true", help="compute the selected groups and write OUT/<group>.json")
+    mode.add_argument("--write", action="store_true", help="compute the selected groups and write OUT/<group>.json "
+                      "(with --out the results folder, also --render)")
+    mode.add_argument("--render", action="store_true", help="rewrite the README's span blocks from the stored results")
     ap.add_argument("--rerun", action="store_true", help="with --check: recompute the selected groups and compare")
     ap.add_argument("--out", type=Path, help="with --write: the folder to write the results files into (required)")
     ap.add_argument("--results", type=Path, default=repository_results(), help="the stored results (default: the repository's)")
@@ -1301,6 +2110,10 @@ def main(argv=None) -> int:
     ap.add_argument("--no-timing", action="store_true", help="skip the machine-dependent spans (timings, sizes)")
     ap.add_argument("--bench-from", type=Path, metavar="JSON",
                     help="take the bench group's `fts-mj bench` object from this file (or a results file) instead of running it")
+    ap.add_argument("--from-data", type=Path, metavar="DIR",
+                    help="render the spans of the selected groups that store their figures ("
+                         + ", ".join(STORED) + ") from the data of DIR's results files instead of rerunning "
+                         "their studies (after rewording a span); the files keep the stamp of the run that made the data")
     ap.add_argument("--cache", type=Path, help="where the sweeps keep their resumable runs (default: runs/numbers-cache)")
     ap.add_argument("--workers", type=int, default=None, help="sweep processes (default: all cores)")
     ap.add_argument("--progress", action="store_true", help="progress bars for sweeps and videos")
@@ -1312,10 +2125,14 @@ def main(argv=None) -> int:
     if a.rerun and not a.check:
         ap.error("--rerun goes with --check")
     groups = QUICK if a.quick else tuple(GROUPS if not a.only else a.only.split(","))
-    bad = [x for x in groups if x not in GROUPS + TRANSCRIBED]
+    bad = [x for x in groups if x not in GROUPS]
     if bad:
-        ap.error(f"--only: unknown group(s) {', '.join(bad)}; the groups are {', '.join(GROUPS + TRANSCRIBED)}")
+        ap.error(f"--only: unknown group(s) {', '.join(bad)}; the groups are {', '.join(GROUPS)}")
     t0 = time.perf_counter()
+    if a.render:
+        changed = render_blocks(a.readme, a.results)
+        print(f"{a.readme}: {len(changed)} blocks rewritten" + (f" ({', '.join(changed)})" if changed else ""))
+        return 0
     if a.check and not a.rerun:
         problems = check_stored(a.results, a.docs, a.readme if a.readme.exists() else None)
         for p in problems:
@@ -1330,15 +2147,24 @@ def main(argv=None) -> int:
 
         obj = json.loads(a.bench_from.read_text(encoding="utf-8"))
         bench = obj["data"]["bench"] if "spans" in obj else obj
+    stored, made = {}, {}
+    if a.from_data:  # each group's figures as a run stored them, and the stamp of that run
+        for group, rec in load_results(a.from_data).items():
+            if group in groups and group in STORED and all(n in rec["data"] for n in STORED[group]):
+                stored.update({n: rec["data"][n] for n in STORED[group]})
+                made[group] = rec["made"]
+        missing = [g_ for g_ in groups if g_ in STORED and g_ not in made]
+        if missing:
+            ap.error(f"--from-data {a.from_data}: no results file there stores the data of {', '.join(missing)}")
     warnings.simplefilter("ignore", TheoryWarning)  # the paper's schedule is outside Theorem 2: known
-    ctx = Ctx(workers=a.workers, progress=a.progress, cache=a.cache, bench=bench)
-    for g_ in groups:
-        if g_ in TRANSCRIBED:
-            print(f"{g_}: no code path here yet; its results file stays as transcribed", file=sys.stderr)
+    ctx = Ctx(workers=a.workers, progress=a.progress, cache=a.cache, bench=bench, stored=stored)
     if a.write:
         for group, spans in compute(ctx, groups, timing=not a.no_timing).items():
-            path = write_results(a.out, group, spans, data=_data(ctx, group))
+            path = write_results(a.out, group, spans, data=_data(ctx, group), made=made.get(group))
             print(f"wrote {path} ({len(spans)} spans)")
+        if a.out.resolve() == a.results.resolve() and a.readme.exists():  # the committed results: the README follows
+            changed = render_blocks(a.readme, a.results)
+            print(f"{a.readme}: {len(changed)} blocks rewritten" + (f" ({', '.join(changed)})" if changed else ""))
         figures = write_figures(ctx, groups, a.out)
         print(f"{len(figures)} figures in {a.out / 'figures'} ({time.perf_counter() - t0:.0f} s)")
         return 0
