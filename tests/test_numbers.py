@@ -277,3 +277,15 @@ def test_a_loss_break_follows_the_seeds():
         "at 0.6 the seeds settle in 11.0 s; at 0.7 no seed settles and the residual is 0.03 rad")
     c = N.Ctx(stored={"links": rows(12.0)})  # two of three seeds settle at 0.7: it still breaks there
     assert N.SPANS["links_break_bernoulli_detail"].make(c).endswith("at 0.7 2 of 3 seeds settle and the residual is 0.03 rad")
+
+
+def test_writing_the_results_folder_renders_the_readme(tmp_path):
+    results, docs, readme = _repo_copy(tmp_path)
+    text = readme.read_text(encoding="utf-8")
+    m = next(N.SPAN_BLOCK.finditer(text))
+    readme.write_text(text.replace(m.group(0), m.group(1) + m.group(5)), encoding="utf-8")  # an emptied block
+    args = ["--only", "theory", "--results", str(results), "--readme", str(readme)]
+    assert N.main(["--write", "--out", str(tmp_path / "elsewhere"), *args]) == 0
+    assert readme.read_text(encoding="utf-8") != text  # another folder: the README is left alone
+    assert N.main(["--write", "--out", str(results), *args]) == 0
+    assert readme.read_text(encoding="utf-8") == text

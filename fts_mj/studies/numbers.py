@@ -2060,11 +2060,11 @@ def write_figures(ctx: Ctx, groups, out: Path) -> list[Path]:
     from fts_mj.atomic import atomic_path
 
     written = []
-    (out / "figures").mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="numbers_figures.") as tmp:
         for name, (group, make) in FIGURES.items():
             if group in groups:
                 made = make(ctx, Path(tmp))
+                (out / "figures").mkdir(parents=True, exist_ok=True)  # only where a figure goes
                 with atomic_path(out / "figures" / name) as part:
                     shutil.copyfile(made, part)
                 written.append(out / "figures" / name)
