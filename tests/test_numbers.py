@@ -208,6 +208,8 @@ def test_the_bench_table_leaves_out_missing_rows_and_lists_new_figures(bench):
     assert "| `video.frames_per_s.hd` | 12.3 |  |" in text and "| `envs_steps_per_s` | 9.88e4 |  |" in text
     assert "text is not a figure" not in text
     assert len(text.splitlines()) == len(full.splitlines()) - 3 + 3  # two Jaco rows and memory out, three figures in
+    profile = N.SPANS["bench_profile"].make(N.Ctx(bench=lacking)).splitlines()
+    assert len(profile) == 2 + 2 and not any("Jaco" in row for row in profile)  # the paper's scene and the ring
 
 
 def test_the_feature_table_is_the_bench_objects(bench):

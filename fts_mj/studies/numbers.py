@@ -32,8 +32,9 @@ dynamics, dt (the dt sweep, 10 runs), video (three renders of the paper's video)
 ``--cache`` and resumed like any sweep; many minutes), bench (fts-mj bench, its feature table,
 scripts/bench_video.py, scripts/batch_vs_pool.py; minutes), jaco (fts_mj/studies/jaco.py),
 robustness (fts_mj/studies/robustness.py, about 40 runs), links (fts_mj/studies/links.py,
-about 150 runs, a third of them on the reference runtime; the longest after sweeps), compare
-(fts_mj/studies/compare_laws.py, 240 runs cached under ``--cache``, and 6 more), chattering
+about 150 runs; the longest after sweeps and compare), compare
+(fts_mj/studies/compare_laws.py, 240 runs cached under ``--cache`` and 6 more; two thirds of them
+on the per-agent law runtime, the longest of all), chattering
 (fts_mj/studies/chattering.py, 19 runs). ``--quick`` is every group but sweeps, bench, links and
 compare; ``--no-timing`` leaves out the machine-dependent spans (timing, size).
 
@@ -853,13 +854,7 @@ def _figures(key: str, v) -> list[tuple[str, str, str]]:
 @span("bench_table", "bench", TIMING)
 def _(c):
     b = c.bench
-    rows = []
-    for row in _bench_rows(b, c):
-        try:
-            rows.append(row())
-        except (KeyError, IndexError, TypeError):
-            continue  # a figure this bench object does not have
-    rows += [r for k, v in b.items() if k not in BENCH_SHOWN for r in _figures(k, v)]
+    rows = _present(_bench_rows(b, c)) + [r for k, v in b.items() if k not in BENCH_SHOWN for r in _figures(k, v)]
     return "\n".join(["| figure | value | target |", "|---|---|---|"] + [f"| {a} | {v} | {t} |" for a, v, t in rows])
 
 
@@ -874,21 +869,35 @@ def _(c):
 
 # "the rest" is closed loop - MuJoCo's step - the law, each measured on its own: a difference of
 # three noisy timings, so it is checked to 0.5 µs rather than to a factor of itself
+def _present(rows) -> list:
+    """The rows (functions giving a row) whose figures the bench object has: a missing one is left out."""
+    out = []
+    for row in rows:
+        try:
+            out.append(row())
+        except (KeyError, IndexError, TypeError):
+            continue  # a figure this bench object does not have
+    return out
+
+
 @span("bench_profile", "bench", Tol("timing", abs_floor=0.5))
 def _(c):
     b = c.bench
-    p, j = b["profile_us_per_step"], b["jaco"]["profile_us_per_step"]
-    n = list(b["scaling"])[-1]
-    big = b["scaling"][n]
-    rows = [
-        ("paper's scene, 4 arms, µs per step", p["native_us"], p["law_us"], p["rest_us"], p["closed_us"]),
-        (f"ring of {n} arms, µs per arm-step", big["raw_us_per_arm_step"], big["law_us_per_arm_step"],
-         big["closed_loop_us_per_arm_step"] - big["raw_us_per_arm_step"] - big["law_us_per_arm_step"],
-         big["closed_loop_us_per_arm_step"]),
-        (f"Jaco scene, {b['jaco']['n_agents']} arms, µs per step", j["native_us"], j["law_us"], j["rest_us"], j["closed_us"]),
-    ]
+
+    def ring():
+        n = list(b["scaling"])[-1]
+        big = b["scaling"][n]
+        return (f"ring of {n} arms, µs per arm-step", big["raw_us_per_arm_step"], big["law_us_per_arm_step"],
+                big["closed_loop_us_per_arm_step"] - big["raw_us_per_arm_step"] - big["law_us_per_arm_step"],
+                big["closed_loop_us_per_arm_step"])
+
+    def scene(label, p):
+        return (label, p["native_us"], p["law_us"], p["rest_us"], p["closed_us"])
+
+    rows = _present([lambda: scene("paper's scene, 4 arms, µs per step", b["profile_us_per_step"]), ring,
+                     lambda: scene(f"Jaco scene, {b['jaco']['n_agents']} arms, µs per step", b["jaco"]["profile_us_per_step"])])
     return "\n".join(["| scene | MuJoCo's step | the law (`tick` alone) | the rest | closed loop |", "|---|---|---|---|---|"]
-                     + [f"| {r[0]} | {r[1]:.2f} | {r[2]:.2f} | {r[3]:.2f} | {r[4]:.2f} |" for r in rows])
+                      + [f"| {r[0]} | {r[1]:.2f} | {r[2]:.2f} | {r[3]:.2f} | {r[4]:.2f} |" for r in rows])
 
 
 @span("batch_table", "bench", TIMING)
