@@ -63,6 +63,12 @@ HELD_LEGENDS = ("ghost: leader's pose x0(t)   gold: delivering   blue: held (age
                 "ghost = x0(t)  gold = delivering  blue = held (age)  grey = nothing",
                 "gold = on  blue = held  grey = off")
 MSAA_CHOICES = (0, 1, 2, 4, 8)  # multisamples per pixel the off-screen buffer may take
+# A round geom (sphere, capsule, cylinder) is drawn as a polygon of numslices sides: its outline
+# falls inside the true circle by r (1 - cos(pi / numslices)) at most. MuJoCo's 28 slices are for
+# any size; the renderer takes the fewest that keep that gap under this many pixels for the
+# largest round thing in its frame (on llvmpipe each triangle costs, however small)
+MAX_SAGITTA_PX = 0.25  # [px]
+MIN_SLICES = 8
 SATURATED_RGBA = (0.9, 0.05, 0.05, 1.0)  # the marker on a joint whose torque was clipped
 SATURATED_RADIUS = 0.09  # [m per m of the arms' reach]
 
@@ -180,11 +186,71 @@ def render_model(scenario, width: int, height: int, samples: int | None = None):
     return mujoco.MjModel.from_xml_string(root.to_xml_string(), assets=root.get_assets())
 
 
+def quad_planes(m) -> list[int]:
+    """Make every infinite plane of the render-only model ``m`` a finite one of 2 x 2 quads that
+    draws the same pixels; return the ids of the planes changed.
+
+    MuJoCo draws an infinite plane as a grid of 200 x 200 quads about 800 m across: 80 000
+    triangles a frame, most of them off screen or thinner than a pixel near the horizon, a third
+    of a frame's time on llvmpipe. The lighting is per vertex, but the scene's lights are
+    directional and the floor's specular reflection points away from the camera, so its colour
+    does not vary over the grid: four quads as large as the grid, with the same texture
+    coordinates per metre, give the same floor (tests/test_render_tuned.py compares frames).
+    The texture: an infinite plane maps x [m] to ``texrepeat * x / 2 - 1/2`` (MuJoCo's
+    render_gl3.c); a finite one of half-size L with ``texuniform`` to ``texrepeat * (x + L) / 2``:
+    the same, modulo whole repeats, when ``texrepeat * L`` is an odd integer. A plane whose
+    material other geoms share, or whose texture is not 2D, is left as it is."""
+    import mujoco
+
+    zfar = m.vis.map.zfar * m.stat.extent
+    rgb_role = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
+    changed = []
+    for g in np.nonzero(m.geom_type == int(mujoco.mjtGeom.mjGEOM_PLANE))[0]:
+        if m.geom_size[g, 0] > 0 or m.geom_size[g, 1] > 0:
+            continue  # finite already (a plane finite along one axis only is left as MuJoCo draws it)
+        mat = int(m.geom_matid[g])
+        rep = np.zeros(2)
+        if mat >= 0:
+            tex = int(m.mat_texid[mat, rgb_role])
+            if tex >= 0 and (int(m.tex_type[tex]) != int(mujoco.mjtTexture.mjTEXTURE_2D)
+                             or (m.mat_texrepeat[mat] <= 0).any()):
+                continue
+            if (m.geom_matid == mat).sum() > 1:
+                continue  # texuniform would change the other geoms' textures
+            rep = m.mat_texrepeat[mat] if tex >= 0 else rep
+        half = np.zeros(2)
+        for k in range(2):  # MuJoCo's grid of an infinite axis (render_context.c, makePlane)
+            step = 2.0 / rep[k] if rep[k] > 0 else 2.1 * zfar / (mujoco.mjMAXPLANEGRID - 2)
+            edge = (2.1 * zfar + 2 * step) / mujoco.mjMAXPLANEGRID * (mujoco.mjMAXPLANEGRID / 2)
+            # the smallest L >= the grid's edge with texrepeat * L odd (any L without a texture)
+            half[k] = (2 * math.ceil((edge * rep[k] + 1) / 2) - 1) / rep[k] if rep[k] > 0 else edge
+        m.geom_size[g] = (half[0], half[1], half.max())  # grid spacing >= the size: 2 x 2 quads
+        if mat >= 0:
+            m.mat_texuniform[mat] = True
+        changed.append(int(g))
+    return changed
+
+
+def slices_for(radius_px: float, most: int) -> int:
+    """Sides of the polygon a round geom of ``radius_px`` [px] is drawn with: the fewest (at least
+    MIN_SLICES, at most ``most``) whose outline stays within MAX_SAGITTA_PX of the circle."""
+    if radius_px <= MAX_SAGITTA_PX:
+        return min(MIN_SLICES, most)
+    n = math.ceil(math.pi / math.acos(1.0 - MAX_SAGITTA_PX / radius_px))
+    return int(min(max(n, MIN_SLICES), most))
+
+
 class SceneRenderer:
-    """Renders :class:`FrameState` s of one scenario at one size; reuse it for every frame."""
+    """Renders :class:`FrameState` s of one scenario at one size; reuse it for every frame.
+
+    ``reference=True`` draws the scene as MuJoCo does by default (28-sided round geoms, the
+    floor's grid of 200 x 200 quads): the frames before the renderer was tuned, which the tests
+    and ``fts-mj bench`` compare the tuned ones with. Otherwise the floor is 4 quads
+    (:func:`quad_planes`) and round geoms get the sides their size in pixels needs
+    (:func:`slices_for`); the pixels are the same to within the tests' tolerance."""
 
     def __init__(self, scenario, *, links: list[tuple[int, int]], width: int = 640, height: int = 480,
-                 samples: int | None = None, camera: str = "front"):
+                 samples: int | None = None, camera: str = "front", reference: bool = False):
         import mujoco
 
         check_size(width, height)
@@ -218,6 +284,19 @@ class SceneRenderer:
         self.hud_pad = max(3, height // 160)  # [px] inside a label box and between boxes
         self._frame_camera()
         mujoco.mj_forward(m, self.data)
+        # the camera is fixed: its pose, read once, serves project() from any thread
+        self.cam_pos = self.data.cam_xpos[self.cam_id].copy()
+        self.cam_mat = self.data.cam_xmat[self.cam_id].reshape(3, 3).copy()
+        self.reference = reference
+        # the planes made finite, with the pose an infinite one needs in the scene for the haze
+        self.haze_planes: list[int] = []
+        if not reference:  # before the GL context: MuJoCo builds its meshes from the model then
+            self.haze_planes = quad_planes(m)
+            q = m.vis.quality
+            q.numslices = slices_for(self.round_radius_px(), int(q.numslices))
+            # a sphere's stacks span 180 degrees, its slices 360: half as many for the same gap;
+            # even, because each half sphere of a capsule takes half of them
+            q.numstacks = int(min(max(4, 2 * math.ceil(q.numslices / 4)), q.numstacks))
         self.renderer = open_renderer(m, width, height)
         self.option = mujoco.MjvOption()
         self.ghost_option = mujoco.MjvOption()
@@ -326,6 +405,22 @@ class SceneRenderer:
         a, b, _ = place(hi_d)
         m.cam_pos[self.cam_id] = centre - hi_d * fwd + a * right + b * up
 
+    def round_radius_px(self) -> float:
+        """The largest radius [px] a round geom can have in this frame: the model's spheres,
+        capsules and cylinders, the leader's ghost (GHOST_SCALE times fatter), the leader marker,
+        the links and saturation markers, each at the nearest any arm comes to the camera."""
+        import mujoco
+
+        m = self.model
+        round_types = [int(getattr(mujoco.mjtGeom, f"mjGEOM_{t}")) for t in ("SPHERE", "CAPSULE", "CYLINDER", "ELLIPSOID")]
+        sizes = m.geom_size[np.isin(m.geom_type, round_types)]
+        radius = max([float(sizes[:, :1].max() * GHOST_SCALE) if len(sizes) else 0.0, LEADER_RADIUS,
+                      EDGE_WIDTH_ON, SATURATED_RADIUS * self.reach])
+        fwd = -self.cam_mat[:, 2]
+        depth = min(float((p - self.cam_pos) @ fwd) for p in [*self.bases, self.leader_pos]) - self.reach
+        f = (self.height / 2) / math.tan(math.radians(m.cam_fovy[self.cam_id]) / 2)
+        return f * radius / max(depth, 1e-3)
+
     def link_path(self, a: int, b: int) -> np.ndarray:
         """(k, 3) points [m] along which the link between nodes a and b is drawn: a straight
         segment, or in a row of arms an arc behind the row, as high as its span makes it."""
@@ -347,9 +442,7 @@ class SceneRenderer:
     def project(self, points) -> np.ndarray:
         """(k, 2) pixel coordinates (column, row; row 0 at the top) of world points (k, 3)."""
         p = np.atleast_2d(np.asarray(points, dtype=float))
-        c = self.data.cam_xpos[self.cam_id]
-        R = self.data.cam_xmat[self.cam_id].reshape(3, 3)  # columns: camera x (right), y (up), z (back)
-        pc = (p - c) @ R
+        pc = (p - self.cam_pos) @ self.cam_mat  # columns: camera x (right), y (up), z (back)
         f = (self.height / 2) / math.tan(math.radians(self.model.cam_fovy[self.cam_id]) / 2)
         depth = -pc[:, 2]
         return np.stack([self.width / 2 + f * pc[:, 0] / depth, self.height / 2 - f * pc[:, 1] / depth], axis=1)
@@ -412,9 +505,34 @@ class SceneRenderer:
             self._add_geom(mujoco.mjtGeom.mjGEOM_SPHERE, SATURATED_RGBA, size=(SATURATED_RADIUS * self.reach, 0, 0),
                            pos=anchor)
 
+    def _add_haze_planes(self) -> None:
+        """MuJoCo draws the haze at the horizon of the first infinite plane in the scene: for each
+        plane :func:`quad_planes` made finite, an infinite plane of zero size (degenerate quads,
+        no pixels) where it lies, so that the haze is drawn as before."""
+        import mujoco
+
+        for g in self.haze_planes:
+            if not self.option.geomgroup[self.model.geom_group[g]]:
+                continue
+            geom = self._add_geom(mujoco.mjtGeom.mjGEOM_PLANE, self.model.geom_rgba[g], size=(0, 0, 1),
+                                  pos=self.data.geom_xpos[g])
+            geom.mat[:] = self.data.geom_xmat[g].reshape(3, 3)
+
     def render(self, state: FrameState, *, arms: bool = True, ghost: bool = True, network: bool = True,
                hud: bool = True, ghost_rgba=GHOST_RGBA) -> np.ndarray:
-        """(height, width, 3) uint8 frame of ``state``; the flags leave layers out (for tests)."""
+        """(height, width, 3) uint8 RGB frame of ``state``, rows from the top: the 3D scene
+        (:meth:`render_scene`), then the HUD (:meth:`draw_hud`). The flags leave layers out (for
+        tests). This is the one call that makes a picture of a state, for videos, stills and
+        anything else that wants one."""
+        frame = self.render_scene(state, arms=arms, ghost=ghost, network=network, ghost_rgba=ghost_rgba)
+        if hud:
+            self.draw_hud(frame, state, network=network)
+        return frame
+
+    def render_scene(self, state: FrameState, *, arms: bool = True, ghost: bool = True, network: bool = True,
+                     ghost_rgba=GHOST_RGBA) -> np.ndarray:
+        """(height, width, 3) uint8 frame of ``state`` without the HUD: what OpenGL draws. Only
+        the thread that made this renderer may call it (its GL context is current there)."""
         import mujoco
 
         x = np.asarray(state.x, dtype=float)
@@ -425,20 +543,19 @@ class SceneRenderer:
         mujoco.mj_forward(self.model, self.data)
         self.option.geomgroup[1] = 1 if arms else 0  # group 1: the arms' links and mounts
         self.renderer.update_scene(self.data, camera=self.cam_id, scene_option=self.option)
+        self._add_haze_planes()
         if ghost:
             self._add_ghost(np.asarray(state.x0, dtype=float), ghost_rgba)
         if network:
             self._add_network(np.asarray(state.links, dtype=bool), state.ages)
         if arms and state.saturated is not None:
             self._add_saturation(np.asarray(state.saturated, dtype=bool))
-        frame = self.renderer.render()
-        if hud:
-            self.draw_hud(frame, state, network=network)
-        return frame
+        return self.renderer.render()
 
     def draw_hud(self, frame: np.ndarray, state: FrameState, *, network: bool = True) -> None:
         """Node labels, then (on top of them) time, COMMUNICATING / REST, the max position
-        error (top left) and a one-line legend (bottom left)."""
+        error (top left) and a one-line legend (bottom left), drawn into ``frame`` (height,
+        width, 3) uint8. Pure numpy on the renderer's fixed camera: any thread may call it."""
         if network:
             s = self.small
             for node in range(self.n_agents + 1):

@@ -1,0 +1,115 @@
+"""The tuned renderer draws the frames the reference one (MuJoCo's defaults) draws.
+
+The tuned renderer (fewer sides on round geoms, the floor as four quads) must not change what
+a viewer sees. Two measures, each per frame of 640x480 RGB:
+
+- PSNR >= 40 dB against the reference frame (measured: 48-49 dB; no anti-aliasing gives 36-37,
+  the ghost removed 32-36, one link drawn in the wrong state 35);
+- no 8x8 block of pixels differs on average by more than 10 levels of 255 (measured: at most
+  6.6 at 640x480, 7.8 at 1280x720).
+
+A polygon with fewer sides moves a silhouette by a fraction of a pixel, which flips single
+anti-aliased edge pixels, sometimes by 100 levels; averaged over a block these stay small. What
+a viewer sees covers a region: an arm turned by 0.02 rad (a pixel at its tip) gives blocks of
+15-20, no anti-aliasing 15-17, a changed digit of the HUD 42-55, the ghost removed 42-102
+(test_the_measure_sees_visible_changes holds the measure to that).
+"""
+import dataclasses
+
+import numpy as np
+import pytest
+
+import fts_mj
+from fts_mj.media.render import SceneRenderer, graph_links
+from fts_mj.media.video import frame_states
+
+W, H = 640, 480
+MIN_PSNR = 40.0  # [dB]
+MAX_BLOCK = 10.0  # [levels of 255], mean |difference| over any 8x8 block
+BLOCK = 8
+
+
+def psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = float(((a.astype(float) - b.astype(float)) ** 2).mean())
+    return float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
+
+
+def worst_block(a: np.ndarray, b: np.ndarray, k: int = BLOCK) -> float:
+    d = np.abs(a.astype(float) - b.astype(float))
+    h, w = d.shape[0] // k * k, d.shape[1] // k * k
+    return float(d[:h, :w].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3)).max())
+
+
+def same_picture(a, b) -> bool:
+    return psnr(a, b) >= MIN_PSNR and worst_block(a, b) <= MAX_BLOCK
+
+
+@pytest.fixture(scope="module")
+def run(paper):
+    s = paper.replace({"sim.t_final": 1.0, "schedule.clip_to_run": True})  # communicating, then rest
+    traj = fts_mj.simulate(s).trajectory
+    return s, traj, frame_states(s, traj, [0.0, 0.3, 0.9], links=graph_links(traj))
+
+
+@pytest.fixture(scope="module")
+def renderers(run):
+    s, traj, _ = run
+    links = graph_links(traj)
+    tuned = SceneRenderer(s, links=links, width=W, height=H)
+    reference = SceneRenderer(s, links=links, width=W, height=H, reference=True)
+    yield tuned, reference
+    tuned.close()
+    reference.close()
+
+
+def test_tuned_frames_are_the_reference_frames(run, renderers):
+    tuned, reference = renderers
+    # the tuned renderer is tuned: a test of two equal renderers would prove nothing
+    assert tuned.model.vis.quality.numslices < reference.model.vis.quality.numslices == 28
+    assert tuned.haze_planes == [0] and reference.haze_planes == []
+    for state in run[2]:
+        a, b = tuned.render(state), reference.render(state)
+        assert psnr(a, b) >= MIN_PSNR, state.t
+        assert worst_block(a, b) <= MAX_BLOCK, state.t
+
+
+def test_the_floor_of_four_quads_is_the_floor_of_the_grid(run, renderers):
+    """The floor, the sky and the haze alone: the same to one level but in the haze band at the
+    horizon, where the haze ring's fewer sides change 0.4% of the pixels by up to 6 levels
+    (measured). The texture's phase and scale show here (a quarter of a repeat off moves the
+    checker's squares: 15 levels), and the haze (without the zero-size plane it is gone: 57)."""
+    state = run[2][0]
+    a, b = (r.render(state, arms=False, ghost=False, network=False, hud=False) for r in renderers)
+    d = np.abs(a.astype(int) - b.astype(int)).max(axis=2)
+    assert d.max() <= 8
+    assert (d > 1).mean() <= 0.01
+
+
+def test_the_measure_sees_visible_changes(run, renderers):
+    """The tolerance is not vacuous: each change a viewer would notice fails it."""
+    tuned, _ = renderers
+    state = run[2][1]
+    base = tuned.render(state)
+    links = state.links.copy()
+    links[0] = not links[0]
+    x = state.x.copy()
+    x[0, 1] += 0.02  # [rad]
+    changed = {
+        "ghost removed": tuned.render(state, ghost=False),
+        "a link in the other state": tuned.render(dataclasses.replace(state, links=links)),
+        "an arm turned by 0.02 rad": tuned.render(dataclasses.replace(state, x=x)),
+        "another error in the HUD": tuned.render(dataclasses.replace(state, error=state.error * 1.1)),
+    }
+    for what, frame in changed.items():
+        assert not same_picture(base, frame), what
+
+
+def test_frames_are_the_same_every_time(run, renderers):
+    """The same state gives the same pixels, from this renderer and from a new one."""
+    s, traj, states = run
+    tuned, _ = renderers
+    first = [tuned.render(st) for st in states]
+    with SceneRenderer(s, links=graph_links(traj), width=W, height=H) as again:
+        for st, frame in zip(states, first):
+            assert np.array_equal(tuned.render(st), frame)
+            assert np.array_equal(again.render(st), frame)
