@@ -21,7 +21,7 @@ import pytest
 
 import fts_mj
 from fts_mj.media.render import SceneRenderer, graph_links
-from fts_mj.media.video import frame_states
+from fts_mj.media.video import encode, frame_states, frame_times, write_video
 
 W, H = 640, 480
 MIN_PSNR = 40.0  # [dB]
@@ -113,3 +113,50 @@ def test_frames_are_the_same_every_time(run, renderers):
         for st, frame in zip(states, first):
             assert np.array_equal(tuned.render(st), frame)
             assert np.array_equal(again.render(st), frame)
+
+
+def decoded(path) -> np.ndarray:
+    import imageio.v2 as iio
+
+    with iio.get_reader(str(path), format="FFMPEG") as reader:
+        return np.array([f for f in reader])
+
+
+def test_the_video_is_the_same_every_time(tmp_path, run):
+    """The HUD and the hand-over to ffmpeg in the feed thread, the scene rendered meanwhile:
+    two videos of the same clip decode to the same pixels, and to those of the same frames
+    rendered and encoded one after the other in one thread (x264 is deterministic)."""
+    s, traj, _ = run
+    size = {"width": 160, "height": 120}
+    for name in ("a", "b"):
+        write_video(s, traj, tmp_path / f"{name}.mp4", fps=10, t_end=1.0, progress=False, **size)
+    with SceneRenderer(s, links=graph_links(traj), **size) as r:
+        states = frame_states(s, traj, frame_times(0.0, 1.0, fps=10, speed=1.0), links=r.links)
+        encode((r.render(st) for st in states), tmp_path / "c.mp4", fps=10, progress=False, overlap=False, **size)
+    a, b, c = (decoded(tmp_path / f"{name}.mp4") for name in "abc")
+    assert a.shape == (10, 120, 160, 3)
+    assert np.array_equal(a, b) and np.array_equal(a, c)
+
+
+def test_ffmpeg_failing_in_the_feed_thread_is_raised_here(tmp_path, monkeypatch):
+    """ffmpeg dies while the feed thread writes to it: the error comes out of encode() in the
+    caller's thread, at the next frame, and no file is left behind."""
+    import imageio_ffmpeg
+
+    real = imageio_ffmpeg.write_frames
+
+    def dying(*args, **kwargs):
+        inner = real(*args, **kwargs)
+        inner.send(None)
+        sent = yield
+        for _ in range(3):
+            inner.send(sent)
+            sent = yield
+        inner.close()
+        raise OSError("ffmpeg: Broken pipe")
+
+    monkeypatch.setattr(imageio_ffmpeg, "write_frames", dying)
+    frames = (np.full((48, 64, 3), 10 * k, np.uint8) for k in range(50))
+    with pytest.raises(OSError, match="Broken pipe"):
+        encode(frames, tmp_path / "v.mp4", width=64, height=48, fps=10, progress=False)
+    assert list(tmp_path.iterdir()) == []

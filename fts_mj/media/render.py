@@ -231,6 +231,16 @@ def quad_planes(m) -> list[int]:
     return changed
 
 
+def _gl_finish():
+    """PyOpenGL's ``glFinish`` (None if it cannot be loaded)."""
+    try:
+        from OpenGL import GL
+
+        return GL.glFinish
+    except Exception:  # no PyOpenGL, or no GL library for its platform
+        return None
+
+
 def slices_for(radius_px: float, most: int) -> int:
     """Sides of the polygon a round geom of ``radius_px`` [px] is drawn with: the fewest (at least
     MIN_SLICES, at most ``most``) whose outline stays within MAX_SAGITTA_PX of the circle."""
@@ -550,7 +560,29 @@ class SceneRenderer:
             self._add_network(np.asarray(state.links, dtype=bool), state.ages)
         if arms and state.saturated is not None:
             self._add_saturation(np.asarray(state.saturated, dtype=bool))
-        return self.renderer.render()
+        return self._draw()
+
+    def _draw(self) -> np.ndarray:
+        """``Renderer.render()``, but waiting for the rasteriser without holding the GIL.
+
+        llvmpipe draws after ``mjr_render`` has returned, in threads of its own, and
+        ``mjr_readPixels`` waits for it holding Python's lock: for tens of milliseconds a frame
+        no other thread (the HUD and the hand-over to ffmpeg of the frame before) could run.
+        ``glFinish`` (through PyOpenGL's ctypes, which lets the lock go) waits first; the pixels
+        are the same. Falls back to ``render()`` where the Renderer's internals differ."""
+        import mujoco
+
+        r = self.renderer
+        ctx, gl, rect = (getattr(r, name, None) for name in ("_mjr_context", "_gl_context", "_rect"))
+        finish = _gl_finish()
+        if ctx is None or gl is None or rect is None or finish is None:
+            return r.render()
+        gl.make_current()
+        mujoco.mjr_render(rect, r.scene, ctx)
+        finish()
+        frame = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(frame, None, rect, ctx)
+        return frame[::-1].copy()  # OpenGL's rows start at the bottom
 
     def draw_hud(self, frame: np.ndarray, state: FrameState, *, network: bool = True) -> None:
         """Node labels, then (on top of them) time, COMMUNICATING / REST, the max position

@@ -5,6 +5,11 @@ The video clock follows simulated time: frame k shows the logged row at or just 
 that many times ``fps`` frames. Frames are replays of logged rows (see :mod:`fts_mj.media.render`);
 the physics is never touched. Every file is written under a temporary name and renamed, so a
 failure or Ctrl-C leaves no half-written video behind.
+
+Making a video is a pipeline over three processors' worth of work on two cores: this thread
+sets up each frame's scene and waits for llvmpipe's threads to rasterise it; a feed thread
+draws the HUD on the frame before and writes it to ffmpeg's pipe; ffmpeg converts it to
+YUV 4:2:0 and x264 encodes it in threads of its own.
 """
 from __future__ import annotations
 
@@ -127,26 +132,30 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
 _worker: SceneRenderer | None = None
 
 
-def _init_worker(scenario, links, width, height, samples):
+def _init_worker(scenario, links, width, height, samples, reference=False):
     global _worker
     # one rasteriser thread per process: the processes are the parallelism (Mesa's llvmpipe
     # would otherwise start one thread per core in each of them)
     os.environ.setdefault("LP_NUM_THREADS", "1")
-    _worker = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples)
+    _worker = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples, reference=reference)
 
 
 def _render_in_worker(state):
     return _worker.render(state)
 
 
-def _frames(scenario, links, states, width, height, samples, workers, renderer=None):
-    """Rendered frames in order; ``workers`` > 1 renders them in a pool of processes."""
+def _frames(scenario, links, states, width, height, samples, workers, renderer=None, reference=False,
+            scene_only=False):
+    """Rendered frames in order; ``workers`` > 1 renders them in a pool of processes.
+    ``scene_only`` (one process): (scene, state) pairs instead, the HUD left to
+    :meth:`~fts_mj.media.render.SceneRenderer.draw_hud` (in the encoder's feed thread)."""
     if workers <= 1:
         own = renderer is None
-        r = renderer or SceneRenderer(scenario, links=links, width=width, height=height, samples=samples)
+        r = renderer or SceneRenderer(scenario, links=links, width=width, height=height, samples=samples,
+                                      reference=reference)
         try:
             for s in states:
-                yield r.render(s)
+                yield (r.render_scene(s), s) if scene_only else r.render(s)
         finally:
             if own:
                 r.close()
@@ -162,7 +171,7 @@ def _frames(scenario, links, states, width, height, samples, workers, renderer=N
         # end them) whose finalizer could hang the exit: held back until pool is assigned
         with deferred():
             pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker,
-                                                initargs=(scenario, links, width, height, samples))
+                                                initargs=(scenario, links, width, height, samples, reference))
         yield from pool.imap(_render_in_worker, states, chunksize=4)
     finally:
         if pool is not None:
@@ -176,9 +185,105 @@ def _progress(total: int, desc: str, enabled: bool):
     return tqdm(total=total, unit="frame", desc=desc, disable=None if enabled else True, file=sys.stderr)
 
 
+class _Feed:
+    """A thread that hands frames to ffmpeg while the caller renders the next ones.
+
+    The pipe to ffmpeg holds 64 KiB, a frame ~1 MB: a frame written from the rendering thread
+    waits until ffmpeg has read it, which it does between the frames x264 encodes. Here the
+    caller puts frames in a bounded queue and returns to rendering; this thread writes them in
+    order. Only this thread touches imageio's writer (a generator) until :meth:`finish` or
+    :meth:`abort` has joined it; a failure of ffmpeg is raised in the caller's next put."""
+
+    def __init__(self, writer, frame_bytes: int, finish_frame):
+        import queue
+        import threading
+
+        self.writer = writer
+        self.finish_frame = finish_frame
+        # a few frames in hand ride out a slow frame either side; 64 MB at most (8K frames are 200 MB)
+        self.queue = queue.Queue(max(2, min(8, (64 << 20) // max(frame_bytes, 1))))
+        self.error: BaseException | None = None
+        self.stopping = False
+        self.thread = threading.Thread(target=self._run, name="fts-mj video feed", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        try:
+            while True:
+                frame = self.queue.get()
+                if frame is None or self.stopping:
+                    return
+                self.writer.send(self.finish_frame(frame))
+        except BaseException as exc:  # ffmpeg gone (its own error): the caller raises it
+            self.error = exc
+
+    def put(self, frame) -> None:
+        """Queue ``frame`` (None: no more frames), raising the thread's error if it failed."""
+        import queue
+
+        while True:
+            if self.error is not None:
+                raise self.error
+            if not self.thread.is_alive() and frame is not None:
+                raise RenderError("the video encoder's feed stopped")
+            try:
+                self.queue.put(frame, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def finish(self) -> None:
+        """Wait until every queued frame is in ffmpeg; raise the thread's error if any."""
+        self.put(None)
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
+
+    def abort(self) -> None:
+        """Stop after the frame being written (ffmpeg does not get the user's Ctrl-C: it keeps
+        reading), dropping the queued ones."""
+        import queue
+
+        self.stopping = True
+        while True:
+            try:
+                self.queue.get_nowait()
+            except queue.Empty:
+                break
+        self.queue.put(None)
+        self.thread.join(timeout=10.0)
+
+
+def _contiguous(frame):
+    return np.ascontiguousarray(frame)
+
+
+class _Abandon(BaseException):
+    """Thrown into imageio's writer: a BaseException makes it kill ffmpeg at once, where
+    closing it would wait for ffmpeg to encode every frame it holds (seconds, for a video about
+    to be deleted)."""
+
+
+def _kill(writer) -> None:
+    """End ffmpeg now (the video is abandoned: its temporary file is removed next)."""
+    try:
+        writer.throw(_Abandon())
+    except _Abandon:
+        pass
+    except Exception:  # ffmpeg may already be gone
+        pass
+
+
 def encode(frames, path, *, width: int, height: int, fps: float, total: int | None = None,
-           progress: bool = True) -> int:
-    """Encode (height, width, 3) uint8 frames to an H.264 MP4 at ``path``, atomically; return the count."""
+           progress: bool = True, overlap: bool = True, finish=None) -> int:
+    """Encode (height, width, 3) uint8 frames to an H.264 MP4 at ``path``, atomically; return the count.
+
+    ``finish``: when given, ``frames`` yields items and ``finish(item)`` makes each one's frame
+    (the HUD drawn on a rendered scene). ``overlap`` (default) finishes the frames and writes
+    them to ffmpeg from a thread of their own (:class:`_Feed`), so that this work overlaps
+    rendering the next ones; False does it before the next is taken (the path before, for
+    ``fts-mj bench``)."""
+    finish = _contiguous if finish is None else finish
     import imageio_ffmpeg
 
     path = Path(path)
@@ -192,16 +297,21 @@ def encode(frames, path, *, width: int, height: int, fps: float, total: int | No
                 ffmpeg_log_level="error",
                 output_params=["-crf", str(CRF), "-preset", PRESET, "-movflags", "+faststart", "-f", "mp4"])
             writer.send(None)
+            feed = _Feed(writer, width * height * 3, lambda item: _contiguous(finish(item))) if overlap else None
             try:
-                for frame in frames:
-                    writer.send(np.ascontiguousarray(frame))
+                for item in frames:
+                    if feed is None:
+                        writer.send(_contiguous(finish(item)))
+                    else:
+                        feed.put(item)
                     count += 1
                     bar.update(1)
+                if feed is not None:
+                    feed.finish()
             except BaseException:
-                try:
-                    writer.close()
-                except Exception:  # ffmpeg may already be gone (Ctrl-C reaches it too)
-                    pass
+                if feed is not None:
+                    feed.abort()
+                _kill(writer)
                 raise
             writer.close()
     finally:
@@ -241,10 +351,19 @@ def capped_workers(workers: int, frames: int) -> int:
     return capped
 
 
+def _with_hud(renderer: SceneRenderer, frame: np.ndarray, state: FrameState) -> np.ndarray:
+    renderer.draw_hud(frame, state)
+    return frame
+
+
 def write_video(scenario, traj, out, *, fps: float = 30, width: int = 1280, height: int = 720, speed: float = 1.0,
                 samples: int | None = None, t_start: float | None = None, t_end: float | None = None,
-                workers: int = 1, progress: bool = True) -> VideoInfo:
-    """Render the run ``traj`` of ``scenario`` to the MP4 ``out``."""
+                workers: int = 1, progress: bool = True, reference: bool = False) -> VideoInfo:
+    """Render the run ``traj`` of ``scenario`` to the MP4 ``out``.
+
+    ``reference=True`` makes the video as before the renderer was tuned: MuJoCo's default
+    tessellation and floor grid (:class:`~fts_mj.media.render.SceneRenderer`), each frame
+    handed to ffmpeg before the next is rendered (:func:`encode`). ``fts-mj bench`` times both."""
     out = check_request(out, suffix=".mp4", width=width, height=height, fps=fps, speed=speed, samples=samples)
     lo, hi = run_span(traj)
     t_start = lo if t_start is None else t_start
@@ -257,11 +376,16 @@ def write_video(scenario, traj, out, *, fps: float = 30, width: int = 1280, heig
     workers = capped_workers(workers, len(times))
     wall = time.perf_counter()
     links = graph_links(traj)
-    renderer = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples) if workers <= 1 else None
+    renderer = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples,
+                             reference=reference) if workers <= 1 else None
     try:
         states = frame_states(scenario, traj, times, links=links)
-        n = encode(_frames(scenario, links, states, width, height, samples, workers, renderer), out, width=width, height=height,
-                   fps=fps, total=len(states), progress=progress)
+        # one process: the GL work here, the HUD and the hand-over to ffmpeg in the feed thread
+        split = renderer is not None and not reference
+        finish = (lambda item: _with_hud(renderer, *item)) if split else None
+        n = encode(_frames(scenario, links, states, width, height, samples, workers, renderer, reference, split), out,
+                   width=width, height=height, fps=fps, total=len(states), progress=progress, overlap=not reference,
+                   finish=finish)
     finally:
         if renderer is not None:
             renderer.close()
