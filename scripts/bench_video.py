@@ -5,11 +5,13 @@
 
 Each variant renders the same frames of the paper's scenario (first seconds, simulated once)
 with ``fts_mj.media.video.write_video`` into a temporary MP4; the figure is frames / wall time of
-the whole call (renderer set-up included, so it is what a user waits for). The renderer and
-the encoder are reused across a video's frames in every variant; what changes is the
-anti-aliasing (multisamples per pixel), the process pool, and for reference a variant that
-renders without encoding and one that also rebuilds the renderer for every frame.
-Timings on a shared machine are noisy: the best of ``--repeat`` runs is printed.
+the whole call (renderer set-up included, so it is what a user waits for). "reference" is the
+path before the renderer was tuned (MuJoCo's 28-sided round geoms and 200 x 200-quad floor,
+each frame written to ffmpeg before the next is rendered: ``reference=True``); "tuned" is
+today's (fewer sides, a floor of 4 quads, the HUD and ffmpeg's pipe in a feed thread). The
+other variants change the anti-aliasing (llvmpipe draws 2 samples as 4) and the process pool,
+and two render without encoding. Timings on a shared machine are noisy: the variants are run
+in turn, ``--repeat`` times, and the best of each is printed.
 """
 from __future__ import annotations
 
@@ -40,18 +42,19 @@ def main() -> None:
     w, h = args.width, args.height
     tmp = Path(tempfile.mkdtemp(prefix="bench_video."))
 
-    def video(samples, workers):
+    def video(samples, workers, reference=False):
         def run():
             t = time.perf_counter()
             info = write_video(scenario, traj, tmp / "b.mp4", fps=args.fps, width=w, height=h, samples=samples,
-                               workers=workers, t_end=duration, progress=False)
+                               workers=workers, t_end=duration, progress=False, reference=reference)
             return info.frames, time.perf_counter() - t
         return run
 
-    def render_only(samples):
+    def render_only(samples, reference=False):
         def run():
             t = time.perf_counter()
-            with SceneRenderer(scenario, links=graph_links(traj), width=w, height=h, samples=samples) as r:
+            with SceneRenderer(scenario, links=graph_links(traj), width=w, height=h, samples=samples,
+                               reference=reference) as r:
                 states = frame_states(scenario, traj, frame_times(0.0, duration, fps=args.fps, speed=1.0),
                                       links=r.links)
                 for s in states:
@@ -59,27 +62,14 @@ def main() -> None:
             return len(states), time.perf_counter() - t
         return run
 
-    def fresh_renderer_per_frame():
-        # the untuned way: a new Renderer (model compile, GL context) for each frame
-        def run():
-            t = time.perf_counter()
-            states = frame_states(scenario, traj, frame_times(0.0, duration, fps=args.fps, speed=1.0)[:20],
-                                  links=graph_links(traj))
-            for s in states:
-                with SceneRenderer(scenario, links=graph_links(traj), width=w, height=h) as r:
-                    r.render(s)
-            return len(states), time.perf_counter() - t
-        return run
-
     variants = [
-        ("render only, 4x MSAA (MuJoCo's default)", render_only(None)),
-        ("render only, no MSAA", render_only(0)),
-        ("new renderer per frame (20 frames), 4x MSAA", fresh_renderer_per_frame()),
-        ("render + encode, 4x MSAA, 1 process", video(None, 1)),
-        ("render + encode, 2x MSAA, 1 process", video(2, 1)),
-        ("render + encode, no MSAA, 1 process", video(0, 1)),
-        ("render + encode, 4x MSAA, 2 render processes", video(None, 2)),
-        ("render + encode, 2x MSAA, 2 render processes", video(2, 2)),
+        ("render only, reference, 4x MSAA (MuJoCo's default)", render_only(None, reference=True)),
+        ("render only, tuned, 4x MSAA", render_only(None)),
+        ("render only, tuned, no MSAA", render_only(0)),
+        ("render + encode, reference, 4x MSAA, 1 process", video(None, 1, reference=True)),
+        ("render + encode, tuned, 4x MSAA, 1 process", video(None, 1)),
+        ("render + encode, tuned, no MSAA, 1 process", video(0, 1)),
+        ("render + encode, tuned, 4x MSAA, 2 render processes", video(None, 2)),
     ]
     print(f"{w}x{h}, {args.frames} frames at {args.fps:g} fps, best of {args.repeat} (frames/s, wall incl. set-up)")
     best = {name: 0.0 for name, _ in variants}
@@ -88,7 +78,7 @@ def main() -> None:
             n, wall = run()
             best[name] = max(best[name], n / wall)
     for name, _ in variants:
-        print(f"  {name:<48s} {best[name]:7.1f} frames/s")
+        print(f"  {name:<56s} {best[name]:7.1f} frames/s")
     size = (tmp / "b.mp4").stat().st_size if (tmp / "b.mp4").exists() else 0
     print(f"last MP4: {size / 1024:.0f} KiB for {duration:.1f} s of video")
 

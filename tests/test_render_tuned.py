@@ -160,3 +160,14 @@ def test_ffmpeg_failing_in_the_feed_thread_is_raised_here(tmp_path, monkeypatch)
     with pytest.raises(OSError, match="Broken pipe"):
         encode(frames, tmp_path / "v.mp4", width=64, height=48, fps=10, progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_bench_times_the_tuned_and_the_reference_video(run):
+    """`fts-mj bench`'s video figure: both paths make the clip, each rate is frames / wall time."""
+    from fts_mj.studies.bench import video_rates
+
+    s, traj, _ = run
+    v = video_rates(s, traj, repeats=1, t_end=0.2, size=(64, 48))
+    assert (v["width"], v["height"], v["frames"]) == (64, 48, 6)
+    assert v["frames_per_s"] > 0 and v["reference_frames_per_s"] > 0
+    assert v["speedup"] == pytest.approx(v["frames_per_s"] / v["reference_frames_per_s"], rel=1e-12)

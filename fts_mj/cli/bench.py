@@ -10,7 +10,8 @@ def add_parser(sub, name):
     """The `fts-mj bench` subcommand's arguments."""
     p = sub.add_parser(name, help="benchmark fts-mj against raw MuJoCo stepping and scipy's RK45",
                        description="Benchmark the closed loop against MuJoCo's own stepping (paper's scene, rings of "
-                                   "4 to 1024 arms, the Jaco), the sweep pool's efficiency, scipy's RK45 and peak "
+                                   "4 to 1024 arms, the Jaco), the paper's video (frames/s, tuned and reference "
+                                   "renderer), the sweep pool's efficiency, scipy's RK45 and peak "
                                    "memory; prints one JSON object. A full run takes a few minutes on 2 cores "
                                    "(--quick: about a minute).")
     p.add_argument("--repeats", type=int, default=3,

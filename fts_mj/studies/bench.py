@@ -231,10 +231,44 @@ def sweep_efficiency(scenario, *, runs: int, workers: int, repeats: int = 3) -> 
             "runs_per_s_all_workers": best[workers], "efficiency": best[workers] / (workers * best[1])}
 
 
+VIDEO_SIZE = (640, 480)  # [px] the size the video's figures have been quoted at
+
+
+def video_rates(scenario, traj, *, repeats: int, t_end: float | None = None, size=VIDEO_SIZE) -> dict:
+    """Frames per second of ``write_video`` on the run ``traj`` of ``scenario`` at ``size``
+    (render + encode, the renderer's set-up included: what a user waits for), the tuned path
+    and ``reference=True`` (MuJoCo's default tessellation and floor, every frame written before
+    the next), timed in turn ``repeats`` times, each the best of its repeats. Without an OpenGL
+    backend: ``{"skipped": why}``."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from fts_mj.media.render import RenderError
+    from fts_mj.media.video import write_video
+
+    best = {"tuned": 0.0, "reference": 0.0}
+    frames = 0
+    try:
+        with tempfile.TemporaryDirectory(prefix="fts_mj_bench_video.") as tmp:
+            for _ in range(repeats):
+                for name in best:
+                    info = write_video(scenario, traj, Path(tmp) / "bench.mp4", width=size[0], height=size[1],
+                                       t_end=t_end, progress=False, reference=name == "reference")
+                    frames = info.frames
+                    best[name] = max(best[name], info.frames_per_second)
+    except RenderError as exc:
+        return {"skipped": str(exc)}
+    return {"width": size[0], "height": size[1], "frames": frames, "frames_per_s": best["tuned"],
+            "reference_frames_per_s": best["reference"], "speedup": best["tuned"] / best["reference"],
+            "lp_num_threads": os.environ.get("LP_NUM_THREADS")}
+
+
 def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeout_s: float = 600.0,
                   quick: bool = False) -> dict:
     """The benchmark as a JSON-ready dict: native and closed-loop steps/s on the paper's scene,
-    per-arm-step [us] for N arms and for the Jaco scene, sweep efficiency, RK45 [s], memory.
+    the paper's video [frames/s] (:func:`video_rates`), per-arm-step [us] for N arms and for the
+    Jaco scene, sweep efficiency, RK45 [s], memory.
 
     Every ratio is of two figures measured side by side in this process, interleaved, each the
     best of ``repeats``; scenes are set up once per size (composition is not timed)."""
@@ -248,6 +282,9 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
     st = setup(paper)
     law = []
     native_us, closed_us = side_by_side(st, steps, repeats, law)
+    # the paper's video (its whole run in quick mode too: a video's figure is of its 450 frames,
+    # but quick renders its first 3 s)
+    video = video_rates(paper, run(st).trajectory, repeats=repeats, t_end=3.0 if quick else None)
     python_us = min(closed_us_per_step(st, loop="python") for _ in range(repeats))
     out = {
         "machine": {"python": sys.version.split()[0], "cpus": _cpus()},
@@ -258,6 +295,7 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
         "python_loop_steps_per_s": 1e6 / python_us,
         "loop": setup_loop(st),
         "profile_us_per_step": profile(native_us, law[0], closed_us),
+        "video": video,
         "scaling": {},
     }
     t_scale = 0.2 if quick else 1.0

@@ -756,6 +756,11 @@ def _(c):
         (f"N = {mem['n_agents']}, {mem['steps'] * c.base.sim.dt:g} s at dt = {c.base.sim.dt * 1e3:g} ms: peak memory (fresh process)",
          f"**{mem['peak_memory_mb']:.0f} MiB** ({mem['wall_time_s']:.1f} s wall)", "≤ 4 GiB"),
     ]
+    v = b.get("video", {})
+    if "frames_per_s" in v:  # a bench object from before the video's figure has none
+        rows.append((f"the paper's video, {v['frames']} frames at {v['width']}x{v['height']}, render + encode: "
+                     "frames/s before the renderer was tuned / now", f"{v['reference_frames_per_s']:.1f} / "
+                     f"**{v['frames_per_s']:.1f}**", "≥ 30"))
     return "\n".join(["| figure | value | target |", "|---|---|---|"] + [f"| {a} | {v} | {t} |" for a, v, t in rows])
 
 
