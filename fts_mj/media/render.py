@@ -231,14 +231,32 @@ def quad_planes(m) -> list[int]:
     return changed
 
 
-def _gl_finish():
-    """PyOpenGL's ``glFinish`` (None if it cannot be loaded)."""
-    try:
-        from OpenGL import GL
+_FINISH: dict = {}
 
-        return GL.glFinish
-    except Exception:  # no PyOpenGL, or no GL library for its platform
-        return None
+
+def _gl_finish():
+    """``glFinish`` of the off-screen backend in use, as a ctypes function (ctypes lets Python's
+    lock go during the call), or None. Looked up through the backend's own GetProcAddress, not
+    PyOpenGL: importing OpenGL.GL takes seconds, longer than a short clip."""
+    import ctypes
+    import ctypes.util
+
+    backend = _backend_in_use()
+    if backend in _FINISH:
+        return _FINISH[backend]
+    fn = None
+    lookup = {"egl": ("EGL", "eglGetProcAddress"), "osmesa": ("OSMesa", "OSMesaGetProcAddress")}.get(backend)
+    try:
+        if lookup is not None:
+            lib = ctypes.CDLL(ctypes.util.find_library(lookup[0]) or f"lib{lookup[0]}.so.1")
+            get = getattr(lib, lookup[1])
+            get.restype, get.argtypes = ctypes.c_void_p, [ctypes.c_char_p]
+            address = get(b"glFinish")
+            fn = ctypes.CFUNCTYPE(None)(address) if address else None
+    except (OSError, AttributeError):
+        fn = None
+    _FINISH[backend] = fn
+    return fn
 
 
 def slices_for(radius_px: float, most: int) -> int:
@@ -568,8 +586,8 @@ class SceneRenderer:
         llvmpipe draws after ``mjr_render`` has returned, in threads of its own, and
         ``mjr_readPixels`` waits for it holding Python's lock: for tens of milliseconds a frame
         no other thread (the HUD and the hand-over to ffmpeg of the frame before) could run.
-        ``glFinish`` (through PyOpenGL's ctypes, which lets the lock go) waits first; the pixels
-        are the same. Falls back to ``render()`` where the Renderer's internals differ."""
+        ``glFinish`` (called through ctypes, which lets the lock go) waits first; the pixels are
+        the same. Falls back to ``render()`` where the Renderer's internals differ."""
         import mujoco
 
         r = self.renderer
