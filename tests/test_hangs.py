@@ -77,9 +77,9 @@ def test_video_workers_are_capped_at_the_cores_and_the_frames(monkeypatch, tmp_p
     seen = []
     real = video._frames
 
-    def spy(scenario, links, states, width, height, samples, workers, renderer=None):
+    def spy(scenario, links, states, width, height, samples, workers, renderer=None, *rest, **kw):
         seen.append((workers, len(states)))
-        return real(scenario, links, states, width, height, samples, 1, renderer)
+        return real(scenario, links, states, width, height, samples, 1, renderer, *rest, **kw)
 
     monkeypatch.setattr(video, "_frames", spy)
     scenario, traj = blank_run
