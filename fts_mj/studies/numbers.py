@@ -804,6 +804,12 @@ def _bench_rows(b: dict, c) -> list:
         return (f"N = {mem['n_agents']}, {mem['steps'] * dt:g} s at dt = {dt * 1e3:g} ms: peak memory (fresh process)",
                 f"**{mem['peak_memory_mb']:.0f} MiB** ({mem['wall_time_s']:.1f} s wall)", "≤ 4 GiB")
 
+    def video_row():
+        v = b["video"]  # a KeyError (no figure in an older bench object) leaves the row out
+        return (f"the paper's video, {v['frames']} frames at {v['width']}x{v['height']}, render + encode: "
+                "frames/s before the renderer was tuned / now", f"{v['reference_frames_per_s']:.1f} / "
+                f"**{v['frames_per_s']:.1f}**", "≥ 30")
+
     def sweep_row():
         sw = b["sweep_efficiency"]
         return (f"sweep: runs/s on {sw['workers']} workers / ({sw['workers']} × one worker)", f"**{sw['efficiency']:.2f}**", "≥ 0.8")
@@ -828,6 +834,9 @@ def _bench_rows(b: dict, c) -> list:
         lambda: ("the same with fts-mj", f"{b['fts_mj_s']:.2g} s", ""),
         lambda: ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 1000×"),
         memory_row,
+        video_row,
+        lambda: (f"PettingZoo environment, {b['envs']['n_agents']} arms: env steps/s (share of a step outside the physics)",
+                 f"**{thousands(b['envs']['env_steps_per_s'])}** ({b['envs']['share_outside_physics']:.2f})", "≥ 10 000"),
     ]
 
 
@@ -836,7 +845,7 @@ BENCH_SHOWN = {"machine", "paper_steps", "native_steps_per_s", "closed_loop_step
                "python_loop_steps_per_s", "loop", "profile_us_per_step", "scaling",
                "closed_us_per_arm_step_ratio_largest_to_smallest", "jaco", "sweep_efficiency", "horizon_s", "fts_mj_s",
                "scipy_rk45_s", "scipy_rk45_finished", "scipy_rk45_rhs_calls", "scipy_over_fts_mj", "peak_memory",
-               "features"}
+               "features", "video", "envs"}
 
 
 def _figures(key: str, v) -> list[tuple[str, str, str]]:
