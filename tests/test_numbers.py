@@ -199,13 +199,13 @@ def bench():
 
 def test_the_bench_table_leaves_out_missing_rows_and_lists_new_figures(bench):
     full = N.SPANS["bench_table"].make(N.Ctx(bench=bench))
-    assert "Jaco: native / closed loop" in full and "`" + "video" not in full
+    assert "Jaco: native / closed loop" in full and "`" + "render" not in full
     lacking = {k: v for k, v in bench.items() if k not in ("jaco", "peak_memory")}
-    lacking["video"] = {"frames_per_s": {"hd": 12.34, "vga": 40.0}, "note": "text is not a figure"}
+    lacking["render"] = {"frames_per_s": {"hd": 12.34, "vga": 40.0}, "note": "text is not a figure"}
     lacking["envs_steps_per_s"] = 98765.0
     text = N.SPANS["bench_table"].make(N.Ctx(bench=lacking))
     assert "Jaco" not in text and "peak memory" not in text
-    assert "| `video.frames_per_s.hd` | 12.3 |  |" in text and "| `envs_steps_per_s` | 9.88e4 |  |" in text
+    assert "| `render.frames_per_s.hd` | 12.3 |  |" in text and "| `envs_steps_per_s` | 9.88e4 |  |" in text
     assert "text is not a figure" not in text
     assert len(text.splitlines()) == len(full.splitlines()) - 3 + 3  # two Jaco rows and memory out, three figures in
     profile = N.SPANS["bench_profile"].make(N.Ctx(bench=lacking)).splitlines()
