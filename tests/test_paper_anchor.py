@@ -1,8 +1,12 @@
 """The regression anchor: the paper's scenario gives the numbers it gave before any refactoring.
 
 These values were recorded from the run at commit 52c692f (before the layered layout) and
-must not move unless an issue says so: settling times to the millisecond, final errors and
-the torque peak to 1e-9 relative, the network and theory figures to 1e-12 relative."""
+must not move unless an issue says so. Since the law computes dsig from the same power as sig
+(issue 25: p |z|^p / |z| in place of p |z|^(p-1), one ``pow`` for both) the last bits of the
+run moved, so the anchor is a tolerance, not bits: settling times within one millisecond
+(a sample of the log; the velocity's moved from 6.817 to 6.816 s), final errors to 1e-6
+relative (they moved by 4e-10 and 7e-11), the torque peak to 1e-9 relative (unchanged), the
+network and theory figures to 1e-12 relative."""
 import pytest
 
 # metrics.json of the paper's run at 52c692f
@@ -26,8 +30,10 @@ ANCHOR = {
 def test_the_paper_run_is_unchanged(paper_run, key):
     got, want = paper_run.metrics[key], ANCHOR[key]
     if key.startswith("settling_time"):
-        assert got == pytest.approx(want, abs=1e-3 / 2), key  # to the millisecond (logged every step)
-    elif key.startswith(("final", "max_abs")):
+        assert got == pytest.approx(want, abs=1e-3 + 1e-12), key  # one log sample (1 ms), plus rounding
+    elif key.startswith("final"):
+        assert got == pytest.approx(want, rel=1e-6), key
+    elif key.startswith("max_abs"):
         assert got == pytest.approx(want, rel=1e-9), key
     else:
         assert got == pytest.approx(want, rel=1e-12), key
