@@ -17,43 +17,53 @@ from numba import njit
 
 from fts_mj.control.implicit import solve as _solve
 from fts_mj.control.params import Discretization, LawParams, PhiDot
-from fts_mj.control.sig import dsig1 as _dsig
-from fts_mj.control.sig import sig1 as _sig
+from fts_mj.control.sig import chord, floor_slope, sig_dsig1, sigc1
 from fts_mj.network.delivery import RS, RV, RVH, RX, new_delivery, new_ring
 
-# rows of the work array (9, N, dof)
-VHAT, PREV_PHI, PHI, PHI_DOT, S, PSI, TAU, VHAT_NEXT, VHAT_RATE = range(9)
-WORK_ROWS = 9
+# rows of the work array (10, N, dof)
+VHAT, PREV_PHI, PHI, PHI_DOT, S, PSI, TAU, VHAT_NEXT, VHAT_RATE, BRACKET = range(10)
+WORK_ROWS = 10
+# rows of the per-link scratch (5, dof, E + N): sig and dsig of x_i - x_j, sig of s_i - s_j per
+# link of G, and the implicit solver's weights and offsets (agent i's at g_start[i] + i on)
+SX, DSX, SS, CW, CO = range(5)
+SCRATCH_ROWS = 5
 # columns of the log array (rows, 7, N, dof)
 LOG_FIELDS = ("x", "xd", "vhat", "tau", "phi", "psi", "s")
 _BACKWARD = int(PhiDot.BACKWARD)  # a compile-time constant for the kernel
 _IMPLICIT = int(Discretization.IMPLICIT)
 
 
-@njit(cache=True)
-def tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
+def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
     """One control tick for all followers; returns max |tau| (NaN if any is not finite).
 
     ``src`` = (xs, vs, Ms, hs, qidx, didx, Midx): flat buffers (x, ẋ, sparse M, C ẋ + G) and
     qidx, didx (N, dof), Midx (N, dof, dof) where each arm's entries sit in them (dof is read
-    from qidx); ``net`` = (g_send, g_w, g_start, b_send, b_w, b_start): links of G and G_B
-    grouped by receiver (g_start has N + 1 entries), sender 0 the leader; ``dl`` a
+    from qidx); ``net`` = (g_send, g_w, g_start, b_send, b_w, b_start, g_twin, scratch): links of
+    G and G_B grouped by receiver (g_start has N + 1 entries), sender 0 the leader, g_twin (E,)
+    each link's reverse in G (-1: none), and ``scratch`` (SCRATCH_ROWS, dof, E + N) the kernel's
+    workspace (:class:`CompiledFollowers` builds both); ``dl`` a
     :class:`~fts_mj.network.delivery.Delivery` (which links' data is in use, and in which slot
     of ``ring``); ``ring`` (depth, 4, N + 1, dof) the payload ring, this tick's payloads written
     to slot ``dl.slot[0]``; x0, xd0 (dof,) the leader's state. P: a LawParams. work:
-    (WORK_ROWS, N, dof) state and outputs; log: (rows, 7, N, dof), written at ``row`` when row >= 0."""
+    (WORK_ROWS, N, dof) state and outputs; log: (rows, 7, N, dof), written at ``row`` when row >= 0.
+
+    The cost is the fractional powers (a glibc ``pow`` is ~20 ns, the rest of a link's terms a
+    few): one per link and joint serves sig and dsig of (16) (:func:`~fts_mj.control.sig.sig_dsig1`),
+    and a link whose reverse reads the same tick's data shares its power with it, since
+    sig(-z) = -sig(z) and dsig(-z) = dsig(z) exactly. Every loop over agents writes agent i's
+    rows only (a link's scratch belongs to its receiver)."""
     xs, vs, Ms, hs, qidx, didx, Midx = src
-    g_send, g_w, g_start, b_send, b_w, b_start = net
+    g_send, g_w, g_start, b_send, b_w, b_start, g_twin, scr = net
     mask, bmask, smask, gslot, sslot, bslot = dl.mask, dl.bmask, dl.smask, dl.gslot, dl.sslot, dl.bslot
     n, dof = qidx.shape[0], qidx.shape[1]
     k1, k2, k3, k4 = P.k1, P.k2, P.k3, P.k4
     a_, y, y1, u, alpha = P.a, P.y, P.y1, P.u, P.alpha
     dl_, dle, floor, dt = P.sig_delta, P.estimator_sig_delta, P.phi_dot_floor, P.dt
+    cdl, cdle, dfl = chord(alpha, dl_), chord(u, dle), floor_slope(alpha, floor)
     backward = P.phi_dot == _BACKWARD
     implicit = P.discretization == _IMPLICIT
     cur = dl.slot[0]
     R = ring[cur]  # this tick's payloads: x, x', vhat, s of the leader (row 0) and each follower
-    vv = np.empty(dof)  # the bracket of (25) for one agent, M_i times it is the torque
     for c in range(dof):
         R[RX, 0, c] = x0[c]
         R[RV, 0, c] = xd0[c]
@@ -63,6 +73,16 @@ def tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
             R[RX, i + 1, c] = xs[qidx[i, c]]
             R[RV, i + 1, c] = vs[didx[i, c]]
             R[RVH, i + 1, c] = work[VHAT, i, c]
+    # sig and dsig of x_i - x_j on each link, one power per link and joint (or per pair)
+    for i in range(n):
+        for e in range(g_start[i], g_start[i + 1]):
+            t = g_twin[e]
+            if t >= 0 and t < e and gslot[e] == cur and gslot[t] == cur:
+                continue  # the reverse link's, negated: read below
+            j = g_send[e]
+            for c in range(dof):
+                scr[SX, c, e], scr[DSX, c, e] = sig_dsig1(R[RX, i + 1, c] - ring[gslot[e], RX, j, c],
+                                                          alpha, dl_, cdl, floor, dfl)
     # exchange 1: phi (16), phi' and s (18)
     for i in range(n):
         heard = False
@@ -74,8 +94,13 @@ def tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
                 j = g_send[e]
                 dx = R[RX, i + 1, c] - ring[gslot[e], RX, j, c]
                 dv = R[RV, i + 1, c] - ring[gslot[e], RV, j, c]
-                phi += w * (k1 * dx + k2 * _sig(dx, alpha, dl_))
-                phid += w * (k1 * dv + k2 * _dsig(dx, alpha, dl_, floor) * dv)
+                t = g_twin[e]
+                if t >= 0 and t < e and gslot[e] == cur and gslot[t] == cur:
+                    sx, dsx = -scr[SX, c, t], scr[DSX, c, t]
+                else:
+                    sx, dsx = scr[SX, c, e], scr[DSX, c, e]
+                phi += w * (k1 * dx + k2 * sx)
+                phid += w * (k1 * dv + k2 * dsx * dv)
                 if w > 0.0:
                     heard = True
             phi = -phi
@@ -94,49 +119,50 @@ def tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
             for c in range(dof):
                 work[PREV_PHI, i, c] = work[PHI, i, c]
             heard_prev[i] = heard
-    # exchange 2: psi (17), tau (25), estimator (19)
-    peak = 0.0
-    finite = True
-    deg = 1  # scratch for the weights and offsets of one implicit equation (control/implicit.py)
-    if implicit:
+    # sig of s_i - s_j on each link (the explicit law's psi), shared by pairs as above
+    if not implicit:
         for i in range(n):
-            deg = max(deg, g_start[i + 1] - g_start[i])
-    cw = np.empty(deg)
-    co = np.empty(deg)
+            for e in range(g_start[i], g_start[i + 1]):
+                t = g_twin[e]
+                if t >= 0 and t < e and sslot[e] == cur and sslot[t] == cur:
+                    continue
+                j = g_send[e]
+                for c in range(dof):
+                    scr[SS, c, e] = sigc1(R[RS, i + 1, c] - ring[sslot[e], RS, j, c], alpha, dl_, cdl)
+    # exchange 2: psi (17), tau (25), estimator (19)
     for i in range(n):
         if implicit:
-            _implicit_agent(i, net, dl, ring, P, work, vv, cw, co)
+            _implicit_agent(i, net, dl, ring, P, work)
         for c in range(0 if implicit else dof):  # the explicit law, as printed
             psi = 0.0
             for e in range(g_start[i], g_start[i + 1]):
                 w = g_w[e] * smask[e]
                 ds = R[RS, i + 1, c] - ring[sslot[e], RS, g_send[e], c]
-                psi += w * (k3 * ds + k4 * _sig(ds, alpha, dl_))
+                t = g_twin[e]
+                ss = -scr[SS, c, t] if t >= 0 and t < e and sslot[e] == cur and sslot[t] == cur else scr[SS, c, e]
+                psi += w * (k3 * ds + k4 * ss)
             psi = -psi
             work[PSI, i, c] = psi
             z = 0.0
             for e in range(b_start[i], b_start[i + 1]):
                 vj = ring[bslot[e], RVH, b_send[e], c]
                 z += (b_w[e] * bmask[e]) * (work[VHAT, i, c] - vj)
-            sz = _sig(z, u, dle)
+            sz = sigc1(z, u, dle, cdle)
             work[VHAT_RATE, i, c] = -y1 * sz  # d vhat / dt of (19), for continuous-time baselines
             work[VHAT_NEXT, i, c] = work[VHAT, i, c] - dt * y1 * sz
             vh = work[VHAT, i, c]
-            vv[c] = psi + work[PHI_DOT, i, c] + y * work[PHI, i, c] - a_ * work[S, i, c] - y * (R[RV, i + 1, c] - vh)
+            work[BRACKET, i, c] = (psi + work[PHI_DOT, i, c] + y * work[PHI, i, c] - a_ * work[S, i, c]
+                                   - y * (R[RV, i + 1, c] - vh))
         for r in range(dof):
             # M_i v + h_i, summed in column order (the 2-DoF sum is M[r,0] v0 + M[r,1] v1 + h)
-            t = Ms[Midx[i, r, 0]] * vv[0]
+            t = Ms[Midx[i, r, 0]] * work[BRACKET, i, 0]
             for c in range(1, dof):
-                t += Ms[Midx[i, r, c]] * vv[c]
+                t += Ms[Midx[i, r, c]] * work[BRACKET, i, c]
             t += hs[didx[i, r]]
             work[TAU, i, r] = t
-            if not np.isfinite(t):
-                finite = False
-            elif abs(t) > peak:
-                peak = abs(t)
-    if row >= 0:
-        for i in range(n):
-            for c in range(dof):
+    for i in range(n):
+        for c in range(dof):
+            if row >= 0:
                 log[row, 0, i, c] = R[RX, i + 1, c]
                 log[row, 1, i, c] = R[RV, i + 1, c]
                 log[row, 2, i, c] = work[VHAT, i, c]
@@ -144,10 +170,19 @@ def tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
                 log[row, 4, i, c] = work[PHI, i, c]
                 log[row, 5, i, c] = work[PSI, i, c]
                 log[row, 6, i, c] = work[S, i, c]
+            work[VHAT, i, c] = work[VHAT_NEXT, i, c]
+    peak = 0.0  # max is exact in any order; summed serially all the same
     for i in range(n):
         for c in range(dof):
-            work[VHAT, i, c] = work[VHAT_NEXT, i, c]
-    return peak if finite else np.nan
+            t = work[TAU, i, c]
+            if not np.isfinite(t):
+                return np.nan
+            if abs(t) > peak:
+                peak = abs(t)
+    return peak
+
+
+tick = njit(cache=True)(_tick)
 
 
 class CompiledFollowers:
@@ -172,7 +207,9 @@ class CompiledFollowers:
         self._eye_q = np.arange(dof * n, dtype=np.int64).reshape(n, dof)
         self._eye_M = np.arange(dof * dof * n, dtype=np.int64).reshape(n, dof, dof)
         self._nolog = np.zeros((1, 7, n, dof))
-        self.net = (*self.g, *self.b)
+        # the kernel's per-link workspace, allocated once (a tick allocates nothing)
+        scratch = np.zeros((SCRATCH_ROWS, dof, len(edges.send) + n))
+        self.net = (*self.g, *self.b, _twins(edges), scratch)
         self.ring = new_ring(depth, n, dof)
         # the masks-only interface (tick, torque): this tick's own payloads, slot 0
         self._ring1 = new_ring(1, n, dof)
@@ -231,19 +268,25 @@ class CompiledFollowers:
 
 
 @njit(cache=True)
-def _implicit_agent(i, net, dlv, ring, P, work, vv, cw, co):
+def _implicit_agent(i, net, dlv, ring, P, work):
     """Agent i's part of exchange 2 under ``controller.discretization = "implicit"``: v̂⁺ from
     (19), s⁺ from (17)-(18) and x⁺ from (16), each by backward Euler with the neighbours held
-    (docs/discretization.md); writes v̂⁺, d v̂/dt, ψ(s⁺), Δφ/dt into ``work`` and the bracket of
-    (25) into ``vv`` (dof,). ``net``, ``dlv`` (the Delivery), ``ring`` as :func:`tick` (this tick's payloads
-    already in the ring); ``cw``, ``co``: scratch of at least agent i's in-degree."""
-    g_send, g_w, g_start, b_send, b_w, b_start = net
+    (docs/discretization.md); writes v̂⁺, d v̂/dt, ψ(s⁺), Δφ/dt and the bracket of (25) into
+    ``work``. ``net``, ``dlv`` (the Delivery), ``ring`` as :func:`tick` (this tick's payloads
+    already in the ring, sig(x_i - x_j) in the scratch's SX row); the equations' weights and
+    offsets go to agent i's part of the scratch (rows CW, CO from g_start[i] + i)."""
+    g_send, g_w, g_start, b_send, b_w, b_start, g_twin, scr = net
     mask, bmask, smask, gslot, sslot, bslot = dlv.mask, dlv.bmask, dlv.smask, dlv.gslot, dlv.sslot, dlv.bslot
     R = ring[dlv.slot[0]]
-    dof = vv.shape[0]
+    dof = work.shape[2]
     k1, k2, k3, k4, a_, y, y1, u, alpha = P.k1, P.k2, P.k3, P.k4, P.a, P.y, P.y1, P.u, P.alpha
     dl, dle, dt = P.sig_delta, P.estimator_sig_delta, P.dt
+    cdl, cdle = chord(alpha, dl), chord(u, dle)
+    cur = dlv.slot[0]
+    lo, hi = g_start[i] + i, g_start[i + 1] + i + 1  # agent i's part of the scratch
     for c in range(dof):
+        cw = scr[CW, c, lo:hi]
+        co = scr[CO, c, lo:hi]
         vh = work[VHAT, i, c]
         si = R[RS, i + 1, c]
         # (19): W + dt y1 B sig(W)^u = z, W the disagreement at v̂⁺, B the sum of delivered b_ij
@@ -258,7 +301,7 @@ def _implicit_agent(i, net, dlv, ring, P, work, vv, cw, co):
         if bsum > 0.0:
             cw[0] = dt * y1 * bsum
             co[0] = 0.0
-            sz = _sig(_solve(1.0, cw, co, 1, u, dle, z), u, dle)
+            sz = sigc1(_solve(1.0, cw, co, 1, u, dle, z), u, dle, cdle)
         work[VHAT_RATE, i, c] = -y1 * sz
         dvh = -dt * y1 * sz
         work[VHAT_NEXT, i, c] = vh + dvh
@@ -282,7 +325,7 @@ def _implicit_agent(i, net, dlv, ring, P, work, vv, cw, co):
             w = g_w[e] * smask[e]
             if w > 0.0:
                 d = ds - (ring[sslot[e], RS, g_send[e], c] - si)
-                psi += w * (k3 * d + k4 * _sig(d, alpha, dl))
+                psi += w * (k3 * d + k4 * sigc1(d, alpha, dl, cdl))
         work[PSI, i, c] = -psi
         # (16): x⁺ = x + dt x'⁺ with x'⁺ = v̂⁺ + s⁺ + phi(x⁺), the neighbours' next positions
         # predicted as x_j + dt x'_j; unknown eta = x⁺ - x_i - dt x'_i = dt² x''_i, offsets
@@ -301,7 +344,9 @@ def _implicit_agent(i, net, dlv, ring, P, work, vv, cw, co):
                 cw[m] = dt * k2 * w
                 co[m] = dt * dv - dx
                 asum += w
-                acc += w * (k2 * _sig(dx, alpha, dl) + dt * k1 * dv)
+                t = g_twin[e]
+                sx = -scr[SX, c, t] if t >= 0 and t < e and gslot[e] == cur and gslot[t] == cur else scr[SX, c, e]
+                acc += w * (k2 * sx + dt * k1 * dv)
                 m += 1
         rhs = dt * acc
         eta = _solve(1.0 + dt * k1 * asum, cw, co, m, alpha, dl, rhs)
@@ -311,10 +356,18 @@ def _implicit_agent(i, net, dlv, ring, P, work, vv, cw, co):
             w = g_w[e] * mask[e]
             if w > 0.0:
                 d = eta - co[m]
-                phi1 += w * (k1 * d + k2 * _sig(d, alpha, dl))
+                phi1 += w * (k1 * d + k2 * sigc1(d, alpha, dl, cdl))
                 m += 1
         work[PHI_DOT, i, c] = (-phi1 - work[PHI, i, c]) / dt  # the increment of phi the step applies
-        vv[c] = eta / (dt * dt)
+        work[BRACKET, i, c] = eta / (dt * dt)
+
+
+def _twins(edges) -> np.ndarray:
+    """(E,) int64: the index of each link's reverse (j -> i for i -> j) among ``edges``, -1 for a
+    link from the leader or one without a reverse."""
+    index = {(int(r), int(s)): e for e, (r, s) in enumerate(zip(edges.recv, edges.send))}
+    return np.array([index.get((int(s), int(r)), -1) if s > 0 else -1 for r, s in zip(edges.recv, edges.send)],
+                    dtype=np.int64)
 
 
 def _starts(edges) -> np.ndarray:

@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from fts_mj.control.sig import dsig1
+from fts_mj.control.sig import chord, sig_dsig1
 from fts_mj.control.sig import sig1 as _sig
 
 
@@ -59,12 +59,14 @@ def _evaluate(w, lin, c, o, n, p, delta, rhs):
     g = lin * w - rhs
     d = lin
     m = lin * abs(w) + abs(rhs)
+    cd = chord(p, delta)
     for k in range(n):
-        z = w - o[k]
-        t = c[k] * _sig(z, p, delta)
+        # one power for both; unfloored: the slope is inf at z = 0 outside a boundary layer
+        s, ds = sig_dsig1(w - o[k], p, delta, cd, 0.0, np.inf)
+        t = c[k] * s
         g += t
         m += abs(t)
-        d += c[k] * dsig1(z, p, delta, 0.0)  # unfloored: inf at z = 0 outside a boundary layer
+        d += c[k] * ds
     return g, d, m
 
 

@@ -3,9 +3,15 @@
 Inside the layer |z| < delta the function is replaced by its chord z * delta^(p-1), which
 is continuous at |z| = delta and Lipschitz; delta = 0 is the paper's exact function.
 
-Written once for every path: :func:`sig1` and :func:`dsig1` are the bodies, called on floats
-by the compiled kernel and the implicit solver; :func:`sig` and :func:`dsig` are the same as
-numba ufuncs, element-wise on numpy arrays for the per-agent reference.
+Written once for every path: :func:`sig1`, :func:`dsig1` and :func:`sig_dsig1` are the bodies,
+called on floats by the compiled kernel and the implicit solver; :func:`sig` and :func:`dsig`
+are the same as numba ufuncs, element-wise on numpy arrays for the per-agent reference.
+
+One power per value: the derivative is written p |z|^p / |z|, from the same |z|^p that sig
+uses, so that :func:`sig_dsig1` gives both for one ``pow`` (a fractional pow is most of the
+law's cost, docs/architecture.md) and is bitwise the pair (:func:`sig1`, :func:`dsig1`). The
+constants of the layer and of the floor (``delta^(p-1)``, the slope at the floor) are the
+caller's to compute once, by :func:`chord` and :func:`floor_slope`.
 """
 from __future__ import annotations
 
@@ -14,26 +20,51 @@ from numba import float64, njit, vectorize
 
 
 @njit(cache=True, inline="always")
+def chord(p, delta):
+    """delta^(p-1): the slope of sig(z)^p's chord inside the boundary layer (0 when delta = 0)."""
+    return delta ** (p - 1.0) if delta > 0.0 else 0.0
+
+
+@njit(cache=True, inline="always")
+def floor_slope(p, floor):
+    """p floor^p / floor: d sig(z)^p / dz at |z| = ``floor`` (inf when floor = 0)."""
+    return p * floor ** p / floor if floor > 0.0 else np.inf
+
+
+@njit(cache=True, inline="always")
+def sig_dsig1(z, p, delta, cdelta, floor, dfloor):
+    """(sig(z)^p, d sig(z)^p / dz) of one float for one ``pow``: bitwise (:func:`sig1`,
+    :func:`dsig1`). ``cdelta`` = :func:`chord` (p, delta), ``dfloor`` = :func:`floor_slope`
+    (p, floor): constants the caller computes once per tick."""
+    a = abs(z)
+    if delta > 0.0 and a < delta:
+        return z * cdelta, cdelta
+    q = a ** p
+    if a < floor or a == 0.0:  # the slope of the floor: at a = floor both branches agree
+        return np.sign(z) * q, dfloor
+    return np.sign(z) * q, p * q / a
+
+
+@njit(cache=True, inline="always")
+def sigc1(z, p, delta, cdelta):
+    """sig(z)^p of one float, ``cdelta`` = :func:`chord` (p, delta) computed by the caller."""
+    if delta > 0.0 and abs(z) < delta:
+        return z * cdelta
+    return np.sign(z) * abs(z) ** p
+
+
+@njit(cache=True, inline="always")
 def sig1(z, p, delta):
     """sig(z)^p of one float: the body of :func:`sig`, for compiled callers (a ufunc called on
     scalars inside a loop of thousands of calls per tick costs several times the arithmetic)."""
-    a = abs(z)
-    if delta > 0.0 and a < delta:
-        return z * delta ** (p - 1.0)
-    return np.sign(z) * a ** p
+    return sigc1(z, p, delta, chord(p, delta))
 
 
 @njit(cache=True, inline="always")
 def dsig1(z, p, delta, floor):
     """d sig(z)^p / dz of one float: the body of :func:`dsig`. ``floor`` = 0 gives the exact,
     unfloored derivative (inf at z = 0 outside a boundary layer: the implicit solver's)."""
-    a = abs(z)
-    if delta > 0.0 and a < delta:
-        return delta ** (p - 1.0)
-    a = max(a, floor)
-    if a == 0.0:
-        return np.inf
-    return p * a ** (p - 1.0)
+    return sig_dsig1(z, p, delta, chord(p, delta), floor, floor_slope(p, floor))[1]
 
 
 @vectorize([float64(float64, float64, float64)], cache=True)

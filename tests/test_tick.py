@@ -1,0 +1,130 @@
+"""The law kernel's tick is cheap: one power serves sig and dsig, reverse links share it, a
+tick allocates nothing (issue 25)."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import fts_mj
+from fts_mj.control.compiled import CompiledFollowers
+from fts_mj.control.params import LawParams
+from fts_mj.control.sig import chord, dsig, dsig1, floor_slope, sig, sig1, sig_dsig1
+from fts_mj.network.graph import build_graph, estimator_graph
+
+
+def _values(rng):
+    """|z| over 30 decades, both signs, exact zeros, and values at the floor and the layer."""
+    z = rng.normal(size=4000) * 10.0 ** rng.uniform(-20, 2, size=4000)
+    return np.concatenate([z, [0.0, -0.0, 1e-3, -1e-3, 1e-2, -1e-2]])
+
+
+@pytest.mark.parametrize("p, delta, floor", [(0.3, 0.0, 1e-3), (0.7, 0.0, 0.0), (0.3, 1e-2, 1e-3), (0.3, 0.0, 0.0)])
+def test_one_power_gives_sig_and_dsig_bitwise(p, delta, floor):
+    """sig_dsig1 (one pow) is bitwise (sig1, dsig1) and the reference's ufuncs; dsig is
+    p |z|^(p-1) (floored, or the chord's slope in the layer) to 1e-15 relative (a few units in the last place: two roundings of pow and one of the quotient)."""
+    z = _values(np.random.default_rng(3))
+    cd, df = chord(p, delta), floor_slope(p, floor)
+    pairs = np.array([sig_dsig1(v, p, delta, cd, floor, df) for v in z])
+    np.testing.assert_array_equal(pairs[:, 0], [sig1(v, p, delta) for v in z])
+    np.testing.assert_array_equal(pairs[:, 1], [dsig1(v, p, delta, floor) for v in z])
+    np.testing.assert_array_equal(pairs[:, 0], sig(z, p, delta))
+    np.testing.assert_array_equal(pairs[:, 1], dsig(z, p, delta, floor))
+    a = np.abs(z)
+    layer = (delta > 0) & (a < delta)
+    # the exact slope in 80-bit long double: p - 1 rounded to a double would itself be off by
+    # |ln z| 2^-54 relative (3e-15 at z = 1e-20), more than the one-power form's rounding
+    lp = np.longdouble(p)
+    with np.errstate(divide="ignore"):
+        exact = np.where(layer, delta ** (p - 1.0) if delta > 0 else 0.0,
+                         (lp * np.maximum(a, floor).astype(np.longdouble) ** (lp - 1)).astype(float))
+    np.testing.assert_allclose(pairs[:, 1], exact, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(pairs[:, 0], np.where(layer, z * (delta ** (p - 1.0) if delta > 0 else 0.0),
+                                                     np.sign(z) * a ** p), rtol=1e-15, atol=0)
+
+
+def _followers(s, rng, dof, twins: bool):
+    law = LawParams.from_scenario(s)
+    g = build_graph(s.network, seed=s.sim.seed)
+    b = estimator_graph(s.network, g, seed=s.sim.seed)
+    c = CompiledFollowers(law, g.edges, b.edges, rng.normal(size=(g.n, dof)))
+    if not twins:  # every link computes its own powers
+        c.net = (*c.net[:6], np.full_like(c.net[6], -1), c.net[7])
+    return c, g, b
+
+
+@pytest.mark.parametrize("variant", [{}, {"controller.sig_delta": 1e-2}, {"controller.discretization": "implicit"}],
+                         ids=["explicit", "layer", "implicit"])
+def test_reverse_links_share_their_powers_bitwise(paper, variant):
+    """A link and its reverse reading the same tick's data share one power (sig(-z) = -sig(z)):
+    five ticks on a ring and a random graph with random states and link masks give bitwise the
+    torques, φ, φ̇, ψ, s and v̂ of a kernel whose every link computes its own."""
+    for topology, n in (("ring", 6), ("random", 9)):
+        s = paper.replace({"network.n_agents": n, "network.topology": topology, "network.pins": "first 2", "initial.x": "random", "initial.xd": "random",
+                           **variant})
+        shared, g, b = _followers(s, np.random.default_rng(n), 2, True)
+        own, _, _ = _followers(s, np.random.default_rng(n), 2, False)
+        assert (shared.net[6] >= 0).sum() >= n  # the graph has reverse pairs to share
+        rng = np.random.default_rng(7)
+        for _ in range(5):
+            x, xd, h = rng.normal(size=(3, n, 2))
+            A = rng.normal(size=(n, 2, 2))
+            M = A @ A.transpose(0, 2, 1) + np.eye(2)
+            x0, xd0 = rng.normal(size=(2, 2))
+            mask = rng.random(len(g.edges)) < 0.7
+            bmask = rng.random(len(b.edges)) < 0.7
+            args = (x, xd, M, h, x0, xd0, mask, bmask)
+            np.testing.assert_array_equal(shared.torque(*args), own.torque(*args))
+            for name in ("vhat", "phi", "phi_dot", "psi", "s"):
+                np.testing.assert_array_equal(getattr(shared, name), getattr(own, name), err_msg=name)
+
+
+_NO_ALLOC = r"""
+import numpy as np
+from numba import njit
+from numba.core.runtime import rtsys
+import fts_mj
+from fts_mj.control.compiled import CompiledFollowers, tick
+from fts_mj.control.params import LawParams
+from fts_mj.network.delivery import new_delivery
+from fts_mj.network.graph import build_graph
+
+@njit
+def ticks(count, src, net, dl, ring, x0, xd0, P, work, heard, log):
+    for _ in range(count):
+        tick(src, net, dl, ring, x0, xd0, P, work, heard, log, 0)
+
+for disc in ("explicit", "implicit"):
+    s = fts_mj.load_scenario().replace({"controller.discretization": disc})
+    g = build_graph(s.network, seed=0)
+    n = g.n
+    c = CompiledFollowers(LawParams.from_scenario(s), g.edges, g.edges, np.full((n, 2), 0.1))
+    rng = np.random.default_rng(0)
+    src = (rng.normal(size=2 * n), rng.normal(size=2 * n), np.tile(np.eye(2).ravel(), n), rng.normal(size=2 * n),
+           np.arange(2 * n).reshape(n, 2), np.arange(2 * n).reshape(n, 2), np.arange(4 * n).reshape(n, 2, 2))
+    dl = new_delivery(len(g.edges), len(g.edges))
+    for m in (dl.mask, dl.bmask, dl.smask):
+        m[:] = True
+    args = (src, c.net, dl, c.ring, np.zeros(2), np.full(2, 0.1), c.P, c.work, c.heard_prev, np.zeros((1, 7, n, 2)))
+    ticks(1, *args)
+    a0 = rtsys.get_allocation_stats().alloc
+    ticks(1, *args)
+    a1 = rtsys.get_allocation_stats().alloc
+    ticks(101, *args)
+    a2 = rtsys.get_allocation_stats().alloc
+    print(disc, a1 - a0, a2 - a1)
+"""
+
+
+def test_a_tick_allocates_nothing():
+    """100 more ticks from compiled code make no more of numba's allocations than none (the
+    scratch lives in the law's bundle; np.empty per tick was ~130 ns of the paper's step)."""
+    env = {**os.environ, "NUMBA_NRT_STATS": "1"}
+    out = subprocess.run([sys.executable, "-c", _NO_ALLOC], env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = dict(line.split(" ", 1) for line in out.stdout.strip().splitlines())
+    for disc in ("explicit", "implicit"):
+        one, hundred_one = map(int, lines[disc].split())
+        assert hundred_one == one, (disc, one, hundred_one)
+
