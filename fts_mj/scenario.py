@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Callable, Literal, Mapping
 
 from fts_mj.errors import ScenarioError, ScheduleError
+from fts_mj.parts import LEADER, LOSS
 
 try:  # Python >= 3.11
     import tomllib
@@ -188,7 +189,8 @@ def key(default: Any, doc: str, *, unit: str | None = None, range: Range | None 
 _MUJOCO_PLANT = Needs("plant.kind = 'mujoco'", lambda s: s.plant.kind == "mujoco")
 _SINE = Needs("leader.kind = 'sine'", lambda s: s.leader.kind == "sine")
 _GENERATED = Needs("schedule.rest_ratio set (a generated schedule)", lambda s: s.schedule.rest_ratio is not None)
-_LOSSY = Needs("links.loss = 'bernoulli' or 'gilbert_elliott'", lambda s: s.links.loss != "none")
+_LOSSY = Needs(f"links.loss = {' or '.join(map(repr, LOSS.kinds[1:]))}", lambda s: s.links.loss != "none")
+_BURSTY = Needs("links.loss = 'gilbert_elliott' or 'jamming'", lambda s: s.links.loss in ("gilbert_elliott", "jamming"))
 _DELAYED = Needs("links.delay = 'constant' or 'uniform'", lambda s: s.links.delay != "none")
 
 
@@ -313,9 +315,7 @@ class LeaderConfig:
 
     # ramp: x0 = position + velocity t, the paper's (3); sine: x0 = offset + amplitude
     # sin(2 pi frequency t + phase) per joint, a time-varying velocity outside the theory
-    kind: Literal["ramp", "sine"] = key("ramp", "ramp: x0 = position + velocity t (the paper's (3)); sine: "
-                                        "offset + amplitude sin(2 pi frequency t + phase), per joint",
-                                        label="leader kind")
+    kind: Literal[LEADER.kinds] = key("ramp", f"the leader's trajectory: {LEADER.describe()}", label="leader kind")
     velocity: tuple[float, ...] = key((0.2, 0.3), "the leader's constant velocity Q of (3), per joint (ramp)",
                                       unit="rad/s", range=FINITE, rule="one value per joint of the arm",
                                       label="leader velocity Q")
@@ -412,14 +412,12 @@ class LinksConfig:
         "global", "global: the [schedule] opens and closes every link at once; per_link: each undirected link "
         "i-j also gets its own schedule drawn from schedule.rest_ratio/rho/mu, seeded by (sim.seed, link), and "
         "[schedule].rest_intervals stays the global one", label="link schedules")
-    loss: Literal["none", "bernoulli", "gilbert_elliott"] = key(
-        "none", "packet loss per link and message: none; bernoulli (independent); gilbert_elliott (bursts, "
-        "a Markov chain per link)", label="loss model")
+    loss: Literal[LOSS.kinds] = key("none", f"packet loss per link and message: {LOSS.describe()}",
+                                    label="loss model")
     loss_rate: float = key(0.0, "mean loss probability per message", range=LOSS_RATE, needs=_LOSSY,
                            label="loss rate")
-    burst_length: float = key(1.0, "mean burst length of gilbert_elliott, in messages", range=BURST,
-                              rule=">= loss_rate / (1 - loss_rate)",
-                              needs=Needs("links.loss = 'gilbert_elliott'", lambda s: s.links.loss == "gilbert_elliott"),
+    burst_length: float = key(1.0, "mean burst length of gilbert_elliott, the burst of jamming, in messages",
+                              range=BURST, rule=">= loss_rate / (1 - loss_rate) (gilbert_elliott)", needs=_BURSTY,
                               label="mean burst length")
     max_burst: int | None = key(None, "longest run of lost messages on a link; \"off\": no cap",
                                 range=AT_LEAST_1, none="off", needs=_LOSSY, label="longest burst")

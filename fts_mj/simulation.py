@@ -24,6 +24,7 @@ from fts_mj.network.build import build_gate, build_graphs, links_channel, links_
 from fts_mj.network.gate import Gate
 from fts_mj.network.graph import EdgeList, Graph
 from fts_mj.network.schedule import Schedule
+from fts_mj.parts import LEADER
 from fts_mj.control.compiled import LOG_FIELDS  # columns of the log buffer
 from fts_mj.control.params import LawParams
 from fts_mj.scenario import Scenario
@@ -91,42 +92,18 @@ def initial_state(scenario: Scenario, dof: int = 2) -> tuple[np.ndarray, np.ndar
     return x, xd, vhat
 
 
-class Leader:
-    """The virtual leader x0(t), ẋ0(t), each (dof,). ``leader.kind = "ramp"``: the paper's
-    position + velocity t (constant ẋ0 = Q); ``"sine"``: offset + amplitude sin(2 pi f t +
-    phase) per joint, f [Hz]. Raises :class:`ScenarioError` when its dimension is not dof."""
-
-    def __init__(self, scenario: Scenario, dof: int):
-        lead = scenario.leader
-        self.kind = lead.kind
-        keys = ("position", "velocity") if lead.kind == "ramp" else ("offset", "amplitude", "frequency", "phase")
-        for k in keys:
-            if len(getattr(lead, k)) != dof:
-                raise ScenarioError(f"scenario key 'leader.{k}' has {len(getattr(lead, k))} values but the arm has "
-                                    f"{dof} joints ({scenario.model.arm}): give one value per joint")
-        if lead.kind == "ramp":
-            self.p0, self.Q = np.array(lead.position), np.array(lead.velocity)
-        else:
-            self.off, self.amp = np.array(lead.offset), np.array(lead.amplitude)
-            self.w, self.ph = 2 * np.pi * np.array(lead.frequency), np.array(lead.phase)
-        self.x0 = np.zeros(dof)  # filled in place by at(): the arrays the controller reads
-        self.xd0 = self.Q.copy() if lead.kind == "ramp" else np.zeros(dof)
-
-    def at(self, t: float) -> None:
-        """Set :attr:`x0`, :attr:`xd0` to the leader's state at t [s] (in place)."""
-        if self.kind == "ramp":
-            self.x0[:] = self.p0 + self.Q * t
-        else:
-            arg = self.w * t + self.ph
-            self.x0[:] = self.off + self.amp * np.sin(arg)
-            self.xd0[:] = self.amp * self.w * np.cos(arg)
-
-    def series(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """x0, ẋ0 at the times ``t`` (rows,): each (rows, dof)."""
-        if self.kind == "ramp":
-            return self.p0 + np.outer(t, self.Q), np.tile(self.Q, (len(t), 1))
-        arg = np.outer(t, self.w) + self.ph
-        return self.off + self.amp * np.sin(arg), self.amp * self.w * np.cos(arg)
+def Leader(scenario: Scenario, dof: int):
+    """The virtual leader x0(t), ẋ0(t), each (dof,), of ``leader.kind``: a kind of
+    :data:`fts_mj.parts.LEADER` (:mod:`fts_mj.model.leader`: the paper's ramp, a sine per joint),
+    built from [leader]. Raises :class:`ScenarioError` when a key it reads has not one value per
+    joint."""
+    lead = scenario.leader
+    cls = LEADER.factory(lead.kind)
+    for k in cls.keys:
+        if len(getattr(lead, k)) != dof:
+            raise ScenarioError(f"scenario key 'leader.{k}' has {len(getattr(lead, k))} values but the arm has "
+                                f"{dof} joints ({scenario.model.arm}): give one value per joint")
+    return cls(lead, dof)
 
 
 def make_plant(scenario: Scenario, scene=None):
@@ -541,7 +518,7 @@ def _fused(st: Setup, loop: str, *, compiled, model, sensors, cfg, wire, dl, out
                      model=model), None
 
 
-def _trajectory(log: np.ndarray, t: np.ndarray, lead: Leader, e: EdgeList, eb: EdgeList, delivered: np.ndarray,
+def _trajectory(log: np.ndarray, t: np.ndarray, lead, e: EdgeList, eb: EdgeList, delivered: np.ndarray,
                 delivered_b: np.ndarray, schedule: Schedule) -> Trajectory:
     f = {name: log[:, c] for c, name in enumerate(LOG_FIELDS)}  # views: no second copy of the log
     x0, xd0 = lead.series(t)

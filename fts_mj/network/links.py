@@ -22,6 +22,10 @@ process is the same whatever the schedule):
   Bad loses), set by the stationary loss ``p_B = loss_rate`` and the mean burst length
   ``L`` [messages]: P(B -> G) = r = 1 / L, P(G -> B) = p = r p_B / (1 - p_B) (needs p <= 1,
   i.e. L >= p_B / (1 - p_B)). ``max_burst`` forces Bad -> Good after that many losses in a row.
+
+The loss models are the kinds of :data:`fts_mj.parts.LOSS` (kind -> function of the protocol
+``lose(u, loss_rate, burst_length, max_burst)``); others live in their own modules
+(:mod:`fts_mj.network.jamming`).
 """
 from __future__ import annotations
 
@@ -33,8 +37,9 @@ from numba import njit
 from fts_mj.errors import ScheduleError
 from fts_mj.network.generator import generate_schedule
 from fts_mj.network.schedule import Schedule, schedule_from_intervals
+from fts_mj.parts import LOSS
 
-LossModel = Literal["none", "bernoulli", "gilbert_elliott"]
+LossModel = Literal[LOSS.kinds]
 EXCHANGES = 2  # message slots per tick: the state (0), then s (1)
 _LINK_STREAM = 0x11A4  # separates the links' streams from every other use of sim.seed
 _DELAY_STREAM = 0xDE1A  # the links' delay streams, apart from their loss streams
@@ -77,19 +82,29 @@ def ge_probabilities(loss_rate: float, burst_length: float) -> tuple[float, floa
 
 def losses(u: np.ndarray, model: LossModel, loss_rate: float, burst_length: float = 1.0,
            max_burst: int | None = None) -> np.ndarray:
-    """(n,) bool: message slot m lost, from the link's uniforms ``u`` (n,).
+    """(n,) bool: message slot m lost, from the link's uniforms ``u`` (n,), by the loss model
+    ``model`` (a kind of :data:`fts_mj.parts.LOSS`); a zero ``loss_rate`` loses nothing."""
+    if loss_rate == 0.0:
+        return np.zeros(len(u), dtype=bool)
+    return LOSS.factory(model)(u, loss_rate, burst_length, max_burst)
 
-    Gilbert-Elliott starts in its stationary distribution (u[0] decides the first state)."""
-    n = len(u)
-    if model == "none" or loss_rate == 0.0:
-        return np.zeros(n, dtype=bool)
-    if model == "bernoulli":
-        lost = u < loss_rate
-        if max_burst is not None:
-            lost = _cap_bursts(lost, max_burst)
-        return lost
+
+def no_loss(u, loss_rate, burst_length, max_burst) -> np.ndarray:
+    """``links.loss = "none"``: nothing lost."""
+    return np.zeros(len(u), dtype=bool)
+
+
+def bernoulli_loss(u, loss_rate, burst_length, max_burst) -> np.ndarray:
+    """``links.loss = "bernoulli"``: slot m lost when u[m] < loss_rate, runs cut at ``max_burst``."""
+    lost = u < loss_rate
+    return lost if max_burst is None else cap_bursts(lost, max_burst)
+
+
+def gilbert_elliott_loss(u, loss_rate, burst_length, max_burst) -> np.ndarray:
+    """``links.loss = "gilbert_elliott"``: the Gilbert chain (module docstring), started in its
+    stationary distribution (u[0] decides the first state)."""
     p, r = ge_probabilities(loss_rate, burst_length)
-    cap = n + 1 if max_burst is None else int(max_burst)
+    cap = len(u) + 1 if max_burst is None else int(max_burst)
     return _gilbert_chain(np.ascontiguousarray(u, dtype=np.float64), p, r, float(loss_rate), cap)
 
 
@@ -111,7 +126,7 @@ def _gilbert_chain(u, p, r, loss_rate, cap):
     return lost
 
 
-def _cap_bursts(lost: np.ndarray, cap: int) -> np.ndarray:
+def cap_bursts(lost: np.ndarray, cap: int) -> np.ndarray:
     """``lost`` with every run of losses cut after ``cap`` (the next one delivered)."""
     return _cap_runs(np.ascontiguousarray(lost, dtype=np.bool_), int(cap))
 
