@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from fts_mj.control.compiled import TAU, tick
+from fts_mj.control.compiled import TAU, threaded, tick, tick_parallel
 from fts_mj.model.native import as_ptr, dynamics_terms, mj_step1, mj_step2
 from fts_mj.model.plant import printed_gravity
 from fts_mj.model.sensors import SensorModel, SensorState, sense
@@ -370,7 +370,20 @@ def _callees_digest() -> str:
     return h.hexdigest()[:12]
 
 
-_chunk.__qualname__ = f"_chunk_{_callees_digest()}"
+def _with_tick(fn, name: str, kernel):
+    """A copy of the function ``fn`` named ``name`` whose global ``tick`` is ``kernel``: the chunk
+    of a large team, the same step around the threaded tick (compiled only when a run uses it)."""
+    import types
+
+    g = types.FunctionType(fn.__code__, {**fn.__globals__, "tick": kernel}, name, fn.__defaults__, fn.__closure__)
+    g.__qualname__ = name
+    g.__doc__ = fn.__doc__
+    return g
+
+
+_digest = _callees_digest()
+_chunk_parallel = njit(cache=True)(_with_tick(_chunk, f"_chunk_parallel_{_digest}", tick_parallel))
+_chunk.__qualname__ = f"_chunk_{_digest}"
 _chunk = njit(cache=True)(_chunk)
 
 
@@ -439,6 +452,10 @@ class FusedLoop:
         nom = Nominal(*(addresses(c.model, c.data) if c is not None else (0, 0)), **self.nom_views)
         k0 = 0
         status, k = DONE, 0
+        law = self.law  # a large team's first run measures whether threads pay (compiled.threaded)
+        probe = (self.lsrc, law.net, self.dl, law.ring, np.zeros(law.work.shape[2]), np.zeros(law.work.shape[2]),
+                 law.P, law.work, law.heard_prev, law.tick_log, 0)
+        chunk = _chunk_parallel if threaded(self.src[4].shape[0], probe) else _chunk
         while k0 < self.steps:
             k1 = min(k0 + CHUNK, self.steps)
             # x0, ẋ0 of each step, as Leader.at(k dt) gives them (the same arithmetic)
@@ -446,7 +463,7 @@ class FusedLoop:
             if self.sensors is not None:  # this chunk's noise, drawn up front from the agents' streams
                 ticks = len(range(-(-k0 // self.cfg.hold) * self.cfg.hold, k1, self.cfg.hold))
                 self.sens = (self.sensors.draw(ticks), self.sensors.model, self.sensors.state)
-            status, k = _chunk(k0, k1, self.cfg, mj, (self.src, self.lsrc, nom), self.wire, self.dl,
+            status, k = chunk(k0, k1, self.cfg, mj, (self.src, self.lsrc, nom), self.wire, self.dl,
                                (np.ascontiguousarray(x0s), np.ascontiguousarray(xd0s)), self.law, self.out,
                                self.act, self.sens)
             if progress is not None:  # after each step k with k % 1000 == 0, as the Python loop calls it

@@ -1,5 +1,5 @@
 """The law kernel's tick is cheap: one power serves sig and dsig, reverse links share it, a
-tick allocates nothing (issue 25)."""
+tick allocates nothing, and the threaded tick is bitwise the serial one (issue 25)."""
 import os
 import subprocess
 import sys
@@ -7,7 +7,6 @@ import sys
 import numpy as np
 import pytest
 
-import fts_mj
 from fts_mj.control.compiled import CompiledFollowers
 from fts_mj.control.params import LawParams
 from fts_mj.control.sig import chord, dsig, dsig1, floor_slope, sig, sig1, sig_dsig1
@@ -128,3 +127,58 @@ def test_a_tick_allocates_nothing():
         one, hundred_one = map(int, lines[disc].split())
         assert hundred_one == one, (disc, one, hundred_one)
 
+
+def test_threaded_tick_is_bitwise_the_serial_one_for_any_thread_count(paper, monkeypatch):
+    """A ring of 64 arms for 60 ms with a rest: the fused loop around the serial tick and around
+    the threaded tick on 1 and on 2 of numba's threads log bitwise the same trajectory and
+    torque peak (each agent writes its own rows only; the peak's max is taken serially)."""
+    import numba
+
+    from fts_mj import fused
+    from fts_mj.simulation import run, setup
+
+    s = paper.replace({"network.n_agents": 64, "network.topology": "ring", "initial.x": "random",
+                       "initial.xd": "random", "sim.t_final": 0.06, "schedule.rest_intervals": [[0.02, 0.03]]})
+    st = setup(s)
+    monkeypatch.setattr(fused, "threaded", lambda n, probe=None: False)
+    serial = run(st)
+    assert serial.loop == "fused"
+    monkeypatch.setattr(fused, "threaded", lambda n, probe=None: True)
+    keep = numba.get_num_threads()
+    runs = []
+    try:
+        for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(threads)
+            runs.append(run(st))
+    finally:
+        numba.set_num_threads(keep)
+    for r in runs:
+        for name in ("x", "xd", "tau", "vhat", "phi", "psi", "s"):
+            np.testing.assert_array_equal(getattr(r.trajectory, name), getattr(serial.trajectory, name), err_msg=name)
+        assert r.max_abs_torque == serial.max_abs_torque
+
+
+def test_threads_are_offered_to_large_teams_only_and_measured_once(paper, monkeypatch):
+    """Below PARALLEL_MIN arms, or with one numba thread, a team is serial without measuring;
+    above it the first probe times both ticks and its answer is kept for (N, threads)."""
+    import numba
+
+    from fts_mj.control import compiled
+
+    calls = []
+    monkeypatch.setattr(compiled, "_THREADED", {})
+    monkeypatch.setattr(compiled, "_threaded_is_faster", lambda args: calls.append(args) or True)
+    n = compiled.PARALLEL_MIN
+    assert not compiled.threaded(n - 1, probe=("args",))
+    assert not compiled.threaded(n)  # not measured, no probe: serial
+    keep = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        assert not compiled.threaded(n, probe=("args",))
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        if numba.get_num_threads() > 1:
+            assert compiled.threaded(n, probe=("args",)) and compiled.threaded(n, probe=("args",))
+            assert compiled.threaded(n)  # measured: kept
+            assert calls == [("args",)]
+    finally:
+        numba.set_num_threads(keep)

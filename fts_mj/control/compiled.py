@@ -12,8 +12,10 @@ as the physics.
 """
 from __future__ import annotations
 
+import types
+
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from fts_mj.control.implicit import solve as _solve
 from fts_mj.control.params import Discretization, LawParams, PhiDot
@@ -31,6 +33,15 @@ SCRATCH_ROWS = 5
 LOG_FIELDS = ("x", "xd", "vhat", "tau", "phi", "psi", "s")
 _BACKWARD = int(PhiDot.BACKWARD)  # a compile-time constant for the kernel
 _IMPLICIT = int(Discretization.IMPLICIT)
+
+
+def _renamed(fn, name: str):
+    """A copy of the function ``fn`` named ``name``: numba caches a compiled function under its
+    qualified name, so one body compiled two ways needs two names."""
+    g = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    g.__qualname__ = name
+    g.__doc__ = fn.__doc__
+    return g
 
 
 def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
@@ -51,7 +62,9 @@ def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
     few): one per link and joint serves sig and dsig of (16) (:func:`~fts_mj.control.sig.sig_dsig1`),
     and a link whose reverse reads the same tick's data shares its power with it, since
     sig(-z) = -sig(z) and dsig(-z) = dsig(z) exactly. Every loop over agents writes agent i's
-    rows only (a link's scratch belongs to its receiver)."""
+    rows only (a link's scratch belongs to its receiver), so the loops are ``prange``: compiled
+    with ``parallel=True`` (:data:`tick_parallel`) the result is bitwise the same for any
+    thread count."""
     xs, vs, Ms, hs, qidx, didx, Midx = src
     g_send, g_w, g_start, b_send, b_w, b_start, g_twin, scr = net
     mask, bmask, smask, gslot, sslot, bslot = dl.mask, dl.bmask, dl.smask, dl.gslot, dl.sslot, dl.bslot
@@ -68,13 +81,13 @@ def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
         R[RX, 0, c] = x0[c]
         R[RV, 0, c] = xd0[c]
         R[RVH, 0, c] = xd0[c]  # the leader sends its true velocity in place of an estimate
-    for i in range(n):
+    for i in prange(n):
         for c in range(dof):
             R[RX, i + 1, c] = xs[qidx[i, c]]
             R[RV, i + 1, c] = vs[didx[i, c]]
             R[RVH, i + 1, c] = work[VHAT, i, c]
     # sig and dsig of x_i - x_j on each link, one power per link and joint (or per pair)
-    for i in range(n):
+    for i in prange(n):
         for e in range(g_start[i], g_start[i + 1]):
             t = g_twin[e]
             if t >= 0 and t < e and gslot[e] == cur and gslot[t] == cur:
@@ -84,7 +97,7 @@ def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
                 scr[SX, c, e], scr[DSX, c, e] = sig_dsig1(R[RX, i + 1, c] - ring[gslot[e], RX, j, c],
                                                           alpha, dl_, cdl, floor, dfl)
     # exchange 1: phi (16), phi' and s (18)
-    for i in range(n):
+    for i in prange(n):
         heard = False
         for c in range(dof):
             phi = 0.0
@@ -121,7 +134,7 @@ def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
             heard_prev[i] = heard
     # sig of s_i - s_j on each link (the explicit law's psi), shared by pairs as above
     if not implicit:
-        for i in range(n):
+        for i in prange(n):
             for e in range(g_start[i], g_start[i + 1]):
                 t = g_twin[e]
                 if t >= 0 and t < e and sslot[e] == cur and sslot[t] == cur:
@@ -130,7 +143,7 @@ def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
                 for c in range(dof):
                     scr[SS, c, e] = sigc1(R[RS, i + 1, c] - ring[sslot[e], RS, j, c], alpha, dl_, cdl)
     # exchange 2: psi (17), tau (25), estimator (19)
-    for i in range(n):
+    for i in prange(n):
         if implicit:
             _implicit_agent(i, net, dl, ring, P, work)
         for c in range(0 if implicit else dof):  # the explicit law, as printed
@@ -160,7 +173,7 @@ def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
                 t += Ms[Midx[i, r, c]] * work[BRACKET, i, c]
             t += hs[didx[i, r]]
             work[TAU, i, r] = t
-    for i in range(n):
+    for i in prange(n):
         for c in range(dof):
             if row >= 0:
                 log[row, 0, i, c] = R[RX, i + 1, c]
@@ -182,7 +195,58 @@ def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
     return peak
 
 
+# the same body twice: serial (prange is range) and threaded, each cached under its own name
 tick = njit(cache=True)(_tick)
+tick_parallel = njit(cache=True, parallel=True)(_renamed(_tick, "tick_parallel"))
+
+# Teams of at least this many arms are offered numba's threads: the first run of a team of N
+# arms times a few serial and threaded ticks on its own state and keeps the faster (for this
+# process, N and thread count), since whether threads pay depends on the machine's cores and
+# load (scripts/bench_parallel_tick.py; docs/explanation/fused-loop.md). Either way the
+# numbers are bitwise the same.
+PARALLEL_MIN = 64
+_THREADED: dict[tuple[int, int], bool] = {}  # (N, threads) -> the threaded tick was faster
+
+
+def threaded(n: int, probe: tuple | None = None) -> bool:
+    """Whether a team of ``n`` arms takes :data:`tick_parallel`: at least :data:`PARALLEL_MIN`
+    arms, more than one numba thread (``numba.set_num_threads``, NUMBA_NUM_THREADS), and the
+    threaded tick measured faster on this machine. ``probe``: :func:`tick`'s arguments for a
+    team whose choice is not measured yet (copies of its state are ticked); without one an
+    unmeasured team stays serial."""
+    from numba import get_num_threads
+
+    threads = get_num_threads()
+    if n < PARALLEL_MIN or threads < 2:
+        return False
+    key = (n, threads)
+    if key not in _THREADED:
+        if probe is None:
+            return False
+        _THREADED[key] = _threaded_is_faster(probe)
+    return _THREADED[key]
+
+
+def _threaded_is_faster(args: tuple, ticks: int = 5, repeats: int = 3) -> bool:
+    """Time ``ticks`` serial and threaded ticks, interleaved, best of ``repeats``, on copies of
+    the mutable arguments of :func:`tick` (``args``: its 11 arguments); True when the threaded
+    tick takes at most 0.8 of the serial one's time."""
+    import time
+
+    src, net, dl, ring, x0, xd0, P, work, heard, log, _row = args
+    copies = lambda: ((*net[:7], net[7].copy()), ring.copy(), work.copy(), heard.copy(), log.copy())  # noqa: E731
+    best = {tick: np.inf, tick_parallel: np.inf}
+    for kernel in best:  # compile (or load) both before timing
+        n2, r2, w2, h2, l2 = copies()
+        kernel(src, n2, dl, r2, x0, xd0, P, w2, h2, l2, -1)
+    for _ in range(repeats):
+        for kernel in best:
+            n2, r2, w2, h2, l2 = copies()
+            t0 = time.perf_counter()
+            for _ in range(ticks):
+                kernel(src, n2, dl, r2, x0, xd0, P, w2, h2, l2, -1)
+            best[kernel] = min(best[kernel], time.perf_counter() - t0)
+    return best[tick_parallel] <= 0.8 * best[tick]
 
 
 class CompiledFollowers:
@@ -232,14 +296,16 @@ class CompiledFollowers:
         dl.mask[:] = mask
         dl.bmask[:] = bmask
         dl.smask[:] = mask if smask is None else smask
-        return tick((xs, vs, Ms, hs, qidx, didx, Midx), self.net, dl, self._ring1, x0, xd0,
-                    self.P, self.work, self.heard_prev, log, row)
+        kernel = tick_parallel if threaded(self.n) else tick
+        return kernel((xs, vs, Ms, hs, qidx, didx, Midx), self.net, dl, self._ring1, x0, xd0,
+                      self.P, self.work, self.heard_prev, log, row)
 
     def step(self, src, dl, x0, xd0, log, row) -> float:
         """:func:`tick` with the deliveries ``dl`` (a :class:`~fts_mj.network.delivery.Delivery`
         filled by :func:`~fts_mj.network.delivery.deliver`, delayed and held data read from this
         team's payload ring); ``src`` = (xs, vs, Ms, hs, qidx, didx, Midx) as :func:`tick`."""
-        return tick(src, self.net, dl, self.ring, x0, xd0, self.P, self.work, self.heard_prev, log, row)
+        kernel = tick_parallel if threaded(self.n) else tick
+        return kernel(src, self.net, dl, self.ring, x0, xd0, self.P, self.work, self.heard_prev, log, row)
 
     def torque(self, x, xd, M, h, x0, xd0, mask, est_mask, s_mask=None) -> np.ndarray:
         """One tick from plain arrays, for any plant and for the equality tests: torques (N, dof) [N m].
