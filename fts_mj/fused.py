@@ -260,24 +260,30 @@ def log_step(row, k, true, meas, tick_row, tau, cmd, cfg, out, dl, wire):
     xs, vs, qidx, didx = true
     log = out.log
     n, dof = qidx.shape[0], qidx.shape[1]
-    log[row, :, :, :] = tick_row
+    # element loops, not slice assignments: numba's broadcasting copy of a small slice costs
+    # more than the copy (this stage runs every logged step)
     for i in range(n):
         for c in range(dof):
             log[row, 0, i, c] = xs[qidx[i, c]]
             log[row, 1, i, c] = vs[didx[i, c]]
             log[row, 3, i, c] = tau[i, c]
-    if cfg.clip:
-        out.cmd_log[row, :, :] = cmd
+            for f in (2, 4, 5, 6):  # v̂, φ, ψ, s of the law's last tick
+                log[row, f, i, c] = tick_row[f, i, c]
+            if cfg.clip:
+                out.cmd_log[row, i, c] = cmd[i, c]
     if cfg.sensed:
         for i in range(n):
             for c in range(dof):
                 out.xm_log[row, i, c] = meas[0][i * dof + c]
                 out.xdm_log[row, i, c] = meas[1][i * dof + c]
-    out.delivered[row, :] = dl.got
+    for e in range(dl.got.shape[0]):
+        out.delivered[row, e] = dl.got[e]
     if not cfg.same_links:
-        out.delivered_b[row, :] = dl.gotb
+        for e in range(dl.gotb.shape[0]):
+            out.delivered_b[row, e] = dl.gotb[e]
     if cfg.two:
-        out.delivered_s[row, :] = dl.gots
+        for e in range(dl.gots.shape[0]):
+            out.delivered_s[row, e] = dl.gots[e]
     if cfg.aged:
         ages(k, cfg.dt, wire, out.age[row])
     out.count[0] = row + 1
