@@ -195,8 +195,11 @@ def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
     return peak
 
 
-# the same body twice: serial (prange is range) and threaded, each cached under its own name
-tick = njit(cache=True)(_tick)
+# the same body twice: serial (prange is range) and threaded, each cached under its own name.
+# The serial one is inlined into its callers (the fused chunk): passing the ~30 arrays of its
+# bundles through a call and counting their references cost about as much as the paper's
+# arithmetic. The threaded one cannot be (its loops would take the caller's serial flags).
+tick = njit(cache=True, inline="always")(_tick)
 tick_parallel = njit(cache=True, parallel=True)(_renamed(_tick, "tick_parallel"))
 
 # Teams of at least this many arms are offered numba's threads: the first run of a team of N

@@ -41,7 +41,7 @@ TOL_ABS = 1e-30  # absolute floor (in the unknown's unit: rad/s or rad), far bel
 MAX_ITER = 300  # bisection alone from a bracket of width 1e3 to TOL_ABS takes ~110 halvings
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def residual(w, lin, c, o, n, p, delta, rhs):
     """lin w + sum_{k < n} c[k] sig(w - o[k])^p - rhs: the residual of (*) at w (float).
 
@@ -52,7 +52,7 @@ def residual(w, lin, c, o, n, p, delta, rhs):
     return g
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _evaluate(w, lin, c, o, n, p, delta, rhs):
     """(residual, slope, size) at w in one pass: the residual of (*), its derivative (inf at an
     offset, where sig^p is vertical) and m = lin |w| + |rhs| + sum_k c_k |sig(w - o_k)^p|."""
@@ -176,7 +176,7 @@ def solve_counted(lin, c, o, n, p, delta, rhs):
     return w, it
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def solve(lin, c, o, n, p, delta, rhs):
     """The root w of (*), within :func:`tolerance` (see the module docstring for the arguments)."""
     return solve_counted(lin, c, o, n, p, delta, rhs)[0]
