@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from fts_mj.control.sig import dsig1
+from fts_mj.control.sig import chord, sig_dsig1
 from fts_mj.control.sig import sig1 as _sig
 
 
@@ -41,7 +41,7 @@ TOL_ABS = 1e-30  # absolute floor (in the unknown's unit: rad/s or rad), far bel
 MAX_ITER = 300  # bisection alone from a bracket of width 1e3 to TOL_ABS takes ~110 halvings
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def residual(w, lin, c, o, n, p, delta, rhs):
     """lin w + sum_{k < n} c[k] sig(w - o[k])^p - rhs: the residual of (*) at w (float).
 
@@ -52,19 +52,21 @@ def residual(w, lin, c, o, n, p, delta, rhs):
     return g
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _evaluate(w, lin, c, o, n, p, delta, rhs):
     """(residual, slope, size) at w in one pass: the residual of (*), its derivative (inf at an
     offset, where sig^p is vertical) and m = lin |w| + |rhs| + sum_k c_k |sig(w - o_k)^p|."""
     g = lin * w - rhs
     d = lin
     m = lin * abs(w) + abs(rhs)
+    cd = chord(p, delta)
     for k in range(n):
-        z = w - o[k]
-        t = c[k] * _sig(z, p, delta)
+        # one power for both; unfloored: the slope is inf at z = 0 outside a boundary layer
+        s, ds = sig_dsig1(w - o[k], p, delta, cd, 0.0, np.inf)
+        t = c[k] * s
         g += t
         m += abs(t)
-        d += c[k] * dsig1(z, p, delta, 0.0)  # unfloored: inf at z = 0 outside a boundary layer
+        d += c[k] * ds
     return g, d, m
 
 
@@ -174,7 +176,7 @@ def solve_counted(lin, c, o, n, p, delta, rhs):
     return w, it
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def solve(lin, c, o, n, p, delta, rhs):
     """The root w of (*), within :func:`tolerance` (see the module docstring for the arguments)."""
     return solve_counted(lin, c, o, n, p, delta, rhs)[0]
