@@ -12,39 +12,47 @@ neighbour j the gate delivered (j = 0 is the leader, when i is pinned) and compu
 so that each arm behaves as a double integrator in second-order consensus with the leader
 (Ren and Atkins, Int. J. Robust Nonlinear Control 17(10-11), 2007). During rest no message is
 delivered: u_i = 0 and the arm coasts at its velocity.
+
+The law is written in the array form: two functions over numpy arrays, which the testbed
+compiles with numba and runs inside its compiled step (loss, delay, held data and sensors
+included).
 """
 import numpy as np
 
-from fts_mj.control.law import Exchange, Law, Param
+from fts_mj.control.law import ArrayLaw, Exchange, Param
+
+X, XD = 0, 1  # the payload's fields, in the order the exchange declares them
+U = 0  # the law's memory rows
 
 
-class PDConsensus(Law):
+class PDConsensus(ArrayLaw):
     """Linear PD consensus: tau_i = M_i u_i + h_i, u_i = -sum_j a_ij [kp (x_i - x_j) + kd (xd_i - xd_j)]."""
 
     name = "PD consensus"  # the law's name in compare.csv and the legends (fts-mj compare, fts-mj study)
-    exchanges = (Exchange("G"),)  # one exchange per tick, over G: each follower sends its x and xd
+    exchanges = (Exchange("G", payload=("x", "xd")),)  # one exchange per tick, over G: x and xd
     params = {"kp": Param(20.0, "gain on position disagreement [1/s^2]", low=0.0),
               "kd": Param(10.0, "gain on velocity disagreement [1/s]", low=0.0)}
+    memory = ("u",)  # per follower, (dof,) each; kept between ticks
     log = ("u",)  # saved in trajectory.npz as law_u, shape (rows, N, dof)
 
-    def setup(self):
-        """Called once per follower: self.agent (id, dof, dt, weights...) and self.p are set."""
-        self.u = np.zeros(self.agent.dof)
+    @staticmethod
+    def send(k, me, mem, inbox, p, out):
+        """What this follower sends its neighbours in exchange k: its own position and velocity."""
+        out[X] = me.x
+        out[XD] = me.xd
 
-    def send(self, exchange, state, inbox):
-        """What this follower sends its neighbours: its own position and velocity."""
-        return {"x": state.x, "xd": state.xd}
+    # the leader sends x0 in a field named "x" and xd0 in "xd" by default
 
-    # the leader sends {"x": x0, "xd": xd0} by default (Law.leader_send), the same keys
-
-    def torque(self, state, inbox):
-        """The joint torques (dof,) [N m] from the messages delivered this tick (inbox[0])."""
-        u = np.zeros(self.agent.dof)
-        for m in inbox[0]:  # m.sender (0 = leader), m.t (send time), m.payload (what it sent)
-            a = self.agent.weights[m.sender]  # a_ij of G
-            u -= a * (self.p.kp * (state.x - m.payload["x"]) + self.p.kd * (state.xd - m.payload["xd"]))
-        self.u = u
-        return state.M @ u + state.h
+    @staticmethod
+    def torque(me, mem, inbox, p):
+        """The joint torques (dof,) [N m] from what was delivered this tick (inbox[0])."""
+        m = inbox[0]  # per neighbour slot d: m.payload[d, field], m.a[d] (a_ij), m.used[d], m.age[d]
+        u = np.zeros_like(me.x)
+        for d in range(m.used.shape[0]):
+            if m.used[d]:
+                u -= m.a[d] * (p.kp * (me.x - m.payload[d, X]) + p.kd * (me.xd - m.payload[d, XD]))
+        mem[U] = u
+        return me.M @ u + me.h
 
 
 if __name__ == "__main__":  # the same run from Python

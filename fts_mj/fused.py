@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from fts_mj.control.compiled import TAU, tick
+from fts_mj.control.compiled import tick
 from fts_mj.model.native import as_ptr, dynamics_terms, mj_step1, mj_step2
 from fts_mj.model.plant import printed_gravity
 from fts_mj.model.sensors import SensorModel, SensorState, sense
@@ -129,8 +129,11 @@ class Actuator(NamedTuple):
 
 
 class LawData(NamedTuple):
-    """The compiled law kernel's part: its constants ``P``, links ``net``, state ``work`` and
-    ``heard_prev``, payload ``ring``, and ``tick_log`` (1, 7, N, dof): the row of its last tick."""
+    """The paper's law kernel's part: its constants ``P``, links ``net``, state ``work`` and
+    ``heard_prev``, payload ``ring``, ``tick_log`` (1, 7, N, dof): the row of its last tick, and
+    ``tau`` (N, dof) its last torques (a view of ``work``). A law stage reads its own part; a
+    compiled plug-in law's is :class:`fts_mj.control.plugin.PlugIn`, with the same ``tick_log``
+    and ``tau``."""
 
     P: tuple
     net: tuple
@@ -138,6 +141,22 @@ class LawData(NamedTuple):
     heard_prev: np.ndarray
     ring: np.ndarray
     tick_log: np.ndarray
+    tau: np.ndarray
+
+
+@njit(cache=True)
+def law_tick(lsrc, dl, x0, xd0, law, t):
+    """The law stage of the paper's law at a control tick at t [s]: its kernel
+    :func:`fts_mj.control.compiled.tick` on its part ``law`` (a :class:`LawData`); returns max
+    |tau| [N m]. A compiled plug-in law's chunk calls its own stage in its place
+    (:func:`chunk_for`), with the same arguments."""
+    return tick(lsrc, law.net, dl, law.ring, x0, xd0, law.P, law.work, law.heard_prev, law.tick_log, 0)
+
+
+@njit(cache=True)
+def law_log(row, law):
+    """The law's own log stage at log row ``row``: the paper's law has none (its arrays are
+    the log's columns); a plug-in law's logs its ``log`` quantities."""
 
 
 class Mj(NamedTuple):
@@ -301,7 +320,6 @@ def _chunk(k0, k1, cfg, mj, srcs, wire, dl, lead, law, out, act, sens):
     n, dof = qidx.shape[0], qidx.shape[1]
     true = (src[0], src[1], qidx, didx)
     meas = (sens[2].xm, sens[2].vm)
-    work = law.work
     tau_out = act.tau_out
     base = 0
     for w in range(warn.shape[0]):
@@ -325,17 +343,18 @@ def _chunk(k0, k1, cfg, mj, srcs, wire, dl, lead, law, out, act, sens):
             j += 1
             deliver(k, wire, dl)
             r = k - k0
-            peak = tick(lsrc, law.net, dl, law.ring, lead[0][r], lead[1][r], law.P, work, law.heard_prev,
-                        law.tick_log, 0)
+            peak = law_tick(lsrc, dl, lead[0][r], lead[1][r], law, k * cfg.dt)
             if not peak <= cfg.limit:
                 if row >= 0:  # the failing tick's row, its state sound, with the torque it asked for
-                    log_step(row, k, true, meas, law.tick_log[0], work[TAU], work[TAU], cfg, out, dl, wire)
+                    log_step(row, k, true, meas, law.tick_log[0], law.tau, law.tau, cfg, out, dl, wire)
+                    law_log(row, law)
                 return DIVERGED, k
-            applied = actuate(work[TAU], act)
+            applied = actuate(law.tau, act)
             if applied > out.peak[0]:  # Run.max_abs_torque: what the motors delivered
                 out.peak[0] = applied
         if row >= 0:
             log_step(row, k, true, meas, law.tick_log[0], tau_out, act.tau_cmd, cfg, out, dl, wire)
+            law_log(row, law)
         for i in range(n):
             for c in range(dof):
                 a = i * dof + c
@@ -360,18 +379,37 @@ def _callees_digest() -> str:
     import hashlib
     from pathlib import Path
 
-    from fts_mj.control import compiled, implicit, params, sig
+    from fts_mj.control import compiled, implicit, params, plugin, sig
     from fts_mj.model import native, plant, sensors
     from fts_mj.network import delivery
 
     h = hashlib.sha256()
-    for mod in (compiled, params, sig, implicit, native, delivery, sensors, plant):
+    for mod in (compiled, params, sig, implicit, native, delivery, sensors, plant, plugin):
         h.update(Path(mod.__file__).read_bytes())
     return h.hexdigest()[:12]
 
 
 _chunk.__qualname__ = f"_chunk_{_callees_digest()}"
 _chunk = njit(cache=True)(_chunk)
+_CHUNKS: dict[str, object] = {}
+
+
+def chunk_for(stage, digest: str):
+    """The chunk of a compiled plug-in law: :func:`_chunk`'s body with ``stage`` (the law's
+    :func:`fts_mj.control.plugin._stage`, specialized) as its law stage and the plug-in log
+    stage, compiled once per law and cached on disk under ``digest`` (the law's)."""
+    if digest not in _CHUNKS:
+        import types
+
+        from fts_mj.control.plugin import log_extras
+
+        body = _chunk.py_func
+        g = dict(body.__globals__)
+        g.update(law_tick=stage, law_log=log_extras)
+        fn = types.FunctionType(body.__code__, g, body.__name__)
+        fn.__qualname__ = f"{body.__qualname__}_{digest}"
+        _CHUNKS[digest] = njit(cache=True)(fn)
+    return _CHUNKS[digest]
 
 
 class FusedLoop:
@@ -383,11 +421,12 @@ class FusedLoop:
     ``series`` gives x0, ẋ0 per step of a chunk)."""
 
     def __init__(self, st, *, cfg: Steps, wire, dl, law: LawData, out: Out, act: Actuator, lead, sensors=None,
-                 model=None):
+                 model=None, chunk=None):
         plant, scene = st.plant, st.scene
         d = plant.data
         self.plant, self.lead, self.steps, self.dt = plant, lead, cfg.steps, cfg.dt
         self.cfg, self.wire, self.dl, self.law, self.out, self.act = cfg, wire, dl, law, out, act
+        self.chunk = _chunk if chunk is None else chunk  # a compiled plug-in law's own (chunk_for)
         gear = plant._gear
         self.src = (d.qpos, d.qvel, d.M, plant._h, np.ascontiguousarray(scene.qpos_adr, dtype=np.int64),
                     np.ascontiguousarray(scene.dof_adr, dtype=np.int64),
@@ -425,7 +464,7 @@ class FusedLoop:
 
     def last_tau(self) -> np.ndarray:
         """The last tick's torques (N, dof) [N m] (a view of the controller's work array)."""
-        return self.law.work[TAU]
+        return self.law.tau
 
     def run(self, progress, alarms: list, diverged) -> tuple:
         """Every chunk to the end or to the first failure: (error or None, last step k,
@@ -446,7 +485,7 @@ class FusedLoop:
             if self.sensors is not None:  # this chunk's noise, drawn up front from the agents' streams
                 ticks = len(range(-(-k0 // self.cfg.hold) * self.cfg.hold, k1, self.cfg.hold))
                 self.sens = (self.sensors.draw(ticks), self.sensors.model, self.sensors.state)
-            status, k = _chunk(k0, k1, self.cfg, mj, (self.src, self.lsrc, nom), self.wire, self.dl,
+            status, k = self.chunk(k0, k1, self.cfg, mj, (self.src, self.lsrc, nom), self.wire, self.dl,
                                (np.ascontiguousarray(x0s), np.ascontiguousarray(xd0s)), self.law, self.out,
                                self.act, self.sens)
             if progress is not None:  # after each step k with k % 1000 == 0, as the Python loop calls it

@@ -16,7 +16,6 @@ from typing import Callable, Literal
 
 import numpy as np
 
-from fts_mj.control.reference import ReferenceFollowers
 from fts_mj.errors import DivergenceError, LawError, ModelError, ScenarioError
 from fts_mj.interrupts import deferred
 from fts_mj.model.plant import Plant
@@ -278,89 +277,44 @@ def setup(scenario: Scenario) -> Setup:
 def controller_path(scenario: Scenario) -> tuple[str, str | None]:
     """(the implementation the run uses, why it is not ``controller.implementation``, or None).
 
-    The paper's compiled kernel reads delayed and held data from its payload ring; a plug-in
-    law's compiled fast path has no ring, so with a delay or held data it runs on the per-agent
-    law runtime, which routes every message through the channel."""
+    Every law now runs as asked: the paper's kernel and the compiled plug-in laws read delayed
+    and held data from their payload ring, and a law in the message form (or one numba refuses)
+    runs on the per-agent law runtime, which routes every message through the channel."""
+    return scenario.controller.implementation, None
+
+
+def make_controller(scenario: Scenario, st: Setup, law: LawParams, *, depth: int = 1, rows: int = 1,
+                    tick_log: np.ndarray | None = None):
+    """(controller, compiled, note) of ``controller.law`` and ``controller.implementation``:
+    ``controller(t, src, dl, x0, xd0, log, row)`` -> max |tau| runs one tick, ``controller.tau``
+    its last torques (N, dof) [N m]; ``compiled`` is what the fused loop can run in its law stage
+    (the paper's :class:`~fts_mj.control.compiled.CompiledFollowers`, or a compiled plug-in
+    law's :class:`~fts_mj.control.runtime.CompiledTick`), else None; ``note`` why a law asked to
+    run compiled runs on the Python runtime (numba refused it), else None. ``depth``: the payload
+    ring's slots (:attr:`fts_mj.network.delivery.Wire.depth`), ``rows`` the log's,
+    ``tick_log`` (1, 7, N, dof) the row of the last tick."""
+    from fts_mj.control.compiled import CompiledFollowers
+    from fts_mj.control.runtime import CompiledTick, KernelTick, LawTick, law_controller, paper_reference
+
+    from fts_mj.control.baselines import PaperLaw
+    from fts_mj.control.law import resolve_law
+
     impl = scenario.controller.implementation
-    if impl == "compiled" and links_channel(scenario) and scenario.controller.law != "paper":
-        what = f"links.delay = {scenario.links.delay!r}" if scenario.links.delay != "none" else "links.stale = 'hold'"
-        return "reference", (f"{what} with controller.law = {scenario.controller.law!r} needs the per-agent law "
-                             "runtime (a plug-in law's compiled path has no delayed or held messages); "
-                             "controller.implementation = 'compiled' ran as 'reference'")
-    return impl, None
-
-
-class _ReferenceTick:
-    """Gives the per-agent reference the loop's controller interface, ``(t, src, dl, x0, xd0,
-    log, row) -> max |tau|``. The reference routes every message through the gate itself (the
-    deliveries ``dl`` are only logged)."""
-
-    def __init__(self, ctrl: ReferenceFollowers):
-        self.ctrl = ctrl
-        self.tau = None
-
-    def __call__(self, t, src, dl, x0, xd0, log, row):
-        xs, vs, Ms, hs, qidx, didx, Midx = src
-        x, xd, M, h = xs[qidx], vs[didx], Ms[Midx], hs[didx]
-        vhat = self.ctrl.vhat
-        tau = self.ctrl.torque_at(t, x, xd, M, h, x0, xd0)
-        self.tau = tau
-        if row >= 0:
-            log[row] = (x, xd, vhat, tau, self.ctrl.phi, self.ctrl.psi, self.ctrl.s)
-        return np.abs(tau).max() if np.isfinite(tau).all() else np.nan
-
-
-class _PlugInTick:
-    """A plug-in law's controller (:func:`fts_mj.control.runtime.plug_in_controller`) behind the
-    loop's controller interface: it reads the deliveries' masks (its compiled fast path has no
-    payload ring; with a delay or held data it runs on the law runtime, which routes itself)."""
-
-    def __init__(self, tick):
-        self.inner = tick
-        self.extras = getattr(tick, "extras", None)  # a plug-in law's logged quantities (N, names, dof)
-        self.log_names = getattr(tick, "log_names", ())
-
-    @property
-    def failure(self):
-        """Why the law stopped the run (a :class:`~fts_mj.errors.LawError`), or None."""
-        return getattr(self.inner, "failure", None)
-
-    @property
-    def absent(self) -> tuple[str, ...]:
-        """The paper's quantities φ, ψ, s the law does not have (not logged)."""
-        return getattr(self.inner, "absent", ())
-
-    def __call__(self, t, src, dl, x0, xd0, log, row):
-        return self.inner(t, *src, x0, xd0, dl.mask, dl.bmask, log, row, dl.smask)
-
-
-def make_controller(scenario: Scenario, st: Setup, law: LawParams, *, depth: int = 1):
-    """(controller, last_tau, compiled) of ``controller.implementation``: ``controller(t, src, dl,
-    x0, xd0, log, row)`` -> max |tau| runs one tick, ``last_tau()`` gives its torques (N, dof)
-    [N m], ``compiled`` is the :class:`~fts_mj.control.compiled.CompiledFollowers` the fused loop
-    can run (the paper's law, or a plug-in law whose fast path is the kernel), else None.
-    ``depth``: the payload ring's slots (:attr:`fts_mj.network.delivery.Wire.depth`)."""
-    from fts_mj.control.compiled import TAU, CompiledFollowers
-
-    impl = controller_path(scenario)[0]
-    if scenario.controller.law != "paper":
-        from fts_mj.control.runtime import plug_in_controller
-
-        tick, last_tau, _ = plug_in_controller(scenario, st.graph, st.estimator_graph, st.gate, st.vhat_init, law,
-                                               implementation=impl)
-        fast = getattr(tick, "fast", None)
-        return _PlugInTick(tick), last_tau, fast if isinstance(fast, CompiledFollowers) else None
+    n, dof = np.shape(st.vhat_init)
+    tick_log = np.zeros((1, 7, n, dof)) if tick_log is None else tick_log
+    # the paper's law, by any name, is the one law with a hand-written kernel; a subclass of it
+    # is a law of the user's (its own code must run)
+    if scenario.controller.law != "paper" and resolve_law(scenario.controller.law) is not PaperLaw:
+        ctrl, note = law_controller(scenario, st.graph, st.estimator_graph, st.gate, st.vhat_init, law.dt,
+                                    implementation=impl, depth=depth, rows=rows, tick_log=tick_log)
+        return ctrl, ctrl if isinstance(ctrl, CompiledTick) else None, note
     if len(scenario.controller.params):  # the paper's law reads [gains]: a table for it is a mistake
-        from fts_mj.errors import LawError
-
         raise LawError(f"controller.params {dict(scenario.controller.params)} are not parameters of controller.law = "
                        "'paper' (its gains are [gains]); set controller.law to the law they belong to")
     if impl == "compiled":
-        ctrl = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init, depth=depth)
-        tau_view = ctrl.work[TAU]
-        return (lambda t, src, dl, x0, xd0, log, row: ctrl.step(src, dl, x0, xd0, log, row)), (lambda: tau_view), ctrl
-    wrapped = _ReferenceTick(ReferenceFollowers(law, st.graph, st.estimator_graph, st.gate, st.vhat_init))
-    return wrapped, (lambda: wrapped.tau), None
+        kernel = CompiledFollowers(law, st.graph.edges, st.estimator_graph.edges, st.vhat_init, depth=depth)
+        return KernelTick(kernel), kernel, None
+    return LawTick(paper_reference(law, st.graph, st.estimator_graph, st.gate, st.vhat_init)), None, None
 
 
 def control_steps(scenario: Scenario) -> int:
@@ -426,11 +380,14 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     plant.reset(st.x_init, st.xd_init)
     lead = Leader(scenario, dof)
     x0, xd0 = lead.x0, lead.xd0  # updated in place every tick
-    control, last_tau, compiled = make_controller(scenario, st, law, depth=wire.depth)
+    control, compiled, refused = make_controller(scenario, st, law, depth=wire.depth, rows=rows, tick_log=tick_log)
+    last_tau = lambda: control.tau  # noqa: E731
     extras = getattr(control, "extras", None)  # a plug-in law's logged quantities (N, names, dof), last tick
-    extra_log = None if extras is None else np.zeros((rows, *extras.shape))
+    extra_log = getattr(control, "extra_log", None)  # a compiled law's, written by its log stage
+    if extra_log is None and extras is not None:
+        extra_log = np.zeros((rows, *extras.shape))
     fast, note = _fused(st, loop, compiled=compiled, model=model, sensors=sensors, cfg=cfg, wire=wire, dl=dl,
-                        out=out, act=act, tick_log=tick_log, lead=lead)
+                        out=out, act=act, tick_log=tick_log, lead=lead, refused=refused)
     eye_q = np.arange(dof * n, dtype=np.intp).reshape(n, dof)
     eye_M = np.arange(dof * dof * n, dtype=np.intp).reshape(n, dof, dof)
     limit = sim.max_torque
@@ -443,8 +400,14 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     k = 0
     with (watch() if watch is not None else contextlib.nullcontext([])) as alarms:
         if fast is not None:  # the same steps, compiled; then the Python loop below runs zero times
-            error, k, _, peak_max = fast.run(
-                progress, alarms, lambda t: _divergence(t, fast.last_tau(), *plant.state(), limit))
+            try:
+                error, k, _, peak_max = fast.run(
+                    progress, alarms, lambda t: _divergence(t, fast.last_tau(), *plant.state(), limit))
+            except Exception as exc:  # raised by a plug-in law's compiled code: that law's failed run
+                if compiled is None or not hasattr(compiled, "raised"):
+                    raise
+                control.raised(exc)
+                k, peak_max = int(round(control.time / dt)), float(out.peak[0])
         for k in (range(steps) if fast is None else ()):
             t = k * dt
             plant.prepare()
@@ -483,7 +446,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
                 break
             if progress is not None and k % 1000 == 0:
                 progress(k, steps)
-    failure = getattr(control, "failure", None)
+    failure = control.failure
     if failure is not None:  # a plug-in law raised, exited or returned NaN: its message, its partial run
         error = failure
     warnings: list[str] = list(alarms)
@@ -511,34 +474,46 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
                loop="python" if fast is None else "fused", loop_note=note)
 
 
-def _fused(st: Setup, loop: str, *, compiled, model, sensors, cfg, wire, dl, out, act, tick_log, lead):
+def _fused(st: Setup, loop: str, *, compiled, model, sensors, cfg, wire, dl, out, act, tick_log, lead,
+           refused: str | None = None):
     """(the run's :class:`~fts_mj.fused.FusedLoop` or None, why not or None), as ``loop`` asks.
-    ``compiled``: the run's :class:`~fts_mj.control.compiled.CompiledFollowers`, or None (the
-    law is not the kernel's arithmetic, so the fused loop cannot run it)."""
+    ``compiled``: what the fused loop's law stage runs (the paper's
+    :class:`~fts_mj.control.compiled.CompiledFollowers` or a compiled plug-in law's
+    :class:`~fts_mj.control.runtime.CompiledTick`), or None: the law runs in Python.
+    ``refused``: why numba refused a plug-in law asked to run compiled, or None."""
     if loop == "python":
-        return None, None
-    from fts_mj.fused import FusedLoop, FusedLoopWarning, LawData, fallback_reason
+        return None, refused
+    from fts_mj.control.compiled import TAU, CompiledFollowers
+    from fts_mj.fused import FusedLoop, FusedLoopWarning, LawData, chunk_for, fallback_reason
 
-    impl, moved = controller_path(st.scenario)
-    why = fallback_reason(st, model=model) if moved is None else moved
-    if moved is None and compiled is None and st.scenario.controller.law != "paper":
-        impl = "law runtime"  # a plug-in law in Python: the user chose it, no warning
-        why = (f"controller.law = {st.scenario.controller.law!r} has no compiled fast path (it runs on the "
-               "per-agent law runtime)")
+    impl = st.scenario.controller.implementation
+    why = fallback_reason(st, model=model)
+    if why is None and compiled is None:
+        if refused is None:  # a law in the message form: the user chose Python, no warning
+            impl = "law runtime"
+            why = (f"controller.law = {st.scenario.controller.law!r} is written in the message form (it runs on the "
+                   "per-agent law runtime)")
+        else:
+            why = f"controller.law = {st.scenario.controller.law!r} runs on the Python runtime: {refused}"
     if why is not None:
         if loop == "fused":
             raise ScenarioError(f"the fused loop does not cover this run: {why}")
-        # the reference is slow on purpose, a moved run has its own warning, and an analytic plant
-        # is not MuJoCo at all: only a run that could have been fast hears about it
+        # the reference is slow on purpose and an analytic plant is not MuJoCo at all: only a
+        # run that could have been fast hears about it
         if impl == "compiled" and st.scenario.plant.kind == "mujoco":
             import warnings
 
             warnings.warn(FusedLoopWarning(f"this run takes the Python loop (same numbers, slower), not the fused "
                                            f"loop: {why}"), stacklevel=3)
         return None, why
-    law = LawData(compiled.P, compiled.net, compiled.work, compiled.heard_prev, compiled.ring, tick_log)
+    if isinstance(compiled, CompiledFollowers):
+        law = LawData(compiled.P, compiled.net, compiled.work, compiled.heard_prev, compiled.ring, tick_log,
+                      compiled.work[TAU])
+        chunk = None
+    else:
+        law, chunk = compiled.part, chunk_for(compiled.law.stage, compiled.law.digest)
     return FusedLoop(st, cfg=cfg, wire=wire, dl=dl, law=law, out=out, act=act, lead=lead, sensors=sensors,
-                     model=model), None
+                     model=model, chunk=chunk), None
 
 
 def _trajectory(log: np.ndarray, t: np.ndarray, lead: Leader, e: EdgeList, eb: EdgeList, delivered: np.ndarray,

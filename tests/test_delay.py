@@ -6,7 +6,7 @@ import pytest
 import fts_mj
 from fts_mj.cli import main
 from fts_mj.control.params import LawParams
-from fts_mj.control.reference import ReferenceFollowers
+from fts_mj.control.runtime import paper_reference
 from fts_mj.network.channel import Channel, delay_steps, in_use_table
 from fts_mj.network.links import LinkGate
 from fts_mj.simulation import setup
@@ -39,7 +39,7 @@ def _drive(s, ticks):
     g = st.graph
     n, dof = g.n, 2
     rng = np.random.default_rng(1)
-    ref = ReferenceFollowers(law, g, g, gate, np.zeros((n, dof)))
+    ref = paper_reference(law, g, g, gate, np.zeros((n, dof)))
     xs = rng.normal(size=(ticks, n, dof))
     for k in range(ticks):
         A = rng.normal(size=(n, dof, dof))

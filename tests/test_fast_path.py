@@ -6,7 +6,7 @@ import pytest
 import fts_mj
 from fts_mj.control.compiled import CompiledFollowers
 from fts_mj.control.params import LawParams
-from fts_mj.control.reference import ReferenceFollowers
+from fts_mj.control.runtime import paper_reference
 from fts_mj.network.graph import build_graph, estimator_graph
 
 
@@ -77,7 +77,7 @@ def test_compiled_equals_reference_per_tick(paper, topology, n, variant, gb, dof
         up.clear()
         up.update(up_now)
         if ref is None:
-            ref = ReferenceFollowers(law, g, b, MaskGate(up), vhat)
+            ref = paper_reference(law, g, b, MaskGate(up), vhat)
         tau_ref = ref.torque_at(0.001 * tick, x, xd, M, h, x0, xd0)
         tau = compiled.torque(x, xd, M, h, x0, xd0, mask, bmask)
         assert tau.shape == (n, dof)

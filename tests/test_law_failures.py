@@ -54,10 +54,10 @@ def test_a_law_failing_mid_run_is_named_and_keeps_its_partial_trajectory(laws, n
     np.testing.assert_array_equal(partial.trajectory.x[:n], sound.trajectory.x)
 
 
-def test_a_fast_path_that_exits_is_a_failed_run(laws):
-    exc = failing(laws, "FastExit", **{"controller.implementation": "compiled"})
-    assert "sys.exit(0)" in str(exc) and "fast path" in str(exc) and "t = 0.0000 s" in str(exc)
-    assert exc.result.complete is False
+def test_a_compiled_law_that_raises_is_a_failed_run(laws):
+    exc = failing(laws, "CompiledRaise", **{"controller.implementation": "compiled"})
+    assert "a compiled law raised" in str(exc) and "compiled code" in str(exc) and "t = 0.0000 s" in str(exc)
+    assert "\n" not in str(exc) and exc.result.complete is False
 
 
 def test_what_a_law_is_given_is_read_only(laws):

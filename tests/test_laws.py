@@ -58,8 +58,8 @@ def _masks(rng, g, gb):
                          ids=["analytic", "backward-delta", "G_B!=G"])
 @pytest.mark.parametrize("topology, n, dof", [("ring", 6, 2), ("random", 9, 3)])
 def test_law_on_the_public_interface_equals_its_kernel_per_tick(paper, law_cls, variant, topology, n, dof):
-    """PaperLaw (and LinearLaw) on the generic runtime, one object per follower and every message
-    through the gate, equals the compiled kernel on five ticks of random states, M, h and link
+    """PaperLaw (and LinearLaw, in the array form) on the generic runtime, one object per follower
+    and every message through the gate, equals the compiled kernel (α = u = 1 for linear) on five ticks of random states, M, h and link
     masks (one tick with every link up): τ, v̂, φ, ψ and s to 1e-12 of the torque scale."""
     if "network.estimator_edges" in variant and n != 6:
         variant = {}
@@ -69,8 +69,9 @@ def test_law_on_the_public_interface_equals_its_kernel_per_tick(paper, law_cls, 
     g = build_graph(s.network, seed=s.sim.seed)
     b = estimator_graph(s.network, g, seed=s.sim.seed)
     vhat = rng.normal(size=(n, dof))
-    kernel = law_cls.fast_path(s, None, g.edges, b.edges, vhat)
-    assert isinstance(kernel, CompiledFollowers)
+    # linear is the paper's kernel with α = u = 1: the kernel checks its array form
+    lp = LawParams.from_scenario(s)
+    kernel = CompiledFollowers(lp if law_cls is PaperLaw else lp._replace(alpha=1.0, u=1.0), g.edges, b.edges, vhat)
     up: dict = {}
     runtime = LawRuntime(law_cls, bind_params(law_cls, {}, "test"), s, g, b, MaskGate(up), vhat,
                          LawParams.from_scenario(s).dt)
@@ -215,14 +216,14 @@ AGE_LAW = textwrap.dedent('''
 @pytest.mark.parametrize("law", ["ages", "linear"])
 def test_with_a_delaying_gate_a_law_gets_messages_stamped_with_their_send_time(paper, tmp_path, law):
     """links.delay = constant 5 ms: a plug-in law is handed messages whose t is 5 ms old (logged as
-    law_age); a law with a fast path (linear) runs on the reference runtime instead: the compiled
-    request gives the reference run's trajectory (1e-12), and it differs from the undelayed run."""
+    law_age); a compiled law (linear) reads the delayed data from its payload ring: it gives the
+    reference run's trajectory (1e-12), and it differs from the undelayed run."""
     (tmp_path / "ages.py").write_text(AGE_LAW)
     spec = f"{tmp_path / 'ages.py'}:Ages" if law == "ages" else "linear"
     s = paper.replace({"controller.law": spec, "links.delay": "constant", "links.delay_min": 0.005,
                        "sim.t_final": 0.5, **CONTINUOUS})
-    with pytest.warns(UserWarning):  # the compiled kernel cannot delay: the run says it used the reference
-        r = fts_mj.simulate(s)
+    r = fts_mj.simulate(s)
+    assert r.metrics["loop"] == ("python" if law == "ages" else "fused")
     if law == "ages":
         age = r.trajectory.law["law_age"]
         assert np.allclose(age[100:], 0.005, atol=1e-9)  # every tick after the first 5 ms
@@ -451,18 +452,17 @@ def test_compare_refuses_a_discretization_a_law_lacks_before_running(tmp_path, c
     assert not (tmp_path / "c" / "runs").exists()
 
 
-class _MyPaper(PaperLaw):
-    """A user's variant of the paper's law: its own torque (here 1.5 times the paper's)."""
+def test_a_subclass_that_changes_the_law_does_not_inherit_the_kernel(paper, tmp_path):
+    """The paper's kernel is PaperLaw's arithmetic: PaperLaw by its module path runs on it (the
+    fused loop), a subclass overriding torque() runs its own code on the law runtime."""
+    (tmp_path / "mine.py").write_text("from fts_mj.control.baselines import PaperLaw\n\n"
+                                      "class Mine(PaperLaw):\n"
+                                      "    def torque(self, state, inbox):\n"
+                                      "        return 1.5 * super().torque(state, inbox)\n")
+    s = paper.replace({"sim.t_final": 0.05})
+    from fts_mj.simulation import run, setup
 
-    def torque(self, state, inbox):
-        return 1.5 * super().torque(state, inbox)
-
-
-def test_a_subclass_that_changes_the_law_does_not_inherit_the_kernel(paper):
-    """PaperLaw's compiled fast path is the paper's arithmetic: a subclass overriding torque()
-    (or logging names) must run its own code; one that only changes law_params keeps it."""
-    e = build_graph(paper.network, seed=0).edges
-    vhat0 = np.zeros((paper.network.n_agents, 2))
-    assert _MyPaper.fast_path(paper, None, e, e, vhat0) is None
-    assert isinstance(LinearLaw.fast_path(paper, None, e, e, vhat0), CompiledFollowers)
-    assert isinstance(PaperLaw.fast_path(paper, None, e, e, vhat0), CompiledFollowers)
+    assert run(setup(s.replace({"controller.law": "fts_mj.control.baselines:PaperLaw"}))).loop == "fused"
+    mine = run(setup(s.replace({"controller.law": f"{tmp_path / 'mine.py'}:Mine"})))
+    assert mine.loop == "python" and "message form" in mine.loop_note
+    np.testing.assert_allclose(mine.trajectory.tau[0], 1.5 * run(setup(s)).trajectory.tau[0], rtol=1e-12)

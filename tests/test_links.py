@@ -5,7 +5,7 @@ import pytest
 import fts_mj
 from fts_mj.control.compiled import CompiledFollowers
 from fts_mj.control.params import LawParams
-from fts_mj.control.reference import ReferenceFollowers
+from fts_mj.control.runtime import paper_reference
 from fts_mj.errors import FtsMjError
 from fts_mj.network.graph import build_graph
 from fts_mj.network.links import LinkGate, bursts, link_uniforms, losses
@@ -103,7 +103,7 @@ def test_same_seed_same_drops_on_both_paths(paper):
     n, dof = g.n, 2
     rng = np.random.default_rng(5)
     vhat = rng.normal(size=(n, dof))
-    ref = ReferenceFollowers(law, g, g, gate, vhat)
+    ref = paper_reference(law, g, g, gate, vhat)
     comp = CompiledFollowers(law, g.edges, g.edges, vhat)
     differ = 0
     for k in range(40):

@@ -57,17 +57,16 @@ def test_gate_delivers_nothing_during_rest(paper):
 def test_agents_receive_exactly_their_neighbours(paper):
     """Through the reference agents: during rest no inbox at all, else exactly G's neighbours."""
     from fts_mj.control.params import LawParams
-    from fts_mj.control.reference import ReferenceFollowers
+    from fts_mj.control.runtime import paper_reference
     from fts_mj.simulation import setup
 
     st = setup(paper)
-    ad = ReferenceFollowers(LawParams.from_scenario(paper), st.graph, st.estimator_graph, st.gate, st.vhat_init)
+    ad = paper_reference(LawParams.from_scenario(paper), st.graph, st.estimator_graph, st.gate, st.vhat_init)
     x, xd = st.x_init, st.xd_init
     M = np.tile(np.eye(2), (4, 1, 1))
     expected = {1: {0, 2, 4}, 2: {1, 3}, 3: {2, 4}, 4: {1, 3}}
     ad.torque_at(0.1, x, xd, M, np.zeros((4, 2)), np.zeros(2), np.array([0.2, 0.3]))
-    assert {i: {m.sender for m in box} for i, box in ad.last_inbox.items()} == expected
+    assert {i: {m.sender for m in box} for i, box in ad.last_inbox[0].items()} == expected
     ad.torque_at(1.0, x, xd, M, np.zeros((4, 2)), np.zeros(2), np.array([0.2, 0.3]))
-    assert ad.last_inbox == {}
-    for agent in ad.agents:
-        assert np.all(agent.phi == 0) and np.all(agent.psi == 0)
+    assert ad.last_inbox == [{}, {}]
+    assert np.all(ad.phi == 0) and np.all(ad.psi == 0)

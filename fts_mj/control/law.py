@@ -1,17 +1,21 @@
-"""The public law interface: write a follower's controller as one :class:`Law` subclass.
+"""The public law interface: write a follower's controller as one :class:`ArrayLaw` (or :class:`Law`) subclass.
 
-One object per follower. It sees its own state only (:class:`State`: t, dt, x, ẋ, its M and
-h = C ẋ + G) and, of the others, only what the gate delivered to it. A tick has one or two
-exchanges (:attr:`Law.exchanges`, each over G, G_B or both); in exchange k every follower's
-:meth:`Law.send` says what it sends to the followers that listen to it, the leader's
-:meth:`Law.leader_send` what the leader sends; then :meth:`Law.torque` returns the torque.
-Named extra quantities (:attr:`Law.log`) land in ``trajectory.npz`` as ``law_<name>``,
-parameters come from the scenario's ``[controller.params]`` table (:attr:`Law.params`).
+A follower sees its own state only (x, ẋ, its M and h = C ẋ + G) and, of the others, only what
+the gate delivered to it. A tick has one or two exchanges (:attr:`Law.exchanges`, each over G,
+G_B or both); in exchange k every follower says what it sends to the followers that listen to
+it, the leader what the leader sends; then the law returns the torque. Parameters come from
+the scenario's ``[controller.params]`` table (:attr:`Law.params`); named quantities
+(:attr:`Law.log`) land in ``trajectory.npz`` as ``law_<name>``.
 
-A law that supplies :meth:`Law.fast_path` (an object with the compiled kernel's ``tick``) runs
-on it when ``controller.implementation = "compiled"``; otherwise, and always with
-``"reference"``, it runs on :class:`fts_mj.control.runtime.LawRuntime`, which routes every
-message through :func:`fts_mj.network.gate.route`.
+Two forms:
+
+- :class:`ArrayLaw`, the array form: ``send`` and ``torque`` are plain functions over numpy
+  arrays (the follower's own state, its memory rows, the inbox as fixed-size arrays per
+  neighbour slot, the parameters as numbers). The testbed compiles them with numba and runs
+  them inside the compiled step (:mod:`fts_mj.control.plugin`); where numba refuses them, the
+  same functions run on the Python runtime and the run says why in one line.
+- :class:`Law`, the message form: one object per follower, ``send``/``torque`` over lists of
+  :class:`Message`; it always runs on the Python runtime (:mod:`fts_mj.control.runtime`).
 
 ``controller.law`` names a law: a shipped one (:data:`SHIPPED`), ``path/to/file.py:Class`` or
 ``package.module:Class`` (:func:`resolve_law`). Every way it can fail is a one-line
@@ -19,6 +23,7 @@ message through :func:`fts_mj.network.gate.route`.
 """
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import inspect
@@ -34,7 +39,7 @@ import numpy as np
 from fts_mj.errors import LawError
 from fts_mj.network.gate import LEADER, Message
 
-__all__ = ["Law", "Param", "Exchange", "AgentInfo", "State", "Message", "LEADER", "resolve_law", "bind_params",
+__all__ = ["Law", "ArrayLaw", "Param", "Exchange", "AgentInfo", "State", "Message", "LEADER", "resolve_law", "bind_params",
            "SHIPPED"]
 
 # the laws shipped with the testbed, by their controller.law name: "module:Class" in fts_mj.control
@@ -56,6 +61,8 @@ class Exchange:
 
     graph: GraphName = "G"
     name: str = ""  # for messages and the README only
+    # the array form (ArrayLaw): the names of the payload's fields, each (dof,) floats, in order
+    payload: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -120,7 +127,7 @@ class Law:
     - ``name``: how messages name the law (default: the class name).
 
     Methods: :meth:`send` (every exchange), :meth:`torque`; optional :meth:`setup`,
-    :meth:`leader_send`, :meth:`fast_path`. An inbox is a list of :class:`Message` with
+    :meth:`leader_send`. An inbox is a list of :class:`Message` with
     ``sender`` (0 the leader), ``t`` (the send time [s]: with a delaying gate it may be earlier
     than now) and ``payload`` (whatever the sender's :meth:`send` returned, copied and frozen).
     A payload of None sends nothing."""
@@ -157,12 +164,70 @@ class Law:
         exchange k; advance the law's own memory (estimators) here."""
         raise NotImplementedError
 
+
+class ArrayLaw(Law):
+    """Base class of a law in the array form; subclass it and write two static functions over
+    numpy arrays. The testbed compiles them with numba (``numba.njit``) and runs them inside
+    the compiled step; where numba refuses them they run, unchanged, on the Python runtime
+    (the run's ``loop_note`` and a :class:`~fts_mj.fused.FusedLoopWarning` say why, in one line).
+
+    Class attributes to set (besides ``params``, ``log`` and ``name`` as for :class:`Law`):
+
+    - ``exchanges``: one or two :class:`Exchange`, each with ``payload``: the names of what it
+      carries, each field (dof,) floats, e.g. ``Exchange("G", payload=("x", "xd"))``.
+      A second exchange is compiled over ``"G"`` only.
+    - ``memory``: names of the law's per-follower state rows, each (dof,) floats, zeros at the
+      start unless :meth:`initial` says otherwise; ``log`` names rows of it. Rows named
+      ``vhat``, ``phi``, ``psi``, ``s`` fill the trajectory's columns of those names.
+
+    The functions (``@staticmethod``, no ``self``; numbers and arrays only):
+
+    - ``send(k, me, mem, inbox, p, out)``: fill ``out`` (fields of exchange k, dof) with what
+      this follower sends in exchange k (0-based); ``inbox[j]`` for j < k holds what exchange j
+      delivered. May update ``mem``.
+    - ``torque(me, mem, inbox, p)``: return the torque (dof,) [N m]; update ``mem`` (estimators).
+
+    ``me`` (:class:`fts_mj.control.plugin.Own`): ``t`` [s], ``dt`` [s] the control period, ``id``
+    (1..N), ``x`` (dof,) [rad], ``xd`` (dof,) [rad/s], ``M`` (dof, dof) [kg m²], ``h`` = C ẋ + G
+    (dof,) [N m]. ``mem`` (len(memory), dof): the rows of ``memory``, in order. ``inbox[k]``
+    (:class:`fts_mj.control.plugin.Inbox`): per neighbour slot d (the senders of exchange k's
+    graph in id order, 0 the leader; D slots, padded with unused ones): ``payload[d, f]`` (dof,)
+    field f, ``a[d]`` a_ij of G, ``b[d]`` b_ij of G_B (0 where the sender is not a neighbour in
+    that graph), ``used[d]`` the data of that link is in use this tick (delivered, or held or
+    delayed by the channel), ``age[d]`` [s] how old it is (NaN unused), ``sender[d]``.
+    ``p``: the parameters by name (``p.kp``), numbers.
+
+    Optional: ``leader_send(k, t, x0, xd0, p, out)`` (static; default: a field named ``x`` gets
+    x0, ``xd`` and ``vhat`` get ẋ0, any other 0), and the class methods :meth:`initial` and
+    :meth:`constants`, which run once in Python."""
+
+    memory: ClassVar[tuple[str, ...]] = ()
+    leader_send = None  # the default leader (see the class docstring), or a static function
+
+    def __init__(self, agent: AgentInfo, params: SimpleNamespace):
+        raise TypeError(f"{type(self).__name__} is an ArrayLaw: the testbed runs its static functions, "
+                        "it is not instantiated per follower")
+
+    @staticmethod
+    def send(k, me, mem, inbox, p, out):
+        """Fill ``out`` (fields, dof) with this follower's payload of exchange k."""
+        raise NotImplementedError
+
+    @staticmethod
+    def torque(me, mem, inbox, p):
+        """The torque (dof,) [N m] from this tick's inbox; update ``mem``."""
+        raise NotImplementedError
+
     @classmethod
-    def fast_path(cls, scenario, params: SimpleNamespace, edges, estimator_edges, vhat0: np.ndarray):
-        """A compiled replacement for all followers at once, or None (the default: the reference
-        runtime). It must offer ``tick(xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log,
-        row, smask)`` -> max |τ| and ``tau`` (N, dof) as :class:`fts_mj.control.compiled.CompiledFollowers`."""
-        return None
+    def initial(cls, agent: AgentInfo, p) -> np.ndarray:
+        """The memory rows (len(memory), dof) at the start (Python, once per follower): zeros."""
+        return np.zeros((len(cls.memory), agent.dof))
+
+    @classmethod
+    def constants(cls, scenario, p: SimpleNamespace) -> SimpleNamespace:
+        """The parameters the functions get as ``p`` (Python, once per run): the checked
+        ``[controller.params]``; a law may add numbers read from the scenario (its [gains])."""
+        return p
 
 
 # -- resolving controller.law -------------------------------------------------------------------
@@ -217,7 +282,9 @@ def _import_file(path: str, where: str):
     key = (str(p.resolve()), st.st_mtime_ns, st.st_size)
     if key in _FILE_MODULES:
         return _FILE_MODULES[key]
-    name = f"fts_mj_law_{abs(hash(key[0])):x}"
+    # a name fixed by the path (not hash(), drawn per process): numba's disk cache of a compiled
+    # law names the module its functions' globals live in, and imports it by that name
+    name = f"fts_mj_law_{hashlib.sha256(key[0].encode()).hexdigest()[:16]}"
     spec = importlib.util.spec_from_file_location(name, p.resolve())
     if spec is None or spec.loader is None:
         raise LawError(f"{where}: {path!r} cannot be imported as a Python file")
@@ -237,7 +304,10 @@ def check_interface(cls, where: str) -> None:
     torque(), with one or two valid exchanges, a params table and log names that are identifiers."""
     if not inspect.isclass(cls) or not issubclass(cls, Law):
         raise LawError(f"{where}: {getattr(cls, '__name__', repr(cls))} is not a law: subclass fts_mj.control.law.Law")
-    missing = [m for m in ("send", "torque") if getattr(cls, m) is getattr(Law, m)]
+    if issubclass(cls, ArrayLaw):
+        _check_array_law(cls, where)
+    base = ArrayLaw if issubclass(cls, ArrayLaw) else Law
+    missing = [m for m in ("send", "torque") if getattr(cls, m) is getattr(base, m)]
     if missing:
         raise LawError(f"{where}: {cls.__name__} does not meet the law interface: it lacks "
                        f"{' and '.join(m + '()' for m in missing)}")
@@ -253,6 +323,35 @@ def check_interface(cls, where: str) -> None:
     if not isinstance(log, tuple) or not all(isinstance(n, str) and n.isidentifier() for n in log) \
             or len(set(log)) != len(log):
         raise LawError(f"{where}: {cls.__name__}.log must be a tuple of distinct attribute names, got {log!r}")
+
+
+def _check_array_law(cls, where: str) -> None:
+    """An :class:`ArrayLaw`'s declarations: send/torque static, every exchange a payload of
+    identifiers, memory rows distinct identifiers, log names among them."""
+    for m in ("send", "torque"):
+        if not isinstance(inspect.getattr_static(cls, m), staticmethod):
+            raise LawError(f"{where}: {cls.__name__}.{m} must be a @staticmethod (an ArrayLaw's functions take "
+                           "arrays, not self)")
+    lead = inspect.getattr_static(cls, "leader_send")
+    if lead is not None and not isinstance(lead, staticmethod):
+        raise LawError(f"{where}: {cls.__name__}.leader_send must be a @staticmethod leader_send(k, t, x0, xd0, p, "
+                       "out), or left out")
+    ex = cls.exchanges
+    if isinstance(ex, tuple):
+        for k, e in enumerate(ex):
+            pl = getattr(e, "payload", ())
+            if not isinstance(pl, tuple) or not pl or not all(isinstance(n, str) and n.isidentifier() for n in pl):
+                raise LawError(f"{where}: {cls.__name__}.exchanges[{k}] needs payload=(names of its fields, e.g. "
+                               f"'x', 'xd'), got {pl!r}")
+    mem = cls.memory
+    if not isinstance(mem, tuple) or not all(isinstance(n, str) and n.isidentifier() for n in mem) \
+            or len(set(mem)) != len(mem):
+        raise LawError(f"{where}: {cls.__name__}.memory must be a tuple of distinct names, got {mem!r}")
+    if isinstance(cls.log, tuple):
+        extra = [n for n in cls.log if n not in mem]
+        if extra:
+            raise LawError(f"{where}: {cls.__name__}.log names {', '.join(map(repr, extra))}, not rows of its memory "
+                           f"{mem!r}")
 
 
 def law_name(cls) -> str:

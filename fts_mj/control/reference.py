@@ -1,4 +1,7 @@
-"""One follower's controller, written plainly: the reference the compiled path must equal.
+"""One follower's controller of the paper's law, written plainly: the reference the compiled kernel must equal.
+
+It runs as :class:`fts_mj.control.baselines.PaperLaw` on the per-agent law runtime
+(:func:`fts_mj.control.runtime.paper_reference`), the one Python runtime of every law.
 
 The agent sees only its own state (x_i, x_i', its M_i and C_i x_i' + G_i) and the messages the
 gate delivered to it. A control tick has two exchanges, so that psi_i (17) uses the
@@ -19,7 +22,7 @@ import numpy as np
 from fts_mj.control.implicit import solve
 from fts_mj.control.params import Discretization, LawParams, PhiDot
 from fts_mj.control.sig import dsig, sig
-from fts_mj.network.gate import LEADER, Gate, Message, route
+from fts_mj.network.gate import Message
 
 
 @dataclass(frozen=True)
@@ -58,15 +61,6 @@ class FollowerAgent:
         self.s = np.zeros(k)
         self.psi = np.zeros(k)
 
-    @property
-    def contacts(self) -> set[int]:
-        """Nodes this agent listens to (G and G_B neighbours)."""
-        return set(self.weights) | set(self.estimator_weights)
-
-    def state_message(self, receiver: int, t: float, x: np.ndarray, xd: np.ndarray) -> Message:
-        """Exchange 1: this agent's x (dof,) [rad], ẋ (dof,) [rad/s] and v̂ (dof,) [rad/s], sent at t [s]."""
-        return Message(self.id, receiver, t, StatePayload(np.array(x), np.array(xd), self.vhat.copy()))
-
     def virtual_error(self, x: np.ndarray, xd: np.ndarray, inbox: list[Message]) -> np.ndarray:
         """phi_i (16), phi_i' and s_i (18) from the delivered state messages."""
         law = self.law
@@ -98,10 +92,6 @@ class FollowerAgent:
         self._x = np.array(x, dtype=float)  # own position, for the implicit phi
         self.s = xd - self.vhat - phi
         return self.s
-
-    def s_message(self, receiver: int, t: float) -> Message:
-        """Exchange 2: this tick's s_i (dof,) of (18)."""
-        return Message(self.id, receiver, t, SPayload(self.s.copy()))
 
     def torque(self, xd: np.ndarray, M: np.ndarray, h: np.ndarray, inbox: list[Message]) -> np.ndarray:
         """psi_i (17), tau_i (25) [N m] (dof,), then one Euler step of the estimator (19).
@@ -166,72 +156,3 @@ class FollowerAgent:
         self.phi_dot = (phi_next - self.phi) / dt  # the increment of phi the step applies
         self.vhat = vnext
         return M @ v + h
-
-
-def leader_state_message(receiver: int, t: float, x0: np.ndarray, xd0: np.ndarray) -> Message:
-    """The leader's exchange-1 message: x0, ẋ0, and ẋ0 in place of an estimate."""
-    return Message(LEADER, receiver, t, StatePayload(np.array(x0), np.array(xd0), np.array(xd0)))
-
-
-def leader_s_message(receiver: int, t: float, dof: int = 2) -> Message:
-    """The leader's exchange-2 message: s_0 = 0, (dof,)."""
-    return Message(LEADER, receiver, t, SPayload(np.zeros(dof)))
-
-
-class ReferenceFollowers:
-    """Every follower as its own :class:`FollowerAgent`, each message routed through ``gate``.
-
-    ``graph`` is G, ``estimator_graph`` G_B (objects with ``n``, ``neighbours(i)`` and
-    ``weight(i, j)``, as :class:`fts_mj.network.graph.Graph`); ``vhat0`` is (N, dof)."""
-
-    def __init__(self, law: LawParams, graph, estimator_graph, gate: Gate, vhat0: np.ndarray):
-        self.gate = gate
-        self.agents = []
-        for i in range(1, graph.n + 1):
-            w = {j: graph.weight(i, j) for j in [0, *graph.neighbours(i)] if graph.weight(i, j) > 0}
-            wb = {j: estimator_graph.weight(i, j) for j in [0, *estimator_graph.neighbours(i)]
-                  if estimator_graph.weight(i, j) > 0}
-            self.agents.append(FollowerAgent(i, law, weights=w, estimator_weights=wb, vhat0=vhat0[i - 1]))
-        self.last_inbox: dict[int, list] = {}
-
-    def _stack(self, name: str) -> np.ndarray:
-        return np.array([getattr(a, name) for a in self.agents])
-
-    vhat = property(lambda self: self._stack("vhat"))
-    phi = property(lambda self: self._stack("phi"))
-    phi_dot = property(lambda self: self._stack("phi_dot"))
-    psi = property(lambda self: self._stack("psi"))
-    s = property(lambda self: self._stack("s"))
-
-    def exchange_states(self, t: float, x: np.ndarray, xd: np.ndarray, x0: np.ndarray, xd0: np.ndarray) -> np.ndarray:
-        """Exchange 1 at time t [s]: every agent's φ (16) and s (18), returned as s (N, dof).
-
-        ``x``, ``xd`` (N, dof) [rad], [rad/s]; the leader's ``x0``, ``xd0`` (dof,)."""
-        agents = self.agents
-        msgs = []
-        for ag in agents:
-            for j in ag.contacts:
-                if j == LEADER:
-                    msgs.append(leader_state_message(ag.id, t, x0, xd0))
-                else:
-                    msgs.append(agents[j - 1].state_message(ag.id, t, x[j - 1], xd[j - 1]))
-        inbox = route(self.gate, msgs)
-        self.last_inbox = inbox
-        for ag in agents:
-            ag.virtual_error(x[ag.id - 1], xd[ag.id - 1], inbox.get(ag.id, []))
-        return self.s
-
-    def torque_at(self, t: float, x: np.ndarray, xd: np.ndarray, M: np.ndarray, h: np.ndarray,
-                  x0: np.ndarray, xd0: np.ndarray) -> np.ndarray:
-        """One control tick at time t [s]: both exchanges, then the torques (N, dof) [N m].
-
-        ``M`` (N, dof, dof), ``h`` = C ẋ + G (N, dof); advances every estimator by one step."""
-        self.exchange_states(t, x, xd, x0, xd0)
-        agents = self.agents
-        msgs = []
-        for ag in agents:
-            for j in ag.weights:
-                msgs.append(leader_s_message(ag.id, t, ag.dof) if j == LEADER else agents[j - 1].s_message(ag.id, t))
-        inbox_s = route(self.gate, msgs, exchange=1)
-        return np.array([ag.torque(xd[ag.id - 1], M[ag.id - 1], h[ag.id - 1], inbox_s.get(ag.id, []))
-                         for ag in agents])

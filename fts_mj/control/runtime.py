@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fts_mj.control.law import (AgentInfo, Law, State, _one_line, bind_params, check_discretization,
+from fts_mj.control.law import (AgentInfo, ArrayLaw, Law, State, _one_line, bind_params, check_discretization,
                                 frozen_payload, law_name, resolve_law)
 from fts_mj.errors import FtsMjError, LawError
 from fts_mj.network.gate import LEADER, Gate, Message, route
@@ -39,6 +39,7 @@ class LawRuntime:
         self.agents: list[Law] = []
         self.listen: list[list[list[int]]] = []  # [exchange][receiver index] -> senders, in id order
         per_graph = {}
+        infos = []
         for i in range(1, graph.n + 1):
             w = {j: graph.weight(i, j) for j in [0, *graph.neighbours(i)] if graph.weight(i, j) > 0}
             wb = {j: estimator_graph.weight(i, j) for j in [0, *estimator_graph.neighbours(i)]
@@ -46,9 +47,18 @@ class LawRuntime:
             per_graph.setdefault("G", []).append(sorted(w))
             per_graph.setdefault("G_B", []).append(sorted(wb))
             per_graph.setdefault("G+G_B", []).append(sorted(set(w) | set(wb)))
-            info = AgentInfo(i, self.dof, dt, w, wb, vhat0[i - 1].copy(), scenario)
-            self.agents.append(self._call(i, 0.0, "__init__", law_cls, info, params))
+            infos.append(AgentInfo(i, self.dof, dt, w, wb, vhat0[i - 1].copy(), scenario))
         self.listen = [per_graph[e.graph] for e in law_cls.exchanges]
+        if issubclass(law_cls, ArrayLaw):  # its functions over arrays, behind the message interface
+            from fts_mj.control.plugin import ArrayAgent, leader_payload
+
+            p = array_params(law_cls, scenario, params)
+            width = tuple(max([1] + [len(s) for s in ls]) for ls in self.listen)
+            self.agents = [self._call(a.id, 0.0, "initial", ArrayAgent, law_cls, a, p, width) for a in infos]
+            self._leader = lambda k, t, x0, xd0: leader_payload(law_cls, k, t, x0, xd0, p)
+        else:
+            self.agents = [self._call(a.id, 0.0, "__init__", law_cls, a, params) for a in infos]
+            self._leader = lambda k, t, x0, xd0: law_cls.leader_send(k, t, x0, xd0, params)
         self.log_names = tuple(law_cls.log)
         self.extras = np.zeros((self.n, len(self.log_names), self.dof)) if self.log_names else None
         self.last_inbox: list[dict[int, list[Message]]] = []
@@ -94,8 +104,7 @@ class LawRuntime:
         for k in range(len(self.cls.exchanges)):
             sent = [frozen_payload(self._call(ag.agent.id, t, "send", ag.send, k, states[n], inbox[n]))
                     for n, ag in enumerate(agents)]
-            lead = frozen_payload(self._call(0, t, "leader_send", self.cls.leader_send, k, t, x0.copy(), xd0.copy(),
-                                             self.params))
+            lead = frozen_payload(self._call(0, t, "leader_send", self._leader, k, t, x0.copy(), xd0.copy()))
             msgs = []
             for n, senders in enumerate(self.listen[k]):
                 for j in senders:
@@ -153,9 +162,11 @@ def _numeric(v) -> bool:
 
 
 class LawTick:
-    """A plug-in law as the loop's controller: ``__call__`` has the compiled kernel's tick
-    arguments and returns max |τ| [N m] (NaN when not finite); :attr:`tau` (N, dof) the last
-    torques; :attr:`extras` (N, len(log_names), dof) the last tick's logged quantities, or None."""
+    """A law on the Python runtime as the loop's controller: ``__call__(t, src, dl, x0, xd0, log,
+    row)`` returns max |τ| [N m] (NaN when not finite); :attr:`tau` (N, dof) the last torques;
+    :attr:`extras` (N, len(log_names), dof) the last tick's logged quantities, or None. The
+    runtime routes every message through the gate itself: the deliveries ``dl`` are the loop's
+    to log, not the law's to read."""
 
     def __init__(self, runtime: LawRuntime):
         self.runtime = runtime
@@ -171,10 +182,11 @@ class LawTick:
         return tuple(name for name in STANDARD[1:]
                      if all(getattr(ag, name, None) is None for ag in self.runtime.agents))
 
-    def __call__(self, t, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask=None):
-        """One tick from the plant's flat buffers (the masks are only logged by the loop). A law's
-        failure (:class:`LawError`) is kept in :attr:`failure` and returned as a NaN peak: the loop
-        then stops as for a divergence, and the trajectory up to this tick is kept."""
+    def __call__(self, t, src, dl, x0, xd0, log, row):
+        """One tick from the step's buffers ``src`` = (xs, vs, Ms, hs, qidx, didx, Midx). A law's
+        failure (:class:`LawError`) is kept in :attr:`failure` and returned as a NaN peak: the
+        loop then stops as for a divergence, and the trajectory up to this tick is kept."""
+        xs, vs, Ms, hs, qidx, didx, Midx = src
         x, xd, M, h = xs[qidx], vs[didx], Ms[Midx], hs[didx]
         r = self.runtime
         vhat = r.vhat
@@ -189,55 +201,126 @@ class LawTick:
         return np.abs(tau).max() if np.isfinite(tau).all() else np.nan
 
 
-class FastTick:
-    """A law's own compiled path (:meth:`Law.fast_path`) as the loop's controller."""
+class KernelTick:
+    """The paper's compiled kernel (:class:`fts_mj.control.compiled.CompiledFollowers`) as the
+    loop's controller; it reads the deliveries ``dl`` and its payload ring."""
 
-    def __init__(self, fast, where: str = "controller.law"):
-        self.fast = fast
-        self.extras = None
-        self.log_names = ()
-        self.where = where
-        self.failure: LawError | None = None
+    failure = None
+    absent = ()
+    extras = None
+    log_names = ()
 
-    def __call__(self, t, *a):
-        """The fast path's ``tick`` (without t); a failure of it is kept in :attr:`failure` and
-        returned as a NaN peak, as :class:`LawTick` does."""
+    def __init__(self, kernel):
+        from fts_mj.control.compiled import TAU
+
+        self.kernel = kernel
+        self.tau = kernel.work[TAU]  # a view: always the last tick's
+
+    def __call__(self, t, src, dl, x0, xd0, log, row):
+        """:meth:`~fts_mj.control.compiled.CompiledFollowers.step`; returns max |τ| [N m]."""
+        return self.kernel.step(src, dl, x0, xd0, log, row)
+
+
+class CompiledTick:
+    """A compiled plug-in law (:class:`fts_mj.control.plugin.CompiledLaw`) as the loop's
+    controller: its stage on its :class:`~fts_mj.control.plugin.PlugIn` part ``part``, which the
+    fused loop runs as well."""
+
+    def __init__(self, law, part):
+        self.law, self.part = law, part
+        self.tau = part.tau
+        self.log_names = tuple(law.cls.log)
+        self.extras = part.extras if self.log_names else None
+        self.extra_log = part.extra_log if self.log_names else None
+        self.absent = tuple(name for name in STANDARD[1:] if name not in law.cls.memory)
+
+    def __call__(self, t, src, dl, x0, xd0, log, row):
+        """The stage at t [s] (it writes the run's tick row itself); returns max |τ| [N m], NaN
+        when the law's code raised (then :attr:`failure` says so)."""
         try:
-            return self.fast.tick(*a)
+            return self.law.stage(src, dl, x0, xd0, self.part, t)
         except FtsMjError:
             raise
-        except (Exception, SystemExit) as exc:
-            self.failure = LawError(f"{self.where}: its fast path's tick raised at t = {t:.4f} s: {_one_line(exc)}")
+        except Exception as exc:
+            self.raised(exc)
             return np.nan
 
     @property
-    def tau(self) -> np.ndarray:
-        """(N, dof) [N m] the last torques (NaN after a failed tick: no torque came)."""
-        tau = self.fast.tau
-        return tau if self.failure is None else np.full(np.shape(tau), np.nan)
+    def time(self) -> float:
+        """t [s] of the last tick the stage began."""
+        return float(self.part.ring_t.max(initial=0.0))
+
+    def raised(self, exc: BaseException) -> None:
+        """Keep ``exc``, raised by the law's compiled code at the last tick, as :attr:`failure`."""
+        self._raised = LawError(f"{self.law.where}: {law_name(self.law.cls)}'s compiled code raised at "
+                                f"t = {self.time:.4f} s: {_one_line(exc)}")
+
+    _raised: LawError | None = None
+
+    @property
+    def failure(self) -> LawError | None:
+        """Why the law stopped the run (it raised; a wrong shape, a non-finite torque from a
+        finite state), or None."""
+        return self._raised or self.law.failure(self.part, self.time)
 
 
-def plug_in_controller(scenario, graph, estimator_graph, gate, vhat0, law_params, *,
-                       implementation: str | None = None):
-    """(tick, last_tau, warm_up) of ``controller.law`` for the simulation loop: the law's fast
-    path when it has one and the run is compiled, else :class:`LawRuntime`. ``law_params`` is the
-    scenario's :class:`~fts_mj.control.params.LawParams` (its dt is the control period);
-    ``implementation`` the one the run uses ("compiled" or "reference"; None:
-    ``controller.implementation``), "reference" when the gate delays or holds messages."""
+def array_params(cls, scenario, params):
+    """The ``p`` an :class:`~fts_mj.control.law.ArrayLaw`'s functions get: its
+    :meth:`~fts_mj.control.law.ArrayLaw.constants` as a named tuple."""
+    from fts_mj.control.plugin import params_type
+
+    ns = cls.constants(scenario, params)
+    return params_type(cls, ns)(**vars(ns))
+
+
+def law_controller(scenario, graph, estimator_graph, gate, vhat0, dt: float, *, implementation: str, depth: int = 1,
+                   rows: int = 1, tick_log=None):
+    """(controller, note) of ``controller.law``: an :class:`~fts_mj.control.law.ArrayLaw`
+    compiled (:class:`CompiledTick`) when ``implementation`` is "compiled" and numba accepts
+    it, else the law on :class:`LawRuntime` (:class:`LawTick`); ``note`` why numba refused it,
+    or None. ``dt`` [s] the control period, ``depth``/``rows``/``tick_log`` as
+    :func:`fts_mj.simulation.make_controller`."""
     spec = scenario.controller.law
+    where = f"controller.law = {spec!r}"
     cls = resolve_law(spec)
-    params = bind_params(cls, scenario.controller.params, f"controller.law = {spec!r}")
+    params = bind_params(cls, scenario.controller.params, where)
     check_discretization(cls, spec, scenario.controller.discretization)
-    if (implementation or scenario.controller.implementation) == "compiled":
-        where = f"controller.law = {spec!r}"
-        try:  # a copy of vhat0: a fast path that keeps it as its state must not change the run's
-            fast = cls.fast_path(scenario, params, graph.edges, estimator_graph.edges, np.array(vhat0, dtype=float))
+    note = None
+    if implementation == "compiled" and issubclass(cls, ArrayLaw):
+        from fts_mj.control.plugin import CompiledLaw
+        from fts_mj.network.delivery import new_delivery
+
+        vhat0 = np.asarray(vhat0, dtype=float)
+        n, dof = vhat0.shape
+        try:
+            law = CompiledLaw(cls, cls.constants(scenario, params), spec)
+            part = None if law.refused else law.part(graph, estimator_graph, vhat0, dt, depth=depth, rows=rows,
+                                                     tick_log=np.zeros((1, 7, n, dof)) if tick_log is None else tick_log,
+                                                     scenario=scenario)
         except FtsMjError:
             raise
         except (Exception, SystemExit) as exc:
-            raise LawError(f"{where}: {law_name(cls)}.fast_path() raised {_one_line(exc)}") from None
-        if fast is not None:
-            ctrl = FastTick(fast, where)
-            return ctrl, (lambda: ctrl.tau), None
-    ctrl = LawTick(LawRuntime(cls, params, scenario, graph, estimator_graph, gate, vhat0, law_params.dt, spec=spec))
-    return ctrl, (lambda: ctrl.tau), None
+            raise LawError(f"{where}: setting up {law_name(cls)} raised {_one_line(exc)}") from None
+        if part is not None:
+            eye = np.arange(n * dof, dtype=np.int64).reshape(n, dof)
+            src = (np.zeros(n * dof), np.zeros(n * dof), np.zeros(n * dof * dof), np.zeros(n * dof), eye, eye,
+                   np.arange(n * dof * dof, dtype=np.int64).reshape(n, dof, dof))
+            probe = (src, new_delivery(len(graph.edges), len(estimator_graph.edges)), np.zeros(dof), np.zeros(dof),
+                     part, 0.0)
+            if law.check(probe) is None:
+                return CompiledTick(law, part), None
+        note = law.refused
+    return LawTick(LawRuntime(cls, params, scenario, graph, estimator_graph, gate, vhat0, dt, spec=spec)), note
+
+
+def paper_reference(law, graph, estimator_graph, gate, vhat0: np.ndarray) -> LawRuntime:
+    """The paper's law on the per-agent runtime: every follower a
+    :class:`~fts_mj.control.baselines.PaperLaw` with the constants ``law``
+    (:class:`~fts_mj.control.params.LawParams`), every message through ``gate``. The
+    independent check of the compiled kernel (:mod:`fts_mj.control.compiled`)."""
+    from types import SimpleNamespace
+
+    from fts_mj.control.baselines import PaperLaw
+
+    return LawRuntime(PaperLaw, SimpleNamespace(law=law), None, graph, estimator_graph, gate, vhat0, law.dt,
+                      spec="paper")

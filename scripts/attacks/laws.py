@@ -2,13 +2,13 @@
 
 Each is a linear PD consensus (a sound law) until then: ``Exit0`` / ``Exit3`` call
 ``sys.exit``, ``Raise`` raises, ``NaNTorque`` returns NaN, ``NaNVhat`` sets a NaN estimate;
-``Write`` writes 99 into the state it is given at every tick; ``FastExit``'s compiled fast
-path calls ``sys.exit`` on its first tick."""
+``Write`` writes 99 into the state it is given at every tick; ``CompiledRaise`` (the array
+form, compiled) raises on its first tick."""
 import sys
 
 import numpy as np
 
-from fts_mj.control.law import Law
+from fts_mj.control.law import ArrayLaw, Exchange, Law
 
 
 class Base(Law):
@@ -64,14 +64,18 @@ class Write(Base):
         return super().torque(state, inbox)
 
 
-class Exiting:
-    tau = np.zeros((4, 2))  # the paper's 4 two-link arms
+class CompiledRaise(ArrayLaw):
+    """A law in the array form whose compiled torque raises at its first tick."""
 
-    def tick(self, *a):
-        sys.exit(0)
+    exchanges = (Exchange("G", payload=("x", "xd")),)
 
+    @staticmethod
+    def send(k, me, mem, inbox, p, out):
+        out[0] = me.x
+        out[1] = me.xd
 
-class FastExit(Base):
-    @classmethod
-    def fast_path(cls, scenario, params, edges, estimator_edges, vhat0):
-        return Exiting()
+    @staticmethod
+    def torque(me, mem, inbox, p):
+        if me.t >= 0.0:
+            raise ValueError("a compiled law raised")
+        return me.h
