@@ -15,31 +15,35 @@ the arm coasts at its own velocity.
 """
 import numpy as np
 
-from fts_mj.control.law import Exchange, Law, Param
+from fts_mj.control.law import ArrayLaw, Exchange, Param
+
+X, XD = 0, 1  # the fields of the exchange's payload, in the order it declares them
+U = 0  # the rows of the law's memory, in the order it declares them
 
 
-class SaturatedPD(Law):
+class SaturatedPD(ArrayLaw):
     """PD consensus with the leader, its acceleration command clipped to +-u_max per joint."""
 
-    exchanges = (Exchange("G"),)  # one exchange per tick, over the graph G
+    exchanges = (Exchange("G", payload=("x", "xd")),)  # one exchange per tick, over the graph G
     params = {"kp": Param(20.0, "gain on position disagreement [1/s^2]", low=0.0),
               "kd": Param(10.0, "gain on velocity disagreement [1/s]", low=0.0),
               "u_max": Param(20.0, "largest commanded acceleration per joint [rad/s^2]", low=0.0)}
+    memory = ("u",)  # per follower, (dof,) floats each, zeros at the start
     log = ("u",)  # saved in trajectory.npz as law_u, shape (rows, N, dof)
 
-    def setup(self):
-        """Called once per follower: self.agent (id, dof, dt, weights...) and self.p are set."""
-        self.u = np.zeros(self.agent.dof)
-
-    def send(self, exchange, state, inbox):
+    @staticmethod
+    def send(k, me, mem, inbox, p, out):
         """What this follower sends its neighbours: its own position and velocity."""
-        return {"x": state.x, "xd": state.xd}  # the leader sends {"x": x0, "xd": xd0}, the same keys
+        out[X] = me.x  # the leader sends x0 and xd0 in the fields named "x" and "xd"
+        out[XD] = me.xd
 
-    def torque(self, state, inbox):
-        """The joint torques (dof,) [N m] from the messages delivered this tick (inbox[0])."""
-        u = np.zeros(self.agent.dof)
-        for m in inbox[0]:  # m.sender (0 = leader), m.t (send time), m.payload (what it sent)
-            a = self.agent.weights[m.sender]  # a_ij of G
-            u -= a * (self.p.kp * (state.x - m.payload["x"]) + self.p.kd * (state.xd - m.payload["xd"]))
-        self.u = np.clip(u, -self.p.u_max, self.p.u_max)
-        return state.M @ self.u + state.h
+    @staticmethod
+    def torque(me, mem, inbox, p):
+        """The joint torques (dof,) [N m] from what was delivered this tick (inbox[0])."""
+        m = inbox[0]  # per neighbour slot d: m.payload[d, field], m.a[d] (a_ij of G), m.used[d], m.age[d]
+        u = np.zeros_like(me.x)
+        for d in range(m.used.shape[0]):
+            if m.used[d]:  # the data of this link is in use this tick (delivered, held or delayed)
+                u -= m.a[d] * (p.kp * (me.x - m.payload[d, X]) + p.kd * (me.xd - m.payload[d, XD]))
+        mem[U] = np.clip(u, -p.u_max, p.u_max)
+        return me.M @ mem[U] + me.h

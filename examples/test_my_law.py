@@ -36,3 +36,8 @@ def test_the_command_is_saturated_as_declared(result):
 def test_the_torques_stay_finite_and_bounded(result):
     assert result.metrics["complete"]
     assert result.metrics["max_abs_torque"] < 1e3  # [N m]
+
+
+def test_the_law_runs_compiled_in_the_step(result):
+    # numba accepted it: the fused loop ran it (else loop_note says, in one line, what numba refused)
+    assert result.metrics["loop"] == "fused", result.metrics.get("loop_note")

@@ -24,10 +24,14 @@ Python is entered between chunks for progress, the noise of the next chunk, MuJo
 texts and Ctrl-C (a KeyboardInterrupt raised by a SIGINT during a chunk is delivered when the
 chunk returns, within a few milliseconds to a second).
 
+The law stage is :func:`law_tick` (the paper's kernel); a compiled plug-in law in the array
+form runs in a chunk of its own, the same body with its stage in that place (:func:`chunk_for`).
+
 Not covered (the run then takes the Python loop, warns with :class:`FusedLoopWarning` and
 records why in ``Run.loop_note``): the per-agent reference implementation (it is the slow
 reference on purpose), plants other than MuJoCo's, analytic controller models, the nominal
-model together with the printed gravity, and plug-in laws written in Python.
+model together with the printed gravity, plug-in laws in the message form and laws numba
+refuses.
 """
 from __future__ import annotations
 

@@ -60,8 +60,8 @@ CASES = {
                                 "sensor.position_noise": 1e-4, "sensor.velocity": "difference"},
     "delay_hold_loss": {"links.delay": "uniform", "links.delay_min": 0.0, "links.delay_max": 0.01,
                         "links.stale": "hold", "links.loss": "bernoulli", "links.loss_rate": 0.3},
-    "implicit_linear_zoh": {"controller.law": "linear", "controller.discretization": "implicit",
-                            "control.period": 0.002},  # a plug-in law whose fast path is the kernel, its own constants
+    "linear_zoh_delay": {"controller.law": "linear", "control.period": 0.002, "links.delay": "constant",
+                         "links.delay_min": 0.004},  # a compiled plug-in law (its own stage) reading its ring
 }
 
 
