@@ -135,8 +135,8 @@ def test_a_law_numba_refuses_runs_on_the_python_runtime_and_says_why_in_one_line
     note = r.metrics["loop_note"]
     assert r.metrics["loop"] == "python" and r.complete
     assert "\n" not in note and "numba refused Dicty" in note, note
-    line = REFUSED.splitlines().index('            gains["damping"] = 10.0') + 1
-    assert f"{path}:{line}" in note or f"{path}:{line - 1}" in note, note
+    line = next(n for n, ln in enumerate(REFUSED.splitlines(), 1) if 'gains["damping"] = 10.0' in ln)
+    assert f"{path}:{line}" in note and 'gains["damping"] = 10.0' in note, note
     assert sum("numba refused Dicty" in str(w.message) for w in rec) == 1
     ref = fts_mj.simulate(s.replace({"controller.implementation": "reference"}))
     np.testing.assert_array_equal(r.trajectory.x, ref.trajectory.x)

@@ -498,8 +498,11 @@ def refusal(exc: BaseException, cls) -> str:
     (file:line and the source line) when numba says so."""
     text = str(exc)
     lines = [ln.strip() for ln in text.splitlines()]
-    what = next((ln for ln in lines if ln and not ln.startswith(("Failed in", "During:", "- ", "File ", "^"))
-                 and not ln.startswith(">>>")), type(exc).__name__)
+    first = next((n for n, ln in enumerate(lines) if ln and not ln.startswith(("Failed in", "During:", "- ", "File ",
+                                                                                 "^", ">>>"))), None)
+    what = type(exc).__name__ if first is None else lines[first]
+    if first is not None and what.endswith(":"):  # "No implementation of ... for signature:" and the signature
+        what += " " + next((ln.lstrip("> ") for ln in lines[first + 1:] if ln), "")
     here = Path(__file__).resolve()
     where = None
     for path, line in re.findall(r"at (\S+\.py) \((\d+)\)", text):
@@ -512,7 +515,7 @@ def refusal(exc: BaseException, cls) -> str:
         except (OSError, IndexError):
             source = ""
     loc = f" at {where[0]}:{where[1]}" + (f" ({source})" if source else "") if where is not None else ""
-    what = what if len(what) <= 160 else what[:157] + "..."
+    what = what if len(what) <= 240 else what[:237] + "..."
     return f"numba refused {cls.__name__}{loc}: {what}"
 
 
