@@ -216,20 +216,23 @@ class MeiRenMa(ArrayLaw):
 
     @staticmethod
     def torque(me, mem, inbox, p):
-        """τ_i = M_i (ẍ_ri − k s_i) + h_i [N m]; then one Euler step of the estimator."""
+        """τ_i = M_i (ẍ_ri − k s_i) + h_i [N m]; then one Euler step of the estimator. Written per
+        joint (compiled, every temporary array is an allocation; this way a tick has two)."""
         m = inbox[0]
-        ex = np.zeros_like(me.x)  # Σ a_ij (x_i − x_j)
-        ev = np.zeros_like(me.x)  # Σ a_ij (ẋ_i − ẋ_j)
-        est = np.zeros_like(me.x)  # Σ b_ij (v̂_i − v̂_j)
-        for d in range(m.used.shape[0]):
-            if m.used[d]:
-                ex += m.a[d] * (me.x - m.payload[d, F_X])
-                ev += m.a[d] * (me.xd - m.payload[d, F_XD])
-                est += m.b[d] * (mem[M_VHAT] - m.payload[d, F_VHAT])
-        vhat_rate = -p.gamma * est
-        mem[M_XR_DOT] = mem[M_VHAT] - p.alpha * ex
-        xr_ddot = vhat_rate - p.alpha * ev
-        mem[M_S] = me.xd - mem[M_XR_DOT]
-        tau = me.M @ (xr_ddot - p.k * mem[M_S]) + me.h
-        mem[M_VHAT] = mem[M_VHAT] + me.dt * vhat_rate
-        return tau
+        dof = me.x.shape[0]
+        w = np.empty(dof)  # ẍ_ri − k s_i
+        for c in range(dof):
+            ex = 0.0  # Σ a_ij (x_i − x_j)
+            ev = 0.0  # Σ a_ij (ẋ_i − ẋ_j)
+            est = 0.0  # Σ b_ij (v̂_i − v̂_j)
+            for d in range(m.used.shape[0]):
+                if m.used[d]:
+                    ex += m.a[d] * (me.x[c] - m.payload[d, F_X, c])
+                    ev += m.a[d] * (me.xd[c] - m.payload[d, F_XD, c])
+                    est += m.b[d] * (mem[M_VHAT, c] - m.payload[d, F_VHAT, c])
+            vhat_rate = -p.gamma * est
+            mem[M_XR_DOT, c] = mem[M_VHAT, c] - p.alpha * ex
+            mem[M_S, c] = me.xd[c] - mem[M_XR_DOT, c]
+            w[c] = (vhat_rate - p.alpha * ev) - p.k * mem[M_S, c]
+            mem[M_VHAT, c] = mem[M_VHAT, c] + me.dt * vhat_rate
+        return me.M @ w + me.h

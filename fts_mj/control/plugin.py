@@ -209,7 +209,7 @@ NX = 1
 HAS_LEAD = False
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _inboxes(law, i):
     """Follower i's inboxes of both exchanges (views of the part's inbox arrays)."""
     return (Inbox(law.pay[0, i, :, :law.nf[0]], law.s_a[0, i], law.s_b[0, i], law.used[0, i], law.age[0, i],
@@ -368,7 +368,9 @@ def _specialize(fn, digest: str, **law_globals):
 
 
 def _jit(fn):
-    return fn if hasattr(fn, "py_func") else njit(fn)
+    """The law's function for the stage: inlined into it (numba's IR inlining), which saves a
+    call with some twenty arrays by value, and their reference counts, per follower and exchange."""
+    return njit(getattr(fn, "py_func", fn), inline="always")
 
 
 class CompiledLaw:
