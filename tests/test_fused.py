@@ -158,13 +158,18 @@ def test_an_analytic_plant_takes_the_python_loop_silently(paper):
     assert r.loop == "python" and "plant.kind" in r.loop_note
 
 
-def test_a_python_law_takes_the_python_loop_silently(paper):
-    """A law without the kernel as its fast path is never run with the paper's kernel."""
-    s = paper.replace({**SHORT, "controller.law": "mei_ren_ma"})
+def test_a_python_law_takes_the_python_loop_silently(paper, tmp_path):
+    """A law in the message form runs its own Python code on the law runtime, never the
+    paper's kernel; a law in the array form (mei_ren_ma) takes the fused loop."""
+    (tmp_path / "coast.py").write_text("from fts_mj.control.law import Law\n\nclass Coast(Law):\n"
+                                       "    def send(self, exchange, state, inbox):\n        return None\n"
+                                       "    def torque(self, state, inbox):\n        return state.h\n")
+    s = paper.replace({**SHORT, "controller.law": f"{tmp_path / 'coast.py'}:Coast"})
     with warnings.catch_warnings():
         warnings.simplefilter("error", FusedLoopWarning)
         r = run(setup(s))
-    assert r.loop == "python" and "no compiled fast path" in r.loop_note
+        assert run(setup(paper.replace({**SHORT, "controller.law": "mei_ren_ma"}))).loop == "fused"
+    assert r.loop == "python" and "message form" in r.loop_note
     with pytest.raises(ScenarioError, match="controller.law"):
         run(setup(s), loop="fused")
 
