@@ -60,8 +60,10 @@ CASES = {
                                 "sensor.position_noise": 1e-4, "sensor.velocity": "difference"},
     "delay_hold_loss": {"links.delay": "uniform", "links.delay_min": 0.0, "links.delay_max": 0.01,
                         "links.stale": "hold", "links.loss": "bernoulli", "links.loss_rate": 0.3},
-    "linear_zoh_delay": {"controller.law": "linear", "control.period": 0.002, "links.delay": "constant",
-                         "links.delay_min": 0.004},  # a compiled plug-in law (its own stage) reading its ring
+    "linear_zoh_loss": {"controller.law": "linear", "control.period": 0.002, "links.loss": "bernoulli",
+                        "links.loss_rate": 0.3},  # a compiled plug-in law (its own stage), its own constants
+    "mei_ren_ma_delay_hold": {"controller.law": "mei_ren_ma", "links.delay": "constant", "links.delay_min": 0.004,
+                              "links.stale": "hold", "links.loss": "bernoulli", "links.loss_rate": 0.3},
 }
 
 
