@@ -1,0 +1,173 @@
+"""The tuned renderer draws the frames the reference one (MuJoCo's defaults) draws.
+
+The tuned renderer (fewer sides on round geoms, the floor as four quads) must not change what
+a viewer sees. Two measures, each per frame of 640x480 RGB:
+
+- PSNR >= 40 dB against the reference frame (measured: 48-49 dB; no anti-aliasing gives 36-37,
+  the ghost removed 32-36, one link drawn in the wrong state 35);
+- no 8x8 block of pixels differs on average by more than 10 levels of 255 (measured: at most
+  6.6 at 640x480, 7.8 at 1280x720).
+
+A polygon with fewer sides moves a silhouette by a fraction of a pixel, which flips single
+anti-aliased edge pixels, sometimes by 100 levels; averaged over a block these stay small. What
+a viewer sees covers a region: an arm turned by 0.02 rad (a pixel at its tip) gives blocks of
+15-20, no anti-aliasing 15-17, a changed digit of the HUD 42-55, the ghost removed 42-102
+(test_the_measure_sees_visible_changes holds the measure to that).
+"""
+import dataclasses
+
+import numpy as np
+import pytest
+
+import fts_mj
+from fts_mj.media.render import SceneRenderer, graph_links
+from fts_mj.media.video import encode, frame_states, frame_times, write_video
+
+W, H = 640, 480
+MIN_PSNR = 40.0  # [dB]
+MAX_BLOCK = 10.0  # [levels of 255], mean |difference| over any 8x8 block
+BLOCK = 8
+
+
+def psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = float(((a.astype(float) - b.astype(float)) ** 2).mean())
+    return float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
+
+
+def worst_block(a: np.ndarray, b: np.ndarray, k: int = BLOCK) -> float:
+    d = np.abs(a.astype(float) - b.astype(float))
+    h, w = d.shape[0] // k * k, d.shape[1] // k * k
+    return float(d[:h, :w].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3)).max())
+
+
+def same_picture(a, b) -> bool:
+    return psnr(a, b) >= MIN_PSNR and worst_block(a, b) <= MAX_BLOCK
+
+
+@pytest.fixture(scope="module")
+def run(paper):
+    s = paper.replace({"sim.t_final": 1.0, "schedule.clip_to_run": True})  # communicating, then rest
+    traj = fts_mj.simulate(s).trajectory
+    return s, traj, frame_states(s, traj, [0.0, 0.3, 0.9], links=graph_links(traj))
+
+
+@pytest.fixture(scope="module")
+def renderers(run):
+    s, traj, _ = run
+    links = graph_links(traj)
+    tuned = SceneRenderer(s, links=links, width=W, height=H)
+    reference = SceneRenderer(s, links=links, width=W, height=H, reference=True)
+    yield tuned, reference
+    tuned.close()
+    reference.close()
+
+
+def test_tuned_frames_are_the_reference_frames(run, renderers):
+    tuned, reference = renderers
+    # the tuned renderer is tuned: a test of two equal renderers would prove nothing
+    assert tuned.model.vis.quality.numslices < reference.model.vis.quality.numslices == 28
+    assert tuned.haze_planes == [0] and reference.haze_planes == []
+    for state in run[2]:
+        a, b = tuned.render(state), reference.render(state)
+        assert psnr(a, b) >= MIN_PSNR, state.t
+        assert worst_block(a, b) <= MAX_BLOCK, state.t
+
+
+def test_the_floor_of_four_quads_is_the_floor_of_the_grid(run, renderers):
+    """The floor, the sky and the haze alone: the same to one level but in the haze band at the
+    horizon, where the haze ring's fewer sides change 0.4% of the pixels by up to 6 levels
+    (measured). The texture's phase and scale show here (a quarter of a repeat off moves the
+    checker's squares: 15 levels), and the haze (without the zero-size plane it is gone: 57)."""
+    state = run[2][0]
+    a, b = (r.render(state, arms=False, ghost=False, network=False, hud=False) for r in renderers)
+    d = np.abs(a.astype(int) - b.astype(int)).max(axis=2)
+    assert d.max() <= 8
+    assert (d > 1).mean() <= 0.01
+
+
+def test_the_measure_sees_visible_changes(run, renderers):
+    """The tolerance is not vacuous: each change a viewer would notice fails it."""
+    tuned, _ = renderers
+    state = run[2][1]
+    base = tuned.render(state)
+    links = state.links.copy()
+    links[0] = not links[0]
+    x = state.x.copy()
+    x[0, 1] += 0.02  # [rad]
+    changed = {
+        "ghost removed": tuned.render(state, ghost=False),
+        "a link in the other state": tuned.render(dataclasses.replace(state, links=links)),
+        "an arm turned by 0.02 rad": tuned.render(dataclasses.replace(state, x=x)),
+        "another error in the HUD": tuned.render(dataclasses.replace(state, error=state.error * 1.1)),
+    }
+    for what, frame in changed.items():
+        assert not same_picture(base, frame), what
+
+
+def test_frames_are_the_same_every_time(run, renderers):
+    """The same state gives the same pixels, from this renderer and from a new one."""
+    s, traj, states = run
+    tuned, _ = renderers
+    first = [tuned.render(st) for st in states]
+    with SceneRenderer(s, links=graph_links(traj), width=W, height=H) as again:
+        for st, frame in zip(states, first):
+            assert np.array_equal(tuned.render(st), frame)
+            assert np.array_equal(again.render(st), frame)
+
+
+def decoded(path) -> np.ndarray:
+    import imageio.v2 as iio
+
+    with iio.get_reader(str(path), format="FFMPEG") as reader:
+        return np.array([f for f in reader])
+
+
+def test_the_video_is_the_same_every_time(tmp_path, run):
+    """The HUD and the hand-over to ffmpeg in the feed thread, the scene rendered meanwhile:
+    two videos of the same clip decode to the same pixels, and to those of the same frames
+    rendered and encoded one after the other in one thread (x264 is deterministic)."""
+    s, traj, _ = run
+    size = {"width": 160, "height": 120}
+    for name in ("a", "b"):
+        write_video(s, traj, tmp_path / f"{name}.mp4", fps=10, t_end=1.0, progress=False, **size)
+    with SceneRenderer(s, links=graph_links(traj), **size) as r:
+        states = frame_states(s, traj, frame_times(0.0, 1.0, fps=10, speed=1.0), links=r.links)
+        encode((r.render(st) for st in states), tmp_path / "c.mp4", fps=10, progress=False, overlap=False, **size)
+    a, b, c = (decoded(tmp_path / f"{name}.mp4") for name in "abc")
+    assert a.shape == (10, 120, 160, 3)
+    assert np.array_equal(a, b) and np.array_equal(a, c)
+
+
+def test_ffmpeg_failing_in_the_feed_thread_is_raised_here(tmp_path, monkeypatch):
+    """ffmpeg dies while the feed thread writes to it: the error comes out of encode() in the
+    caller's thread, at the next frame, and no file is left behind."""
+    import imageio_ffmpeg
+
+    real = imageio_ffmpeg.write_frames
+
+    def dying(*args, **kwargs):
+        inner = real(*args, **kwargs)
+        inner.send(None)
+        sent = yield
+        for _ in range(3):
+            inner.send(sent)
+            sent = yield
+        inner.close()
+        raise OSError("ffmpeg: Broken pipe")
+
+    monkeypatch.setattr(imageio_ffmpeg, "write_frames", dying)
+    frames = (np.full((48, 64, 3), 10 * k, np.uint8) for k in range(50))
+    with pytest.raises(OSError, match="Broken pipe"):
+        encode(frames, tmp_path / "v.mp4", width=64, height=48, fps=10, progress=False)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_bench_times_the_tuned_and_the_reference_video(run):
+    """`fts-mj bench`'s video figure: both paths make the clip, each rate is frames / wall time."""
+    from fts_mj.studies.bench import video_rates
+
+    s, traj, _ = run
+    v = video_rates(s, traj, repeats=1, t_end=0.2, size=(64, 48))
+    assert (v["width"], v["height"], v["frames"]) == (64, 48, 6)
+    assert v["frames_per_s"] > 0 and v["reference_frames_per_s"] > 0
+    assert v["speedup"] == pytest.approx(v["frames_per_s"] / v["reference_frames_per_s"], rel=1e-12)
