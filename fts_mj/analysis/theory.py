@@ -209,14 +209,19 @@ def lyapunov_v0(law, graph, x: np.ndarray, xd: np.ndarray, vhat: np.ndarray, x0:
     s = ẋ − v̂ − φ comes from the per-agent reference law with every link delivering and the
     exact sig (the theory's φ of (16)); ``law`` is a :class:`fts_mj.control.params.LawParams`."""
     from fts_mj.control.runtime import paper_reference
+    from fts_mj.errors import LawError
     from fts_mj.network.gate import OPEN
 
     exact = law._replace(sig_delta=0.0)
     team = paper_reference(exact, graph, graph, OPEN, np.asarray(vhat, dtype=float))
     n, dof = np.shape(x)
-    # one tick (M = I, h = 0: s of (18) does not depend on them); s is exchange 1's
-    team.torque_at(0.0, np.asarray(x, float), np.asarray(xd, float), np.tile(np.eye(dof), (n, 1, 1)),
-                   np.zeros((n, dof)), np.asarray(x0, float), np.asarray(xd0, float))
+    # one tick (M = I, h = 0: s of (18) does not depend on them); s is exchange 1's, computed
+    # for every agent before any torque, so a torque that overflows (extreme gains) leaves it
+    try:
+        team.torque_at(0.0, np.asarray(x, float), np.asarray(xd, float), np.tile(np.eye(dof), (n, 1, 1)),
+                       np.zeros((n, dof)), np.asarray(x0, float), np.asarray(xd0, float))
+    except LawError:
+        pass
     s = team.s
     e = x - x0[None, :]
     return float(np.sum(e * e) + np.sum(s * s))
