@@ -28,7 +28,10 @@ class LawPolicy:
 
         st = self.core.st
         law = LawParams.from_scenario(st.scenario)
-        self.control, self.last_tau, _ = make_controller(st.scenario, st, law, depth=self.core.p.wire.depth)
+        # a compiled plug-in law writes its tick row into the tick_log it is built with
+        self.control, _, _ = make_controller(st.scenario, st, law, depth=self.core.p.wire.depth,
+                                             tick_log=self.core.p.tick_log)
+        self.last_tau = lambda: self.control.tau
         self._episode = self.core.episode
         self.core.law = self.control  # the episode's log holds this law's v̂, φ, ψ, s
 
