@@ -507,12 +507,13 @@ class FusedLoop:
         nom = Nominal(*(addresses(c.model, c.data) if c is not None else (0, 0)), **self.nom_views)
         k0 = 0
         status, k = DONE, 0
-        law = self.law  # a large team's first run measures whether threads pay (compiled.threaded)
-        probe = (self.lsrc, law.net, self.dl, law.ring, np.zeros(law.work.shape[2]), np.zeros(law.work.shape[2]),
-                 law.P, law.work, law.heard_prev, law.tick_log, 0)
         chunk = self.chunk  # a plug-in law's own chunk (chunk_for), else the paper's, serial or threaded
-        if chunk is _chunk and threaded(self.src[4].shape[0], probe):
-            chunk = _chunk_parallel
+        if chunk is _chunk:  # a large team's first run measures whether threads pay (compiled.threaded)
+            law = self.law
+            probe = (self.lsrc, law.net, self.dl, law.ring, np.zeros(law.work.shape[2]), np.zeros(law.work.shape[2]),
+                     law.P, law.work, law.heard_prev, law.tick_log, 0)
+            if threaded(self.src[4].shape[0], probe):
+                chunk = _chunk_parallel
         while k0 < self.steps:
             k1 = min(k0 + CHUNK, self.steps)
             # x0, ẋ0 of each step, as Leader.at(k dt) gives them (the same arithmetic)
