@@ -283,6 +283,47 @@ def log_step(row, k, true, meas, tick_row, tau, cmd, cfg, out, dl, wire):
     out.count[0] = row + 1
 
 
+# ---- the physics halves of a step: the chunk's and fts_mj.envs.advance's (one copy of each) ----
+@njit(cache=True)
+def physics_first(m, d, mj, qpos, qidx, didx, base):
+    """The first half of a physics step: ``mj_step1`` on the model and data at addresses ``m``,
+    ``d``; False when MuJoCo's warning counters ``mj.warn`` no longer sum to ``base`` (a bad
+    position or velocity). Then h (nv,) into ``mj.h``: with ``mj.printed`` the printed G as
+    ``qfrc_applied`` and h with it, else ``qfrc_bias`` minus ``qfrc_passive`` when
+    ``mj.subtract_passive`` (``mj``: an :class:`Mj`; ``qpos`` its data's; ``qidx``, ``didx`` (N, dof) the
+    arms' entries)."""
+    mj_step1(m, d)
+    if _warned(mj.warn, base):
+        return False
+    if mj.printed:  # the printed G as a generalized force, and h with it
+        printed_gravity(qpos, qidx, didx, mj.pg, (mj.applied, mj.bias, mj.passive, mj.subtract_passive), mj.h)
+    elif mj.subtract_passive:
+        for e in range(mj.h.shape[0]):
+            mj.h[e] = mj.bias[e] - mj.passive[e]
+    return True
+
+
+@njit(cache=True)
+def physics_second(m, d, mj, tau_out, didx, base):
+    """The second half: the delivered torques ``tau_out`` (N, dof) [N m] into ``ctrl`` (over the
+    gear), ``mj_step2``, the constraint peak of each arm when ``mj.track``; False when a
+    MuJoCo warning was raised (a bad control or acceleration)."""
+    n, dof = didx.shape[0], didx.shape[1]
+    for i in range(n):
+        for c in range(dof):
+            a = i * dof + c
+            mj.ctrl[mj.act[a]] = tau_out[i, c] if mj.gear.shape[0] == 0 else tau_out[i, c] / mj.gear[a]
+    mj_step2(m, d)
+    if mj.track:  # the largest |qfrc_constraint| on each arm's joints
+        for i in range(n):
+            for c in range(dof):
+                v = abs(mj.qfrc_c[didx[i, c]])
+                if v > mj.cpeak[i]:
+                    mj.cpeak[i] = v
+    return not _warned(mj.warn, base)
+# ---- end of the physics halves ----
+
+
 def _chunk(k0, k1, cfg, mj, srcs, wire, dl, lead, law, out, act, sens):
     """Steps k0..k1-1 of the run; returns (status, step).
 
@@ -294,11 +335,10 @@ def _chunk(k0, k1, cfg, mj, srcs, wire, dl, lead, law, out, act, sens):
     :class:`Nominal` source); ``sens`` = (noise of this chunk's ticks, SensorModel, SensorState)."""
     m = as_ptr(mj.m)
     d = as_ptr(mj.d)
-    warn, h, bias, passive = mj.warn, mj.h, mj.bias, mj.passive
+    warn = mj.warn
     src, lsrc, nom = srcs
     direct = not (cfg.sensed or cfg.nominal)  # the law reads the plant's buffers themselves
     qidx, didx = src[4], src[5]
-    n, dof = qidx.shape[0], qidx.shape[1]
     true = (src[0], src[1], qidx, didx)
     meas = (sens[2].xm, sens[2].vm)
     work = law.work
@@ -308,20 +348,14 @@ def _chunk(k0, k1, cfg, mj, srcs, wire, dl, lead, law, out, act, sens):
         base += warn[w]
     j = 0  # this chunk's control ticks so far: the row of its noise
     for k in range(k0, k1):
-        mj_step1(m, d)
-        if _warned(warn, base):  # a bad position or velocity: the state is not usable
+        if not physics_first(m, d, mj, src[0], qidx, didx, base):  # a bad position or velocity: state unusable
             return WARNED_STEP1, k
-        if mj.printed:  # the printed G as a generalized force, and h with it
-            printed_gravity(src[0], qidx, didx, mj.pg, (mj.applied, bias, passive, mj.subtract_passive), h)
-        elif mj.subtract_passive:
-            for e in range(h.shape[0]):
-                h[e] = bias[e] - passive[e]
         row = row_of(k, cfg.every, cfg.steps, cfg.rows)
         if k % cfg.hold == 0:  # a control tick: sense, deliver, the law, the actuator
             if cfg.sensed:
                 sense(j, true, sens[0], sens[1], sens[2])
             if not direct:
-                dynamics(true, lsrc, h, nom, cfg.nominal, cfg.sensed)
+                dynamics(true, lsrc, mj.h, nom, cfg.nominal, cfg.sensed)
             j += 1
             deliver(k, wire, dl)
             r = k - k0
@@ -336,18 +370,7 @@ def _chunk(k0, k1, cfg, mj, srcs, wire, dl, lead, law, out, act, sens):
                 out.peak[0] = applied
         if row >= 0:
             log_step(row, k, true, meas, law.tick_log[0], tau_out, act.tau_cmd, cfg, out, dl, wire)
-        for i in range(n):
-            for c in range(dof):
-                a = i * dof + c
-                mj.ctrl[mj.act[a]] = tau_out[i, c] if mj.gear.shape[0] == 0 else tau_out[i, c] / mj.gear[a]
-        mj_step2(m, d)
-        if mj.track:  # the largest |qfrc_constraint| on each arm's joints
-            for i in range(n):
-                for c in range(dof):
-                    v = abs(mj.qfrc_c[didx[i, c]])
-                    if v > mj.cpeak[i]:
-                        mj.cpeak[i] = v
-        if _warned(warn, base):  # a bad control or acceleration at this step
+        if not physics_second(m, d, mj, tau_out, didx, base):  # a bad control or acceleration at this step
             return WARNED_STEP2, k
     return DONE, k1 - 1
 
@@ -374,6 +397,18 @@ _chunk.__qualname__ = f"_chunk_{_callees_digest()}"
 _chunk = njit(cache=True)(_chunk)
 
 
+def mj_views(plant) -> dict:
+    """The :class:`Mj` fields of MuJoCo's ``plant`` (a :class:`~fts_mj.model.plant.MujocoPlant`)
+    but its addresses: ``Mj(*addresses(plant.model, plant.data), **mj_views(plant))``."""
+    d, gear = plant.data, plant._gear
+    return dict(bias=d.qfrc_bias, passive=d.qfrc_passive, h=plant._h, subtract_passive=bool(plant._passive),
+                ctrl=d.ctrl, act=np.ascontiguousarray(plant._act, dtype=np.int64),
+                gear=np.zeros(0) if gear is None else np.ascontiguousarray(gear, dtype=float),
+                warn=d.warning.number, qfrc_c=d.qfrc_constraint, track=bool(plant._track),
+                cpeak=plant.constraint_peak, printed=plant._gravity == "paper", pg=plant.printed,
+                applied=d.qfrc_applied)
+
+
 class FusedLoop:
     """One run's fused loop over the bundles :func:`fts_mj.simulation.run` allocated.
 
@@ -388,17 +423,10 @@ class FusedLoop:
         d = plant.data
         self.plant, self.lead, self.steps, self.dt = plant, lead, cfg.steps, cfg.dt
         self.cfg, self.wire, self.dl, self.law, self.out, self.act = cfg, wire, dl, law, out, act
-        gear = plant._gear
         self.src = (d.qpos, d.qvel, d.M, plant._h, np.ascontiguousarray(scene.qpos_adr, dtype=np.int64),
                     np.ascontiguousarray(scene.dof_adr, dtype=np.int64),
                     np.ascontiguousarray(scene.M_index, dtype=np.int64))
-        self.views = dict(bias=d.qfrc_bias, passive=d.qfrc_passive, h=plant._h,
-                          subtract_passive=bool(plant._passive), ctrl=d.ctrl,
-                          act=np.ascontiguousarray(plant._act, dtype=np.int64),
-                          gear=np.zeros(0) if gear is None else np.ascontiguousarray(gear, dtype=float),
-                          warn=d.warning.number, qfrc_c=d.qfrc_constraint, track=bool(plant._track),
-                          cpeak=plant.constraint_peak, printed=plant._gravity == "paper", pg=plant.printed,
-                          applied=d.qfrc_applied)
+        self.views = mj_views(plant)
         self.sensors = sensors
         n, dof = self.src[4].shape
         no = np.zeros(1)
