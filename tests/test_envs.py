@@ -237,3 +237,100 @@ def test_bench_envs_reports_the_split():
     assert b["n_agents"] == 4 and b["env_steps_per_s"] == pytest.approx(1e6 / u["env"])
     assert u["env"] == pytest.approx(u["physics"] + u["stages_outside_physics"] + u["pettingzoo_dicts"])
     assert b["share_outside_physics"] == pytest.approx(1 - u["physics"] / u["env"])
+    assert b["env_over_native"] == pytest.approx(u["env"] / u["native"]) and u["native"] > 0
+    assert b["load_average"] >= 0 and b["cpus"] >= 1
+
+
+def _episode(scenario, seed, python_stages, monkeypatch):
+    """Every step's (observations, rewards, terminations, truncations, infos) and the log of an
+    episode with seeded random torques, on the compiled step or on the Python stages."""
+    from fts_mj.envs.core import SyncCore
+
+    with monkeypatch.context() as m:
+        if python_stages:  # the stages driven one Python call at a time, as before the compiled step
+            m.setattr(SyncCore, "_compiled_bundle", lambda self: None)
+        env = SyncParallelEnv(scenario)
+        obs, _ = env.reset(seed=seed)
+        assert (env.core._fast is None) == python_stages
+        bound = np.minimum(env.action_space("arm_1").high, 60.0) * 1.2  # beyond a torque limit: clipped
+        rng = np.random.default_rng(seed)
+        out = [obs]
+        while env.agents:
+            out.append(env.step({a: rng.uniform(-1, 1, bound.shape) * bound for a in env.agents}))
+        traj = env.trajectory()
+        env.close()
+    return out, traj
+
+
+@pytest.mark.parametrize("over", [
+    # four physics steps per tick (the command held between ticks), noisy differenced sensors
+    # with a filter, a log row every third step, a torque limit that clips
+    {"sim.t_final": 0.2, "control.period": 0.004, "sensor.position_noise": 1e-3, "sensor.velocity_noise": 1e-2,
+     "sensor.velocity": "difference", "sensor.velocity_cutoff": 50.0, "sim.log_every": 3,
+     "actuator.torque_limit": 40.0},
+    # lossy, delayed, held data with noisy sensors, through the start of the rest
+    {"sim.t_final": 0.6, "links.loss": "bernoulli", "links.loss_rate": 0.3, "links.delay": "uniform",
+     "links.delay_min": 0.002, "links.delay_max": 0.006, "links.stale": "hold", "sensor.position_noise": 1e-3},
+], ids=["held-sensed-clipped", "delay-loss-hold"])
+def test_the_compiled_step_is_the_python_stages(over, monkeypatch):
+    """fts_mj.envs.advance gives, bitwise, what the stages driven from Python give: every
+    observation, reward, end flag and info, and the episode's log."""
+    sc = fts_mj.load_scenario().replace(over)
+    fast, ft = _episode(sc, 5, False, monkeypatch)
+    slow, st = _episode(sc, 5, True, monkeypatch)
+    assert len(fast) == len(slow) == round(sc.sim.t_final / (sc.control.period or sc.sim.dt)) + 1
+    for a, b in zip(fast, slow):
+        oa, ob = (a, b) if isinstance(a, dict) else (a[0], b[0])
+        for agent in ob:
+            for key in ob[agent]:
+                assert oa[agent][key].dtype == ob[agent][key].dtype
+                assert oa[agent][key].tobytes() == ob[agent][key].tobytes(), (agent, key)
+        if not isinstance(a, dict):
+            assert a[1:] == b[1:]  # rewards (floats compared exactly), terminations, truncations, infos
+    for name in ("x", "xd", "tau", "x0"):
+        assert getattr(ft, name).tobytes() == getattr(st, name).tobytes(), name
+    assert (ft.delivered == st.delivered).all()
+
+
+def test_a_mujoco_warning_ends_the_episode_on_both_paths(monkeypatch, capfd):
+    """A torque MuJoCo refuses (above 1e10 N m, sim.max_torque raised out of the way) terminates
+    every agent at that tick with run()'s one-line reason, on the compiled step as on the Python
+    stages, without MuJoCo's own log lines; closing the env gives the warning handler back."""
+    import mujoco
+
+    from fts_mj.envs.core import SyncCore
+
+    sc = PAPER.replace({"sim.max_torque": 1e300})
+    before = mujoco.get_mju_user_warning()
+    ends = []
+    for python_stages in (False, True):
+        with monkeypatch.context() as m:
+            if python_stages:
+                m.setattr(SyncCore, "_compiled_bundle", lambda self: None)
+            env = SyncParallelEnv(sc)
+            env.reset()
+            zero = {a: np.zeros(2) for a in env.agents}
+            for _ in range(3):
+                env.step(zero)
+            bad = dict(zero, arm_2=np.array([1e11, 0.0]))
+            obs, rew, term, trunc, info = env.step(bad)
+            ends.append((env.core.k, info["arm_1"]["error"], obs["arm_2"]["state"].tobytes()))
+            assert all(term.values()) and not any(trunc.values()) and env.agents == []
+            env.close()
+        assert mujoco.get_mju_user_warning() is before
+    assert ends[0] == ends[1]
+    assert ends[0][0] == 3 and "agent 2, joint 1" in ends[0][1] and "CTRL" in ends[0][1]
+    err = capfd.readouterr().err
+    assert "CTRL" not in err and "absl" not in err
+
+
+def test_a_kept_observation_is_not_overwritten():
+    """Each step's observations are arrays of their own: one kept by the caller (a replay
+    buffer) does not change when the env steps on."""
+    env = SyncParallelEnv(PAPER)
+    obs, _ = env.reset()
+    kept = {key: v.copy() for key, v in obs["arm_3"].items()}
+    later, *_ = env.step({a: np.full(2, 50.0) for a in env.agents})
+    for key, v in kept.items():
+        np.testing.assert_array_equal(obs["arm_3"][key], v)
+    assert not np.array_equal(later["arm_3"]["state"], kept["state"])

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fts_mj.envs import advance as _adv
 from fts_mj.errors import DivergenceError, ScenarioError
 from fts_mj.scenario import Scenario, load_scenario
 
@@ -60,6 +61,51 @@ class Tick:
     tick_log: np.ndarray
 
 
+class _Router:
+    """MuJoCo's warning handler while environments live in this process: a warning raised while an
+    environment's compiled step runs goes to that episode's list (``target``), as
+    :meth:`~fts_mj.model.plant.MujocoPlant.watch_warnings` collects a run's; any other goes to
+    the handler that was set before (MuJoCo's own printing when none was: a Python
+    RuntimeWarning). Installed once by a reset, not per step: setting MuJoCo's handler costs
+    more than the rest of a step's Python."""
+
+    def __init__(self):
+        self.target: list | None = None
+        self.previous = None
+        self.installed = False
+
+    def __call__(self, message: str) -> None:
+        if self.target is not None:
+            self.target.append(message)
+        elif self.previous is not None:
+            self.previous(message)
+        else:
+            import warnings
+
+            warnings.warn(f"MuJoCo: {message}", RuntimeWarning, stacklevel=2)
+
+    def install(self) -> None:
+        import mujoco
+
+        current = mujoco.get_mju_user_warning()
+        if current is not self:  # another handler was set since (or none yet): chain to it
+            self.previous = current
+            mujoco.set_mju_user_warning(self)
+        self.installed = True
+
+    def uninstall(self) -> None:
+        if not self.installed:
+            return
+        import mujoco
+
+        if mujoco.get_mju_user_warning() is self:
+            mujoco.set_mju_user_warning(self.previous)
+        self.previous, self.installed = None, False
+
+
+_ROUTER = _Router()
+
+
 class SyncCore:
     """One scenario's run, stepped one control tick at a time (see the module docstring).
 
@@ -74,6 +120,7 @@ class SyncCore:
         self._setups: dict[int, object] = {}
         self.episode = 0  # counts resets: a policy that keeps state rebuilds it on a new episode
         self.st = None
+        self._entry = None  # the compiled step's entry point, once its argument types are known
         self._shape()
 
     # ---- shapes -------------------------------------------------------------------------
@@ -157,8 +204,14 @@ class SyncCore:
         self._warn_base = int(self._warn.sum())
         self._alarms: list[str] = []
         self._plain = getattr(st.plant, "watch_warnings", None) is None  # an analytic plant: no MuJoCo warnings
-        self._caught(self._before_law)
         self._obs_tables()
+        self._fast = self._compiled_bundle() if not self._plain else None
+        if self._fast is None:
+            self._caught(self._before_law)
+            return
+        _ROUTER.install()
+        self._t1 = -1  # no block of leader states and noise drawn yet
+        self._advance(True, None)
 
     # ---- the stages ---------------------------------------------------------------------
     def _warned(self, t: float) -> bool:
@@ -187,7 +240,8 @@ class SyncCore:
             mujoco.set_mju_user_warning(previous)
 
     def close(self) -> None:
-        """Nothing is held between calls (the warning handler is set per step)."""
+        """Give MuJoCo's warning handler back (the compiled step's router, :class:`_Router`)."""
+        _ROUTER.uninstall()
 
     def _true(self):
         x, xd = self.st.plant.state()
@@ -230,6 +284,12 @@ class SyncCore:
         if self.done:
             raise ScenarioError("step() after the episode ended (truncated at sim.t_final or terminated): "
                                 "call reset()")
+        if self._fast is not None:
+            tau = np.ascontiguousarray(tau, dtype=float)
+            if tau.shape != (self.n, self.dof):
+                raise ScenarioError(f"torques of shape {tau.shape}: give ({self.n}, {self.dof}), one row per arm")
+            self._advance(False, tau)
+            return
         self._caught(lambda: self._step(tau))
 
     def _step(self, tau) -> None:
@@ -280,6 +340,91 @@ class SyncCore:
             self.error = _divergence(self.k * cfg.dt, act.tau_out, *plant.state(), cfg.limit)
             self.done = True
 
+    # ---- the compiled step (MuJoCo's plant): fts_mj.envs.advance --------------------------
+    def _compiled_bundle(self):
+        """The bundle :func:`fts_mj.envs.advance.advance` steps through, over this episode's
+        parts (the same arrays the Python stages write); None when the compiled stages cannot
+        run (MuJoCo's native entry points unavailable): the episode takes the Python stages."""
+        from fts_mj.fused import _NO_SENSOR, Mj, mj_views
+        from fts_mj.model.native import addresses, available
+        from fts_mj.model.sensors import SensorState
+
+        if available() is not None:
+            return None
+        st, p, n, dof = self.st, self.p, self.n, self.dof
+        plant, scene = st.plant, st.scene
+        d = plant.data
+        true = (d.qpos, d.qvel, np.ascontiguousarray(scene.qpos_adr, dtype=np.int64),
+                np.ascontiguousarray(scene.dof_adr, dtype=np.int64))
+        if p.sensors is not None:
+            sens = (p.sensors.model, p.sensors.state)
+        else:
+            sens = (_NO_SENSOR, SensorState(np.zeros(n * dof), np.zeros(n * dof), np.zeros((n, dof)),
+                                            np.zeros((n, dof)), np.zeros(1, dtype=np.int64)))
+        self.ring = np.ascontiguousarray(self.ring)
+        self.xm, self.xdm = np.zeros((n, dof)), np.zeros((n, dof))  # the tick's measured state, written compiled
+        self._xt, self._xdt = np.zeros((n, dof)), np.zeros((n, dof))  # the true state at the last step
+        self._noise = np.zeros((1, n, 2, dof))
+        self._view = tuple(np.ascontiguousarray(a) for a in (self._edge, self._valid, self._sender, self._col))
+        return (p.cfg, Mj(*addresses(plant.model, d), **mj_views(plant)), true, p.meas, p.wire, p.dl, p.out, p.act,
+                p.tick_log[0], sens, self.ring, self.xm, self.xdm)
+
+    def _blocks(self, tick: int) -> None:
+        """The leader's x0, ẋ0 (as :meth:`~fts_mj.simulation.Leader.at` gives them) and the sensor
+        noise of the :data:`~fts_mj.envs.advance.BLOCK` ticks from control tick ``tick`` on."""
+        cfg = self.p.cfg
+        ticks = -(-cfg.steps // cfg.hold)
+        t1 = min(tick + _adv.BLOCK, ticks)
+        x0s, xd0s = self.lead.series(np.arange(tick, t1) * cfg.hold * cfg.dt)
+        self._lead_block = (np.ascontiguousarray(x0s), np.ascontiguousarray(xd0s))
+        if self.p.sensors is not None:  # the agents' streams read in order: the same numbers as tick by tick
+            self._noise = self.p.sensors.draw(t1 - tick)
+        self._t0, self._t1 = tick, t1
+
+    def _advance(self, start: bool, tau) -> None:
+        """One compiled call (:func:`fts_mj.envs.advance.advance`) from tick k with ``tau`` to the
+        next tick (``start``: the first tick's stages only); the observation it gathers is kept
+        for :meth:`observe`; an end, a divergence or a warning sets :attr:`done`, :attr:`error`."""
+        cfg = self.p.cfg
+        k = self.k
+        tick = 0 if start else k // cfg.hold + 1  # the control tick this call may reach
+        if tick >= self._t1 and tick * cfg.hold < cfg.steps:
+            self._blocks(tick)
+        n, s, dof = self.n, self.n_slots, self.dof
+        obs = (np.empty((n, 2, dof)), np.empty((n, s, 2, dof)), np.empty((n, s), np.int8), np.empty((n, s), np.int8),
+               np.empty((n, s)), self._xt, self._xdt)
+        args = (start, k, np.zeros((n, dof)) if start else tau, self._warn_base, self._fast, self._t0,
+                self._lead_block, self._noise, self._view, obs)
+        _ROUTER.target = self._alarms
+        try:
+            status, k = (self._entry or _adv.advance)(*args)
+        finally:
+            _ROUTER.target = None
+        if self._entry is None:
+            # the compiled function for these argument types, called without the dispatcher: its type
+            # resolution of the nested bundles costs several times the step itself. The types depend on
+            # the scenario only (the same arrays' dtypes, layouts and the same tuples for every seed).
+            self._entry = _adv.advance.overloads[tuple(_adv.advance.typeof_pyval(a) for a in args)].entry_point
+        self.k = k
+        self.peak = float(self.p.out.peak[0])
+        self._obs = obs
+        self._src = None
+        if status == _adv.TICK:
+            r = k // cfg.hold - self._t0
+            self.lead.x0, self.lead.xd0 = self._lead_block[0][r], self._lead_block[1][r]
+            return
+        from fts_mj.simulation import _divergence
+
+        self.done = True
+        if status == _adv.DIVERGED:
+            self.error = _divergence(k * cfg.dt, tau, self._xt, self._xdt, cfg.limit)
+        elif status == _adv.WARNED:
+            self._warned(k * cfg.dt)
+        elif status == _adv.NONFINITE:
+            self.error = _divergence(k * cfg.dt, self.p.act.tau_out, self._xt, self._xdt, cfg.limit)
+        else:
+            assert status == _adv.END
+
     # ---- what an agent sees -------------------------------------------------------------
     @property
     def truncated(self) -> bool:
@@ -301,6 +446,9 @@ class SyncCore:
         in use per slot; ``in_use`` (N, S) int8 1 where a slot has data in use; ``fresh`` (N, S)
         int8 1 where a new message arrived this tick; ``age`` (N, S) [s] the data's age (0 where
         none is in use)."""
+        if self._fast is not None:  # gathered by the compiled step; fresh arrays each step
+            state, payload, use, fresh, age = self._obs[:5]
+            return {"state": state, "payload": payload, "in_use": use, "fresh": fresh, "age": age}
         p, edge, valid = self.p, self._edge, self._valid
         dl = p.dl
         use = dl.mask[edge] & valid
@@ -321,7 +469,7 @@ class SyncCore:
 
     def rewards(self) -> np.ndarray:
         """(N,) the reward function at the current state (true x, ẋ) and leader."""
-        x, xd = self.st.plant.state()
+        x, xd = (self._xt, self._xdt) if self._fast is not None else self.st.plant.state()
         if self.done:  # between ticks the leader is where the last tick put it
             self.lead.at(self.k * self.p.cfg.dt)
         return np.asarray(self.reward_fn(np.asarray(x), np.asarray(xd), self.lead.x0, self.lead.xd0,

@@ -106,16 +106,20 @@ class SyncParallelEnv(ParallelEnv):
         return self._act_space[agent]
 
     def _observations(self) -> dict:
-        obs = self.core.observe()
-        if obs["payload"].shape[1] != self._obs_space[self.possible_agents[0]]["payload"].shape[0]:
-            raise ScenarioError("reset(seed=...) drew a graph with another largest in-degree than the env's first "
-                                "seed (network.topology random): keep one seed per env for a random graph")
-        return {a: {key: v[i] for key, v in obs.items()} for i, a in enumerate(self.agents)}
+        """Each live agent's observation: its row of the core's arrays (views of arrays fresh at
+        every step, so an observation kept by the caller is not overwritten by the next step)."""
+        o = self.core.observe()
+        state, payload, in_use, fresh, age = o["state"], o["payload"], o["in_use"], o["fresh"], o["age"]
+        return {a: {"state": state[i], "payload": payload[i], "in_use": in_use[i], "fresh": fresh[i], "age": age[i]}
+                for i, a in enumerate(self.agents)}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start at t = 0 (``seed`` replaces sim.seed; None keeps the last); returns
         (observations, infos)."""
         self.core.reset(seed)
+        if self.core.n_slots != self._obs_space[self.possible_agents[0]]["payload"].shape[0]:
+            raise ScenarioError("reset(seed=...) drew a graph with another largest in-degree than the env's first "
+                                "seed (network.topology random): keep one seed per env for a random graph")
         self.agents = list(self.possible_agents)
         obs = self._observations()
         t = self.core.k * self.core.p.cfg.dt
@@ -124,31 +128,33 @@ class SyncParallelEnv(ParallelEnv):
     def step(self, actions: dict):
         """Apply every live agent's torques to the next control tick; returns (observations,
         rewards, terminations, truncations, infos), each keyed by the agents live before it."""
-        if not self.agents:
+        live = self.agents  # every agent while the episode runs (they end together)
+        if not live:
             raise ScenarioError("step() on an ended episode: call reset()")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ScenarioError(f"step() got no action for {', '.join(missing)}: every live agent acts each step")
         core = self.core
         try:
-            tau = np.array([actions[a] for a in self.possible_agents], dtype=float)
+            tau = np.array([actions[a] for a in live], dtype=float)
+        except KeyError:
+            missing = [a for a in live if a not in actions]
+            raise ScenarioError(f"step() got no action for {', '.join(missing)}: every live agent acts each step") \
+                from None
         except ValueError:
             tau = np.zeros(0)
         if tau.shape != (core.n, core.dof):
-            shapes = {a: np.shape(actions[a]) for a in self.possible_agents}
+            shapes = {a: np.shape(actions[a]) for a in live}
             raise ScenarioError(f"step() actions of shapes {shapes}: each agent's torques are ({core.dof},) [N m]")
         core.step(tau)
-        live = self.agents
         obs = self._observations()
-        r = core.rewards()
-        rewards = {a: float(r[i]) for i, a in enumerate(live)}
-        term = {a: core.error is not None for a in live}
-        trunc = {a: core.truncated for a in live}
+        rewards = dict(zip(live, core.rewards().tolist()))
         t = core.k * core.p.cfg.dt
+        if not core.done:
+            false = dict.fromkeys(live, False)
+            return obs, rewards, false, dict(false), {a: {"t": t} for a in live}
+        term = dict.fromkeys(live, core.error is not None)
+        trunc = dict.fromkeys(live, core.truncated)
         info = {"t": t} if core.error is None else {"t": t, "error": str(core.error)}
         infos = {a: dict(info) for a in live}
-        if core.done:
-            self.agents = []
+        self.agents = []
         return obs, rewards, term, trunc, infos
 
     def trajectory(self):
