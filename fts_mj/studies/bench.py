@@ -7,6 +7,7 @@ the best (least disturbed) of ``repeats`` measurements.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -240,6 +241,10 @@ def env_benchmark(*, repeats: int = 3, ticks: int = 3000, n: int = 4) -> dict:
     * ``core``: the same stages without PettingZoo's dictionaries (:class:`fts_mj.envs.SyncCore`);
     * ``physics``: MuJoCo's ``mj_step1`` + ``mj_step2`` on the same scene from Python, per step of
       the environment (``control.period`` physics steps);
+    * ``native``: MuJoCo's own loop ``mj_step(m, d, nstep)`` (:func:`native_us_per_step`), per step
+      of the environment: ``env_over_native`` relates the environment to the machine's speed (on a
+      loaded machine, an idle figure is the stored idle native rate over this ratio), and
+      ``load_average`` (1 min, ``cpus`` cores) says how loaded it was;
     * ``law_policy``: ``env.step(LawPolicy(env)(obs))``, the paper's law as the policy;
     * ``run_python_loop``: :func:`fts_mj.simulation.run`'s Python loop on the same scenario (the
       same stages with the law, no observation), per control tick."""
@@ -282,6 +287,9 @@ def env_benchmark(*, repeats: int = 3, ticks: int = 3000, n: int = 4) -> dict:
             mujoco.mj_step2(m, d)
         return (time.perf_counter() - t0) / ticks * 1e6
 
+    def t_native():
+        return native_us_per_step(core.st, ticks * hold) * hold
+
     def t_law():
         obs, _ = env.reset()
         policy = LawPolicy(env)
@@ -294,19 +302,21 @@ def env_benchmark(*, repeats: int = 3, ticks: int = 3000, n: int = 4) -> dict:
         return closed_us_per_step(core.st, loop="python") * hold
 
     t_env(), t_core(), t_law(), t_run()  # compile and warm up before timing
-    best = {"env": [], "core": [], "physics": [], "law_policy": [], "python_loop": []}
+    best = {"env": [], "core": [], "physics": [], "native": [], "law_policy": [], "python_loop": []}
     for _ in range(repeats):  # interleaved: a disturbance hits every figure of a round alike
-        for name, f in (("env", t_env), ("core", t_core), ("physics", t_physics), ("law_policy", t_law),
-                        ("python_loop", t_run)):
+        for name, f in (("env", t_env), ("core", t_core), ("physics", t_physics), ("native", t_native),
+                        ("law_policy", t_law), ("python_loop", t_run)):
             best[name].append(f())
     us = {k: min(v) for k, v in best.items()}
     return {"n_agents": n, "ticks": ticks, "physics_steps_per_env_step": hold,
             "env_steps_per_s": 1e6 / us["env"], "law_policy_env_steps_per_s": 1e6 / us["law_policy"],
+            "load_average": os.getloadavg()[0], "cpus": os.cpu_count(),
             "us_per_env_step": {"env": us["env"], "core": us["core"], "physics": us["physics"],
+                                "native": us["native"],
                                 "pettingzoo_dicts": us["env"] - us["core"], "stages_outside_physics":
                                 us["core"] - us["physics"], "law_policy": us["law_policy"],
                                 "run_python_loop": us["python_loop"]},
-            "env_over_run_python_loop": us["env"] / us["python_loop"],
+            "env_over_run_python_loop": us["env"] / us["python_loop"], "env_over_native": us["env"] / us["native"],
             "share_outside_physics": 1.0 - us["physics"] / us["env"]}
 
 
