@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from fts_mj.fused import _callees_digest, actuate, log_step, physics_first, physics_second, row_of
+from fts_mj.envs.rewards import tracking_reward
 from fts_mj.model.native import as_ptr
 from fts_mj.model.sensors import sense
 from fts_mj.network.delivery import deliver
@@ -38,11 +39,12 @@ def gather(k, done, run, view, obs):
     the data its link has in use (zeros where none), whether a new message arrived, the data's
     age; ``state`` the measured state of the tick, or the true one when ``done`` (the run
     ended). ``run`` = (cfg, mj, true, meas, wire, dl, out, act, tick_row, sensors, ring, xm, xdm);
-    ``view`` = (edge, valid, sender, col) (N, S), the slots' link, mask, sender and column."""
+    ``view`` = (edge, valid, sender, col) (N, S), the slots' link, mask, sender and column
+    (``obs[7]``, the reward, is :func:`_advance`'s)."""
     cfg, wire, dl, ring, xm, xdm = run[0], run[4], run[5], run[10], run[11], run[12]
     xs, vs, qidx, didx = run[2]
     edge, valid, sender, col = view
-    state, payload, in_use, fresh, age, xt, xdt = obs
+    state, payload, in_use, fresh, age, xt, xdt = obs[0], obs[1], obs[2], obs[3], obs[4], obs[5], obs[6]
     n, n_slots, dof = edge.shape[0], edge.shape[1], qidx.shape[1]
     chan = wire.in_use.shape[0] > 0
     kk = min(k, cfg.steps - 1)
@@ -96,13 +98,15 @@ def _tick(k, base, m, d, run, t0, lead, noise):
     return TICK
 
 
-def _advance(start, k, tau, base, run, t0, lead, noise, view, obs):
+def _advance(start, k, tau, base, run, t0, lead, noise, view, obs, reward):
     """From step k (a control tick whose stages up to the channel ran) to the next tick, with the
     torques ``tau`` (N, dof) [N m]; with ``start`` only the tick stages at k (the episode's
     first). Returns (status, k): TICK (k the new tick, its stages up to the channel done), END
     (k = steps), DIVERGED (|tau| not finite or above ``sim.max_torque``; k unchanged, the row
     logged), WARNED (a MuJoCo warning at step k), NONFINITE (the new tick's measured state is
-    not finite). The observation is gathered into ``obs`` in every case (:func:`gather`)."""
+    not finite). The observation is gathered into ``obs`` in every case (:func:`gather`); with
+    ``reward``, at a new tick, the default reward too (``obs[7]`` (N,),
+    :func:`~fts_mj.envs.rewards.tracking_reward` at the tick's state and leader)."""
     cfg, mj, true, meas, wire, dl, out, act, tick_row = run[0], run[1], run[2], run[3], run[4], run[5], run[6], \
         run[7], run[8]
     m = as_ptr(mj.m)
@@ -154,6 +158,9 @@ def _advance(start, k, tau, base, run, t0, lead, noise, view, obs):
                     break
                 row = row_of(k, cfg.every, cfg.steps, cfg.rows)
     gather(k, status != TICK, run, view, obs)
+    if reward and status == TICK:
+        r = k // cfg.hold - t0
+        obs[7][:] = tracking_reward(obs[5], obs[6], lead[0][r], lead[1][r], act.tau_out)
     return status, k
 
 
@@ -165,7 +172,10 @@ def _digest() -> str:
 
     from fts_mj import fused
 
-    return hashlib.sha256((Path(fused.__file__).read_bytes().hex() + _callees_digest()).encode()).hexdigest()[:12]
+    from fts_mj.envs import rewards
+
+    own = Path(fused.__file__).read_bytes() + Path(rewards.__file__).read_bytes()
+    return hashlib.sha256(own + _callees_digest().encode()).hexdigest()[:12]
 
 
 _advance.__qualname__ = f"_advance_{_digest()}"

@@ -24,8 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from fts_mj.envs import advance as _adv
+from fts_mj.envs.rewards import tracking_reward
 from fts_mj.errors import DivergenceError, ScenarioError
 from fts_mj.scenario import Scenario, load_scenario
+
+__all__ = ["SyncCore", "Tick", "as_scenario", "tracking_reward"]
 
 
 def as_scenario(scenario) -> Scenario:
@@ -37,13 +40,6 @@ def as_scenario(scenario) -> Scenario:
         return scenario
     raise ScenarioError(f"scenario {scenario!r} is not a Scenario, a TOML path or a shipped scenario's name "
                         "(paper, jaco, hetero)")
-
-
-def tracking_reward(x: np.ndarray, xd: np.ndarray, x0: np.ndarray, xd0: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """The default reward (N,): minus each follower's tracking error ‖x_i − x0‖₂ [rad] at the
-    tick the step ends on (true states ``x`` (N, dof), leader ``x0`` (dof,); ``xd``, ``xd0``
-    [rad/s] and the applied torque ``tau`` (N, dof) [N m] are unused)."""
-    return -np.sqrt(((x - x0) ** 2).sum(axis=1))
 
 
 @dataclass
@@ -392,9 +388,9 @@ class SyncCore:
             self._blocks(tick)
         n, s, dof = self.n, self.n_slots, self.dof
         obs = (np.empty((n, 2, dof)), np.empty((n, s, 2, dof)), np.empty((n, s), np.int8), np.empty((n, s), np.int8),
-               np.empty((n, s)), self._xt, self._xdt)
+               np.empty((n, s)), self._xt, self._xdt, np.empty(n))
         args = (start, k, np.zeros((n, dof)) if start else tau, self._warn_base, self._fast, self._t0,
-                self._lead_block, self._noise, self._view, obs)
+                self._lead_block, self._noise, self._view, obs, self.reward_fn is tracking_reward)
         _ROUTER.target = self._alarms
         try:
             status, k = (self._entry or _adv.advance)(*args)
@@ -469,6 +465,8 @@ class SyncCore:
 
     def rewards(self) -> np.ndarray:
         """(N,) the reward function at the current state (true x, ẋ) and leader."""
+        if self._fast is not None and not self.done and self.reward_fn is tracking_reward:
+            return self._obs[7]  # the compiled step's, at this tick
         x, xd = (self._xt, self._xdt) if self._fast is not None else self.st.plant.state()
         if self.done:  # between ticks the leader is where the last tick put it
             self.lead.at(self.k * self.p.cfg.dt)

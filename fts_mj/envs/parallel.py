@@ -109,9 +109,8 @@ class SyncParallelEnv(ParallelEnv):
         """Each live agent's observation: its row of the core's arrays (views of arrays fresh at
         every step, so an observation kept by the caller is not overwritten by the next step)."""
         o = self.core.observe()
-        state, payload, in_use, fresh, age = o["state"], o["payload"], o["in_use"], o["fresh"], o["age"]
-        return {a: {"state": state[i], "payload": payload[i], "in_use": in_use[i], "fresh": fresh[i], "age": age[i]}
-                for i, a in enumerate(self.agents)}
+        return {a: {"state": st, "payload": pl, "in_use": u, "fresh": f, "age": g}  # iterating gives the rows' views
+                for a, st, pl, u, f, g in zip(self.agents, o["state"], o["payload"], o["in_use"], o["fresh"], o["age"])}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start at t = 0 (``seed`` replaces sim.seed; None keeps the last); returns
