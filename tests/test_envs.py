@@ -319,6 +319,12 @@ def test_a_mujoco_warning_ends_the_episode_on_both_paths(monkeypatch, capfd):
             env.close()
         assert mujoco.get_mju_user_warning() is before
     assert ends[0] == ends[1]
+    first, second = SyncParallelEnv(PAPER), SyncParallelEnv(PAPER)  # two live envs: one closing keeps the other's
+    first.reset(), second.reset()
+    first.close()
+    assert mujoco.get_mju_user_warning() is not before
+    second.close()
+    assert mujoco.get_mju_user_warning() is before
     assert ends[0][0] == 3 and "agent 2, joint 1" in ends[0][1] and "CTRL" in ends[0][1]
     err = capfd.readouterr().err
     assert "CTRL" not in err and "absl" not in err

@@ -66,9 +66,11 @@ class _Router:
     more than the rest of a step's Python."""
 
     def __init__(self):
+        import weakref
+
         self.target: list | None = None
         self.previous = None
-        self.installed = False
+        self.users = weakref.WeakSet()  # the cores that reset and did not close: the handler stays while any does
 
     def __call__(self, message: str) -> None:
         if self.target is not None:
@@ -80,23 +82,24 @@ class _Router:
 
             warnings.warn(f"MuJoCo: {message}", RuntimeWarning, stacklevel=2)
 
-    def install(self) -> None:
+    def install(self, user) -> None:
+        """Route MuJoCo's warnings here while ``user`` (a core) lives or until it closes."""
         import mujoco
 
         current = mujoco.get_mju_user_warning()
         if current is not self:  # another handler was set since (or none yet): chain to it
             self.previous = current
             mujoco.set_mju_user_warning(self)
-        self.installed = True
+        self.users.add(user)
 
-    def uninstall(self) -> None:
-        if not self.installed:
-            return
+    def uninstall(self, user) -> None:
+        """``user`` closed: the handler set before comes back when no other core needs this one."""
         import mujoco
 
-        if mujoco.get_mju_user_warning() is self:
+        self.users.discard(user)
+        if not self.users and mujoco.get_mju_user_warning() is self:
             mujoco.set_mju_user_warning(self.previous)
-        self.previous, self.installed = None, False
+            self.previous = None
 
 
 _ROUTER = _Router()
@@ -205,7 +208,7 @@ class SyncCore:
         if self._fast is None:
             self._caught(self._before_law)
             return
-        _ROUTER.install()
+        _ROUTER.install(self)
         self._t1 = -1  # no block of leader states and noise drawn yet
         self._advance(True, None)
 
@@ -237,7 +240,7 @@ class SyncCore:
 
     def close(self) -> None:
         """Give MuJoCo's warning handler back (the compiled step's router, :class:`_Router`)."""
-        _ROUTER.uninstall()
+        _ROUTER.uninstall(self)
 
     def _true(self):
         x, xd = self.st.plant.state()
