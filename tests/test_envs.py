@@ -300,6 +300,13 @@ def test_a_mujoco_warning_ends_the_episode_on_both_paths(monkeypatch, capfd):
 
     from fts_mj.envs.core import SyncCore
 
+    import gc
+
+    from fts_mj.envs.core import _ROUTER, SyncCore
+
+    gc.collect()
+    for core in list(_ROUTER.users):  # the earlier tests' environments, reset and never closed
+        core.close()
     sc = PAPER.replace({"sim.max_torque": 1e300})
     before = mujoco.get_mju_user_warning()
     ends = []

@@ -178,4 +178,6 @@ def figure(data: dict, path: str) -> None:
     axes[0].legend(fontsize=8)
     fig.suptitle("Paper's scenario, exact law: chattering against dt (floored at 1e-17 for the log axis)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    from fts_mj.analysis.figures import save_figure
+
+    save_figure(fig, path, formats=(str(path).rsplit(".", 1)[-1],), dpi=110)  # complete or not at all

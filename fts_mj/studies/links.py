@@ -248,6 +248,8 @@ def figure(results: list[dict], path: Path, tol: float) -> None:
     fig.suptitle("The paper's scenario on networks as they are (mean over seeds; ▼: no seed settled by t_final)",
                  fontsize=11)
     fig.tight_layout()
+    from fts_mj.analysis.figures import save_figure
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, formats=(path.suffix.lstrip(".") or "png",), dpi=100)  # complete or not at all
     plt.close(fig)
