@@ -109,11 +109,12 @@ def test_the_two_link_models_are_refused_for_other_arms(paper, over):
 
 
 def test_the_papers_run_is_unchanged(paper_run):
-    """Settling times to the millisecond and the final error of the paper's scenario."""
+    """Settling times within 1 ms (one log sample; the anchor's tolerance, tests/test_paper_anchor.py)
+    and the final error of the paper's scenario."""
     m = paper_run.metrics
-    assert round(m["settling_time_position"], 3) == 6.504
-    assert round(m["settling_time_velocity"], 3) == 6.817
-    assert round(m["settling_time_estimator"], 3) == 10.386
+    assert abs(m["settling_time_position"] - 6.504) <= 1e-3 + 1e-12
+    assert abs(m["settling_time_velocity"] - 6.817) <= 1e-3 + 1e-12
+    assert abs(m["settling_time_estimator"] - 10.386) <= 1e-3 + 1e-12
     assert abs(m["final_position_error"] - 2.501e-06) < 5e-10
     assert paper_run.trajectory.x.shape == (15000, 4, 2)
 
