@@ -35,6 +35,22 @@ def test_a_config_just_under_the_cap_is_read(tmp_path):
         load_scenario(f)
 
 
+def _blocked_on(pid: int, fifo: Path) -> bool:
+    """Whether process ``pid`` holds ``fifo`` open or sleeps in a FIFO wait. The process moves
+    on while /proc is read (an fd listed may be closed before it is resolved: CI saw that):
+    whatever vanished meanwhile is "not yet"."""
+    try:
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            try:
+                if os.readlink(f"/proc/{pid}/fd/{fd}") == os.path.realpath(fifo):
+                    return True
+            except FileNotFoundError:
+                continue
+        return "fifo" in Path(f"/proc/{pid}/wchan").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
 def test_sigterm_ends_a_config_read_blocked_on_a_fifo(tmp_path):
     fifo = tmp_path / "f"
@@ -45,8 +61,7 @@ def test_sigterm_ends_a_config_read_blocked_on_a_fifo(tmp_path):
     try:  # wait until it blocks in open() on the FIFO (its start-up takes seconds on a loaded machine)
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and p.poll() is None:
-            if any(os.path.realpath(f"/proc/{p.pid}/fd/{fd}") == str(fifo) for fd in os.listdir(f"/proc/{p.pid}/fd")) \
-                    or "fifo" in Path(f"/proc/{p.pid}/wchan").read_text():
+            if _blocked_on(p.pid, fifo):
                 break
             time.sleep(0.01)
         p.send_signal(signal.SIGTERM)

@@ -25,6 +25,7 @@ import json
 import math
 import os
 import signal
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -384,10 +385,18 @@ class LocalPool:
 
         if not isinstance(fut.exception(), BrokenProcessPool):
             return None
-        procs = {**self._procs, **(getattr(self.pool, "_processes", None) or {})}.values()
-        for p in procs:
-            p.join(1.0)  # dead already, or being ended by the broken pool: reap it for its exit code
-        codes = sorted({p.exitcode for p in procs if p.exitcode not in (None, 0, -signal.SIGTERM)})
+        procs = list({**self._procs, **(getattr(self.pool, "_processes", None) or {})}.values())
+        # Dead already, or being ended by the broken pool: reap them for their exit codes. The
+        # pool's own thread reaps them too, and on a loaded machine the dead worker's code may
+        # show only after a while (CI saw none within 1 s), so wait up to 10 s for one to show.
+        deadline = time.monotonic() + 10.0
+        while True:
+            for p in procs:
+                p.join(max(0.0, min(1.0, deadline - time.monotonic())))
+            codes = sorted({p.exitcode for p in procs if p.exitcode not in (None, 0, -signal.SIGTERM)})
+            if codes or time.monotonic() >= deadline or all(p.exitcode is not None for p in procs):
+                break
+            time.sleep(0.05)
         return ("its worker process died" + (f" ({', '.join(_exit_text(c) for c in codes)})" if codes else "")
                 + " while it was the only run in flight")
 
