@@ -53,3 +53,21 @@ def test_table_renders_each_law_from_the_results():
     assert "| random search | none up to 0.95 | > 0.9500 | 16 | 30 |" in text
     assert "| CMA-ES | 0.3812 | <= 0.3812 (0.3 not run) | 2 | 1 |" in text  # the lower end was never run
     assert "| Theorem 2's bound l1/(l1+l2) | 0.5676 |" in text and "abcdef1234" in text
+
+
+def test_a_run_for_some_laws_keeps_the_others_with_their_own_revision(tmp_path):
+    import json
+
+    cfg = {**tr.FULL, "periods": list(tr.FULL["periods"]), "quick": False, "t_final": 20.0, "seed": 0, "cycles": 2}
+    entry = {"bounds": {}, "methods": {"random": {"checks": [{"eps": 0.95, "runs": 1, "wall_s": 2.0}]}}}
+    old = {"config": {**cfg, "slow_laws": {}}, "provenance": {"git_revision": "old1234567"},
+           "laws": {"paper": dict(entry), "mei_ren_ma": dict(entry)}}
+    (tmp_path / "falsify.json").write_text(json.dumps(old))
+    said = []
+    results = {"config": dict(cfg), "provenance": {"git_revision": "new7654321"}, "laws": {}}
+    tr._keep_other_laws(results, tmp_path / "falsify.json", ["mei_ren_ma"], said.append)
+    assert list(results["laws"]) == ["paper"] and not said  # the law rerun is not kept from the old file
+    assert results["laws"]["paper"]["provenance"]["git_revision"] == "old1234567"
+    results = {"config": {**cfg, "t_final": 30.0}, "provenance": {}, "laws": {}}
+    tr._keep_other_laws(results, tmp_path / "falsify.json", ["mei_ren_ma"], said.append)
+    assert results["laws"] == {} and "another configuration" in said[0]  # another study: nothing kept

@@ -38,8 +38,6 @@ CYCLES = 2  # cycles of the searched schedules, repeated in turn (2: alternation
 # sized for ~30 minutes of two shared cores: a 20 s run of the paper's law takes ~1 s of one idle core
 FULL = {"budget": 16, "seeds": 6, "steps": 3, "lo": 0.3, "hi": 0.95, "periods": (0.5, 1.0, 1.5, 2.0)}
 QUICK = {"budget": 4, "seeds": 2, "steps": 2, "lo": 0.3, "hi": 0.95, "periods": (1.0, 2.0)}
-# a law on the per-agent runtime (no compiled kernel: ~20x slower a run) gets a smaller budget
-SLOW = {"mei_ren_ma": {"budget": 3, "seeds": 2, "steps": 2}}
 
 
 def requirement() -> dict:
@@ -176,14 +174,14 @@ def table(results: dict) -> str:
     lines = [f"Requirement `{results['requirement']['formula']}` on runs of {cfg['t_final']:g} s; bisection over "
              f"ε in [{cfg['lo']:g}, {cfg['hi']:g}] (the upper end first, then halvings); random search and CMA-ES "
              f"with seed {cfg['seed']} over {cfg['cycles']} repeated cycles, stopping at the first violation; "
-             f"periods P = {', '.join(f'{p:g}' for p in cfg['periods'])} s. Revision "
-             f"{(results['provenance']['git_revision'] or 'unknown')[:10]}.", ""]
+             f"periods P = {', '.join(f'{p:g}' for p in cfg['periods'])} s.", ""]
     names = {"generator": "random schedules (the generator)", "random": "random search", "cma": "CMA-ES",
              "periodic": "periodic schedules (worst P)"}
     for law, r in results["laws"].items():
         own = r.get("config", cfg)
+        rev = (r.get("provenance", results["provenance"])["git_revision"] or "unknown")[:10]
         lines += [f"**{law}** (budget {own['budget']} runs per point, {own['seeds']} generator seeds, {own['steps']} "
-                  "halvings)", "", "| | smallest violating ε | bracket | runs | wall [s] |", "|---|---|---|---|---|",
+                  f"halvings; revision {rev})", "", "| | smallest violating ε | bracket | runs | wall [s] |", "|---|---|---|---|---|",
                   f"| Theorem 2's bound l1/(l1+l2) | {r['bounds']['theorem2']:.4f} | | | |",
                   f"| feasibility bound | {r['bounds']['feasibility']:.4f} | | | |"]
         for m in METHODS:
@@ -251,11 +249,11 @@ def run_study(out, *, quick: bool = False, laws=tuple(LAWS), methods=METHODS, wo
     out = Path(out)
     cfg = dict(QUICK if quick else FULL, quick=quick)
     results = {"study": "tolerable rest ratio by falsification", "requirement": requirement(),
-               "config": {**cfg, "periods": list(cfg["periods"]), "t_final": T_SYNC + HOLD, "seed": 0, "cycles": CYCLES,
-                          "slow_laws": SLOW},
+               "config": {**cfg, "periods": list(cfg["periods"]), "t_final": T_SYNC + HOLD, "seed": 0, "cycles": CYCLES},
                "note": "each eps found is an upper bound on the tolerable rest ratio (a counterexample exists "
                        "there), not a proof that smaller eps are safe",
                "provenance": provenance(), "laws": {}}
+    _keep_other_laws(results, out / "falsify.json", laws, log)
     t_start = time.perf_counter()
     from fts_mj.studies.sweep import LocalPool
 
@@ -271,13 +269,33 @@ def run_study(out, *, quick: bool = False, laws=tuple(LAWS), methods=METHODS, wo
     return results
 
 
+def _keep_other_laws(results: dict, path: Path, laws, log) -> None:
+    """A study run for some laws adds to an earlier OUT/falsify.json of the same configuration:
+    the laws it does not run keep their entries, each with the revision that computed it (its
+    ``provenance``). An earlier file of another configuration is replaced, and the log says so."""
+    if not path.is_file():
+        return
+    try:
+        old = json.loads(path.read_text())
+        same = {k: v for k, v in old["config"].items() if k != "slow_laws"} == results["config"]
+        if not same:
+            log(f"{path}: another configuration ({old['config']}); its laws are not kept")
+            return
+        for law, r in old["laws"].items():
+            if law not in laws:
+                r.setdefault("provenance", old["provenance"])
+                results["laws"][law] = r
+    except (ValueError, KeyError, TypeError) as exc:
+        log(f"{path}: unreadable ({exc}); its laws are not kept")
+
+
 def _laws(results, laws, methods, cfg, out, backend, log, t_start) -> None:
     from fts_mj.atomic import write_json, write_text
 
     for law in laws:
-        r = {"bounds": bounds(law), "methods": {}}
+        r = {"bounds": bounds(law), "methods": {}, "provenance": results["provenance"]}
         best = None
-        own = {**cfg, **(SLOW.get(law, {}) if not cfg.get("quick") else {})}
+        own = cfg
         r["config"] = {k: own[k] for k in ("budget", "seeds", "steps")}
         for m in methods:
             e = bisect(m, law, own, out, backend, log)
