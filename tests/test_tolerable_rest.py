@@ -71,3 +71,19 @@ def test_a_run_for_some_laws_keeps_the_others_with_their_own_revision(tmp_path):
     results = {"config": {**cfg, "t_final": 30.0}, "provenance": {}, "laws": {}}
     tr._keep_other_laws(results, tmp_path / "falsify.json", ["mei_ren_ma"], said.append)
     assert results["laws"] == {} and "another configuration" in said[0]  # another study: nothing kept
+
+
+def test_the_docs_table_is_the_one_the_results_file_prints():
+    """docs/falsification.md quotes the study's tables as a generated block: it must be exactly
+    what ``--table results/falsify.json`` prints (a recomputed study that is not rendered fails)."""
+    import json
+    import re
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    page = (repo / "docs" / "falsification.md").read_text(encoding="utf-8")
+    block = re.search(r"<!-- numbers: results/falsify\.json [^>]*-->(.*?)<!-- /numbers -->", page, re.S)
+    assert block, "docs/falsification.md has no results/falsify.json block"
+    results = json.loads((repo / "results" / "falsify.json").read_text())
+    assert block.group(1).strip() == tr.table(results).strip()
+    assert set(results["laws"]) == set(tr.LAWS)  # every law of the study has its row
