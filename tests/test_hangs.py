@@ -36,19 +36,23 @@ def test_a_config_just_under_the_cap_is_read(tmp_path):
 
 
 def _blocked_on(pid: int, fifo: Path) -> bool:
-    """Whether process ``pid`` holds ``fifo`` open or sleeps in a FIFO wait. The process moves
-    on while /proc is read (an fd listed may be closed before it is resolved: CI saw that):
-    whatever vanished meanwhile is "not yet"."""
+    """Whether process ``pid`` sleeps in open() of a FIFO (no writer yet). Linux names that
+    wait ``wait_for_partner`` in /proc/PID/wchan (no fd exists while open() waits, so the fds
+    cannot tell; the test once waited its full 120 s for a sign that never came). Whatever
+    vanishes while /proc is read is "not yet" (CI saw an fd closed between listing and reading)."""
     try:
+        wchan = Path(f"/proc/{pid}/wchan").read_text()
+        if wchan == "wait_for_partner" or "fifo" in wchan:
+            return True
         for fd in os.listdir(f"/proc/{pid}/fd"):
             try:
                 if os.readlink(f"/proc/{pid}/fd/{fd}") == os.path.realpath(fifo):
                     return True
             except FileNotFoundError:
                 continue
-        return "fifo" in Path(f"/proc/{pid}/wchan").read_text()
     except (FileNotFoundError, ProcessLookupError):
-        return False
+        pass
+    return False
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
