@@ -34,14 +34,29 @@ def test_the_site_builds_with_warnings_as_errors(tmp_path):
 
 
 def test_a_broken_internal_link_fails_the_build(tmp_path):
+    """The site's own configuration (conf.py and its extensions) on a two-page site: it builds,
+    and one link to a page that does not exist fails it. (A copy of the whole site took 100 s
+    of the suite for the same fact.)"""
     import shutil
 
     docs = tmp_path / "docs"
-    shutil.copytree(DOCS, docs, ignore=shutil.ignore_patterns("_build"))
-    (docs / "tutorials" / "first-run.md").open("a", encoding="utf-8").write("\nSee [nowhere](no-such-page.md).\n")
-    out = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-                          str(docs), str(tmp_path / "html")], capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert out.returncode != 0 and "no-such-page" in out.stderr
+    docs.mkdir()
+    shutil.copy(DOCS / "conf.py", docs)
+    shutil.copytree(DOCS / "_ext", docs / "_ext", ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "results").symlink_to(ROOT / "results")  # conf.py reads its spans from ../results
+    (docs / "index.md").write_text("# Site\n\n```{toctree}\npage\n```\n", encoding="utf-8")
+    (docs / "page.md").write_text("# Page\n\nSee [the site](index.md).\n", encoding="utf-8")
+
+    def build():
+        return subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-E", "-b", "html",
+                               str(docs), str(tmp_path / "html")], capture_output=True, text=True, timeout=600,
+                              cwd=ROOT)
+
+    ok = build()
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    (docs / "page.md").open("a", encoding="utf-8").write("\nSee [nowhere](no-such-page.md).\n")
+    out = build()
+    assert out.returncode != 0 and "no-such-page" in out.stderr, out.stderr[-2000:]
 
 
 def test_the_readme_is_short_and_points_inside_the_repository():

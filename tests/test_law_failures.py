@@ -106,6 +106,6 @@ def test_a_result_of_a_law_without_an_estimate_prints_no_estimator_settling():
 
     r = fts_mj.simulate(fts_mj.load_scenario(overrides={
         "controller.law": str(Path(__file__).resolve().parent.parent / "examples" / "pd_consensus.py") + ":PDConsensus",
-        "sim.t_final": 0.05}))
+        "sim.t_final": 0.05, "controller.implementation": "reference"}))  # the Result's text, not the compiled path
     text = repr(r)
     assert "estimator none (the law has no v̂)" in text and "estimator never" not in text
