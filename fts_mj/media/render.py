@@ -73,6 +73,14 @@ SATURATED_RGBA = (0.9, 0.05, 0.05, 1.0)  # the marker on a joint whose torque wa
 SATURATED_RADIUS = 0.09  # [m per m of the arms' reach]
 
 
+# the background (sky, haze, a floor below every arm's reach) is drawn once and baked into a
+# texture on a plane facing the camera at this fraction of the far clip distance (MuJoCo's
+# skybox sits at 0.7 of it); floor planes the backdrop stands in for move to BAKED_GROUP
+BACKDROP_DEPTH = 0.5
+BAKED_GROUP = 5
+MOVING_MARGIN_PX = 3  # [px] around the part of the frame anything moving can reach
+
+
 class RenderError(FtsMjError):
     """Off-screen rendering is not available (no working OpenGL backend) or was misused."""
 
@@ -166,9 +174,14 @@ def _backend_in_use() -> str:
     return getattr(gl_context, "_MUJOCO_GL", os.environ.get("MUJOCO_GL", "").lower().strip())
 
 
-def render_model(scenario, width: int, height: int, samples: int | None = None):
+BACKDROP = "fts_backdrop"  # the texture and material of the baked background (SceneRenderer)
+
+
+def render_model(scenario, width: int, height: int, samples: int | None = None, backdrop: bool = False):
     """The render-only model: the scenario's scene plus a sky, framebuffer >= the frame, and
-    ``samples`` multisamples per pixel (anti-aliasing; None keeps the scene's, MuJoCo's 4)."""
+    ``samples`` multisamples per pixel (anti-aliasing; None keeps the scene's, MuJoCo's 4).
+    ``backdrop``: also a ``width`` x ``height`` texture and an unlit material, both named
+    :data:`BACKDROP`, into which :class:`SceneRenderer` bakes the static background."""
     import mujoco
 
     from fts_mj.model.scene import compose
@@ -176,6 +189,13 @@ def render_model(scenario, width: int, height: int, samples: int | None = None):
     root = compose(scenario)
     root.asset.add("texture", name="fts_sky", type="skybox", builtin="gradient", rgb1=SKY[0], rgb2=SKY[1],
                    width=64, height=64)
+    if backdrop:
+        root.asset.add("texture", name=BACKDROP, type="2d", builtin="flat", rgb1=(0, 0, 0), width=width,
+                       height=height)
+        # white and fully emissive: fixed-function lighting clamps the lit colour to 1, so the
+        # texture's colour is drawn as it is, whatever the lights (texrepeat: set per camera)
+        root.asset.add("material", name=BACKDROP, texture=BACKDROP, rgba=(1, 1, 1, 1), emission=1.0,
+                       specular=0.0, shininess=0.0, reflectance=0.0, texuniform=True)
     glob = root.visual.get_children("global")
     glob.offwidth = max(glob.offwidth or 640, width)
     glob.offheight = max(glob.offheight or 480, height)
@@ -231,19 +251,20 @@ def quad_planes(m) -> list[int]:
     return changed
 
 
-_FINISH: dict = {}
+_GL: dict = {}
 
 
-def _gl_finish():
-    """``glFinish`` of the off-screen backend in use, as a ctypes function (ctypes lets Python's
-    lock go during the call), or None. Looked up through the backend's own GetProcAddress, not
-    PyOpenGL: importing OpenGL.GL takes seconds, longer than a short clip."""
+def _gl_function(name: str, *argtypes):
+    """The OpenGL function ``name`` of the off-screen backend in use, as a ctypes function of
+    ``argtypes`` returning nothing (ctypes lets Python's lock go during the call), or None.
+    Looked up through the backend's own GetProcAddress, not PyOpenGL: importing OpenGL.GL
+    takes seconds, longer than a short clip."""
     import ctypes
     import ctypes.util
 
     backend = _backend_in_use()
-    if backend in _FINISH:
-        return _FINISH[backend]
+    if (backend, name) in _GL:
+        return _GL[backend, name]
     fn = None
     lookup = {"egl": ("EGL", "eglGetProcAddress"), "osmesa": ("OSMesa", "OSMesaGetProcAddress")}.get(backend)
     try:
@@ -251,12 +272,36 @@ def _gl_finish():
             lib = ctypes.CDLL(ctypes.util.find_library(lookup[0]) or f"lib{lookup[0]}.so.1")
             get = getattr(lib, lookup[1])
             get.restype, get.argtypes = ctypes.c_void_p, [ctypes.c_char_p]
-            address = get(b"glFinish")
-            fn = ctypes.CFUNCTYPE(None)(address) if address else None
+            address = get(name.encode())
+            fn = ctypes.CFUNCTYPE(None, *argtypes)(address) if address else None
     except (OSError, AttributeError):
         fn = None
-    _FINISH[backend] = fn
+    _GL[backend, name] = fn
     return fn
+
+
+def _gl_finish():
+    """``glFinish`` (see :func:`_gl_function`), or None."""
+    return _gl_function("glFinish")
+
+
+GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_TEXTURE_MAG_FILTER, GL_NEAREST = 0x0DE1, 0x2801, 0x2800, 0x2600
+
+
+def _nearest(texture: int) -> bool:
+    """Sample the OpenGL 2D texture ``texture`` at its nearest texel, without mipmaps (MuJoCo
+    makes every texture trilinear); False where the functions are missing."""
+    import ctypes
+
+    bind = _gl_function("glBindTexture", ctypes.c_uint, ctypes.c_uint)
+    param = _gl_function("glTexParameteri", ctypes.c_uint, ctypes.c_uint, ctypes.c_int)
+    if bind is None or param is None:
+        return False
+    bind(GL_TEXTURE_2D, texture)
+    param(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST)
+    param(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST)
+    bind(GL_TEXTURE_2D, 0)
+    return True
 
 
 def slices_for(radius_px: float, most: int) -> int:
@@ -284,7 +329,7 @@ class SceneRenderer:
         check_size(width, height)
         self.scenario = scenario
         self.width, self.height = width, height
-        self.model = m = render_model(scenario, width, height, samples)
+        self.model = m = render_model(scenario, width, height, samples, backdrop=not reference)
         n = scenario.network.n_agents
         self.n_agents = n
         from fts_mj.model.scene import arm_files, arm_layout, arm_reach
@@ -325,12 +370,129 @@ class SceneRenderer:
             # a sphere's stacks span 180 degrees, its slices 360: half as many for the same gap;
             # even, because each half sphere of a capsule takes half of them
             q.numstacks = int(min(max(4, 2 * math.ceil(q.numslices / 4)), q.numstacks))
-        self.renderer = open_renderer(m, width, height)
+            self._place_backdrop()
+            # the off-screen buffer holds the moving rectangle only: llvmpipe clears, multisamples,
+            # resolves and reads every pixel of it each frame (the view is the whole frame's)
+            left, top, right, bottom = self.backdrop_rect
+            m.vis.global_.offwidth, m.vis.global_.offheight = right - left, bottom - top
+            self.renderer = open_renderer(m, right - left, bottom - top)
+        else:
+            self.renderer = open_renderer(m, width, height)
         self.option = mujoco.MjvOption()
         self.ghost_option = mujoco.MjvOption()
         self.ghost_option.geomgroup[:] = 1
         self.pert = mujoco.MjvPerturb()
         self.last_boxes: dict[str, tuple[int, int, int, int]] = {}
+        # called with a stage's name as each stage of a frame ends (fts_mj.media.profile); None: no marks
+        self.mark = None
+        if not reference:
+            self._bake_backdrop()
+
+    # ---- the baked background -----------------------------------------------------------------
+    def _place_backdrop(self) -> None:
+        """Where the backdrop goes (before the GL context: the texture's scale is a material's).
+
+        Nothing in the background moves, and the camera is fixed: the sky, the haze and a floor
+        below every arm's reach are drawn once (:meth:`_bake_backdrop`) into the image
+        ``self.backdrop``. Each frame draws, in place of them, one textured rectangle facing the
+        camera at BACKDROP_DEPTH of the far clip distance, as large as the part of the view that
+        anything moving can reach (:meth:`moving_rect`); its texels fall on the frame's pixels
+        one to one (a plane square to the view has no perspective across it), so OpenGL blends
+        the translucent ghost and anti-aliases every edge against the very pixels it would have
+        drawn. Outside that rectangle nothing is drawn or read: the frame is the stored image."""
+        m = self.model
+        zfar = float(m.vis.map.zfar * m.stat.extent)
+        self.backdrop_depth = BACKDROP_DEPTH * zfar  # [m] behind everything that moves, inside the far clip
+        self.metres_per_px = 2 * self.backdrop_depth * math.tan(math.radians(m.cam_fovy[self.cam_id]) / 2) / self.height
+        self.backdrop_mat = int(m.mat(BACKDROP).id)
+        self.backdrop_tex = int(m.tex(BACKDROP).id)
+        # a finite plane with texuniform maps x [m] from its edge to texrepeat * x / 2 repeats:
+        # one texel per pixel of the frame, the rectangle's corner on the texture's first texel
+        m.mat_texrepeat[self.backdrop_mat] = 2.0 / (np.array([self.width, self.height]) * self.metres_per_px)
+        self.backdrop_rect = self.moving_rect()
+        self.hidden_planes = [g for g in self.haze_planes if self._clear_of(g)]
+        for g in self.hidden_planes:
+            m.geom_group[g] = BAKED_GROUP
+
+    def _fattest(self) -> float:
+        """[m] the largest radius of anything drawn around an arm: its round geoms (the ghost's
+        GHOST_SCALE times fatter), the links, the saturation markers."""
+        import mujoco
+
+        m = self.model
+        round_types = [int(getattr(mujoco.mjtGeom, f"mjGEOM_{t}")) for t in ("SPHERE", "CAPSULE", "CYLINDER", "ELLIPSOID")]
+        sizes = m.geom_size[np.isin(m.geom_type, round_types)]
+        return max([float(sizes[:, :1].max() * GHOST_SCALE) if len(sizes) else 0.0, EDGE_WIDTH_ON,
+                    SATURATED_RADIUS * self.reach])
+
+    def moving_rect(self) -> tuple[int, int, int, int]:
+        """(left, top, right, bottom) [px, rows from the top, right and bottom exclusive]: the
+        part of the frame that anything a frame draws over the background can reach: each arm
+        (and its ghost, GHOST_DEPTH behind it) within its reach of its base, the links, the
+        leader marker, each with its fattest radius, and a margin of MOVING_MARGIN_PX for the
+        anti-aliasing. The whole frame when any of it could be behind the camera."""
+        r = self.reach + self._fattest()
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+        pts = [b + d + r * corners for b in self.bases for d in (np.zeros(3), np.array([0.0, GHOST_DEPTH, 0.0]))]
+        pts.append(self.leader_pos + LEADER_RADIUS * corners)
+        for a, b in self.links:
+            pts += [p + EDGE_WIDTH_ON * corners for p in self.link_path(a, b)]
+        pts = np.concatenate(pts)
+        depth = (pts - self.cam_pos) @ -self.cam_mat[:, 2]
+        if (depth <= 0.01).any():
+            return 0, 0, self.width, self.height
+        uv = self.project(pts)
+        lo = np.clip(np.floor(uv.min(axis=0)).astype(int) - MOVING_MARGIN_PX, 0, [self.width - 1, self.height - 1])
+        hi = np.clip(np.ceil(uv.max(axis=0)).astype(int) + MOVING_MARGIN_PX, lo + 1, [self.width, self.height])
+        return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+
+    def _clear_of(self, g: int) -> bool:
+        """Nothing a frame draws but the background can reach below plane ``g``: every arm's
+        reach from its base (and the fattest marker around it) and the leader marker lie on the
+        plane's visible side, so the plane never hides anything and the backdrop can stand in
+        for it. Arms standing on a floor (a row) are not clear of it: the floor is drawn."""
+        import mujoco
+
+        d = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, d)
+        normal, origin = d.geom_xmat[g].reshape(3, 3)[:, 2], d.geom_xpos[g]
+        arms = min(float((b - origin) @ normal) for b in self.bases) - self.reach - self._fattest()
+        return arms > 0 and float((self.leader_pos - origin) @ normal) - LEADER_RADIUS > 0
+
+    def _bake_backdrop(self) -> None:
+        """Draw the background once (sky, haze, floor: nothing that moves) into ``self.backdrop``
+        and its part inside the moving rectangle into the backdrop's texture."""
+        import mujoco
+
+        state = FrameState(0.0, np.zeros((self.n_agents, self.dof)), np.zeros(self.dof), np.zeros(len(self.links), bool),
+                           True, 0.0)
+        frame = self.render_scene(state, arms=False, ghost=False, network=False, backdrop=False)
+        left, top, right, bottom = self.backdrop_rect
+        m = self.model
+        tex = m.tex_data[int(m.tex_adr[self.backdrop_tex]):][:self.width * self.height * 3]
+        # the texture's first row is the plane's top edge (+y) and its first texel the rectangle's corner
+        tex.reshape(self.height, self.width, 3)[:bottom - top, :right - left] = frame[top:bottom, left:right]
+        r = self.renderer
+        r._gl_context.make_current()
+        mujoco.mjr_uploadTexture(m, r._mjr_context, self.backdrop_tex)
+        # texels on pixels one to one: the nearest texel is the pixel's, with less work per pixel
+        # than MuJoCo's trilinear filter (which gives the same colours at the texels' centres)
+        _nearest(int(r._mjr_context.texture[self.backdrop_tex]))
+        self.backdrop = frame
+
+    def _add_backdrop(self) -> None:
+        import mujoco
+
+        left, top, right, bottom = self.backdrop_rect
+        s = self.metres_per_px
+        right_dir, up, back = self.cam_mat.T
+        centre = (self.cam_pos - self.backdrop_depth * back + ((left + right) / 2 - self.width / 2) * s * right_dir
+                  + (self.height / 2 - (top + bottom) / 2) * s * up)
+        half = np.array([(right - left) / 2 * s, (bottom - top) / 2 * s])
+        g = self._add_geom(mujoco.mjtGeom.mjGEOM_PLANE, (1, 1, 1, 1), size=(*half, half.max()), pos=centre)
+        g.mat[:] = self.cam_mat  # the plane's normal (its local z) toward the camera, x right, y up
+        g.matid = self.backdrop_mat
+        g.emission, g.specular, g.shininess, g.reflectance = 1.0, 0.0, 0.0, 0.0
 
     # ---- layout -------------------------------------------------------------------------
     @property
@@ -558,7 +720,7 @@ class SceneRenderer:
         return frame
 
     def render_scene(self, state: FrameState, *, arms: bool = True, ghost: bool = True, network: bool = True,
-                     ghost_rgba=GHOST_RGBA) -> np.ndarray:
+                     ghost_rgba=GHOST_RGBA, backdrop: bool = True) -> np.ndarray:
         """(height, width, 3) uint8 frame of ``state`` without the HUD: what OpenGL draws. Only
         the thread that made this renderer may call it (its GL context is current there)."""
         import mujoco
@@ -570,17 +732,25 @@ class SceneRenderer:
             self.data.qpos[self.qpos_adr[i]] = x[i]
         mujoco.mj_forward(self.model, self.data)
         self.option.geomgroup[1] = 1 if arms else 0  # group 1: the arms' links and mounts
+        baked = backdrop and not self.reference
+        self.option.geomgroup[BAKED_GROUP] = 0 if baked else 1
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0 if baked else 1
         self.renderer.update_scene(self.data, camera=self.cam_id, scene_option=self.option)
-        self._add_haze_planes()
+        if not baked:
+            self._add_haze_planes()
         if ghost:
             self._add_ghost(np.asarray(state.x0, dtype=float), ghost_rgba)
         if network:
             self._add_network(np.asarray(state.links, dtype=bool), state.ages)
         if arms and state.saturated is not None:
             self._add_saturation(np.asarray(state.saturated, dtype=bool))
-        return self._draw()
+        if baked:  # last of the opaque geoms: the depth test has already rejected what is in front of it
+            self._add_backdrop()
+        if self.mark:
+            self.mark("scene")
+        return self._draw(baked)
 
-    def _draw(self) -> np.ndarray:
+    def _draw(self, baked: bool = False) -> np.ndarray:
         """``Renderer.render()``, but waiting for the rasteriser without holding the GIL.
 
         llvmpipe draws after ``mjr_render`` has returned, in threads of its own, and
@@ -594,13 +764,48 @@ class SceneRenderer:
         ctx, gl, rect = (getattr(r, name, None) for name in ("_mjr_context", "_gl_context", "_rect"))
         finish = _gl_finish()
         if ctx is None or gl is None or rect is None or finish is None:
+            if not self.reference:
+                raise RenderError("this mujoco's Renderer lacks the internals the tuned renderer draws through "
+                                  "(_mjr_context, _gl_context, _rect) or glFinish is missing: use reference=True")
             return r.render()
-        gl.make_current()
-        mujoco.mjr_render(rect, r.scene, ctx)
-        finish()
-        frame = np.empty((self.height, self.width, 3), dtype=np.uint8)
-        mujoco.mjr_readPixels(frame, None, rect, ctx)
-        return frame[::-1].copy()  # OpenGL's rows start at the bottom
+        if self.reference:
+            return self._draw_part(0, 0, self.width, self.height).copy()
+        left, top, right, bottom = self.backdrop_rect
+        if not baked:  # the whole frame, through the buffer of the moving rectangle's size, a tile at a time
+            frame = np.empty((self.height, self.width, 3), dtype=np.uint8)
+            for y in range(0, self.height, bottom - top):
+                for x in range(0, self.width, right - left):
+                    w, h = min(right - left, self.width - x), min(bottom - top, self.height - y)
+                    frame[y:y + h, x:x + w] = self._draw_part(x, y, w, h)
+            return frame
+        # only the moving rectangle was drawn over the background: the rest is the baked image
+        part = self._draw_part(left, top, right - left, bottom - top)
+        frame = self.backdrop.copy()
+        frame[top:bottom, left:right] = part
+        if self.mark:
+            self.mark("compose")
+        return frame
+
+    def _draw_part(self, left: int, top: int, width: int, height: int) -> np.ndarray:
+        """(height, width, 3) pixels of the frame from column ``left``, row ``top`` (rows from the
+        top): the whole frame's view drawn into the off-screen buffer shifted so that this part
+        lands at its corner (a viewport may reach beyond the buffer)."""
+        import mujoco
+
+        r = self.renderer
+        ctx = r._mjr_context
+        r._gl_context.make_current()
+        mujoco.mjr_render(mujoco.MjrRect(-left, -(self.height - top - height), self.width, self.height), r.scene, ctx)
+        if self.mark:
+            self.mark("submit")
+        _gl_finish()()
+        if self.mark:
+            self.mark("rasterise")
+        part = np.empty((height, width, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(part, None, mujoco.MjrRect(0, 0, width, height), ctx)
+        if self.mark:
+            self.mark("read")
+        return part[::-1]  # OpenGL's rows start at the bottom
 
     def draw_hud(self, frame: np.ndarray, state: FrameState, *, network: bool = True) -> None:
         """Node labels, then (on top of them) time, COMMUNICATING / REST, the max position
