@@ -1,12 +1,13 @@
 """The tuned renderer draws the frames the reference one (MuJoCo's defaults) draws.
 
-The tuned renderer (fewer sides on round geoms, the floor as four quads) must not change what
-a viewer sees. Two measures, each per frame of 640x480 RGB:
+The tuned renderer (fewer sides on round geoms, the floor as four quads, the background baked
+once and only the part of the frame anything moving can reach drawn each frame) must not
+change what a viewer sees. Two measures, each per frame of 640x480 RGB:
 
-- PSNR >= 40 dB against the reference frame (measured: 48-49 dB; no anti-aliasing gives 36-37,
-  the ghost removed 32-36, one link drawn in the wrong state 35);
+- PSNR >= 40 dB against the reference frame (measured: 47.8-48.6 dB; no anti-aliasing gives
+  36-37, the ghost removed 32-36, one link drawn in the wrong state 35);
 - no 8x8 block of pixels differs on average by more than 10 levels of 255 (measured: at most
-  6.6 at 640x480, 7.8 at 1280x720).
+  5.3 at 640x480, 7.8 at 1280x720).
 
 A polygon with fewer sides moves a silhouette by a fraction of a pixel, which flips single
 anti-aliased edge pixels, sometimes by 100 levels; averaged over a block these stay small. What
@@ -83,6 +84,46 @@ def test_the_floor_of_four_quads_is_the_floor_of_the_grid(run, renderers):
     d = np.abs(a.astype(int) - b.astype(int)).max(axis=2)
     assert d.max() <= 8
     assert (d > 1).mean() <= 0.01
+
+
+def test_the_backdrop_is_the_background_drawn_in_full(run, renderers):
+    """A frame without the arms, ghost and links is the baked background, drawn by OpenGL in the
+    moving rectangle from the backdrop's texture (nearest texel, one per pixel) and pasted
+    outside it; and that background is what the scene draws with its sky, haze and floor,
+    through the small buffer a tile at a time. Both to the last bit (measured: 0): a texture a
+    pixel off, flipped or filtered across texels would change the floor's checker by tens of
+    levels."""
+    tuned, _ = renderers
+    state = run[2][0]
+    drawn = tuned.render_scene(state, arms=False, ghost=False, network=False)
+    full = tuned.render_scene(state, arms=False, ghost=False, network=False, backdrop=False)
+    assert np.array_equal(drawn, tuned.backdrop)
+    assert np.array_equal(full, tuned.backdrop)
+    # the tuned renderer draws part of the frame: a test of a rectangle as large as it would prove less
+    left, top, right, bottom = tuned.backdrop_rect
+    assert (right - left) * (bottom - top) < 0.6 * W * H
+    assert tuned.hidden_planes == [0]  # the floor, below every arm: the backdrop stands in for it
+
+
+def test_nothing_moving_is_drawn_outside_the_moving_rectangle(run, renderers):
+    """The frames drawn in full (sky, haze and floor included, no backdrop) equal the baked
+    background outside the moving rectangle, for the logged states and for arms stretched out
+    in every direction (each joint at eight angles, the ghost at the same): whatever moves
+    stays inside the part OpenGL draws."""
+    tuned, _ = renderers
+    left, top, right, bottom = tuned.backdrop_rect
+    outside = np.ones((H, W), bool)
+    outside[top:bottom, left:right] = False
+    states = list(run[2])
+    for k in range(8):
+        angles = np.full((tuned.n_agents, tuned.dof), 2 * np.pi * k / 8)
+        angles[:, 1:] = 0.0  # stretched out
+        states.append(dataclasses.replace(states[0], x=angles, x0=angles[0], links=np.ones_like(states[0].links)))
+    for state in states:
+        full = tuned.render_scene(state, backdrop=False)
+        d = np.abs(full.astype(int) - tuned.backdrop.astype(int)).max(axis=2)
+        assert d[outside].max() == 0, state.t
+        assert d[~outside].max() > 0  # something was drawn
 
 
 def test_the_measure_sees_visible_changes(run, renderers):

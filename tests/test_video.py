@@ -345,6 +345,7 @@ def test_a_row_of_jacos_is_framed_large_with_its_links_apart_and_the_leader_abov
         rows = r.project(r.data.geom_xpos[on_arms])[:, 1]  # the geoms' centres: a lower bound of the extent
         assert 0 <= rows.min() and rows.max() <= r.height and rows.max() - rows.min() >= 0.5 * r.height, rows
         assert r.leader_pos[2] - LEADER_RADIUS > 0.0
+        assert r.hidden_planes == []  # the arms stand on the floor: it is drawn, it hides what goes below it
         paths = {ab: r.project(r.link_path(*ab)) for ab in links[1:]}
         for ab, path in paths.items():
             middle = path[len(path) // 2] if len(path) > 2 else path.mean(axis=0)
