@@ -27,7 +27,7 @@ number within its tolerance:
 unless that folder is named (a maintainer refreshing the committed results, then reviewing the
 diff; the README's span blocks are then rewritten from them, as ``--render`` does). Groups
 (``--only``): run (the paper's run, the phi-dot treatments, the implicit law's peak), theory,
-dynamics, dt (the dt sweep, 10 runs), video (three renders of the paper's video), sweeps (the
+dynamics, dt (the dt sweep, 10 runs), video (four renders of the paper's video and a profile of its frames), sweeps (the
 300 + 200 run rest-ratio sweeps, 45 + 5 periodic runs of 60 s and two 200 s runs, cached under
 ``--cache`` and resumed like any sweep; many minutes), bench (fts-mj bench, its feature table,
 scripts/bench_video.py, scripts/batch_vs_pool.py; minutes), jaco (fts_mj/studies/jaco.py),
@@ -93,7 +93,7 @@ GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench", "jaco",
           "chattering")
 QUICK = ("run", "theory", "dynamics", "dt", "video", "jaco", "robustness", "chattering")
 # group -> the Ctx figures stored as its results file's data (what --from-data renders the spans from)
-STORED = {"bench": ("bench", "batch_vs_pool", "bench_video"), "robustness": ("robustness", "robustness_variants"), "links": ("links",),
+STORED = {"video": ("videos", "video_profile"), "bench": ("bench", "batch_vs_pool", "bench_video"), "robustness": ("robustness", "robustness_variants"), "links": ("links",),
           "compare": ("compare",), "chattering": ("chattering",)}
 
 # -- tolerances -------------------------------------------------------------------------------
@@ -296,14 +296,36 @@ class Ctx:
 
     @cached_property
     def videos(self) -> dict:
-        """The paper's video at 1280x720 (4x MSAA), 640x480, and 1280x720 without MSAA."""
+        """The paper's whole video made by ``write_video``: at 640x480 with the tuned renderer and
+        then the reference one (MuJoCo's defaults, each frame written before the next), at
+        1280x720 (``fts-mj video``'s default, 4x MSAA) and at 1280x720 without MSAA. Each:
+        frames, bytes, wall seconds, CPU seconds of this process and of ffmpeg (its child), and
+        the 1-minute load average before and after (the machine is shared)."""
+        import os
+
         traj = self.paper.trajectory
         out = {}
         with tempfile.TemporaryDirectory(prefix="readme_numbers.") as tmp:
-            for name, kw in (("hd", {}), ("vga", {"width": 640, "height": 480}), ("hd_msaa0", {"samples": 0})):
+            for name, kw in (("vga", {"width": 640, "height": 480}),
+                             ("vga_reference", {"width": 640, "height": 480, "reference": True}),
+                             ("hd", {}), ("hd_msaa0", {"samples": 0})):
+                load, before = os.getloadavg()[0], os.times()
                 info = write_video(self.base, traj, Path(tmp) / f"{name}.mp4", progress=self.progress, **kw)
-                out[name] = {"frames": info.frames, "bytes": info.size_bytes, "seconds": info.wall_s}
+                after = os.times()
+                out[name] = {"frames": info.frames, "bytes": info.size_bytes, "seconds": info.wall_s,
+                             "cpu_s": after.user - before.user + after.system - before.system,
+                             "ffmpeg_cpu_s": (after.children_user - before.children_user
+                                              + after.children_system - before.children_system),
+                             "load": [load, os.getloadavg()[0]]}
         return out
+
+    @cached_property
+    def video_profile(self) -> dict:
+        """The JSON of scripts/profile_video.py --frames 150: ms of CPU per frame in each stage,
+        tuned and reference (fts_mj/media/profile.py)."""
+        import json
+
+        return json.loads(_script("profile_video.py", "--json", "--frames", "150"))
 
     @cached_property
     def bench(self) -> dict:
@@ -780,7 +802,58 @@ def _(c):  # the paper's video also quotes its wall time
 
 
 _video_spans("vga", "_vga")
+_video_spans("vga_reference", "_vga_reference")
 _video_spans("hd_msaa0", "_msaa0")
+
+
+def _cpu_ms(v: dict) -> float:
+    """[ms] CPU per frame of a made video: this process's and ffmpeg's."""
+    return 1e3 * (v["cpu_s"] + v["ffmpeg_cpu_s"]) / v["frames"]
+
+
+@span("video_vga_cpu", "video", TIMING)
+def _(c):
+    v, r = c.videos["vga"], c.videos["vga_reference"]
+    return (f"{_cpu_ms(v):.0f} ms of CPU a frame ({1e3 * v['ffmpeg_cpu_s'] / v['frames']:.0f} ms of it in ffmpeg), "
+            f"against {_cpu_ms(r):.0f} ms")
+
+
+@span("video_vga_load", "video", TIMING)
+def _(c):
+    loads = [x for k in ("vga", "vga_reference") for x in c.videos[k]["load"]]
+    return f"{min(loads):.1f} to {max(loads):.1f}"
+
+
+@span("video_vga_limit", "video", TIMING)
+def _(c):  # two cores and nothing else running: the CPU a frame costs, spread over both
+    return f"{2000 / _cpu_ms(c.videos['vga']):.0f} frames/s"
+
+
+@span("video_vga_speedup", "video", TIMING)
+def _(c):
+    v, r = c.videos["vga"], c.videos["vga_reference"]
+    return f"{(v['frames'] / v['seconds']) / (r['frames'] / r['seconds']):.1f}×"
+
+
+@span("video_profile_table", "video", TIMING)
+def _(c):
+    p = c.video_profile
+    t, r = p["tuned"], p["reference"]
+    what = {"scene": "scene update: `mj_forward`, `mjv_updateScene`, ghost, links",
+            "submit": "`mjr_render`: MuJoCo's OpenGL calls, llvmpipe's vertex work and binning",
+            "rasterise": "`glFinish`: llvmpipe rasterising and shading, 4 samples a pixel",
+            "read": "`mjr_readPixels`: multisample resolve and read-back",
+            "compose": "the part drawn pasted into the baked background",
+            "hud": "HUD and labels (numpy)",
+            "encode": "ffmpeg: RGB to YUV 4:2:0 and x264 (veryfast, CRF 23)"}
+    rows = [f"| {what[k]} | {t['ms'][k]:.1f} | {r['ms'][k]:.1f} |" for k in what]
+    return "\n".join([f"| stage of a {t['width']}x{t['height']} frame | tuned [ms of CPU] | reference [ms of CPU] |",
+                       "|---|---|---|", *rows, f"| **all** | **{t['total_ms']:.1f}** | **{r['total_ms']:.1f}** |"])
+
+
+@span("video_profile_rect", "video", TIMING)
+def _(c):  # the moving rectangle: a fixed fraction of the frame for a given scene and size
+    return f"{c.video_profile['tuned']['rect']:.0%}"
 
 
 # bench ------------------------------------------------------------------------------------------
