@@ -1969,6 +1969,7 @@ INPUTS = {
     r"1\.08 m reach bound": "the Jaco's reach, from its MJCF",
     r"Python ≥ 3\.10|Python 3\.10": "the Python version required",
     r"±50%": "the checker's tolerance for video sizes",
+    r"target of 30 frames/s": "issue 25's target for the paper's video on two cores",
     r"ε = 0\.567 tolerable": "the paper's own printed claim, quoted as an erratum",
     r"σ = 1\.25, 1\.5, 2": "the inputs of an experiment",
     r"80 % of the available memory": "the share of memory a run's log and tables may take (simulation.check_log_fits)",
