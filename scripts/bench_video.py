@@ -8,7 +8,9 @@ with ``fts_mj.media.video.write_video`` into a temporary MP4; the figure is fram
 the whole call (renderer set-up included, so it is what a user waits for). "reference" is the
 path before the renderer was tuned (MuJoCo's 28-sided round geoms and 200 x 200-quad floor,
 each frame written to ffmpeg before the next is rendered: ``reference=True``); "tuned" is
-today's (fewer sides, a floor of 4 quads, the HUD and ffmpeg's pipe in a feed thread). The
+today's (fewer sides, a floor of 4 quads, the background baked once and only the part of the
+frame anything moving can reach drawn, the HUD and ffmpeg's pipe in a feed thread; where each
+frame's CPU goes: scripts/profile_video.py). The
 other variants change the anti-aliasing (llvmpipe draws 2 samples as 4) and the process pool,
 and two render without encoding. Timings on a shared machine are noisy: the variants are run
 in turn, ``--repeat`` times, and the best of each is printed.

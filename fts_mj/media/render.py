@@ -317,10 +317,13 @@ class SceneRenderer:
     """Renders :class:`FrameState` s of one scenario at one size; reuse it for every frame.
 
     ``reference=True`` draws the scene as MuJoCo does by default (28-sided round geoms, the
-    floor's grid of 200 x 200 quads): the frames before the renderer was tuned, which the tests
-    and ``fts-mj bench`` compare the tuned ones with. Otherwise the floor is 4 quads
-    (:func:`quad_planes`) and round geoms get the sides their size in pixels needs
-    (:func:`slices_for`); the pixels are the same to within the tests' tolerance."""
+    floor's grid of 200 x 200 quads, the skybox and the whole frame every time): the frames
+    before the renderer was tuned, which the tests and ``fts-mj bench`` compare the tuned ones
+    with. Otherwise the floor is 4 quads (:func:`quad_planes`), round geoms get the sides their
+    size in pixels needs (:func:`slices_for`), the background is drawn once and stood in for by
+    a textured backdrop (:meth:`_place_backdrop`), and only the part of the frame that anything
+    moving can reach is drawn (:meth:`moving_rect`); the pixels are the same to within the
+    tests' tolerance."""
 
     def __init__(self, scenario, *, links: list[tuple[int, int]], width: int = 640, height: int = 480,
                  samples: int | None = None, camera: str = "front", reference: bool = False):
