@@ -86,14 +86,26 @@ def test_the_floor_of_four_quads_is_the_floor_of_the_grid(run, renderers):
     assert (d > 1).mean() <= 0.01
 
 
-def test_the_backdrop_is_the_background_drawn_in_full(run, renderers):
+@pytest.fixture(scope="module")
+def spare(run):
+    """A tuned renderer of its own for the tests that draw whole frames in the middle of its
+    life (``backdrop=False``): after such a frame, later ones differ from a new renderer's in a
+    few translucent pixels (measured: 33 pixels, up to 17 levels, where a grey link crosses the
+    ghost), which the bit-for-bit tests below would see. The renderers of videos and stills
+    draw a whole frame only once, first, when they bake the background."""
+    s, traj, _ = run
+    with SceneRenderer(s, links=graph_links(traj), width=W, height=H) as r:
+        yield r
+
+
+def test_the_backdrop_is_the_background_drawn_in_full(run, spare):
     """A frame without the arms, ghost and links is the baked background, drawn by OpenGL in the
     moving rectangle from the backdrop's texture (nearest texel, one per pixel) and pasted
     outside it; and that background is what the scene draws with its sky, haze and floor,
     through the small buffer a tile at a time. Both to the last bit (measured: 0): a texture a
     pixel off, flipped or filtered across texels would change the floor's checker by tens of
     levels."""
-    tuned, _ = renderers
+    tuned = spare
     state = run[2][0]
     drawn = tuned.render_scene(state, arms=False, ghost=False, network=False)
     full = tuned.render_scene(state, arms=False, ghost=False, network=False, backdrop=False)
@@ -105,12 +117,12 @@ def test_the_backdrop_is_the_background_drawn_in_full(run, renderers):
     assert tuned.hidden_planes == [0]  # the floor, below every arm: the backdrop stands in for it
 
 
-def test_nothing_moving_is_drawn_outside_the_moving_rectangle(run, renderers):
+def test_nothing_moving_is_drawn_outside_the_moving_rectangle(run, spare):
     """The frames drawn in full (sky, haze and floor included, no backdrop) equal the baked
     background outside the moving rectangle, for the logged states and for arms stretched out
     in every direction (each joint at eight angles, the ghost at the same): whatever moves
     stays inside the part OpenGL draws."""
-    tuned, _ = renderers
+    tuned = spare
     left, top, right, bottom = tuned.backdrop_rect
     outside = np.ones((H, W), bool)
     outside[top:bottom, left:right] = False
