@@ -29,6 +29,13 @@ class Result:
     warnings: list[str] = field(default_factory=list)  # MuJoCo's warnings, if it raised any
 
     @property
+    def compile_s(self) -> float:
+        """Seconds [s] numba spent compiling this run's loop, or loading it from its cache: 0.1 s
+        or less once ``fts-mj warmup`` (or an earlier run) has filled the cache; not part of
+        ``metrics["wall_time_s"]``."""
+        return float(self.metrics.get("compile_s", 0.0))
+
+    @property
     def requirements(self) -> dict[str, float | None]:
         """Robustness of each of the scenario's requirements (name -> signed margin in its
         signals' unit: > 0 holds, <= 0 fails; None: not judged, e.g. the run diverged)."""
@@ -82,7 +89,8 @@ def simulate(scenario: Scenario, *, progress: Callable[[int, int], None] | None 
         _warnings.warn(ReferencePathWarning(why), stacklevel=2)
     out = run(st, progress=progress)
     metrics = compute_metrics(scenario, out.trajectory, st, wall_time_s=out.wall_time_s,
-                              steps_done=out.steps_done, theory=theory, constraint_peak=out.constraint_peak)
+                              steps_done=out.steps_done, theory=theory, constraint_peak=out.constraint_peak,
+                              compile_s=out.compile_s)
     metrics["controller_path"] = path
     if why is not None:
         metrics["controller_path_reason"] = why

@@ -40,7 +40,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from fts_mj.control.compiled import threaded, tick, tick_parallel
+from fts_mj.control.compiled import _IMPLICIT, threaded, tick
 from fts_mj.model.native import as_ptr, dynamics_terms, mj_step1, mj_step2
 from fts_mj.model.plant import printed_gravity
 from fts_mj.model.sensors import SensorModel, SensorState, sense
@@ -156,21 +156,10 @@ def _law_tick(lsrc, dl, x0, xd0, law, t):
     return tick(lsrc, law.net, dl, law.ring, x0, xd0, law.P, law.work, law.heard_prev, law.tick_log, 0)
 
 
-def _renamed_with(fn, name: str, **globals_):
-    """A copy of the function ``fn`` named ``name`` (numba's disk cache keys by qualname) whose
-    globals ``globals_`` are replaced: the same body around another stage."""
-    import types
-
-    g = types.FunctionType(fn.__code__, {**fn.__globals__, **globals_}, name, fn.__defaults__, fn.__closure__)
-    g.__qualname__ = name
-    g.__doc__ = fn.__doc__
-    return g
-
-
-# inlined into the chunk: a call would pass the ~30 arrays of the law's bundle (as the kernel is)
+# inlined into the chunk: a call would pass the ~30 arrays of the law's bundle (as the kernel is).
+# The chunk's own copy is specialized by chunk_for (serial or threaded, with or without the
+# implicit solver); this one is for callers that tick the paper's law outside a chunk.
 law_tick = njit(cache=True, inline="always")(_law_tick)
-# a large team's law stage: the kernel's agent loops on threads (compiled.threaded chooses)
-law_tick_parallel = njit(cache=True)(_renamed_with(_law_tick, "law_tick_parallel", tick=tick_parallel))
 
 
 @njit(cache=True)
@@ -439,29 +428,129 @@ def _callees_digest() -> str:
 
 
 _digest = _callees_digest()
-# the chunk of a large team: the same step around the threaded law stage (compiled only when a run uses it)
-_chunk_parallel = njit(cache=True)(_renamed_with(_chunk, f"_chunk_parallel_{_digest}", law_tick=law_tick_parallel))
-_chunk.__qualname__ = f"_chunk_{_digest}"
-_chunk = njit(cache=True)(_chunk)
-_CHUNKS: dict[str, object] = {}
+
+_ABSENT: dict = {}  # arity -> the no-op stand-in
 
 
-def chunk_for(stage, digest: str):
-    """The chunk of a compiled plug-in law: :func:`_chunk`'s body with ``stage`` (the law's
-    :func:`fts_mj.control.plugin._stage`, specialized) as its law stage and the plug-in log
-    stage, compiled once per law and cached on disk under ``digest`` (the law's)."""
-    if digest not in _CHUNKS:
-        import types
+def _absent(stage):
+    """The no-op stand-in for the compiled function ``stage``, of the same arity: inlined into
+    its caller before typing (``inline="always"``), so neither it nor the real stage is compiled
+    for a run without that stage. Written out per arity: numba's inliner takes no ``*args``."""
+    n = stage.py_func.__code__.co_argcount
+    if n not in _ABSENT:
+        ns: dict = {}
+        exec(f"def absent({', '.join(f'a{i}' for i in range(n))}):\n    return None", ns)  # noqa: S102
+        _ABSENT[n] = njit(inline="always")(ns["absent"])
+    return _ABSENT[n]
 
+
+# the optional stages of the step (chunk_for says which compiled functions each one brings)
+OPTIONAL = ("sense", "dynamics", "nominal", "printed", "aged", "implicit")
+
+
+def _specialize(fn, name: str, *, inner: bool = False, inline: bool = False, parallel: bool = False,
+                **globals_):
+    """An njit dispatcher of the Python function ``fn`` (or a dispatcher's ``py_func``) whose
+    globals ``globals_`` are replaced (a stage by its :func:`_absent` stand-in, a callee by its own
+    specialization). ``name`` is its qualname: numba's cache keys a file by qualname and line,
+    not by the globals, so each specialization needs a name of its own. ``inner``: a stage
+    the chunk calls, compiled without a Python entry point and not cached on its own;
+    ``inline``: inlined into its caller's IR (as the paper's tick is); ``parallel``: its
+    ``prange`` loops on numba's threads."""
+    import types
+
+    f = getattr(fn, "py_func", fn)
+    missing = set(globals_) - set(f.__code__.co_names)
+    if missing:  # a renamed callee: the stage would silently stay in
+        raise RuntimeError(f"{f.__qualname__} calls none of {sorted(missing)}: update fts_mj.fused.chunk_for")
+    g = dict(f.__globals__)
+    g.update(globals_)
+    copy = types.FunctionType(f.__code__, g, name, f.__defaults__, f.__closure__)
+    copy.__qualname__ = name
+    copy.__module__ = f.__module__
+    copy.__doc__ = f.__doc__
+    if inline:
+        return njit(inline="always")(copy)
+    if inner:  # called from compiled code only: no Python entry point to build (nor to cache)
+        return njit(no_cpython_wrapper=True, no_cfunc_wrapper=True)(copy)
+    return njit(cache=True, parallel=parallel)(copy)
+
+
+_CHUNKS: dict = {}
+
+
+def chunk_for(stages: frozenset = frozenset(), law=None, *, threaded: bool = False):
+    """The one builder of compiled chunks: :func:`_chunk`'s body specialized for
+
+    * ``stages``, the optional stages the run uses (a subset of :data:`OPTIONAL`,
+      :func:`stages_of`): a stage left out is bound to a no-op (:func:`_absent`) before typing,
+      so numba compiles only what the run uses (the paper's path compiles neither the implicit
+      solver, nor the sensors, the nominal model, the printed gravity or the ages of held data);
+      ``sense``: the sensor stage; ``dynamics``: the law reads measured or nominal states
+      (:func:`dynamics`), ``nominal`` its second MjData (``dynamics_terms``); ``printed``:
+      :func:`~fts_mj.model.plant.printed_gravity` in :func:`physics_first`; ``aged``: the ages
+      of the data in use (:func:`~fts_mj.network.delivery.ages`); ``implicit``: the implicit
+      law's solver (``_implicit_agent`` of :mod:`fts_mj.control.compiled`);
+    * ``law``: None for the paper's law (the kernel inlined, as :func:`law_tick`), or a
+      compiled plug-in law's (stage, digest) (:mod:`fts_mj.control.plugin`): its stage in the
+      law stage's place and its log stage (``log_extras``);
+    * ``threaded``: the paper's kernel with its agent loops on numba's threads
+      (:func:`fts_mj.control.compiled.threaded` chooses; bitwise the serial one's numbers).
+
+    One dispatcher per combination and process; numba's disk cache keeps each one's machine
+    code under a name holding the callees' digest (and the plug-in law's)."""
+    stages = frozenset(stages)
+    bad = stages - set(OPTIONAL)
+    if bad:
+        raise ValueError(f"chunk_for: unknown stages {sorted(bad)}; the optional stages are {OPTIONAL}")
+    if law is not None and (threaded or "implicit" in stages):
+        raise ValueError("chunk_for: a plug-in law's chunk is serial and has no implicit solver "
+                         f"(threaded={threaded}, stages {sorted(stages)})")
+    key = (stages, None if law is None else law[1], threaded)
+    if key in _CHUNKS:
+        return _CHUNKS[key]
+    on = stages.__contains__
+    tag = "".join(f"_{s}" for s in OPTIONAL if on(s)) or "_plain"
+    tag += (f"_law_{law[1]}" if law is not None else "") + ("_threaded" if threaded else "")
+    name = lambda base: f"{base}_{_digest}{tag}"  # noqa: E731
+    from fts_mj.control import compiled
+
+    # every stage the chunk calls is its own copy without a Python entry point (numba builds,
+    # optimizes and links a wrapper for each dispatcher otherwise: about a quarter of the
+    # compile); the chunk, cached on disk, holds their machine code
+    inner = lambda fn, **g: _specialize(fn, name(fn.py_func.__name__), inner=True, **g)  # noqa: E731
+    off = lambda *fns: {f.py_func.__name__: _absent(f) for f in fns}  # noqa: E731
+    if law is not None:
         from fts_mj.control.plugin import log_extras
 
-        body = _chunk.py_func
-        g = dict(body.__globals__)
-        g.update(law_tick=stage, law_log=log_extras)
-        fn = types.FunctionType(body.__code__, g, body.__name__)
-        fn.__qualname__ = f"{body.__qualname__}_{digest}"
-        _CHUNKS[digest] = njit(cache=True)(fn)
-    return _CHUNKS[digest]
+        stage, log = law[0], log_extras
+    else:
+        solver = {} if on("implicit") else off(compiled._implicit_agent)
+        if threaded:  # a call: the threaded loops cannot be inlined into the serial chunk
+            kernel = _specialize(compiled.tick, name("tick_parallel"), parallel=True, **solver)
+            stage = inner(law_tick, tick=kernel)
+        else:  # inlined into the chunk, as the kernel and law_tick are
+            kernel = _specialize(compiled.tick, name("tick"), inline=True, **solver)
+            stage = _specialize(law_tick, name("law_tick"), inline=True, tick=kernel)
+        log = law_log
+    dyn = inner(dynamics, **({} if on("nominal") else off(dynamics_terms))) if on("dynamics") else _absent(dynamics)
+    disp = _specialize(
+        _chunk, name("_chunk"),
+        law_tick=stage, law_log=log,
+        log_step=inner(log_step, **({} if on("aged") else off(ages))),
+        physics_first=inner(physics_first, **({} if on("printed") else off(printed_gravity))),
+        physics_second=inner(physics_second), deliver=inner(deliver), actuate=inner(actuate),
+        sense=inner(sense) if on("sense") else _absent(sense), dynamics=dyn)
+    _CHUNKS[key] = disp
+    return disp
+
+
+def stages_of(cfg: Steps, *, printed: bool, implicit: bool) -> frozenset:
+    """The optional stages (:data:`OPTIONAL`) a run with constants ``cfg`` uses; ``printed``:
+    ``plant.gravity = "paper"``; ``implicit``: ``controller.discretization = "implicit"``."""
+    on = {"sense": cfg.sensed, "dynamics": cfg.sensed or cfg.nominal, "nominal": cfg.nominal,
+          "printed": printed, "aged": cfg.aged, "implicit": implicit}
+    return frozenset(s for s in OPTIONAL if on[s])
 
 
 def mj_views(plant) -> dict:
@@ -485,12 +574,19 @@ class FusedLoop:
     ``series`` gives x0, ẋ0 per step of a chunk)."""
 
     def __init__(self, st, *, cfg: Steps, wire, dl, law: LawData, out: Out, act: Actuator, lead, sensors=None,
-                 model=None, chunk=None):
+                 model=None, plugin=None):
         plant, scene = st.plant, st.scene
         d = plant.data
         self.plant, self.lead, self.steps, self.dt = plant, lead, cfg.steps, cfg.dt
+        # numba types a read-only array apart from a writeable one: a link model's read-only
+        # table (Bernoulli loss) would compile the whole chunk again; a writeable copy loads it
+        wire = wire._replace(**{f: np.array(a) for f, a in wire._asdict().items()
+                                if isinstance(a, np.ndarray) and not a.flags.writeable})
         self.cfg, self.wire, self.dl, self.law, self.out, self.act = cfg, wire, dl, law, out, act
-        self.chunk = _chunk if chunk is None else chunk  # a compiled plug-in law's own (chunk_for)
+        self.plugin = plugin  # a compiled plug-in law's (stage, digest), or None: the paper's law
+        self.stages = stages_of(cfg, printed=plant._gravity == "paper",
+                                implicit=plugin is None and law.P.discretization == _IMPLICIT)
+        self._prepared = None
         self.src = (d.qpos, d.qvel, d.M, plant._h, np.ascontiguousarray(scene.qpos_adr, dtype=np.int64),
                     np.ascontiguousarray(scene.dof_adr, dtype=np.int64),
                     np.ascontiguousarray(scene.M_index, dtype=np.int64))
@@ -519,6 +615,53 @@ class FusedLoop:
             eye = np.arange(n * dof, dtype=np.int64).reshape(n, dof)
             self.lsrc = (st_.xm, st_.vm, Mv, np.zeros(n * dof), eye, eye, Midx)
 
+    def _args(self, k0: int, k1: int, mj, nom, *, draw: bool = True) -> tuple:
+        """The chunk's arguments for steps k0..k1-1; ``draw``: this chunk's noise is drawn (else
+        the placeholder: for typing only, the streams untouched)."""
+        # x0, ẋ0 of each step, as Leader.at(k dt) gives them (the same arithmetic)
+        x0s, xd0s = self.lead.series(np.arange(k0, k1) * self.dt)
+        if self.sensors is not None and draw:  # this chunk's noise, drawn up front from the agents' streams
+            ticks = len(range(-(-k0 // self.cfg.hold) * self.cfg.hold, k1, self.cfg.hold))
+            self.sens = (self.sensors.draw(ticks), self.sensors.model, self.sensors.state)
+        return (k0, k1, self.cfg, mj, (self.src, self.lsrc, nom), self.wire, self.dl,
+                (np.ascontiguousarray(x0s), np.ascontiguousarray(xd0s)), self.law, self.out, self.act, self.sens)
+
+    def prepare(self) -> tuple:
+        """(the compiled chunk, seconds [s] it took to choose, compile or load it from numba's
+        cache): the chunk of this run's optional stages (:func:`stages_of`), law and, for the
+        paper's law on a large team, serial or threaded (:func:`fts_mj.control.compiled.threaded`,
+        measured once per process), compiled for the types of its arguments before the first
+        step, so that :attr:`fts_mj.simulation.Run.compile_s` holds the compile and
+        ``wall_time_s`` the loop alone. Later calls cost nothing."""
+        import time
+
+        if self._prepared is not None:
+            return self._prepared
+        from fts_mj.model.native import addresses
+
+        t0 = time.perf_counter()
+        mj = Mj(*addresses(self.plant.model, self.plant.data), **self.views)
+        c = self.nominal.copy if self.nominal is not None else None
+        nom = Nominal(*(addresses(c.model, c.data) if c is not None else (0, 0)), **self.nom_views)
+        self._parts = (mj, nom)
+        par = False
+        if self.plugin is None:  # a large team's first run measures whether threads pay (compiled.threaded)
+            law = self.law
+            probe = (self.lsrc, law.net, self.dl, law.ring, np.zeros(law.work.shape[2]), np.zeros(law.work.shape[2]),
+                     law.P, law.work, law.heard_prev, law.tick_log, -1)
+            par = threaded(self.src[4].shape[0], probe)
+        chunk = chunk_for(self.stages, self.plugin, threaded=par)
+        if self.sensors is not None:  # the noise array's type without reading the streams
+            n, dof = self.src[4].shape
+            self.sens = (np.zeros((1, n, 2, dof)), self.sensors.model, self.sensors.state)
+        if not chunk.overloads:  # the first run of this chunk in this process: compile or load it now
+            # (a later run whose types differ, e.g. another log size, compiles at its first call:
+            # fts_mj.simulation.run takes numba's compile events out of its wall time)
+            args = self._args(0, min(CHUNK, self.steps), mj, nom, draw=False)
+            chunk.compile(tuple(chunk.typeof_pyval(a) for a in args))
+        self._prepared = (chunk, time.perf_counter() - t0)
+        return self._prepared
+
     def last_tau(self) -> np.ndarray:
         """The last tick's torques (N, dof) [N m] (a view of the controller's work array)."""
         return self.law.tau
@@ -528,30 +671,13 @@ class FusedLoop:
         rows written, peak |tau| [N m]). ``alarms``: the list MuJoCo's warnings go to (the
         plant's ``watch_warnings``); ``diverged(t)``: the DivergenceError of a torque past
         ``sim.max_torque`` at t [s]; ``progress(k, steps)`` every 1000 steps."""
-        from fts_mj.model.native import addresses
-
-        mj = Mj(*addresses(self.plant.model, self.plant.data), **self.views)
-        c = self.nominal.copy if self.nominal is not None else None
-        nom = Nominal(*(addresses(c.model, c.data) if c is not None else (0, 0)), **self.nom_views)
+        chunk = self.prepare()[0]
+        mj, nom = self._parts
         k0 = 0
         status, k = DONE, 0
-        chunk = self.chunk  # a plug-in law's own chunk (chunk_for), else the paper's, serial or threaded
-        if chunk is _chunk:  # a large team's first run measures whether threads pay (compiled.threaded)
-            law = self.law
-            probe = (self.lsrc, law.net, self.dl, law.ring, np.zeros(law.work.shape[2]), np.zeros(law.work.shape[2]),
-                     law.P, law.work, law.heard_prev, law.tick_log, 0)
-            if threaded(self.src[4].shape[0], probe):
-                chunk = _chunk_parallel
         while k0 < self.steps:
             k1 = min(k0 + CHUNK, self.steps)
-            # x0, ẋ0 of each step, as Leader.at(k dt) gives them (the same arithmetic)
-            x0s, xd0s = self.lead.series(np.arange(k0, k1) * self.dt)
-            if self.sensors is not None:  # this chunk's noise, drawn up front from the agents' streams
-                ticks = len(range(-(-k0 // self.cfg.hold) * self.cfg.hold, k1, self.cfg.hold))
-                self.sens = (self.sensors.draw(ticks), self.sensors.model, self.sensors.state)
-            status, k = chunk(k0, k1, self.cfg, mj, (self.src, self.lsrc, nom), self.wire, self.dl,
-                               (np.ascontiguousarray(x0s), np.ascontiguousarray(xd0s)), self.law, self.out,
-                               self.act, self.sens)
+            status, k = chunk(*self._args(k0, k1, mj, nom))
             if progress is not None:  # after each step k with k % 1000 == 0, as the Python loop calls it
                 for done in range(-(-k0 // 1000) * 1000, k + (status == DONE), 1000):
                     progress(done, self.steps)

@@ -57,13 +57,15 @@ class Run:
 
     trajectory: Trajectory
     steps_done: int  # steps whose torque was applied
-    wall_time_s: float  # [s] of the stepping loop alone
+    wall_time_s: float  # [s] of the stepping loop alone, numba's compile not included
     max_abs_torque: float  # [N m] over every step, logged or not
     error: DivergenceError | LawError | None  # why the run stopped early; None when it reached t_final
     mujoco_warnings: list[str]
     constraint_peak: np.ndarray | None = None  # (N,) max |qfrc_constraint| on each arm's joints [N m]
     loop: str = "python"  # which loop stepped it: "fused" (fts_mj.fused) or "python" (this module's)
     loop_note: str | None = None  # why a compiled-controller run did not take the fused loop
+    compile_s: float = 0.0  # [s] numba spent compiling the run's loop, or loading it from its cache
+    stages: frozenset | None = None  # the fused chunk's optional stages (fts_mj.fused.OPTIONAL); None: Python loop
 
     @property
     def complete(self) -> bool:
@@ -423,10 +425,15 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     # MuJoCo's warnings (a NaN or huge value in qacc, ctrl...) are caught as they are raised,
     # so the run stops at the step of the blow-up instead of running on from a reset state
     watch = getattr(plant, "watch_warnings", None)
+    # numba's compile is kept out of the loop's time: the fused chunk is compiled (or loaded
+    # from numba's cache) before the clock starts; the Python loop's stages compile at their
+    # first call, and that time is taken out of the wall time (numba's compile events)
+    compile_s = fast.prepare()[1] if fast is not None else 0.0
+    compiling = _CompileTimer()
     wall0 = _time.perf_counter()
     peak_max = 0.0
     k = 0
-    with (watch() if watch is not None else contextlib.nullcontext([])) as alarms:
+    with (watch() if watch is not None else contextlib.nullcontext([])) as alarms, compiling:
         if fast is not None:  # the same steps, compiled; then the Python loop below runs zero times
             try:
                 error, k, _, peak_max = fast.run(
@@ -476,7 +483,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     if failure is not None:  # a plug-in law raised, exited or returned NaN: its message, its partial run
         error = failure
     warnings: list[str] = list(alarms)
-    wall = _time.perf_counter() - wall0
+    wall = _time.perf_counter() - wall0 - compiling.seconds
+    compile_s += compiling.seconds
     if progress is not None:
         progress(steps if error is None else k, steps)
     done = k + 1 if error is None else k  # steps whose torque was applied
@@ -484,7 +492,29 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     traj = run_trajectory(st, p, logged, lead, control=control, extra_log=extra_log)
     peaks = getattr(plant, "constraint_peak", None)
     return Run(traj, done, wall, float(peak_max), error, warnings, None if peaks is None else peaks.copy(),
-               loop="python" if fast is None else "fused", loop_note=note)
+               loop="python" if fast is None else "fused", loop_note=note, compile_s=compile_s,
+               stages=None if fast is None else fast.stages)
+
+
+class _CompileTimer:
+    """A context that sums the seconds [s] numba spends compiling inside it (its
+    ``numba:compile`` events, outermost only; loading from numba's cache is not one)."""
+
+    seconds = 0.0
+
+    def __enter__(self):
+        from numba.core import event
+
+        self._listener = event.TimingListener()
+        event.register("numba:compile", self._listener)
+        return self
+
+    def __exit__(self, *exc):
+        from numba.core import event
+
+        event.unregister("numba:compile", self._listener)
+        self.seconds = self._listener.duration if self._listener.done else 0.0
+        return False
 
 
 def run_trajectory(st: Setup, p: Parts, logged: int, lead: Leader, *, control=None,
@@ -521,7 +551,7 @@ def _fused(st: Setup, loop: str, *, compiled, model, sensors, cfg, wire, dl, out
     if loop == "python":
         return None, refused
     from fts_mj.control.compiled import TAU, CompiledFollowers
-    from fts_mj.fused import FusedLoop, FusedLoopWarning, LawData, chunk_for, fallback_reason
+    from fts_mj.fused import FusedLoop, FusedLoopWarning, LawData, fallback_reason
 
     impl = st.scenario.controller.implementation
     why = fallback_reason(st, model=model)
@@ -546,11 +576,11 @@ def _fused(st: Setup, loop: str, *, compiled, model, sensors, cfg, wire, dl, out
     if isinstance(compiled, CompiledFollowers):
         law = LawData(compiled.P, compiled.net, compiled.work, compiled.heard_prev, compiled.ring, tick_log,
                       compiled.work[TAU])
-        chunk = None
-    else:
-        law, chunk = compiled.part, chunk_for(compiled.law.stage, compiled.law.digest)
+        plugin = None
+    else:  # a compiled plug-in law: its stage in the chunk (fts_mj.fused.chunk_for)
+        law, plugin = compiled.part, (compiled.law.stage, compiled.law.digest)
     return FusedLoop(st, cfg=cfg, wire=wire, dl=dl, law=law, out=out, act=act, lead=lead, sensors=sensors,
-                     model=model, chunk=chunk), None
+                     model=model, plugin=plugin), None
 
 
 def _trajectory(log: np.ndarray, t: np.ndarray, lead, e: EdgeList, eb: EdgeList, delivered: np.ndarray,

@@ -27,9 +27,11 @@ def _finite(v: float) -> float | None:
 
 
 def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, steps_done: int, theory=None,
-                    constraint_peak=None) -> dict:
-    """metrics.json of a run. ``constraint_peak`` (N,) [N m]: the plant's largest
-    |qfrc_constraint| per arm over every step (``Run.constraint_peak``), None if not tracked."""
+                    constraint_peak=None, compile_s: float = 0.0) -> dict:
+    """metrics.json of a run. ``wall_time_s`` [s]: the loop alone; ``compile_s`` [s]: numba's
+    compile of the loop (or its load from numba's cache), kept apart (``Run.compile_s``).
+    ``constraint_peak`` (N,) [N m]: the plant's largest |qfrc_constraint| per arm over every
+    step (``Run.constraint_peak``), None if not tracked."""
     m = scenario.metrics
     sched = setup.schedule
     l1, l2 = scenario.theory.l1, scenario.theory.l2
@@ -43,6 +45,7 @@ def compute_metrics(scenario, traj: Trajectory, setup, *, wall_time_s: float, st
         "logged_steps": len(traj),
         "wall_time_s": wall_time_s,
         "steps_per_second": steps_done / wall_time_s if wall_time_s > 0 else None,
+        "compile_s": compile_s,
         "lambda_min_H": setup.graph.lambda_min_H,
         "lambda_min_H_B": setup.estimator_graph.lambda_min_H,
         "rest_intervals": [list(r) for r in sched.rest],
@@ -237,7 +240,8 @@ def summarize(metrics: dict) -> str:
 
     lines = [
         f"{metrics['n_agents']} arms, {metrics['steps']} steps of {metrics['dt']:g} s "
-        f"in {metrics['wall_time_s']:.2f} s wall ({metrics['steps_per_second']:.0f} steps/s)",
+        f"in {metrics['wall_time_s']:.2f} s wall ({metrics['steps_per_second']:.0f} steps/s)"
+        + (f", {metrics['compile_s']:.1f} s compiling first" if metrics.get("compile_s", 0.0) >= 0.05 else ""),
         f"network: lambda_min(H) = {metrics['lambda_min_H']:.5f}; rest ratio max = {metrics['rest_ratio_max']:.3f} "
         f"(tolerable {metrics['epsilon_tolerable']:.4f}); rho = {metrics['rho']:.3f} s, mu = {metrics['mu']:.3f} s",
         "settling (to tolerance):  position {} (<= {:g} rad), velocity {} (<= {:g} rad/s), estimator {} (<= {:g} rad/s)".format(

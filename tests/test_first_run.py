@@ -1,0 +1,109 @@
+"""A fast first run: the fused loop compiles only the stages a run uses, keeps the compile out
+of the loop's time (``compile_s``), and a second process loads everything from numba's cache.
+
+The cold checks run in a subprocess with a fresh ``NUMBA_CACHE_DIR`` (numba then ignores the
+``__pycache__`` folders), which records every function numba compiles."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fts_mj.fused import OPTIONAL, chunk_for, stages_of
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# a short paper run in a fresh process: the functions numba compiled, the Run's timings
+PROBE = r"""
+import json, sys
+from numba.core import event
+rec = event.RecordingListener()
+event.register("numba:compile", rec)
+import fts_mj
+from fts_mj.simulation import run, setup
+over = json.loads(sys.argv[1])
+sc = fts_mj.load_scenario().replace({"sim.t_final": 0.05, "schedule.clip_to_run": True, **over})
+r = run(setup(sc))
+names = sorted({e.data["dispatcher"].py_func.__qualname__ for _, e in rec.buffer if e.is_start and "dispatcher" in e.data})
+print(json.dumps({"compiled": names, "compile_s": r.compile_s, "wall_time_s": r.wall_time_s, "loop": r.loop,
+                  "stages": sorted(r.stages)}))
+"""
+
+
+def _probe(cache: Path, over: dict | None = None) -> dict:
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(over or {})], env=env, capture_output=True,
+                         text=True, timeout=1800, check=True, cwd=ROOT)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_paper_run_compiles_only_its_stages_then_loads_from_cache(tmp_path):
+    cold = _probe(tmp_path)
+    assert cold["loop"] == "fused" and cold["stages"] == []
+    compiled = " ".join(cold["compiled"])
+    # the optional stages' functions are not compiled on the paper's path...
+    for absent in ("solve", "_implicit_agent", "residual", "sense", "printed_gravity", "dynamics_terms", "ages"):
+        assert absent not in cold["compiled"], f"{absent} compiled for the paper's run"
+    assert not any(n.startswith("dynamics_") or n == "dynamics" for n in cold["compiled"])
+    # ...nor numba's shape-mismatch message of an array-to-array assignment (string formatting)
+    assert "raise_with_shape_context" not in compiled
+    assert any(n.startswith("_chunk_") for n in cold["compiled"])
+    # the compile is reported apart, and the loop's time does not hold it (0.05 s of physics)
+    assert cold["compile_s"] > 1.0
+    assert cold["wall_time_s"] < cold["compile_s"] / 4
+    warm = _probe(tmp_path)  # a second process, the same cache: nothing is compiled
+    assert warm["compiled"] == []
+    assert warm["compile_s"] < cold["compile_s"] / 4
+    # other values of the same stages (gains, log spacing, a torque limit, lossy links) are the
+    # same types: loaded, not compiled again
+    other = _probe(tmp_path, {"gains.k1": 10, "sim.log_every": 5, "actuator.torque_limit": 500.0,
+                              "links.loss": "bernoulli", "links.loss_rate": 0.2, "network.n_agents": 6,
+                              "network.topology": "ring", "initial.x": "random", "initial.xd": "random"})
+    assert other["compiled"] == [] and other["stages"] == []
+
+
+def test_an_optional_stage_compiles_with_its_run(tmp_path):
+    r = _probe(tmp_path, {"controller.discretization": "implicit"})
+    assert r["stages"] == ["implicit"]
+    assert "_implicit_agent" in r["compiled"] and "solve" in r["compiled"]
+    assert "sense" not in r["compiled"]
+
+
+def test_stages_of_a_run():
+    from fts_mj.fused import Steps
+
+    cfg = Steps(10, 1, 10, 1, 1e-3, 1e6, False, True, False, False, False, False)
+    assert stages_of(cfg, printed=False, implicit=False) == frozenset()
+    sensed = cfg._replace(sensed=True, aged=True)
+    assert stages_of(sensed, printed=True, implicit=True) == {"sense", "dynamics", "aged", "printed", "implicit"}
+    assert stages_of(cfg._replace(nominal=True), printed=False, implicit=False) == {"dynamics", "nominal"}
+
+
+def test_chunk_for_refuses_an_unknown_stage_and_keeps_one_dispatcher_per_set():
+    with pytest.raises(ValueError, match="unknown stages.*'video'"):
+        chunk_for(frozenset({"video"}))
+    assert chunk_for(frozenset({"implicit"})) is chunk_for(frozenset({"implicit"}))
+    assert chunk_for(frozenset()) is not chunk_for(frozenset({"implicit"}))
+    assert set(OPTIONAL) == {"sense", "dynamics", "nominal", "printed", "aged", "implicit"}
+
+
+def test_one_chunk_for_serial_threaded_and_plugin_chunks():
+    """The paper's serial and threaded chunks and a plug-in law's come from the one builder, one
+    dispatcher per (stages, law, threaded), each under a cache name of its own."""
+    from fts_mj.control.plugin import log_extras
+
+    serial, par = chunk_for(frozenset()), chunk_for(frozenset(), threaded=True)
+    assert serial is not par and par is chunk_for(frozenset(), threaded=True)
+    fake = (log_extras, "0123abcd")  # any compiled function stands for the stage: nothing is compiled here
+    plug = chunk_for(frozenset({"aged"}), fake)
+    assert plug is chunk_for(frozenset({"aged"}), fake) and plug is not chunk_for(frozenset({"aged"}))
+    names = {c.py_func.__qualname__ for c in (serial, par, plug)}
+    assert len(names) == 3 and all(n.startswith("_chunk_") for n in names)
+    assert plug.py_func.__globals__["law_tick"] is log_extras
+    assert "_threaded" in par.py_func.__qualname__ and "_law_0123abcd" in plug.py_func.__qualname__
+    with pytest.raises(ValueError, match="plug-in law's chunk is serial"):
+        chunk_for(frozenset(), fake, threaded=True)
