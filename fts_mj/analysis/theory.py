@@ -344,6 +344,7 @@ def analyse(scenario, *, graph=None, estimator_graph=None, schedule=None, initia
     """The theory of a scenario. Pieces already built for a run (``Setup``'s graph, G_B,
     schedule, and ``initial = (x, xd, vhat)``) may be passed in; otherwise they are built by
     :mod:`fts_mj.network.build`, as the run builds them (no MuJoCo scene is compiled)."""
+    from fts_mj.control.params import LawParams
     from fts_mj.network.build import build_graphs, run_schedule
 
     if graph is None or estimator_graph is None:
@@ -361,6 +362,30 @@ def analyse(scenario, *, graph=None, estimator_graph=None, schedule=None, initia
         lead = scenario.leader
         initial = initial_state(scenario, len(lead.position if lead.kind == "ramp" else lead.offset))
     x, xd, vhat = (np.asarray(a, dtype=float) for a in initial)
+    # the report is a function of these alone: a sweep's runs that differ only in what the
+    # theory does not read (a seed of the sensors' noise, the loss...) share one report
+    from dataclasses import astuple
+
+    lead_cfg = scenario.leader
+    key = (graph.H.tobytes(), graph.H.shape, estimator_graph.H.tobytes(), estimator_graph.H.shape,
+           schedule.rest_ratio_max, astuple(scenario.gains), scenario.theory.l1, scenario.theory.l2,
+           x.tobytes(), xd.tobytes(), vhat.tobytes(), x.shape, repr(lead_cfg), v0_variable,
+           tuple(LawParams.from_scenario(scenario)))
+    if key in _REPORTS:
+        return _REPORTS[key]
+    report = _analyse(scenario, graph, estimator_graph, schedule, x, xd, vhat, v0_variable)
+    _REPORTS[key] = report
+    while len(_REPORTS) > 64:
+        del _REPORTS[next(iter(_REPORTS))]
+    return report
+
+
+_REPORTS: dict = {}  # analyse's reports by their inputs (a sweep's worker builds each one once)
+
+
+def _analyse(scenario, graph, estimator_graph, schedule, x, xd, vhat, v0_variable) -> TheoryReport:
+    from fts_mj.control.params import LawParams
+
     g = scenario.gains
     l1, l2 = scenario.theory.l1, scenario.theory.l2
     lam, lam_b = graph.lambda_min_H, estimator_graph.lambda_min_H
@@ -383,8 +408,6 @@ def analyse(scenario, *, graph=None, estimator_graph=None, schedule=None, initia
     f_max = float(np.max(np.diag(FB)))
     c1 = 0.5 * g.y1 * lam_ub * ((1.0 + g.u) / f_max) ** (2.0 * g.u / (1.0 + g.u))
     t1 = bound_t1(v0=v0, c1=c1, u=g.u, eps=eps)
-    from fts_mj.control.params import LawParams
-
     V = lyapunov_v0(LawParams.from_scenario(scenario), graph, x, xd, vhat, x00, xd0)
     kb = k_bar_of(g)
     t = bound_t(t1=t1, V0=V, l1=l1, l2=l2, k_bar=kb, lam=lam, alpha=g.alpha, eps=eps) if holds else None

@@ -124,7 +124,10 @@ def report_study(args, st, *, study_text: str | None = None) -> int:
     if st.cases:
         what.append(f"{len(st.cases)} cases")
     table = "compare.csv" if st.laws else "results.csv"
-    print(f"{len(specs)} runs ({', '.join(what)}): {result.reused} found in {out / 'runs'}, {result.computed} computed")
+    eff = result.efficiency  # the computed runs' loop time / (wall time x workers)
+    print(f"{len(specs)} runs ({', '.join(what)}): {result.reused} found in {out / 'runs'}, {result.computed} computed"
+          + ("" if eff is None else f"; efficiency {eff:.2f} (loops {result.loop_s:.1f} s of {result.workers} workers "
+                                    f"x {result.wall_s:.1f} s)"))
     failed = [(s, r) for s, r in zip(specs, (result.records[s.key] for s in specs)) if r.get("error")]
     if failed:  # each failed run is a row of the table naming its values, seed and error
         s, r = failed[0]

@@ -520,8 +520,52 @@ class CompiledScene:
                          for i in range(self.n_agents)])
 
 
-@deferred()  # Ctrl-C inside MjSpec / mjcf calls comes out as a TypeError: held back to the end
+# compiled scenes kept for reuse by scene_inputs (None: off); a sweep's worker turns it on
+_KEPT: dict | None = None
+_KEEP_AT_MOST = 8
+
+
+def keep_scenes() -> None:
+    """From now on in this process, :func:`compile_scene` keeps the last few scenes it compiled
+    and returns the kept one for a scenario with the same :func:`scene_inputs` (a sweep's worker
+    composes and compiles each distinct scene once). The model is shared, never written after
+    its compile; each plant makes its own MjData."""
+    global _KEPT
+    if _KEPT is None:
+        _KEPT = {}
+
+
+def scene_inputs(scenario, *, nominal: bool = False) -> str:
+    """Everything :func:`compile_scene` reads, as one string: the scenario's ``[model]`` and
+    ``[plant]`` sections, ``network.n_agents``, ``actuator.torque_limit``, ``sim.dt`` and
+    ``sim.max_torque``, ``nominal``, and each MJCF file read (path, size, modification time)."""
+    import os
+    from dataclasses import asdict
+
+    files = [model_path(scenario.model.scene), *dict.fromkeys(arm_files(scenario))]
+    stamps = []
+    for f in files:
+        st = os.stat(f)
+        stamps.append((str(f), st.st_size, st.st_mtime_ns))
+    return repr((asdict(scenario.model), asdict(scenario.plant), scenario.network.n_agents,
+                 scenario.actuator.torque_limit, scenario.sim.dt, scenario.sim.max_torque, nominal, stamps))
+
+
 def compile_scene(scenario, *, nominal: bool = False) -> CompiledScene:
+    """The scenario's :class:`CompiledScene` (:func:`build_scene`), or, after
+    :func:`keep_scenes`, the kept one of a scenario with the same :func:`scene_inputs`."""
+    if _KEPT is None:
+        return build_scene(scenario, nominal=nominal)
+    key = scene_inputs(scenario, nominal=nominal)
+    scene = _KEPT.pop(key, None) or build_scene(scenario, nominal=nominal)
+    _KEPT[key] = scene  # the most recent last: the oldest goes first
+    while len(_KEPT) > _KEEP_AT_MOST:
+        del _KEPT[next(iter(_KEPT))]
+    return scene
+
+
+@deferred()  # Ctrl-C inside MjSpec / mjcf calls comes out as a TypeError: held back to the end
+def build_scene(scenario, *, nominal: bool = False) -> CompiledScene:
     """Compose and compile the scenario's scene, read each arm's layout and check that the
     controller can drive it (:func:`check_drivable`). Raises :class:`ModelError`.
 

@@ -25,6 +25,7 @@ import json
 import math
 import os
 import signal
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,6 +78,18 @@ class SweepResult:
     reused: int  # runs found on disk
     out: Path
     kept: frozenset = frozenset()  # keys whose trajectory is kept as runs/<key>.npz (--keep)
+    wall_s: float = 0.0  # [s] from starting the computed runs (the pool's start included) to the last record
+    loop_s: float = 0.0  # [s] the computed runs' loops (their wall_time_s), summed
+    workers: int = 0  # runs at once (0: nothing was computed)
+
+    @property
+    def efficiency(self) -> float | None:
+        """The computed runs' loop time over what the workers could give in the sweep's wall
+        time, loop_s / (wall_s × workers): 1 when a run costs only its loop; None when nothing
+        was computed."""
+        if not self.computed or not self.wall_s > 0 or not self.workers:
+            return None
+        return self.loop_s / (self.wall_s * self.workers)
 
 
 # -- planning ---------------------------------------------------------------------------------
@@ -292,6 +305,9 @@ def run_one(toml: str, tail: float, keep: bool = False) -> dict:
 
     from fts_mj.studies.inputs import NOT_COVERED
 
+    from fts_mj.model.scene import keep_scenes
+
+    keep_scenes()  # a worker composes and compiles each distinct scene once (theory: analyse keeps its reports)
     key, inputs = _key_and_inputs(toml)
     # what the key covers besides the scenario and the package, and what it does not
     record: dict[str, Any] = {"key": key, "tail_s": tail, "error": None, "code": code_fingerprint(),
@@ -508,12 +524,21 @@ def code_fingerprint() -> str:
     """Hash of the package's source and models: a record made by other code is stale."""
     from fts_mj.model.scene import MODELS_DIR
 
-    h = hashlib.sha256()
     package = Path(__file__).resolve().parent.parent
-    for f in sorted([*package.rglob("*.py"), *package.glob("scenarios/*.toml"), *Path(MODELS_DIR).glob("*.xml")]):
+    files = sorted([*package.rglob("*.py"), *package.glob("scenarios/*.toml"), *Path(MODELS_DIR).glob("*.xml")])
+    # every run of a sweep asks: the files are read again only when one of them changed
+    stamps = tuple((str(f), st.st_size, st.st_mtime_ns) for f in files for st in (f.stat(),))
+    if _FINGERPRINT.get("stamps") == stamps:
+        return _FINGERPRINT["digest"]
+    h = hashlib.sha256()
+    for f in files:
         h.update(str(f.relative_to(package) if f.is_relative_to(package) else f.name).encode())
         h.update(f.read_bytes())
-    return h.hexdigest()[:16]
+    _FINGERPRINT.update(stamps=stamps, digest=h.hexdigest()[:16])
+    return _FINGERPRINT["digest"]
+
+
+_FINGERPRINT: dict = {}  # code_fingerprint's last digest and the files' stamps it was read at
 
 
 def _kinds(notes) -> dict[str, list[str]]:
@@ -569,7 +594,10 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
             records[spec.key] = rec
     reused = len(records.keys() - {s.key for s in specs if s.error})
     computed = 0
+    loop_s = wall_s = 0.0
+    n_workers = 0
     if todo:
+        t_start = time.perf_counter()
         own = backend is None
         if own:
             backend = DaskBackend(dask, workers) if dask is not None else LocalPool(workers)
@@ -582,7 +610,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
         finished = False
 
         def record(spec: RunSpec, rec: dict) -> None:
-            nonlocal computed
+            nonlocal computed, loop_s
             rec.update(values=list(spec.values), seed=spec.seed)  # a failed run names both
             npz = rec.pop("trajectory_npz", None)
             if npz is not None:  # before the record: a record on disk means its run is whole
@@ -591,6 +619,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
             write_json(runs / f"{spec.key}.json", rec)  # atomic: a killed sweep leaves whole files
             records[spec.key] = rec
             computed += 1
+            loop_s += rec.get("metrics", {}).get("wall_time_s") or 0.0
             bar.update(1)
 
         try:
@@ -625,6 +654,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
                         suspects.append(spec)
             bar.set_postfix_str("running 0, left 0")
             finished = True
+            wall_s, n_workers = time.perf_counter() - t_start, backend.workers
         finally:
             bar.close()
             if own:
@@ -648,7 +678,7 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
     for why in paths:
         warnings.warn(ReferencePathWarning(why), stacklevel=2)
     kept = frozenset(k for k in keep if (runs / f"{k}.npz").is_file())
-    return SweepResult(specs, records, computed, reused, out, kept)
+    return SweepResult(specs, records, computed, reused, out, kept, wall_s, loop_s, n_workers)
 
 
 def lost_record(spec: RunSpec, why: str, tail: float) -> dict:

@@ -1,0 +1,64 @@
+"""A sweep's worker builds what repeats between runs once: the compiled scene, the theory
+report and the package's fingerprint; the sweep reports its efficiency."""
+from __future__ import annotations
+
+import pytest
+
+import fts_mj
+from fts_mj.model import scene as scene_mod
+
+
+@pytest.fixture
+def paper():
+    return fts_mj.load_scenario().replace({"sim.t_final": 0.2, "schedule.clip_to_run": True})
+
+
+def test_kept_scenes_are_reused_by_their_inputs_only(paper, monkeypatch):
+    assert scene_mod.compile_scene(paper) is not scene_mod.compile_scene(paper)  # off by default
+    monkeypatch.setattr(scene_mod, "_KEPT", {})
+    a = scene_mod.compile_scene(paper)
+    assert scene_mod.compile_scene(paper.replace({"sim.seed": 7, "gains.k1": 9.0})) is a  # not read by the scene
+    heavier = scene_mod.compile_scene(paper.replace({"plant.mass_scale": 1.2}))
+    assert heavier is not a and scene_mod.compile_scene(paper) is a
+    assert scene_mod.compile_scene(paper, nominal=True) is not a
+    fresh = scene_mod.build_scene(paper.replace({"plant.mass_scale": 1.2}))
+    assert (heavier.model.body_mass == fresh.model.body_mass).all()
+    for k in range(scene_mod._KEEP_AT_MOST + 2):  # bounded: the oldest go first
+        scene_mod.compile_scene(paper.replace({"plant.mass_scale": 1.0 + 0.01 * (k + 1)}))
+    assert len(scene_mod._KEPT) == scene_mod._KEEP_AT_MOST
+
+
+def test_a_sweep_reuses_scenes_and_gives_the_fresh_numbers(paper, monkeypatch):
+    from fts_mj.simulation import run, setup
+
+    fresh = run(setup(paper)).trajectory
+    monkeypatch.setattr(scene_mod, "_KEPT", {})
+    run(setup(paper))
+    again = run(setup(paper)).trajectory  # on the kept scene's model, a new MjData
+    assert (fresh.x == again.x).all() and (fresh.tau == again.tau).all()
+
+
+def test_theory_report_once_per_inputs(paper):
+    from fts_mj.analysis import theory
+
+    r = theory.analyse(paper)
+    assert theory.analyse(paper.replace({"sim.seed": 3})) is r  # the paper's initial state is given: same inputs
+    other = theory.analyse(paper.replace({"gains.k1": 9.0}))
+    assert other is not r and other.gamma_c1_high != r.gamma_c1_high
+    theory._REPORTS.clear()
+    assert theory.analyse(paper) == r  # the kept report is the one a fresh call computes
+
+
+def test_sweep_reports_its_efficiency(paper, tmp_path):
+    from fts_mj.studies.sweep import RunSpec, run_sweep, scenario_key
+
+    tomls = [paper.replace({"sim.seed": k}).to_toml() for k in range(3)]
+    specs = [RunSpec((k,), k, t, scenario_key(t)) for k, t in enumerate(tomls)]
+    res = run_sweep(specs, tmp_path / "s", workers=1, progress=False, tail=0.1)
+    loops = sum(rec["metrics"]["wall_time_s"] for rec in res.records.values())
+    assert res.computed == 3 and res.workers == 1
+    assert res.loop_s == pytest.approx(loops, rel=1e-12)
+    assert res.efficiency == pytest.approx(loops / res.wall_s, rel=1e-12)
+    assert 0.0 < res.efficiency < 1.0
+    again = run_sweep(specs, tmp_path / "s", workers=1, progress=False, tail=0.1)
+    assert again.computed == 0 and again.efficiency is None  # all found on disk: nothing to measure
