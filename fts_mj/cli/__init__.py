@@ -26,6 +26,7 @@ COMMANDS = {
     "keys": "fts_mj.cli.keys",
     "check": "fts_mj.cli.check",
     "falsify": "fts_mj.cli.falsify",
+    "warmup": "fts_mj.cli.warmup",
 }
 
 # the example each command's --help ends with (argparse epilog)
@@ -47,6 +48,7 @@ EXAMPLES = {
     "check": "fts-mj check --config examples/requirements.toml    (exit 0: every requirement holds; 1: one fails)",
     "falsify": "fts-mj falsify --space rest --eps 0.8 --require 'sync: eventually[0, 10] always (e_x <= 0.01)' "
                "--budget 300 --out runs/falsify-eps08",
+    "warmup": "fts-mj warmup --all    (in a Dockerfile: RUN fts-mj warmup)",
 }
 
 
@@ -166,8 +168,10 @@ def one_line_warnings(prefix: str, *, quiet: bool = False) -> None:
     warnings.showwarning = show
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The `fts-mj` parser, one subcommand per entry of ``COMMANDS``."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The `fts-mj` parser, one subcommand per entry of ``COMMANDS``; with ``only`` (a command
+    name) that command's module alone is imported and its parser built in full, the others
+    listed by name (a command's module can import much: ``bench`` the whole benchmark)."""
     from fts_mj import __version__
 
     parser = argparse.ArgumentParser(prog="fts-mj", description=__doc__.splitlines()[0] if __doc__ else None,
@@ -181,6 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"fts-mj {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module in COMMANDS.items():
+        if only is not None and name != only:
+            sub.add_parser(name)
+            continue
         importlib.import_module(module).add_parser(sub, name)
         p = sub.choices[name]
         p.epilog = f"example:\n  {EXAMPLES[name]}"
@@ -214,7 +221,9 @@ def main(argv: list[str] | None = None) -> int:
         with deferred():
             from fts_mj.errors import FtsMjError
 
-            parser = build_parser()
+            # the command's own module only: the top-level --help and a mistyped command list them all
+            helping = command is None or any(a in ("-h", "--help") for a in argv[:argv.index(command)])
+            parser = build_parser(None if helping else command)
             args = parser.parse_args(argv)
             command = args.command
             for module in PRELOAD.get(command, ()):
