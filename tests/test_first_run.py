@@ -107,3 +107,22 @@ def test_one_chunk_for_serial_threaded_and_plugin_chunks():
     assert "_threaded" in par.py_func.__qualname__ and "_law_0123abcd" in plug.py_func.__qualname__
     with pytest.raises(ValueError, match="plug-in law's chunk is serial"):
         chunk_for(frozenset(), fake, threaded=True)
+
+
+def test_warmup_compiles_the_paper_path(capsys):
+    from fts_mj.cli import main
+
+    assert main(["warmup", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (row,) = out["rows"]
+    assert row["loop"] == "fused" and row["stages"] == [] and row["compile_s"] >= 0.0
+    assert out["cache"]
+
+
+def test_a_command_imports_its_own_module_only():
+    code = ("import sys; from fts_mj.cli import main; main(['keys', '--section', 'gains']); "
+            "print(sorted(m for m in sys.modules if m.startswith('fts_mj.cli.') or m in "
+            "('fts_mj.studies.bench', 'matplotlib', 'dm_control')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout.strip().splitlines()[-1]
+    assert out == "['fts_mj.cli.keys']"

@@ -14,7 +14,8 @@ def add_parser(sub, name):
                                    "loop of the stages it uses into numba's cache (NUMBA_CACHE_DIR, else the "
                                    "package's __pycache__ folders); --all also compiles one scenario per optional "
                                    "stage (implicit law, sensors, nominal model, delay or held data, printed "
-                                   "gravity). Prints what it compiled and how long each took.")
+                                   "gravity) and a compiled plug-in law's chunk (mei_ren_ma). Prints what it "
+                                   "compiled and how long each took.")
     add_scenario_args(p)
     p.add_argument("--all", action="store_true", help="also every optional stage of the compiled step")
     p.add_argument("--json", action="store_true", help="print the rows as JSON")

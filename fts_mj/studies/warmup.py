@@ -9,8 +9,8 @@ of any scenario with the same stages loads it in a fraction of a second.
 """
 from __future__ import annotations
 
-# one scenario per optional stage of the compiled step (fts_mj.fused.OPTIONAL): what `--all`
-# compiles besides the paper's run
+# one scenario per optional stage of the compiled step (fts_mj.fused.OPTIONAL), and a compiled
+# plug-in law's chunk: what `--all` compiles besides the paper's run
 VARIANTS: tuple[tuple[str, dict], ...] = (
     ("paper's run", {}),
     ("implicit law", {"controller.discretization": "implicit"}),
@@ -18,6 +18,7 @@ VARIANTS: tuple[tuple[str, dict], ...] = (
     ("nominal model", {"controller.model": "nominal", "plant.payload": 0.5}),
     ("delay or held data", {"links.delay": "constant", "links.delay_min": 0.001}),
     ("printed gravity", {"plant.gravity": "paper"}),
+    ("plug-in law", {"controller.law": "mei_ren_ma"}),  # a compiled array-form law's own chunk
 )
 
 
