@@ -362,15 +362,20 @@ def analyse(scenario, *, graph=None, estimator_graph=None, schedule=None, initia
         lead = scenario.leader
         initial = initial_state(scenario, len(lead.position if lead.kind == "ramp" else lead.offset))
     x, xd, vhat = (np.asarray(a, dtype=float) for a in initial)
-    # the report is a function of these alone: a sweep's runs that differ only in what the
-    # theory does not read (a seed of the sensors' noise, the loss...) share one report
+    # the report is a function of these values alone (what _analyse reads): both graphs' links
+    # and pins (H, and the reference law's links in V(0)), the schedule's largest rest ratio ε
+    # (whatever made it: global or per-link schedules, rest ratio, seed), gains, l1, l2, the
+    # law's constants, the initial state, the leader and the V0 variable. Keyed by value, a
+    # sweep's runs that differ only in what the theory does not read (the seed of the sensors'
+    # noise, the loss, a schedule with the same ε...) share one report
     from dataclasses import astuple
 
-    lead_cfg = scenario.leader
-    key = (graph.H.tobytes(), graph.H.shape, estimator_graph.H.tobytes(), estimator_graph.H.shape,
-           schedule.rest_ratio_max, astuple(scenario.gains), scenario.theory.l1, scenario.theory.l2,
-           x.tobytes(), xd.tobytes(), vhat.tobytes(), x.shape, repr(lead_cfg), v0_variable,
-           tuple(LawParams.from_scenario(scenario)))
+    def arrays(*a):
+        return tuple((v.dtype.str, v.shape, v.tobytes()) for v in map(np.asarray, a))
+
+    key = (arrays(graph.adjacency, graph.pins, estimator_graph.adjacency, estimator_graph.pins, x, xd, vhat),
+           float(schedule.rest_ratio_max), astuple(scenario.gains), scenario.theory.l1, scenario.theory.l2,
+           repr(scenario.leader), v0_variable, tuple(LawParams.from_scenario(scenario)))
     if key in _REPORTS:
         return _REPORTS[key]
     report = _analyse(scenario, graph, estimator_graph, schedule, x, xd, vhat, v0_variable)
