@@ -57,9 +57,9 @@ def main(argv=None) -> int:
         out["batch_free_us_per_sim_step"][str(threads)] = min(free)
         out["batch_closed_us_per_sim_step"][str(threads)] = min(closed)
     out["fused_us_per_step"] = min(run(st).wall_time_s / args.steps * 1e6 for _ in range(args.repeats))
-    eff = sweep_efficiency(_short(paper, 2.0), runs=4 * cores, workers=cores)
-    out["pool_efficiency"] = eff["efficiency"]
-    out["pool_runs_per_s"] = {"1": eff["runs_per_s_one_worker"], str(cores): eff["runs_per_s_all_workers"]}
+    one, eff = (sweep_efficiency(_short(paper, 2.0), runs=4 * cores, workers=k) for k in (1, cores))
+    out["pool_efficiency"] = eff["efficiency"]  # the runs' loop time / (wall time x workers)
+    out["pool_runs_per_s"] = {"1": one["runs"] / one["wall_s"], str(cores): eff["runs"] / eff["wall_s"]}
     print(json.dumps(out, indent=2))
     return 0
 

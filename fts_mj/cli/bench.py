@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import json
 
-from fts_mj.studies.bench import run_benchmark
-
 
 def add_parser(sub, name):
     """The `fts-mj bench` subcommand's arguments."""
@@ -14,8 +12,9 @@ def add_parser(sub, name):
                                    "renderer), the sweep pool's efficiency, scipy's RK45 and peak "
                                    "memory; prints one JSON object. A full run takes a few minutes on 2 cores "
                                    "(--quick: about a minute).")
-    p.add_argument("--repeats", type=int, default=3,
-                   help="measurements per figure, interleaved; the best is kept (default: 3)")
+    p.add_argument("--repeats", type=int, default=None,
+                   help="measurements per figure, interleaved; the best is kept (default: 3; 1 with --first-run, "
+                        "whose cold run compiles everything)")
     p.add_argument("--quick", action="store_true", help="short horizons, for a smoke test")
     p.add_argument("--scipy-timeout", type=float, default=600.0,
                    help="stop the RK45 baseline after this many seconds (default: 600)")
@@ -26,6 +25,10 @@ def add_parser(sub, name):
     p.add_argument("--envs", action="store_true",
                    help="only the environments' figures: fts_mj.envs.SyncParallelEnv steps per second with 4 arms, "
                         "the per-step cost of the physics and of the rest, the share outside the physics")
+    p.add_argument("--first-run", action="store_true",
+                   help="only the first run: `fts-mj run --no-video` in a fresh process with an empty numba cache "
+                        "(cold), again with that cache (warm), and `fts-mj warmup`: wall and CPU seconds, and the "
+                        "run's compile_s")
     p.set_defaults(func=main)
 
 
@@ -35,6 +38,8 @@ def main(args) -> int:
 
     from fts_mj.errors import ScenarioError, TheoryWarning
 
+    if args.repeats is None:
+        args.repeats = 1 if args.first_run else 3
     if args.repeats < 1:
         raise ScenarioError(f"--repeats must be at least 1 (each figure is the best of that many), got {args.repeats}")
     if not args.scipy_timeout > 0:
@@ -45,11 +50,18 @@ def main(args) -> int:
 
         print(json.dumps(env_benchmark(repeats=args.repeats, ticks=1000 if args.quick else 3000), indent=2))
         return 0
+    if args.first_run:
+        from fts_mj.studies.bench import first_run
+
+        print(json.dumps(first_run(repeats=args.repeats), indent=2))
+        return 0
     if args.features:
         from fts_mj.studies.bench import feature_table
 
         print(json.dumps(feature_table(repeats=max(args.repeats, 2), t_final=1.0 if args.quick else 3.0), indent=2))
         return 0
+    from fts_mj.studies.bench import run_benchmark
+
     print(json.dumps(run_benchmark(repeats=args.repeats, quick=args.quick,
                                    scipy_timeout_s=args.scipy_timeout), indent=2))
     return 0

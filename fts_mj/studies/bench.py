@@ -193,43 +193,82 @@ def peak_memory_subprocess(n: int, t_final: float) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _sweep_job(toml: str) -> float:
-    """One run of a sweep's worker: wall time [s] of the whole run (set-up included)."""
-    from fts_mj.studies.sweep import run_one
+def _timed_subprocess(argv: list[str], env: dict) -> tuple[float, float]:
+    """(wall [s], CPU [s] user + system) of a child process running ``argv``."""
+    import resource
 
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    run_one(toml, 0.5)
-    return time.perf_counter() - t0
+    subprocess.run(argv, check=True, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def first_run(*, repeats: int = 1) -> dict:
+    """The README's first command without its video, ``fts-mj run --no-video``, end to end in a
+    fresh process: cold (a new, empty ``NUMBA_CACHE_DIR``: numba then reads no ``__pycache__``
+    entry and compiles everything, as on a fresh install), then warm (the same cache, a second
+    process), and ``fts-mj warmup`` on another empty cache. Wall and CPU seconds [s] of each
+    process, and the run's own ``compile_s`` and ``wall_time_s`` from its metrics.json; each
+    figure the best of ``repeats`` (cold and warm interleaved)."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    best: dict = {}
+
+    def keep(key, value):
+        best[key] = min(best.get(key, float("inf")), value)
+
+    with tempfile.TemporaryDirectory(prefix="fts-mj-first-run-") as tmp:
+        for r in range(repeats):
+            for phase in ("cold", "warm"):
+                cache = Path(tmp, f"cache{r}")
+                env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+                out = Path(tmp, f"{phase}{r}")
+                wall, cpu = _timed_subprocess([sys.executable, "-m", "fts_mj", "-q", "run", "--no-video", "--out",
+                                               str(out)], env)
+                m = json.loads((out / "metrics.json").read_text())
+                keep(f"{phase}_s", wall)
+                keep(f"{phase}_cpu_s", cpu)
+                keep(f"{phase}_compile_s", m["compile_s"])
+                keep(f"{phase}_loop_s", m["wall_time_s"])
+            env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp, f"warmup{r}"))}
+            wall, cpu = _timed_subprocess([sys.executable, "-m", "fts_mj", "-q", "warmup"], env)
+            keep("warmup_s", wall)
+            keep("warmup_cpu_s", cpu)
+    return {"command": "fts-mj run --no-video", "repeats": repeats, **best}
 
 
 def sweep_efficiency(scenario, *, runs: int, workers: int, repeats: int = 3) -> dict:
-    """Runs per second of the sweep's process pool on ``workers`` workers over ``workers`` times
-    the runs per second of one worker, for ``runs`` runs of ``scenario`` (seeds differ). Both
-    pools are started and warmed up (imports, the compiled kernel loaded) before timing, and the
-    two are timed in turn ``repeats`` times, each rate the best of its repeats: on a shared
-    machine one batch of short runs is easily disturbed, and interleaving gives both the same
-    chances."""
-    from fts_mj.studies.sweep import LocalPool
+    """A sweep of ``runs`` runs of ``scenario`` (seeds 0..runs-1) through
+    :func:`~fts_mj.studies.sweep.run_sweep` on a pool of ``workers``: its efficiency, the sum of
+    the runs' loop times over (wall time × workers) (:attr:`SweepResult.efficiency`), 1 when a
+    run costs only its loop. The pool is started and warmed up (imports, the compiled loop
+    loaded) before timing; each repeat writes a fresh folder; the best of ``repeats`` is kept
+    (one batch of short runs on a shared machine is easily disturbed)."""
+    import tempfile
+    from pathlib import Path
+
+    from fts_mj.studies.sweep import LocalPool, RunSpec, run_one, run_sweep, scenario_key
 
     tomls = [scenario.replace({"sim.seed": k}).to_toml() for k in range(runs)]
-    sizes = sorted({1, workers})
-    pools = {k: LocalPool(k) for k in sizes}
-    best = {k: 0.0 for k in sizes}
+    specs = [RunSpec((k,), k, t, scenario_key(t)) for k, t in enumerate(tomls)]
+    pool = LocalPool(workers)
+    best = None
     try:
-        for k, pool in pools.items():
-            for f in [pool.submit(_sweep_job, tomls[0]) for _ in range(k)]:
-                f.result()  # every worker warm
-        for _ in range(repeats):
-            for k, pool in pools.items():
-                t0 = time.perf_counter()
-                for f in [pool.submit(_sweep_job, t) for t in tomls]:
-                    f.result()
-                best[k] = max(best[k], runs / (time.perf_counter() - t0))
+        for f in [pool.submit(run_one, tomls[0], 0.5) for _ in range(workers)]:
+            f.result()  # every worker warm
+        for r in range(repeats):
+            with tempfile.TemporaryDirectory(prefix="fts-mj-bench-sweep-") as tmp:
+                res = run_sweep(specs, Path(tmp) / "sweep", backend=pool, progress=False, tail=0.5)
+            if best is None or res.efficiency > best.efficiency:
+                best = res
     finally:
-        for pool in pools.values():
-            pool.close()
-    return {"workers": workers, "runs": runs, "repeats": repeats, "runs_per_s_one_worker": best[1],
-            "runs_per_s_all_workers": best[workers], "efficiency": best[workers] / (workers * best[1])}
+        pool.close()
+    return {"workers": workers, "runs": runs, "repeats": repeats, "t_final": scenario.sim.t_final,
+            "wall_s": best.wall_s, "loop_s": best.loop_s, "efficiency": best.efficiency}
 
 
 def env_benchmark(*, repeats: int = 3, ticks: int = 3000, n: int = 4) -> dict:
@@ -416,8 +455,10 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
                    "closed_loop_us_per_arm_step": min(closed) / nj, "raw_over_closed": min(replay) / min(closed),
                    "profile_us_per_step": profile(min(replay), min(ticks), min(closed))}
     workers = _cpus()
-    out["sweep_efficiency"] = sweep_efficiency(_short(paper, 1.0 if quick else 3.0), runs=2 * workers if quick
-                                               else 4 * workers, workers=workers, repeats=repeats)
+    # issue 25's figure: at least 40 of the paper's 15 s runs (quick: a smoke test of short runs)
+    out["sweep_efficiency"] = (sweep_efficiency(_short(paper, 1.0), runs=2 * workers, workers=workers, repeats=1)
+                               if quick else sweep_efficiency(paper, runs=max(40, 4 * workers), workers=workers,
+                                                              repeats=repeats))
     horizon = 1.0 if quick else 8.0
     sh = setup(_short(paper, horizon))
     # one 8 s run is ~50 ms: its best of a few is easily disturbed, and more repeats cost little
@@ -427,6 +468,8 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
                 "scipy_rk45_rhs_calls": calls, "scipy_over_fts_mj": sec / fts})
     out["features"] = feature_table(repeats=max(repeats, 2), t_final=1.0 if quick else 3.0)
     out["envs"] = env_benchmark(repeats=repeats, ticks=1000 if quick else 3000)
+    if not quick:  # a cold compile and two more processes: left out of the smoke test
+        out["first_run"] = first_run()
     mem_n = 256 if max(sizes) >= 256 else max(sizes)
     mem = peak_memory_subprocess(mem_n, 1.0 if quick else paper.sim.t_final)
     out["peak_memory"] = {"n_agents": mem_n, **mem}

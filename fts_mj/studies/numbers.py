@@ -812,7 +812,16 @@ def _bench_rows(b: dict, c) -> list:
 
     def sweep_row():
         sw = b["sweep_efficiency"]
-        return (f"sweep: runs/s on {sw['workers']} workers / ({sw['workers']} × one worker)", f"**{sw['efficiency']:.2f}**", "≥ 0.8")
+        return (f"sweep of {sw['runs']} runs on {sw['workers']} workers: the runs' loop time / (wall time × workers)"
+                if "loop_s" in sw else f"sweep: runs/s on {sw['workers']} workers / ({sw['workers']} × one worker)",
+                f"**{sw['efficiency']:.2f}**", "≥ 0.8")
+
+    def first_run_rows():
+        f = b["first_run"]  # a KeyError (an older bench object) leaves the rows out
+        return [("first `fts-mj run --no-video`, empty numba cache: end to end (of which compiling)",
+                 f"**{f['cold_s']:.1f} s** ({f['cold_compile_s']:.1f} s)", "≤ 10 s"),
+                ("the same, warm cache (second process)", f"**{f['warm_s']:.1f} s**", "≤ 3 s"),
+                ("`fts-mj warmup`, empty cache", f"{f['warmup_s']:.1f} s", "")]
 
     return [
         lambda: ("native stepping, paper's 4-arm scene (`mj_step(m, d, nstep)`)", f"{thousands(b['native_steps_per_s'])} steps/s", ""),
@@ -830,6 +839,7 @@ def _bench_rows(b: dict, c) -> list:
                  f"{b['jaco']['raw_us_per_arm_step']:.2f} / {b['jaco']['closed_loop_us_per_arm_step']:.2f}", ""),
         lambda: ("Jaco: native / closed loop", f"**{b['jaco']['raw_over_closed']:.2f}**", "≥ 0.8"),
         sweep_row,
+        *(lambda r=r: first_run_rows()[r] for r in range(3)),
         scipy_row,
         lambda: ("the same with fts-mj", f"{b['fts_mj_s']:.2g} s", ""),
         lambda: ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 1000×"),
@@ -845,7 +855,7 @@ BENCH_SHOWN = {"machine", "paper_steps", "native_steps_per_s", "closed_loop_step
                "python_loop_steps_per_s", "loop", "profile_us_per_step", "scaling",
                "closed_us_per_arm_step_ratio_largest_to_smallest", "jaco", "sweep_efficiency", "horizon_s", "fts_mj_s",
                "scipy_rk45_s", "scipy_rk45_finished", "scipy_rk45_rhs_calls", "scipy_over_fts_mj", "peak_memory",
-               "features", "video", "envs"}
+               "features", "video", "envs", "first_run"}
 
 
 def _figures(key: str, v) -> list[tuple[str, str, str]]:
