@@ -242,7 +242,7 @@ def dynamics(true, lsrc, plant_h, nom, nominal, sensed):
             lh[i * dof + c] = nom.bias[a] - nom.passive[a] if nom.subtract_passive else nom.bias[a]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def row_of(k, every, steps, rows):
     """The log row of step k, -1 when it is not logged (every ``every``-th step and the last)."""
     if k % every == 0:
@@ -250,7 +250,7 @@ def row_of(k, every, steps, rows):
     return rows - 1 if k == steps - 1 else -1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _warned(warn, base):
     s = 0
     for w in range(warn.shape[0]):
@@ -532,7 +532,7 @@ def chunk_for(stages: frozenset = frozenset(), law=None, *, threaded: bool = Fal
         else:  # inlined into the chunk, as the kernel and law_tick are
             kernel = _specialize(compiled.tick, name("tick"), inline=True, **solver)
             stage = _specialize(law_tick, name("law_tick"), inline=True, tick=kernel)
-        log = law_log
+        log = inner(law_log)
     dyn = inner(dynamics, **({} if on("nominal") else off(dynamics_terms))) if on("dynamics") else _absent(dynamics)
     disp = _specialize(
         _chunk, name("_chunk"),

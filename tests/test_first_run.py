@@ -69,7 +69,8 @@ def test_paper_run_compiles_only_its_stages_then_loads_from_cache(tmp_path):
 def test_an_optional_stage_compiles_with_its_run(tmp_path):
     r = _probe(tmp_path, {"controller.discretization": "implicit"})
     assert r["stages"] == ["implicit"]
-    assert "_implicit_agent" in r["compiled"] and "solve" in r["compiled"]
+    assert "_implicit_agent" in r["compiled"]  # the solver (its small functions are inlined into it)
+    assert any(n.startswith("_chunk_") and n.endswith("_implicit") for n in r["compiled"])
     assert "sense" not in r["compiled"]
 
 
