@@ -168,6 +168,7 @@ def test_threads_are_offered_to_large_teams_only_and_measured_once(paper, monkey
     calls = []
     monkeypatch.setattr(compiled, "_THREADED", {})
     monkeypatch.setattr(compiled, "_threaded_is_faster", lambda args: calls.append(args) or True)
+    monkeypatch.setattr(compiled, "cores_free", lambda threads: True)
     n = compiled.PARALLEL_MIN
     assert not compiled.threaded(n - 1, probe=("args",))
     assert not compiled.threaded(n)  # not measured, no probe: serial
@@ -182,3 +183,47 @@ def test_threads_are_offered_to_large_teams_only_and_measured_once(paper, monkey
             assert calls == [("args",)]
     finally:
         numba.set_num_threads(keep)
+
+
+def test_busy_cores_keep_a_large_team_serial_without_probing(monkeypatch):
+    """With the other processes' load leaving fewer idle cores than threads, the team is serial
+    and nothing is timed (nor the threaded kernel compiled); the choice is kept."""
+    import os
+
+    import numba
+
+    from fts_mj.control import compiled
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one numba thread")
+    calls = []
+    monkeypatch.setattr(compiled, "_THREADED", {})
+    monkeypatch.setattr(compiled, "_threaded_is_faster", lambda args: calls.append(args) or True)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    keep = numba.get_num_threads()
+    try:
+        numba.set_num_threads(2)
+        monkeypatch.setattr(os, "getloadavg", lambda: (2.6, 2.0, 2.0))  # 1.6 cores busy besides this run
+        assert not compiled.cores_free(2)
+        assert not compiled.threaded(compiled.PARALLEL_MIN, probe=("args",)) and calls == []
+        monkeypatch.setattr(os, "getloadavg", lambda: (0.2, 0.2, 0.2))  # kept, even once the load is gone
+        assert not compiled.threaded(compiled.PARALLEL_MIN, probe=("args",)) and calls == []
+        assert compiled.cores_free(2)
+        monkeypatch.setattr(os, "getloadavg", lambda: (1.4, 1.0, 1.0))  # this run and 0.4 of a core besides
+        assert compiled.cores_free(2)
+    finally:
+        numba.set_num_threads(keep)
+
+
+def test_threads_need_a_clear_repeated_win():
+    """The median of the rounds' threaded/serial ratios and the best-time ratio both at most
+    CLEAR_WIN (0.7): one lucky round or a marginal gain does not choose threads."""
+    from fts_mj.control.compiled import CLEAR_WIN, clear_win
+
+    assert CLEAR_WIN == 0.7
+    serial = [1.0, 1.1, 1.0, 1.2, 1.0, 1.0, 1.05]
+    assert clear_win(serial, [0.5, 0.55, 0.5, 0.6, 0.5, 0.52, 0.5])  # 2x: threads
+    assert not clear_win(serial, [0.8] * 7)  # 1.25x: not clear enough
+    assert not clear_win(serial, [0.1, 3.0, 3.0, 0.1, 3.0, 3.0, 0.1])  # best time wins, typical round loses
+    assert not clear_win([1.0] * 7, [0.65, 0.65, 0.65, 0.72, 0.72, 0.72, 0.72])  # median 0.72
+    assert clear_win([1.0] * 4, [0.6, 0.6, 0.7, 0.9])  # even count: median of the middle two (0.65)

@@ -202,21 +202,25 @@ def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
 tick = njit(cache=True, inline="always")(_tick)
 tick_parallel = njit(cache=True, parallel=True)(_renamed(_tick, "tick_parallel"))
 
-# Teams of at least this many arms are offered numba's threads: the first run of a team of N
-# arms times a few serial and threaded ticks on its own state and keeps the faster (for this
-# process, N and thread count), since whether threads pay depends on the machine's cores and
-# load (scripts/bench_parallel_tick.py; docs/explanation/fused-loop.md). Either way the
-# numbers are bitwise the same.
+# Teams of at least this many arms are offered numba's threads. Whether threads pay depends on
+# the machine's cores and on how busy they are: a threaded loop waits at its end for its
+# slowest thread, and on shared cores that is one the operating system has not scheduled (a
+# loaded bench measured threads 15-237x slower than serial). So a team takes them only on a
+# clear, repeated win measured on idle enough cores, once per process (N, thread count):
+# scripts/bench_parallel_tick.py; docs/explanation/fused-loop.md. Either way the numbers are
+# bitwise the same; NUMBA_NUM_THREADS=1 keeps every team serial.
 PARALLEL_MIN = 64
-_THREADED: dict[tuple[int, int], bool] = {}  # (N, threads) -> the threaded tick was faster
+CLEAR_WIN = 0.7  # the threaded tick must take at most this fraction of the serial one's time
+_THREADED: dict[tuple[int, int], bool] = {}  # (N, threads) -> the threaded tick was chosen
 
 
 def threaded(n: int, probe: tuple | None = None) -> bool:
     """Whether a team of ``n`` arms takes :data:`tick_parallel`: at least :data:`PARALLEL_MIN`
-    arms, more than one numba thread (``numba.set_num_threads``, NUMBA_NUM_THREADS), and the
-    threaded tick measured faster on this machine. ``probe``: :func:`tick`'s arguments for a
-    team whose choice is not measured yet (copies of its state are ticked); without one an
-    unmeasured team stays serial."""
+    arms, more than one numba thread (``numba.set_num_threads``, NUMBA_NUM_THREADS), a core
+    free for each thread (:func:`cores_free`) and the threaded tick measured clearly faster on
+    this machine (:func:`_threaded_is_faster`). ``probe``: :func:`tick`'s arguments for a team
+    whose choice is not made yet (copies of its state are ticked); without one an undecided team
+    stays serial. The choice is kept for the process."""
     from numba import get_num_threads
 
     threads = get_num_threads()
@@ -226,30 +230,55 @@ def threaded(n: int, probe: tuple | None = None) -> bool:
     if key not in _THREADED:
         if probe is None:
             return False
-        _THREADED[key] = _threaded_is_faster(probe)
+        # on busy cores no probe at all: neither the threaded kernel's compile nor a measurement
+        # that a lull between other jobs would tip the wrong way
+        _THREADED[key] = cores_free(threads) and _threaded_is_faster(probe)
     return _THREADED[key]
 
 
-def _threaded_is_faster(args: tuple, ticks: int = 5, repeats: int = 3) -> bool:
-    """Time ``ticks`` serial and threaded ticks, interleaved, best of ``repeats``, on copies of
-    the mutable arguments of :func:`tick` (``args``: its 11 arguments); True when the threaded
-    tick takes at most 0.8 of the serial one's time."""
+def cores_free(threads: int) -> bool:
+    """Whether the machine has a core for each of ``threads`` threads: the 1-minute load average
+    of the others (this process's own runnable thread taken off) leaves ``threads`` of the CPUs
+    this process may use idle, to within half a core."""
+    import os
+
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    others = max(os.getloadavg()[0] - 1.0, 0.0)
+    return cpus - others >= threads - 0.5
+
+
+def clear_win(serial: list[float], par: list[float], margin: float = CLEAR_WIN) -> bool:
+    """Whether threads win clearly over interleaved timings [s] of the same work, ``serial[r]``
+    and ``par[r]`` taken side by side in round r: the median of the rounds' ratios and the ratio
+    of the best times both at most ``margin`` (one lucky round, or one stalled one, does not
+    decide)."""
+    ratios = sorted(p / s for s, p in zip(serial, par))
+    mid = len(ratios) // 2
+    median = ratios[mid] if len(ratios) % 2 else 0.5 * (ratios[mid - 1] + ratios[mid])
+    return median <= margin and min(par) <= margin * min(serial)
+
+
+def _threaded_is_faster(args: tuple, ticks: int = 10, rounds: int = 7) -> bool:
+    """Time ``ticks`` serial and threaded ticks side by side in each of ``rounds`` rounds (the
+    order alternating), on copies of the mutable arguments of :func:`tick` (``args``: its 11
+    arguments), after one untimed call of each (their compile or cache load, the thread pool's
+    start); True on a :func:`clear_win`."""
     import time
 
     src, net, dl, ring, x0, xd0, P, work, heard, log, _row = args
     copies = lambda: ((*net[:7], net[7].copy()), ring.copy(), work.copy(), heard.copy(), log.copy())  # noqa: E731
-    best = {tick: np.inf, tick_parallel: np.inf}
-    for kernel in best:  # compile (or load) both before timing
+    times: dict = {tick: [], tick_parallel: []}
+    for kernel in times:  # compile (or load) both, and start the threads, before timing
         n2, r2, w2, h2, l2 = copies()
         kernel(src, n2, dl, r2, x0, xd0, P, w2, h2, l2, -1)
-    for _ in range(repeats):
-        for kernel in best:
+    for r in range(rounds):
+        for kernel in ((tick, tick_parallel) if r % 2 == 0 else (tick_parallel, tick)):
             n2, r2, w2, h2, l2 = copies()
             t0 = time.perf_counter()
             for _ in range(ticks):
                 kernel(src, n2, dl, r2, x0, xd0, P, w2, h2, l2, -1)
-            best[kernel] = min(best[kernel], time.perf_counter() - t0)
-    return best[tick_parallel] <= 0.8 * best[tick]
+            times[kernel].append(time.perf_counter() - t0)
+    return clear_win(times[tick], times[tick_parallel])
 
 
 class CompiledFollowers:
