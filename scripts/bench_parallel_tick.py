@@ -5,7 +5,8 @@
 
 Prints one JSON object: per N the serial and threaded figures, their ratio, and the smallest N
 from which the threaded closed loop is faster. (A run makes this choice itself, per machine:
-fts_mj.control.compiled.threaded times both ticks on a large team's first run.) Each figure is the best of ``repeats`` interleaved measurements; on a shared
+fts_mj.control.compiled.threaded, on free cores only, on a clear win; each row says what it would
+choose here: cores_free and probe_says_threaded.) Each figure is the best of ``repeats`` interleaved measurements; on a shared
 machine, say how loaded it was (the load average is printed).
 """
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 from numba import get_num_threads, njit
 
 from fts_mj import fused
+from fts_mj.control import compiled
 from fts_mj.control.compiled import CompiledFollowers, tick, tick_parallel
 from fts_mj.control.params import LawParams
 from fts_mj.network.delivery import new_delivery
@@ -95,6 +97,9 @@ def main() -> None:
         row = {f"law_{k}_us_per_arm": min(v) for k, v in law.items()}
         row.update({f"closed_{k}_us_per_arm_step": min(v) for k, v in loop.items()})
         row["closed_threaded_over_serial"] = row["closed_threaded_us_per_arm_step"] / row["closed_serial_us_per_arm_step"]
+        # what a run's automatic choice would make here and now (fts_mj.control.compiled.threaded)
+        row["cores_free"] = compiled.cores_free(get_num_threads())
+        row["probe_says_threaded"] = compiled._threaded_is_faster((*args, -1))
         out["sizes"][str(n)] = row
         print(n, json.dumps(row), flush=True)
     faster = [int(n) for n, r in out["sizes"].items() if r["closed_threaded_over_serial"] < 1.0]
