@@ -16,7 +16,7 @@ caller's to compute once, by :func:`chord` and :func:`floor_slope`.
 from __future__ import annotations
 
 import numpy as np
-from numba import float64, njit, vectorize
+from numba import njit, vectorize
 
 
 @njit(cache=True, inline="always")
@@ -67,13 +67,16 @@ def dsig1(z, p, delta, floor):
     return sig_dsig1(z, p, delta, chord(p, delta), floor, floor_slope(p, floor))[1]
 
 
-@vectorize([float64(float64, float64, float64)], cache=True)
+# ufuncs typed at their first call (numba's DUFunc), not at import: a ufunc with its signatures
+# given builds its loop wrappers at import, cached or not (about 1 s of CPU on 2 shared cores),
+# which every run paid while only the per-agent reference and the tests call these
+@vectorize(cache=True)
 def sig(z, p, delta):
     """sig(z)^p element-wise; ``delta`` > 0 is the half-width of the linear boundary layer."""
     return sig1(z, p, delta)
 
 
-@vectorize([float64(float64, float64, float64, float64)], cache=True)
+@vectorize(cache=True)
 def dsig(z, p, delta, floor):
     """d sig(z)^p / dz element-wise. The exact derivative p|z|^(p-1) is singular at 0: |z| is
     floored at ``floor`` outside the boundary layer; inside it the chord's slope delta^(p-1)."""
