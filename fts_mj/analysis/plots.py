@@ -34,13 +34,35 @@ def _colors(n: int):
     return [arm_color(i) for i in range(n)]
 
 
+def envelope(t: np.ndarray, y: np.ndarray, columns: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """A line of samples ``y`` (n,) at times ``t`` (n,) [s], uniformly spaced, as it can show in
+    ``columns`` pixel columns: the samples split into ``columns`` runs of equal length, each kept
+    as its smallest and its largest sample in time order (the first and last samples kept), so
+    the line still reaches every extreme it reaches in each column. At most 2 columns + 2 points;
+    ``columns`` None, or a line already that short: the line itself."""
+    n = len(t)
+    if columns is None or n <= 2 * columns + 2:
+        return t, y
+    b = -(-n // columns)
+    cols = -(-n // b)
+    pad = np.concatenate([y, np.full(cols * b - n, y[-1])]).reshape(cols, b)
+    base = np.arange(cols)[:, None] * b
+    ends = np.sort(np.stack([pad.argmin(axis=1), pad.argmax(axis=1)], axis=1), axis=1) + base
+    idx = np.unique(np.concatenate([[0], np.minimum(ends.ravel(), n - 1), [n - 1]]))
+    return t[idx], y[idx]
+
+
 def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = False,
-            leader_label: str = "leader $x_0$"):
+            leader_label: str = "leader $x_0$", dpi: int | None = DEFAULT_DPI):
     # wider for the legend beside the axes (it covers no data), and more so for many arms
     extra = 1.6 * max(1, -(-(traj.n_agents + 2) // 12))
     dof = values.shape[2]
     rows, cols = panel_grid(dof)
-    fig = new_figure(figsize=(8 * (1 + 0.6 * (cols - 1)) + extra, 6 * max(1.0, rows / 2.5)))
+    width = 8 * (1 + 0.6 * (cols - 1)) + extra  # [in]
+    fig = new_figure(figsize=(width, 6 * max(1.0, rows / 2.5)))
+    # a line has no more pixel columns than the figure at the dpi it is written at: each line
+    # drawn as its envelope per column (envelope) looks the same and costs a fraction
+    columns = None if dpi is None else int(width * dpi)
     grid = np.atleast_1d(fig.subplots(rows, cols, sharex=True, squeeze=False).ravel())
     for ax in grid[dof:]:  # an odd dof leaves one cell empty
         ax.set_visible(False)
@@ -51,9 +73,10 @@ def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = 
         shade_rest(ax, rest, label=(j == legend_at))
         for i in range(traj.n_agents):
             y = values[:, i, j]
-            ax.plot(traj.t, np.abs(y) if log else y, color=colors[i], lw=1.2, label=f"arm {i + 1}")
+            ax.plot(*envelope(traj.t, np.abs(y) if log else y, columns), color=colors[i], lw=1.2,
+                    label=f"arm {i + 1}")
         if leader is not None:
-            ax.plot(traj.t, leader[:, j], "k--", lw=1.4, label=leader_label)
+            ax.plot(*envelope(traj.t, leader[:, j], columns), "k--", lw=1.4, label=leader_label)
         if log:
             ax.set_yscale("log")
         ax.set_ylabel(f"{ylabel}\n{joint_label(j)}")
@@ -76,23 +99,25 @@ def _maybe_save(fig, path, formats, dpi):
 
 
 def estimator_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: int = DEFAULT_DPI):
-    """Fig. 3: |v̂_i - ẋ_0| per arm and joint [rad/s], log scale; rest intervals shaded."""
+    """Fig. 3: |v̂_i - ẋ_0| per arm and joint [rad/s], log scale; rest intervals shaded. ``dpi``: the
+    resolution it is written at, which also sets how many points of each line are drawn
+    (:func:`envelope`, one pair per pixel column; None: every sample)."""
     est = traj.vhat - traj.xd0[:, None, :]
     fig = _figure(traj, rest_intervals, est, None, r"$|\hat v_i - \dot x_0|$ [rad/s]",
-                  "Fig. 3: velocity-estimator error (log scale)", log=True)
+                  "Fig. 3: velocity-estimator error (log scale)", log=True, dpi=dpi)
     return _maybe_save(fig, path, formats, dpi)
 
 
 def position_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: int = DEFAULT_DPI):
     """Fig. 4: joint angles x_i [rad] and the leader's x_0."""
-    fig = _figure(traj, rest_intervals, traj.x, traj.x0, r"$x_i$ [rad]", "Fig. 4: positions and the leader")
+    fig = _figure(traj, rest_intervals, traj.x, traj.x0, r"$x_i$ [rad]", "Fig. 4: positions and the leader", dpi=dpi)
     return _maybe_save(fig, path, formats, dpi)
 
 
 def velocity_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: int = DEFAULT_DPI):
     """Fig. 5: joint velocities ẋ_i [rad/s] and the leader's ẋ_0."""
     fig = _figure(traj, rest_intervals, traj.xd, traj.xd0, r"$\dot x_i$ [rad/s]", "Fig. 5: velocities and the leader",
-                  leader_label=r"leader $\dot x_0$")
+                  leader_label=r"leader $\dot x_0$", dpi=dpi)
     return _maybe_save(fig, path, formats, dpi)
 
 
@@ -102,7 +127,8 @@ def paper_figures(traj, rest_intervals, out_dir, *, formats=("png",), dpi: int =
     written = []
     for make, stem in ((estimator_figure, "fig3_estimator"), (position_figure, "fig4_position"),
                        (velocity_figure, "fig5_velocity")):
-        fig = make(traj, rest_intervals)
+        # a vector file can be zoomed into: its lines keep every sample
+        fig = make(traj, rest_intervals, dpi=dpi if set(formats) <= {"png"} else None)
         written += save_figure(fig, out / f"{stem}.png", formats=formats, dpi=dpi)
     return written
 
