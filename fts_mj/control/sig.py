@@ -16,7 +16,7 @@ caller's to compute once, by :func:`chord` and :func:`floor_slope`.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, vectorize
+from numba import njit
 
 
 @njit(cache=True, inline="always")
@@ -67,17 +67,40 @@ def dsig1(z, p, delta, floor):
     return sig_dsig1(z, p, delta, chord(p, delta), floor, floor_slope(p, floor))[1]
 
 
-# ufuncs typed at their first call (numba's DUFunc), not at import: a ufunc with its signatures
-# given builds its loop wrappers at import, cached or not (about 1 s of CPU on 2 shared cores),
-# which every run paid while only the per-agent reference and the tests call these
-@vectorize(cache=True)
+# sig and dsig element-wise for Python callers (the per-agent reference, V(0) of the theory,
+# the tests): compiled loops over flat arrays, cached on disk like the kernel. Not numba ufuncs:
+# a ufunc builds its loop wrappers in every process (at import with its signatures given, else
+# at its first call), about 1 s of CPU that every run paid for the theory's V(0).
+@njit(cache=True)
+def _sig_flat(z, p, delta):
+    out = np.empty_like(z)
+    for i in range(z.shape[0]):
+        out[i] = sig1(z[i], p, delta)
+    return out
+
+
+@njit(cache=True)
+def _dsig_flat(z, p, delta, floor):
+    out = np.empty_like(z)
+    for i in range(z.shape[0]):
+        out[i] = dsig1(z[i], p, delta, floor)
+    return out
+
+
+def _elementwise(kernel, z, *consts):
+    a = np.asarray(z, dtype=np.float64)
+    out = kernel(np.ascontiguousarray(a).reshape(-1), *(float(c) for c in consts)).reshape(a.shape)
+    return out if a.ndim else out[()]
+
+
 def sig(z, p, delta):
-    """sig(z)^p element-wise; ``delta`` > 0 is the half-width of the linear boundary layer."""
-    return sig1(z, p, delta)
+    """sig(z)^p element-wise (``z`` a float or an array; ``p``, ``delta`` floats); ``delta`` > 0
+    is the half-width of the linear boundary layer."""
+    return _elementwise(_sig_flat, z, p, delta)
 
 
-@vectorize(cache=True)
 def dsig(z, p, delta, floor):
-    """d sig(z)^p / dz element-wise. The exact derivative p|z|^(p-1) is singular at 0: |z| is
-    floored at ``floor`` outside the boundary layer; inside it the chord's slope delta^(p-1)."""
-    return dsig1(z, p, delta, floor)
+    """d sig(z)^p / dz element-wise (``z`` a float or an array; the rest floats). The exact
+    derivative p|z|^(p-1) is singular at 0: |z| is floored at ``floor`` outside the boundary
+    layer; inside it the chord's slope delta^(p-1)."""
+    return _elementwise(_dsig_flat, z, p, delta, floor)
