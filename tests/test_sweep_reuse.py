@@ -64,7 +64,7 @@ def test_sweep_reports_its_efficiency(paper, tmp_path):
     assert again.computed == 0 and again.efficiency is None  # all found on disk: nothing to measure
 
 
-def test_theory_cache_key_holds_everything_the_report_reads(paper):
+def test_theory_cache_key_holds_everything_the_report_reads():
     """With every variant's report kept side by side, each one kept equals the one a fresh call
     computes: no two scenarios whose reports differ share a key (the network and its pins,
     G_B, a generated schedule and its seed, per-link schedules, gains, l1, the law's constants,
@@ -77,11 +77,13 @@ def test_theory_cache_key_holds_everything_the_report_reads(paper):
                 {**gen, "schedule.mu": 1.0}, {**gen, "links.schedule": "per_link"}, {"gains.k3": 7.0},
                 {"theory.l1": 0.8}, {"controller.sig_delta": 1e-3}, {"initial.x": "random"},
                 {"initial.x": "random", "sim.seed": 9}, {"leader.velocity": [0.2, 0.1]}]
+    paper = fts_mj.load_scenario()  # 15 s: room for a generated schedule
     theory._REPORTS.clear()
     kept = [theory.analyse(paper.replace(v)) for v in variants]
     assert len(theory._REPORTS) == len({id(r) for r in kept})
     for v, r in zip(variants, kept):
         theory._REPORTS.clear()
         assert theory.analyse(paper.replace(v)) == r, v
-    # and the variants that change what the theory reads do change the report
-    assert len({repr(r) for r in kept}) >= len(variants) - 2
+    # and those that change what the theory reads do change the report
+    for k in (1, 2, 3, 4, 8, 9, 11):  # pins, topology, G_B, rest ratio, k3, l1, random initial state
+        assert kept[k] != kept[0], variants[k]
