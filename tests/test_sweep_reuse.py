@@ -87,3 +87,19 @@ def test_theory_cache_key_holds_everything_the_report_reads():
     # and those that change what the theory reads do change the report
     for k in (1, 2, 3, 4, 8, 9, 11):  # pins, topology, G_B, rest ratio, k3, l1, random initial state
         assert kept[k] != kept[0], variants[k]
+
+
+def test_a_kept_scene_is_not_reused_after_an_included_file_changed(paper, tmp_path):
+    """The kept scenes' key (scene_inputs) holds the files an arm includes, not only its own."""
+    from fts_mj.model.mjcf_files import mjcf_files
+    from fts_mj.model.scene import MODELS_DIR
+
+    inner, arm = tmp_path / "extra.xml", tmp_path / "arm.xml"
+    inner.write_text("<mujoco/>")
+    arm.write_text((MODELS_DIR / "arm.xml").read_text().replace("<worldbody>", '<include file="extra.xml"/>\n  <worldbody>', 1))
+    sc = paper.replace({"model.arm": str(arm)})
+    assert inner in mjcf_files(arm)
+    key = scene_mod.scene_inputs(sc)
+    assert str(inner) in key
+    inner.write_text("<mujoco>\n</mujoco>")
+    assert scene_mod.scene_inputs(sc) != key  # an edited include: another key, the scene built again

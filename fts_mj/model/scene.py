@@ -538,11 +538,16 @@ def keep_scenes() -> None:
 def scene_inputs(scenario, *, nominal: bool = False) -> str:
     """Everything :func:`compile_scene` reads, as one string: the scenario's ``[model]`` and
     ``[plant]`` sections, ``network.n_agents``, ``actuator.torque_limit``, ``sim.dt`` and
-    ``sim.max_torque``, ``nominal``, and each MJCF file read (path, size, modification time)."""
+    ``sim.max_torque``, ``nominal``, and each file the MJCF reads (path, size, modification
+    time): the scene's and arms' files, what they include and the assets they load
+    (:func:`~fts_mj.model.mjcf_files.mjcf_files`)."""
     import os
     from dataclasses import asdict
 
-    files = [model_path(scenario.model.scene), *dict.fromkeys(arm_files(scenario))]
+    from fts_mj.model.mjcf_files import mjcf_files
+
+    mains = [model_path(scenario.model.scene), *dict.fromkeys(arm_files(scenario))]
+    files = list(dict.fromkeys(f for m in mains for f in mjcf_files(m)))
     stamps = []
     for f in files:
         st = os.stat(f)

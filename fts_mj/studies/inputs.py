@@ -24,12 +24,13 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any, Mapping
 
+from fts_mj.model.mjcf_files import mjcf_files  # noqa: F401 (part of this module's interface)
+
 NOT_COVERED = ("imports by computed name (importlib) and files a law opens itself; installed packages "
                "(site-packages, standard library) other than a MODULE:CLASS law's own module")
 
 # (resolved path, mtime_ns, size) -> sha256: a file is read again only when it changed
 _DIGESTS: dict[tuple[str, int, int], str] = {}
-_ASSET_TAGS = {"mesh": "meshdir", "texture": "texturedir", "hfield": "meshdir", "skin": "meshdir"}
 
 
 def file_digest(path: Path) -> str | None:
@@ -45,44 +46,6 @@ def file_digest(path: Path) -> str | None:
         return _DIGESTS[sig]
     except OSError:
         return None
-
-
-def mjcf_files(path: Path) -> list[Path]:
-    """The MJCF file ``path`` and every file it reads: its ``<include>`` files (recursively,
-    relative to the main file's folder, as MuJoCo resolves them) and the ``file`` of its
-    meshes, textures, height fields and skins (under ``<compiler meshdir/texturedir/assetdir>``)."""
-    path = Path(path)
-    root_dir = path.parent
-    seen: list[Path] = []
-    dirs = {"meshdir": None, "texturedir": None, "assetdir": None}
-
-    def walk(f: Path) -> None:
-        if f in seen or not f.is_file():
-            return
-        seen.append(f)
-        try:
-            tree = ET.parse(f)
-        except (ET.ParseError, OSError):
-            return  # the run refuses it, with MuJoCo's words
-        for el in tree.iter():
-            if el.tag == "compiler":
-                for k in dirs:
-                    if el.get(k) is not None:
-                        dirs[k] = el.get(k)
-        for el in tree.iter():
-            name = el.get("file")
-            if name is None:
-                continue
-            if el.tag == "include":
-                walk(root_dir / name)
-            elif el.tag in _ASSET_TAGS:
-                sub = dirs[_ASSET_TAGS[el.tag]] or dirs["assetdir"] or ""
-                asset = root_dir / sub / name
-                if asset.is_file() and asset not in seen:
-                    seen.append(asset)
-
-    walk(path)
-    return seen
 
 
 def _user_code(origin: str | None) -> bool:
