@@ -206,6 +206,26 @@ def test_a_worker_killed_once_is_rerun_and_every_run_completes(tmp_path):
     assert all(result.records[s.key]["error"] is None for s in specs), [result.records[s.key]["error"] for s in specs]
 
 
+def test_a_pool_that_broke_between_two_submits_gives_a_failed_future_not_an_exception():
+    """A worker that dies while the sweep submits its next run breaks the pool under the next
+    submit (seen under load: the sweep raised BrokenProcessPool and lost every record). The
+    submit now returns a failed future, which the sweep handles as it handles the runs in flight."""
+    import os
+    from concurrent.futures.process import BrokenProcessPool
+
+    from fts_mj.studies.sweep import LocalPool
+
+    pool = LocalPool(1)
+    try:
+        first = pool.submit(os._exit, 3)
+        assert isinstance(first.exception(timeout=120), BrokenProcessPool)
+        second = pool.submit(os._exit, 0)  # the pool is broken already
+        assert isinstance(second.exception(timeout=5), BrokenProcessPool)
+        assert "its worker process died" in pool.lost(second)
+    finally:
+        pool.close()
+
+
 def test_dask_killed_worker_is_a_failed_record(tmp_path):
     distributed = pytest.importorskip("distributed")
     import dask

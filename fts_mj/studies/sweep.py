@@ -422,8 +422,18 @@ class LocalPool:
         self._procs = {}
 
     def submit(self, fn, *args):
-        """Submit fn(*args) to the pool; returns its future."""
-        fut = self.pool.submit(fn, *args)
+        """Submit fn(*args) to the pool; returns its future. A pool that broke since the last
+        call (a worker died between two submits) gives a future failed with BrokenProcessPool,
+        as the runs in flight got: the sweep finds the dead run and rebuilds the pool."""
+        from concurrent.futures import Future
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            fut = self.pool.submit(fn, *args)
+        except BrokenProcessPool as exc:
+            fut = Future()
+            fut.set_exception(exc)
+            return fut
         self._procs.update(getattr(self.pool, "_processes", None) or {})
         return fut
 
