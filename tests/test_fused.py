@@ -190,16 +190,18 @@ def test_ctrl_c_stops_a_long_fused_run_and_keeps_the_old_outputs(tmp_path):
     """SIGINT while the fused loop runs (a 10 min run of 64 arms): the process exits 130 with one
     line, well before the run could have finished, and the folder's previous run is untouched."""
     out = tmp_path / "run"
-    short = ["--no-video", "--no-figures", "--set", "sim.t_final=0.2", "--set", "schedule.clip_to_run=true"]
-    assert subprocess.run([sys.executable, "-m", "fts_mj", "run", "--out", str(out), *short],
-                          capture_output=True).returncode == 0
+    team = ["--no-video", "--no-figures", "--set", "network.n_agents=64", "--set", "initial.x=random",
+            "--set", "initial.xd=random", "--set", "sim.log_every=1000", "--set", "schedule.rest_intervals=[]"]
+    # the same team for 2 s first: its chunk is compiled and cached, so that the signal below
+    # reaches the loop, not numba's compile (which a loaded machine stretches past any wait)
+    first = subprocess.run([sys.executable, "-m", "fts_mj", "run", "--out", str(out), *team, "--set", "sim.t_final=2"],
+                           capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
-    p = subprocess.Popen([sys.executable, "-m", "fts_mj", "run", "--out", str(out), "--force", "--no-video",
-                          "--no-figures", "--set", "network.n_agents=64", "--set", "initial.x=random",
-                          "--set", "initial.xd=random", "--set", "sim.t_final=600", "--set", "sim.log_every=1000",
-                          "--set", "schedule.rest_intervals=[]"],
+    p = subprocess.Popen([sys.executable, "-m", "fts_mj", "run", "--out", str(out), "--force", *team,
+                          "--set", "sim.t_final=600"],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    time.sleep(8.0)  # imports, set-up, the kernel loaded: the loop is running
+    time.sleep(8.0)  # imports, set-up, the cached chunk loaded: the loop is running
     assert p.poll() is None, p.stderr.read()
     os.kill(p.pid, signal.SIGINT)
     err = p.communicate(timeout=60)[1]
