@@ -253,7 +253,7 @@ def dynamics(true, lsrc, plant_h, nom, nominal, sensed):
             lh[i * dof + c] = nom.bias[a] - nom.passive[a] if nom.subtract_passive else nom.bias[a]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def row_of(k, every, steps, rows):
     """The log row of step k, -1 when it is not logged (every ``every``-th step and the last)."""
     if k % every == 0:
@@ -261,7 +261,7 @@ def row_of(k, every, steps, rows):
     return rows - 1 if k == steps - 1 else -1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _warned(warn, base):
     s = 0
     for w in range(warn.shape[0]):
@@ -269,7 +269,7 @@ def _warned(warn, base):
     return s != base
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def actuate(tau, act):
     """The actuator stage at a control tick: hold ``tau`` (N, dof) [N m] as the command, clip it
     to the limit (np.clip's min(max(v, -lim), lim)); returns the largest delivered |tau|."""
@@ -289,7 +289,9 @@ def actuate(tau, act):
     return applied
 
 
-@njit(cache=True)
+# inlined, as every per-step stage: a call passes each array of its bundles (Out, Delivery,
+# Wire: ~30) field by field, which cost more than the stage (docs/explanation/fused-loop.md)
+@njit(cache=True, inline="always")
 def log_step(row, k, true, meas, tick_row, tau, cmd, cfg, out, dl, wire):
     """The log stage: row ``row`` of ``out`` (an :class:`Out`) at step k: the law's last tick row
     ``tick_row`` (7, N, dof) (v̂, φ, ψ, s held between ticks), the true state from ``true`` =
@@ -329,7 +331,7 @@ def log_step(row, k, true, meas, tick_row, tau, cmd, cfg, out, dl, wire):
 
 
 # ---- the physics halves of a step: the chunk's and fts_mj.envs.advance's (one copy of each) ----
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def physics_first(m, d, mj, qpos, qidx, didx, base):
     """The first half of a physics step: ``mj_step1`` on the model and data at addresses ``m``,
     ``d``; False when MuJoCo's warning counters ``mj.warn`` no longer sum to ``base`` (a bad
@@ -348,7 +350,7 @@ def physics_first(m, d, mj, qpos, qidx, didx, base):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def physics_second(m, d, mj, tau_out, didx, base):
     """The second half: the delivered torques ``tau_out`` (N, dof) [N m] into ``ctrl`` (over the
     gear), ``mj_step2``, the constraint peak of each arm when ``mj.track``; False when a

@@ -108,7 +108,9 @@ def new_ring(depth: int, n_agents: int, dof: int) -> np.ndarray:
     return np.zeros((depth, RING_FIELDS, n_agents + 1, dof))
 
 
-@njit(cache=True)
+# inlined into its callers (the fused chunk): a call would pass the Wire's and the Delivery's
+# arrays field by field, which costs more than filling the masks
+@njit(cache=True, inline="always")
 def deliver(k, wire, dl):
     """Fill ``dl`` (a :class:`Delivery`) with tick k's deliveries from ``wire`` (a :class:`Wire`)."""
     depth = wire.depth
