@@ -26,6 +26,11 @@ def add_parser(sub, name):
     p.add_argument("--envs", action="store_true",
                    help="only the environments' figures: fts_mj.envs.SyncParallelEnv steps per second with 4 arms, "
                         "the per-step cost of the physics and of the rest, the share outside the physics")
+    p.add_argument("--profile", action="store_true",
+                   help="only the per-step profile: where a closed-loop step's time goes (MuJoCo's mj_step1 and "
+                        "mj_step2 against its whole mj_step on the same motion, the law's tick and its powers, the "
+                        "channel, the log, the actuator, the loop) for the paper's scenario, a ring of 1024 arms and "
+                        "the four Jacos, and the bound on closed / native they give")
     p.set_defaults(func=main)
 
 
@@ -44,6 +49,11 @@ def main(args) -> int:
         from fts_mj.studies.bench import env_benchmark
 
         print(json.dumps(env_benchmark(repeats=args.repeats, ticks=1000 if args.quick else 3000), indent=2))
+        return 0
+    if args.profile:
+        from fts_mj.studies.profile import profile_cases
+
+        print(json.dumps(profile_cases(repeats=args.repeats, quick=args.quick), indent=2))
         return 0
     if args.features:
         from fts_mj.studies.bench import feature_table
