@@ -35,7 +35,8 @@ robustness (fts_mj/studies/robustness.py, about 40 runs), links (fts_mj/studies/
 about 150 runs; the longest after sweeps and compare), compare
 (fts_mj/studies/compare_laws.py, 240 runs cached under ``--cache`` and 6 more; two thirds of them
 on the per-agent law runtime, the longest of all), chattering
-(fts_mj/studies/chattering.py, 19 runs). ``--quick`` is every group but sweeps, bench, links and
+(fts_mj/studies/chattering.py, 19 runs), profile (``fts-mj bench --profile``, fts_mj/studies/profile.py:
+where a closed-loop step's time goes in three scenes; minutes). ``--quick`` is every group but sweeps, bench, links and
 compare; ``--no-timing`` leaves out the machine-dependent spans (timing, size).
 
 The studies whose runs take long store their figures as the data of their results file
@@ -90,11 +91,11 @@ from fts_mj.media.video import frame_times, run_span, write_video
 
 ROOT = Path(__file__).resolve().parent.parent.parent  # the repository (scripts/, docs/, results/)
 GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench", "jaco", "robustness", "links", "compare",
-          "chattering")
+          "chattering", "profile")
 QUICK = ("run", "theory", "dynamics", "dt", "video", "jaco", "robustness", "chattering")
 # group -> the Ctx figures stored as its results file's data (what --from-data renders the spans from)
 STORED = {"bench": ("bench", "batch_vs_pool", "bench_video"), "robustness": ("robustness", "robustness_variants"), "links": ("links",),
-          "compare": ("compare",), "chattering": ("chattering",)}
+          "compare": ("compare",), "chattering": ("chattering",), "profile": ("profile",)}
 
 # -- tolerances -------------------------------------------------------------------------------
 
@@ -311,6 +312,13 @@ class Ctx:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", TheoryWarning)
             return run_benchmark(repeats=5)  # the best of 5: other jobs share this machine
+
+    @cached_property
+    def profile(self) -> dict:
+        """The per-step profiles of `fts-mj bench --profile` (fts_mj.studies.profile.profile_cases)."""
+        from fts_mj.studies.profile import profile_cases
+
+        return profile_cases(repeats=3)
 
     @cached_property
     def batch_vs_pool(self) -> dict:
@@ -928,6 +936,45 @@ def _(c):
 @span("bench_video_table", "bench", TIMING)
 def _(c):
     return "\n".join(["| variant | frames/s |", "|---|---|"] + [f"| {n} | {v:.1f} |" for n, v in c.bench_video])
+
+
+# profile: where a closed-loop step's time goes (fts_mj/studies/profile.py) ----------------------
+
+PROFILE_CASES = (("paper", "paper's scene, 4 arms", "closed / native"), ("ring_1024", "ring of 1024 arms", "closed / raw"),
+                 ("jaco", "four Jacos", "native replay / closed"))
+
+
+def _profile_row(label: str, target: str, p: dict) -> str:
+    st, law, lim, mj = p["stages"]["per_step_us"], p["law"], p["limit"], p["mujoco"]
+    hold = p["stages"]["physics_steps_per_tick"]
+    n = p["n_agents"] if target == "closed / raw" else 1  # the ring's figures per arm-step
+    inverse = target == "closed / raw"
+    rest = st["physics_first_rest"] + st["physics_second_rest"] + st["sources"] + st["actuate"]
+    measured, bound = (1 / lim["measured"], 1 / lim["bound"]) if inverse else (lim["measured"], lim["bound"])
+    cells = [mj["mj_step"], st["mj_step1"] + st["mj_step2"], st["law_tick"], law["powers_us"] / hold, st["deliver"],
+             st["log"], rest, st["loop"], p["stages"]["step_us"]]
+    return (f"| {label} | " + " | ".join(f"{v / n:.3g}" for v in cells)
+            + f" | {target} {measured:.2f} (bound {bound:.2f}) |")
+
+
+@span("profile_table", "profile", Tol("timing", abs_floor=0.05))
+def _(c):
+    """`fts-mj bench --profile`: per step [us] (the ring's per arm-step), each stage's median in the run."""
+    head = ("| scene | MuJoCo `mj_step` | `mj_step1` + `mj_step2` in the loop | the law's tick | of it, powers | channel "
+            "| log | physics halves' rest, actuator | loop | closed-loop step | measured (bound) |")
+    L = [head, "|" + "---|" * 11]
+    L += [_profile_row(label, target, c.profile[key]) for key, label, target in PROFILE_CASES if key in c.profile]
+    return "\n".join(L)
+
+
+@span("profile_paper_limit", "profile", Tol("timing", abs_floor=0.05))
+def _(c):
+    p = c.profile["paper"]
+    lim, law = p["limit"], p["law"]
+    return (f"MuJoCo's split step {lim['split_us']:.3g} µs + the law's tick {lim['law_per_step_us']:.3g} µs (of which "
+            f"{law['powers_per_tick']} fractional powers, {law['powers_us']:.3g} µs) against MuJoCo's whole step "
+            f"{lim['native_us']:.3g} µs ⇒ closed / native ≤ {lim['bound']:.2f} (measured {lim['measured']:.2f}; "
+            f"{lim['without_powers']:.2f} if the powers cost nothing)")
 
 
 # sweeps -----------------------------------------------------------------------------------------

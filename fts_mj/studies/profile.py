@@ -384,19 +384,20 @@ def long_steps(st) -> bool:
 def limit(mj: dict, law: dict, stages: dict) -> dict:
     """The bound on closed / native the profiles give: a closed loop does MuJoCo's split step
     and the law's tick at least, so closed / native <= mj_step / (mj_step1 + mj_step2 + tick per
-    physics step), each of the three a median per step (MuJoCo's on the run's motion, the split
-    timed as one: a sum of the halves' medians would understate a step whose cost varies with
-    the motion). ``without_powers``: the bound if the tick's powers cost nothing; ``measured``:
-    native over the instrumented run's median step, and ``loop_overhead_us`` what that step spends
-    outside MuJoCo's halves and the law."""
+    physics step). MuJoCo's are medians per step on the run's motion (the split timed as one: a
+    sum of the halves' medians would understate a step whose cost varies with the motion); the
+    tick is its median inside the run (the run's own deliveries and states). ``without_powers``:
+    the bound if the tick's powers (:func:`law_profile`'s difference) cost nothing;
+    ``measured``: native over the instrumented run's median step, and ``loop_overhead_us`` what
+    that step spends outside MuJoCo's halves and the law."""
     per_step = stages["per_step_us"]
-    hold = stages["physics_steps_per_tick"]
     split = mj["mj_step1_step2"]
-    tick = law["tick_us"] / hold
+    tick = per_step["law_tick"]
     native = mj["mj_step"]
+    powers = max(law["powers_us"], 0.0) / stages["physics_steps_per_tick"]
     return {"native_us": native, "split_us": split, "law_per_step_us": tick,
             "bound": native / (split + tick),
-            "without_powers": native / (split + (law["tick_us"] - law["powers_us"]) / hold),
+            "without_powers": native / (split + tick - powers),
             "measured": native / stages["step_us"],
             "loop_overhead_us": stages["step_us"] - per_step["mj_step1"] - per_step["mj_step2"] - per_step["law_tick"]}
 
