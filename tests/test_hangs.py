@@ -35,6 +35,26 @@ def test_a_config_just_under_the_cap_is_read(tmp_path):
         load_scenario(f)
 
 
+def _blocked_on(pid: int, fifo: Path) -> bool:
+    """Whether process ``pid`` sleeps in open() of a FIFO (no writer yet). Linux names that
+    wait ``wait_for_partner`` in /proc/PID/wchan (no fd exists while open() waits, so the fds
+    cannot tell; the test once waited its full 120 s for a sign that never came). Whatever
+    vanishes while /proc is read is "not yet" (CI saw an fd closed between listing and reading)."""
+    try:
+        wchan = Path(f"/proc/{pid}/wchan").read_text()
+        if wchan == "wait_for_partner" or "fifo" in wchan:
+            return True
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            try:
+                if os.readlink(f"/proc/{pid}/fd/{fd}") == os.path.realpath(fifo):
+                    return True
+            except FileNotFoundError:
+                continue
+    except (FileNotFoundError, ProcessLookupError):
+        pass
+    return False
+
+
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
 def test_sigterm_ends_a_config_read_blocked_on_a_fifo(tmp_path):
     fifo = tmp_path / "f"
@@ -45,8 +65,7 @@ def test_sigterm_ends_a_config_read_blocked_on_a_fifo(tmp_path):
     try:  # wait until it blocks in open() on the FIFO (its start-up takes seconds on a loaded machine)
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and p.poll() is None:
-            if any(os.path.realpath(f"/proc/{p.pid}/fd/{fd}") == str(fifo) for fd in os.listdir(f"/proc/{p.pid}/fd")) \
-                    or "fifo" in Path(f"/proc/{p.pid}/wchan").read_text():
+            if _blocked_on(p.pid, fifo):
                 break
             time.sleep(0.01)
         p.send_signal(signal.SIGTERM)
