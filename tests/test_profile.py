@@ -26,12 +26,13 @@ def test_timed_chunk_steps_the_same_run(paper_st):
     steps = int(round(paper_st.scenario.sim.t_final / paper_st.scenario.sim.dt))
     plain = run(paper_st).trajectory
     buf = np.zeros((steps + 2, P._WIDTH), dtype=np.int64)
-    saved = fused._chunk
-    fused._chunk = P.instrumented_chunk(buf)
+    saved = fused.chunk_for
+    chunk = P.instrumented_chunk(buf)
+    fused.chunk_for = lambda *a, **k: chunk
     try:
         timed = run(paper_st).trajectory
     finally:
-        fused._chunk = saved
+        fused.chunk_for = saved
     for name in ("x", "xd", "vhat", "tau", "phi", "psi", "s"):
         assert np.array_equal(getattr(plain, name), getattr(timed, name)), name
     assert buf[0, 0] == steps  # one row per step

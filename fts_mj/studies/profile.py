@@ -9,7 +9,7 @@ best-of-N:
   counters, h, ctrl, the constraint peak), the channel's :func:`~fts_mj.network.delivery.deliver`,
   the law's tick, the actuator, the log; the step's own loop is what is left of the time between
   two steps. The chunk's body and stages are the run's own (the wrappers replace the globals
-  its code reads, :func:`fts_mj.fused._renamed_with`), so it steps the run's motion; each stage's
+  its code reads, :func:`_with_globals`), so it steps the run's motion; each stage's
   figure is its **median** over the run's steps, which a preemption by another process does not
   move.
 * **MuJoCo alone on the same motion.** The run's torques replayed through ``mj_step`` (MuJoCo's
@@ -128,6 +128,19 @@ def _timed(fn, slot: int, nargs: int, address: int, rows: int, *, step: bool = F
     return njit(inline="always")(ns["timed"])
 
 
+def _with_globals(fn, name: str, **globals_):
+    """A copy of the Python function ``fn`` (or a dispatcher's ``py_func``) named ``name`` whose
+    globals ``globals_`` are replaced: the same body around the timed stages."""
+    import types as _types
+
+    f = getattr(fn, "py_func", fn)
+    g = dict(f.__globals__)
+    g.update(globals_)
+    copy = _types.FunctionType(f.__code__, g, name, f.__defaults__, f.__closure__)
+    copy.__qualname__ = name
+    return copy
+
+
 def instrumented_chunk(buf: np.ndarray, clock=clock):
     """The fused chunk with each stage timed into ``buf`` ((steps + 2, _WIDTH) int64, zeroed: row
     0 the cursor, row 1 + k step k's ticks of ``clock`` per stage). Compiled for this buffer (its
@@ -139,9 +152,9 @@ def instrumented_chunk(buf: np.ndarray, clock=clock):
     s = {name: i for i, name in enumerate(STAGES)}
     step1 = _timed(native.mj_step1, s["mj_step1"], 2, a, rows, result=False, clock=clock)
     step2 = _timed(native.mj_step2, s["mj_step2"], 2, a, rows, result=False, clock=clock)
-    first = njit(inline="always")(fused._renamed_with(fused.physics_first.py_func, "physics_first_timed",
+    first = njit(inline="always")(_with_globals(fused.physics_first, "physics_first_timed",
                                                      mj_step1=step1))
-    second = njit(inline="always")(fused._renamed_with(fused.physics_second.py_func, "physics_second_timed",
+    second = njit(inline="always")(_with_globals(fused.physics_second, "physics_second_timed",
                                                        mj_step2=step2))
     # the rest of a half is the half's cycles minus MuJoCo's: timed whole into its own slot
     # and subtracted when the buffer is read (rest = slot - mj_step)
@@ -156,7 +169,7 @@ def instrumented_chunk(buf: np.ndarray, clock=clock):
         log_step=_timed(fused.log_step, s["log"], 11, a, rows, result=False, clock=clock),
         law_log=_timed(fused.law_log, s["log"], 2, a, rows, result=False, clock=clock),
     )
-    return njit(fused._renamed_with(fused._chunk.py_func, "chunk_timed", **g))
+    return njit(_with_globals(fused._chunk, "chunk_timed", **g))
 
 
 def _median_us(col: np.ndarray, rate: float) -> float:
@@ -183,7 +196,7 @@ def stage_profile(st, *, repeats: int = 3) -> dict:
     chunk = instrumented_chunk(buf, clk)
     threads = numba.get_num_threads()
     numba.set_num_threads(1)  # the serial chunk, the one the timers wrap (a team's threaded tick is apart)
-    saved = fused._chunk
+    saved = fused.chunk_for
     best: dict | None = None
     plain = np.inf
     try:
@@ -192,19 +205,19 @@ def stage_profile(st, *, repeats: int = 3) -> dict:
             c0 = time.process_time()
             r = run(st)
             plain = min(plain, (time.process_time() - c0) / r.steps_done * 1e6)
-            fused._chunk = chunk  # FusedLoop reads the module's chunk when it is built
+            fused.chunk_for = lambda *a, **k: chunk  # the run's FusedLoop asks fused.chunk_for for its chunk
             buf[:] = 0
             try:
                 r = run(st)
             finally:
-                fused._chunk = saved
+                fused.chunk_for = saved
             if r.error is not None:
                 raise RuntimeError(f"the profiled run failed: {r.error}")
             got = _read(buf, steps, rate, st)
             if best is None or got["step_us"] < best["step_us"]:
                 best = got
     finally:
-        fused._chunk = saved
+        fused.chunk_for = saved
         numba.set_num_threads(threads)
     best["uninstrumented_us"] = plain
     return best
