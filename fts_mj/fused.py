@@ -258,7 +258,7 @@ def _warned(warn, base):
     return s != base
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def actuate(tau, act):
     """The actuator stage at a control tick: hold ``tau`` (N, dof) [N m] as the command, clip it
     to the limit (np.clip's min(max(v, -lim), lim)); returns the largest delivered |tau|."""
@@ -278,7 +278,9 @@ def actuate(tau, act):
     return applied
 
 
-@njit(cache=True)
+# inlined, as every per-step stage: a call passes each array of its bundles (Out, Delivery,
+# Wire: ~30) field by field, which cost more than the stage (docs/explanation/fused-loop.md)
+@njit(cache=True, inline="always")
 def log_step(row, k, true, meas, tick_row, tau, cmd, cfg, out, dl, wire):
     """The log stage: row ``row`` of ``out`` (an :class:`Out`) at step k: the law's last tick row
     ``tick_row`` (7, N, dof) (v̂, φ, ψ, s held between ticks), the true state from ``true`` =
@@ -318,7 +320,7 @@ def log_step(row, k, true, meas, tick_row, tau, cmd, cfg, out, dl, wire):
 
 
 # ---- the physics halves of a step: the chunk's and fts_mj.envs.advance's (one copy of each) ----
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def physics_first(m, d, mj, qpos, qidx, didx, base):
     """The first half of a physics step: ``mj_step1`` on the model and data at addresses ``m``,
     ``d``; False when MuJoCo's warning counters ``mj.warn`` no longer sum to ``base`` (a bad
@@ -337,7 +339,7 @@ def physics_first(m, d, mj, qpos, qidx, didx, base):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def physics_second(m, d, mj, tau_out, didx, base):
     """The second half: the delivered torques ``tau_out`` (N, dof) [N m] into ``ctrl`` (over the
     gear), ``mj_step2``, the constraint peak of each arm when ``mj.track``; False when a
