@@ -1,6 +1,12 @@
 import os
+import signal
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# A suite started in the background of a script (`pytest &`, nohup) inherits SIGINT ignored, and
+# so would every process the tests start: the Ctrl-C tests would see no Ctrl-C. Python's own
+# handler here; a child gets the default disposition back at exec.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from fts_mj.network.schedule import schedule_from_intervals
@@ -43,6 +43,7 @@ def rest_cases(draw):
 
 @settings(max_examples=300, deadline=None)
 @given(rest_cases())
+@example(case=(RestSpace(0.3, 0.33, 3.3, 1e-3, 3.0, 1), [1.0, 0.0]))  # a cycle longer than the run (found by CI)
 def test_every_sampled_rest_schedule_is_in_the_papers_class(case):
     space, z = case
     n, rho_k, mu_k = space.steps

@@ -14,7 +14,10 @@ def paper():
 
 
 def test_kept_scenes_are_reused_by_their_inputs_only(paper, monkeypatch):
-    assert scene_mod.compile_scene(paper) is not scene_mod.compile_scene(paper)  # off by default
+    # off until keep_scenes(): set here, as a sweep run in this process (run_one) turns it on for
+    # the rest of the process, and an earlier test may have done so in this worker
+    monkeypatch.setattr(scene_mod, "_KEPT", None)
+    assert scene_mod.compile_scene(paper) is not scene_mod.compile_scene(paper)
     monkeypatch.setattr(scene_mod, "_KEPT", {})
     a = scene_mod.compile_scene(paper)
     assert scene_mod.compile_scene(paper.replace({"sim.seed": 7, "gains.k1": 9.0})) is a  # not read by the scene

@@ -90,12 +90,14 @@ class RestSpace:
 
     @property
     def length_range(self) -> tuple[int, int]:
-        """Cycle lengths [steps] that can rest at least one step: (shortest, mu)."""
-        _, rho_k, mu_k = self.steps
+        """Cycle lengths [steps] that can rest at least one step: (shortest, min(mu, the run)).
+        A first cycle longer than the run would rest after its end, a sample with no rest at all
+        (hypothesis found one: mu = 3.3 s on a 3 s run)."""
+        n, rho_k, mu_k = self.steps
         lo = rho_k + 1
         while lo <= mu_k and self.max_rest(lo) < 1:
             lo += 1
-        return lo, mu_k
+        return lo, max(lo, min(mu_k, n))
 
     def cycle_steps(self, z) -> list[tuple[int, int]]:
         """(communication, rest) [steps] of each of the K cycles of the point ``z`` (dim,) in [0, 1]:
