@@ -17,17 +17,14 @@ import os
 import time
 import warnings
 
-import numpy as np
 from numba import get_num_threads, njit
 
 from fts_mj import fused
 from fts_mj.control import compiled
-from fts_mj.control.compiled import CompiledFollowers, tick, tick_parallel
-from fts_mj.control.params import LawParams
-from fts_mj.network.delivery import new_delivery
+from fts_mj.control.compiled import tick, tick_parallel
 from fts_mj.scenario import load_scenario
 from fts_mj.simulation import run, setup
-from fts_mj.studies.bench import ring_scenario
+from fts_mj.studies.bench import ring_scenario, tick_args
 
 
 @njit
@@ -40,20 +37,6 @@ def _serial(count, src, net, dl, ring, x0, xd0, P, work, heard, log):
 def _threaded(count, src, net, dl, ring, x0, xd0, P, work, heard, log):
     for _ in range(count):
         tick_parallel(src, net, dl, ring, x0, xd0, P, work, heard, log, -1)
-
-
-def _tick_args(st):
-    st.plant.reset(st.x_init, st.xd_init)
-    st.plant.prepare()
-    e, eb = st.graph.edges, st.estimator_graph.edges
-    c = CompiledFollowers(LawParams.from_scenario(st.scenario), e, eb, st.vhat_init)
-    xs, vs, Ms, hs, qidx, didx, Midx = st.plant.buffers()
-    qidx, didx, Midx = (np.ascontiguousarray(a, dtype=np.int64) for a in (qidx, didx, Midx))
-    dl = new_delivery(len(e.send), len(eb.send))
-    for m in (dl.mask, dl.bmask, dl.smask):
-        m[:] = True
-    return ((xs, vs, Ms, hs, qidx, didx, Midx), c.net, dl, c.ring, np.zeros(st.dof), np.full(st.dof, 0.1), c.P,
-            c.work, c.heard_prev, np.zeros((1, 7, st.x_init.shape[0], st.dof)))
 
 
 def _closed(st, parallel: bool) -> float:
@@ -79,7 +62,7 @@ def main() -> None:
     out = {"threads": get_num_threads(), "cpus": os.cpu_count(), "load_before": os.getloadavg()[0], "sizes": {}}
     for n in a.sizes:
         st = setup(ring_scenario(paper, n, a.t_final))
-        args = _tick_args(st)
+        args = tick_args(st)
         ticks = max(20, 20000 // n)
         _serial(1, *args)
         _threaded(1, *args)

@@ -71,12 +71,13 @@ def _ticks(count, src, net, dl, ring, x0, xd0, P, work, heard, log):
         tick(src, net, dl, ring, x0, xd0, P, work, heard, log, -1)
 
 
-def law_us_per_tick(st, ticks: int) -> float:
-    """The control law alone: :func:`fts_mj.control.compiled.tick` called ``ticks`` times from
-    compiled code on the plant's buffers at the initial state, every link up [us/tick]. With
-    :func:`native_us_per_step` it splits a closed-loop step into physics, law and the rest."""
+def tick_args(st) -> tuple:
+    """The arguments of :func:`fts_mj.control.compiled.tick` for the set-up run ``st``: the
+    plant's buffers at the initial state, the law's state, every link up, the leader at rest
+    with velocity 0.1 rad/s per joint, a one-row log (shapes as the fused loop passes them)."""
     from fts_mj.control.compiled import CompiledFollowers
     from fts_mj.control.params import LawParams
+    from fts_mj.network.delivery import new_delivery
 
     st.plant.reset(st.x_init, st.xd_init)
     st.plant.prepare()
@@ -85,15 +86,20 @@ def law_us_per_tick(st, ticks: int) -> float:
     xs, vs, Ms, hs, qidx, didx, Midx = st.plant.buffers()
     qidx, didx, Midx = (np.ascontiguousarray(a, dtype=np.int64) for a in (qidx, didx, Midx))
     if len(eb.send) != len(e.send):
-        raise ValueError("law_us_per_tick: G_B must be G (one mask serves both)")
-    from fts_mj.network.delivery import new_delivery
-
+        raise ValueError("tick_args: G_B must be G (one mask serves both)")
     dl = new_delivery(len(e.send), len(eb.send))
     for m in (dl.mask, dl.bmask, dl.smask):
         m[:] = True
     lead = np.zeros(st.dof), np.full(st.dof, 0.1)
-    args = ((xs, vs, Ms, hs, qidx, didx, Midx), c.net, dl, c.ring, *lead, c.P, c.work, c.heard_prev,
+    return ((xs, vs, Ms, hs, qidx, didx, Midx), c.net, dl, c.ring, *lead, c.P, c.work, c.heard_prev,
             np.zeros((1, 7, st.x_init.shape[0], st.dof)))
+
+
+def law_us_per_tick(st, ticks: int) -> float:
+    """The control law alone: :func:`fts_mj.control.compiled.tick` called ``ticks`` times from
+    compiled code on the plant's buffers at the initial state, every link up [us/tick]. With
+    :func:`native_us_per_step` it splits a closed-loop step into physics, law and the rest."""
+    args = tick_args(st)
     _ticks(1, *args)
     t0 = time.perf_counter()
     _ticks(ticks, *args)
