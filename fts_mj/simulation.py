@@ -394,6 +394,8 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     the compiled controller was asked for; "python" always this module's loop; "fused" raises
     :class:`ScenarioError` when the run is not eligible."""
     from fts_mj.fused import actuate, log_step, row_of
+    from fts_mj.model.native import timers_off
+    from fts_mj.model.plant import MujocoPlant
     from fts_mj.network.delivery import deliver
 
     if loop not in ("auto", "fused", "python"):
@@ -416,8 +418,7 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     extra_log = getattr(control, "extra_log", None)  # a compiled law's, written by its log stage
     if extra_log is None and extras is not None:
         extra_log = np.zeros((rows, *extras.shape))
-    fast, note = _fused(st, loop, compiled=compiled, model=model, sensors=sensors, cfg=cfg, wire=wire, dl=dl,
-                        out=out, act=act, tick_log=tick_log, lead=lead, refused=refused)
+    fast, note = _fused(st, loop, p, compiled=compiled, lead=lead, refused=refused)
     eye_q = np.arange(dof * n, dtype=np.intp).reshape(n, dof)
     eye_M = np.arange(dof * dof * n, dtype=np.intp).reshape(n, dof, dof)
     limit = sim.max_torque
@@ -433,7 +434,10 @@ def run(st: Setup, *, progress: Callable[[int, int], None] | None = None,
     wall0 = _time.perf_counter()
     peak_max = 0.0
     k = 0
-    with (watch() if watch is not None else contextlib.nullcontext([])) as alarms, compiling:
+    # MuJoCo's profiling timers off while the loop runs: a run never reads d.timer, and their
+    # clock reads are 15-20 % of a small scene's step (fts_mj.model.native.timers_off)
+    timers = timers_off() if isinstance(plant, MujocoPlant) else contextlib.nullcontext()
+    with (watch() if watch is not None else contextlib.nullcontext([])) as alarms, compiling, timers:
         if fast is not None:  # the same steps, compiled; then the Python loop below runs zero times
             try:
                 error, k, _, peak_max = fast.run(
@@ -541,9 +545,9 @@ def run_trajectory(st: Setup, p: Parts, logged: int, lead: Leader, *, control=No
     return traj
 
 
-def _fused(st: Setup, loop: str, *, compiled, model, sensors, cfg, wire, dl, out, act, tick_log, lead,
-           refused: str | None = None):
+def _fused(st: Setup, loop: str, p: Parts, *, compiled, lead, refused: str | None = None):
     """(the run's :class:`~fts_mj.fused.FusedLoop` or None, why not or None), as ``loop`` asks.
+    ``p``: the run's bundles (:func:`run_parts`); ``lead``: the run's :class:`Leader`.
     ``compiled``: what the fused loop's law stage runs (the paper's
     :class:`~fts_mj.control.compiled.CompiledFollowers` or a compiled plug-in law's
     :class:`~fts_mj.control.runtime.CompiledTick`), or None: the law runs in Python.
@@ -553,6 +557,7 @@ def _fused(st: Setup, loop: str, *, compiled, model, sensors, cfg, wire, dl, out
     from fts_mj.control.compiled import TAU, CompiledFollowers
     from fts_mj.fused import FusedLoop, FusedLoopWarning, LawData, fallback_reason
 
+    model = st.model
     impl = st.scenario.controller.implementation
     why = fallback_reason(st, model=model)
     if why is None and compiled is None:
@@ -574,13 +579,13 @@ def _fused(st: Setup, loop: str, *, compiled, model, sensors, cfg, wire, dl, out
                                            f"loop: {why}"), stacklevel=3)
         return None, why
     if isinstance(compiled, CompiledFollowers):
-        law = LawData(compiled.P, compiled.net, compiled.work, compiled.heard_prev, compiled.ring, tick_log,
+        law = LawData(compiled.P, compiled.net, compiled.work, compiled.heard_prev, compiled.ring, p.tick_log,
                       compiled.work[TAU])
         plugin = None
     else:  # a compiled plug-in law: its stage in the chunk (fts_mj.fused.chunk_for)
         law, plugin = compiled.part, (compiled.law.stage, compiled.law.digest)
-    return FusedLoop(st, cfg=cfg, wire=wire, dl=dl, law=law, out=out, act=act, lead=lead, sensors=sensors,
-                     model=model, plugin=plugin), None
+    return FusedLoop(st, cfg=p.cfg, wire=p.wire, dl=p.dl, law=law, out=p.out, act=p.act, lead=lead,
+                     sensors=p.sensors, model=model, plugin=plugin), None
 
 
 def _trajectory(log: np.ndarray, t: np.ndarray, lead, e: EdgeList, eb: EdgeList, delivered: np.ndarray,

@@ -318,19 +318,19 @@ class CompiledFollowers:
     psi = property(lambda self: self.work[PSI].copy())
     tau = property(lambda self: self.work[TAU].copy())
 
-    def tick(self, xs, vs, Ms, hs, qidx, didx, Midx, x0, xd0, mask, bmask, log, row, smask=None) -> float:
+    def tick(self, src, x0, xd0, masks, log, row) -> float:
         """:func:`tick` on this team's links and state, every neighbour's data of this tick; returns
-        max |tau| [N m] (NaN if not finite).
+        max |tau| [N m] (NaN if not finite). ``src`` = (xs, vs, Ms, hs, qidx, didx, Midx) as :func:`tick`.
 
-        ``mask`` (E,), ``bmask`` (E_B,): the links of G and G_B that delivered exchange 1;
-        ``smask`` (E,): those of G that delivered exchange 2 (s); None: the same as ``mask``."""
+        ``masks`` = (mask, bmask, smask): ``mask`` (E,), ``bmask`` (E_B,) the links of G and G_B that
+        delivered exchange 1; ``smask`` (E,) those of G that delivered exchange 2 (s), None: ``mask``."""
+        mask, bmask, smask = masks
         dl = self._dl1
         dl.mask[:] = mask
         dl.bmask[:] = bmask
         dl.smask[:] = mask if smask is None else smask
         kernel = tick_parallel if threaded(self.n) else tick
-        return kernel((xs, vs, Ms, hs, qidx, didx, Midx), self.net, dl, self._ring1, x0, xd0,
-                      self.P, self.work, self.heard_prev, log, row)
+        return kernel(src, self.net, dl, self._ring1, x0, xd0, self.P, self.work, self.heard_prev, log, row)
 
     def step(self, src, dl, x0, xd0, log, row) -> float:
         """:func:`tick` with the deliveries ``dl`` (a :class:`~fts_mj.network.delivery.Delivery`
@@ -347,9 +347,10 @@ class CompiledFollowers:
         (None: ``mask``). Advances the estimators."""
         x, xd, h = (np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (x, xd, h))
         M = np.ascontiguousarray(M, dtype=float).reshape(-1)
-        self.tick(x, xd, M, h, self._eye_q, self._eye_q, self._eye_M, np.asarray(x0, float),
-                  np.asarray(xd0, float), np.asarray(mask, np.bool_), np.asarray(est_mask, np.bool_),
-                  self._nolog, -1, None if s_mask is None else np.asarray(s_mask, np.bool_))
+        masks = (np.asarray(mask, np.bool_), np.asarray(est_mask, np.bool_),
+                 None if s_mask is None else np.asarray(s_mask, np.bool_))
+        self.tick((x, xd, M, h, self._eye_q, self._eye_q, self._eye_M), np.asarray(x0, float),
+                  np.asarray(xd0, float), masks, self._nolog, -1)
         return self.work[TAU].copy()
 
     def rates(self, x, xd, vhat, M, h, x0, xd0, mask, est_mask) -> tuple[np.ndarray, np.ndarray]:

@@ -14,7 +14,9 @@ every array the loop reads or writes is one of the bindings' numpy views of that
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import threading
 
 from numba import njit, types
 from numba.core import cgutils
@@ -88,6 +90,53 @@ def dynamics_terms(ma, da, bias):
     _mj_comVel(m, d)
     _mj_passive(m, d)
     _mj_rne(m, d, 0, as_ptr(bias.ctypes.data))
+
+
+_timers_lock = threading.Lock()
+_slot: list = []  # the ctypes view of libmujoco's mjcb_time, made once (a dlopen and a lookup)
+
+
+def _time_slot():
+    import ctypes
+
+    if not _slot:
+        _slot.append(ctypes.c_void_p.in_dll(ctypes.CDLL(library_path()), "mjcb_time"))
+    return _slot[0]
+
+
+_timers_users = 0
+_timers_saved: int | None = None
+
+
+@contextlib.contextmanager
+def timers_off():
+    """MuJoCo's profiling timers off inside the block: the global ``mjcb_time`` set to NULL, and
+    the previous callback put back when the last block in the process ends.
+
+    The Python bindings install a clock as ``mjcb_time``, so that every ``mj_step`` reads it
+    around each of its stages (about twenty ``clock_gettime`` calls: 15-20 % of a step of the
+    paper's 2-DoF scene, measured by ``fts-mj bench``). A run never reads ``d.timer``; with
+    ``mjcb_time`` NULL MuJoCo skips the timers and changes nothing else (the state is bitwise
+    the same). Outside the block, MuJoCo is as the bindings left it (a user's ``d.timer``
+    profiling works); ``mjcb_time`` is process-wide, so nested and concurrent blocks count
+    their users and the first one in saves what the last one out restores."""
+    global _timers_users, _timers_saved
+    if available() is not None:  # no library of the bindings' to reach: leave MuJoCo as it is
+        yield
+        return
+    slot = _time_slot()
+    with _timers_lock:
+        if _timers_users == 0:
+            _timers_saved = slot.value
+            slot.value = None
+        _timers_users += 1
+    try:
+        yield
+    finally:
+        with _timers_lock:
+            _timers_users -= 1
+            if _timers_users == 0:
+                slot.value = _timers_saved
 
 
 def addresses(model, data) -> tuple[int, int]:

@@ -22,12 +22,18 @@ def _short(scenario, t_final: float, **over):
     return scenario.replace({"sim.t_final": t_final, "schedule.clip_to_run": True, **over})
 
 
-def native_us_per_step(st, steps: int) -> float:
+def native_us_per_step(st, steps: int, *, timers: bool = True) -> float:
     """``mj_step(m, d, nstep=steps)`` on the set-up run ``st``'s scene [us/step]: MuJoCo's own
     loop, the ceiling of any closed loop. It starts from the run's initial state with each
     motor holding the torque that cancels qfrc_bias there (so the arms stay near where the
-    closed loop keeps them: contacts, limits and friction cost what they cost in the run)."""
+    closed loop keeps them: contacts, limits and friction cost what they cost in the run).
+    ``timers``: MuJoCo as the bindings leave it, its profiling timers on (the figure a user's
+    ``mj_step`` gives); False: inside :func:`fts_mj.model.native.timers_off`, as a run steps."""
+    import contextlib
+
     import mujoco
+
+    from fts_mj.model.native import timers_off
 
     m, sc = st.plant.model, st.scene
     d = mujoco.MjData(m)
@@ -35,20 +41,23 @@ def native_us_per_step(st, steps: int) -> float:
     d.qvel[sc.dof_adr] = st.xd_init
     mujoco.mj_forward(m, d)
     d.ctrl[sc.actuator_id] = d.qfrc_bias[sc.dof_adr] / np.where(sc.gear == 0, 1.0, sc.gear)
-    t0 = time.perf_counter()
-    mujoco.mj_step(m, d, nstep=steps)
-    return (time.perf_counter() - t0) / steps * 1e6
+    with contextlib.nullcontext() if timers else timers_off():
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d, nstep=steps)
+        return (time.perf_counter() - t0) / steps * 1e6
 
 
-def replay_us_per_step(st, tau: np.ndarray) -> float:
+def replay_us_per_step(st, tau: np.ndarray, *, timers: bool = True) -> float:
     """MuJoCo's own ``mj_step`` (called from compiled code, no Python per step) through the
     motion of a closed-loop run: from the run's initial state, with the torques ``tau``
     (steps, N, dof) [N m] it applied at each step [us/step]. The fair native figure where the
     cost of a step depends on the motion (contacts, friction loss and limits: the Jaco),
-    which a held pose does not show."""
+    which a held pose does not show. ``timers`` as :func:`native_us_per_step`."""
+    import contextlib
+
     import mujoco
 
-    from fts_mj.model.native import replay
+    from fts_mj.model.native import replay, timers_off
 
     m, sc = st.plant.model, st.scene
     ctrl = np.zeros((len(tau), m.nu))
@@ -60,9 +69,10 @@ def replay_us_per_step(st, tau: np.ndarray) -> float:
     mujoco.mj_resetData(m, d)
     d.qpos[sc.qpos_adr] = st.x_init
     d.qvel[sc.dof_adr] = st.xd_init
-    t0 = time.perf_counter()
-    replay(m, d, ctrl)
-    return (time.perf_counter() - t0) / len(tau) * 1e6
+    with contextlib.nullcontext() if timers else timers_off():
+        t0 = time.perf_counter()
+        replay(m, d, ctrl)
+        return (time.perf_counter() - t0) / len(tau) * 1e6
 
 
 @njit  # not cached: numba's cache would not see a change of tick, which lives in another file
@@ -115,18 +125,25 @@ def closed_us_per_step(st, *, loop: str = "auto") -> float:
     return r.wall_time_s / r.steps_done * 1e6
 
 
-def side_by_side(st, steps: int, repeats: int, law: list | None = None) -> tuple[float, float]:
+def side_by_side(st, steps: int, repeats: int, law: list | None = None,
+                 untimed: list | None = None) -> tuple[float, float]:
     """(native, closed) [us/step]: the best of ``repeats`` interleaved measurements of each (the
     least disturbed by other processes on a shared machine). ``law``: a list that receives the
-    best :func:`law_us_per_tick`, measured between them."""
-    native, closed, ticks = [], [], []
+    best :func:`law_us_per_tick`, measured between them; ``untimed``: one that receives the best
+    native figure with MuJoCo's profiling timers off (``native_us_per_step(timers=False)``: the
+    physics a run steps, which keeps them off), measured between them too."""
+    native, closed, ticks, quiet = [], [], [], []
     for _ in range(repeats):
         native.append(native_us_per_step(st, steps))
+        if untimed is not None:
+            quiet.append(native_us_per_step(st, steps, timers=False))
         if law is not None:
             ticks.append(law_us_per_tick(st, steps))
         closed.append(closed_us_per_step(st))
     if law is not None:
         law.append(min(ticks))
+    if untimed is not None:
+        untimed.append(min(quiet))
     return min(native), min(closed)
 
 
@@ -414,8 +431,8 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
     steps = int(round(paper.sim.t_final / paper.sim.dt))
     simulate(_short(paper, 0.01))  # load the compiled kernels before timing
     st = setup(paper)
-    law = []
-    native_us, closed_us = side_by_side(st, steps, repeats, law)
+    law, untimed = [], []
+    native_us, closed_us = side_by_side(st, steps, repeats, law, untimed)
     # the paper's video (its whole run in quick mode too: a video's figure is of its 450 frames,
     # but quick renders its first 3 s)
     video = video_rates(paper, run(st).trajectory, repeats=repeats, t_end=3.0 if quick else None)
@@ -426,6 +443,9 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
         "native_steps_per_s": 1e6 / native_us,
         "closed_loop_steps_per_s": 1e6 / closed_us,
         "closed_over_native": native_us / closed_us,
+        # MuJoCo's step with its profiling timers off, as the closed loop steps it (timers_off)
+        "native_timers_off_steps_per_s": 1e6 / untimed[0],
+        "closed_over_native_timers_off": untimed[0] / closed_us,
         "python_loop_steps_per_s": 1e6 / python_us,
         "loop": setup_loop(st),
         "profile_us_per_step": profile(native_us, law[0], closed_us),
@@ -439,10 +459,12 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
         sn = setup(s)
         setup_s = time.perf_counter() - t0
         k = int(round(t_scale / paper.sim.dt))
-        law = []
-        r, c = side_by_side(sn, k, repeats, law)
+        law, untimed = [], []
+        r, c = side_by_side(sn, k, repeats, law, untimed)
         out["scaling"][str(n)] = {"raw_us_per_arm_step": r / n, "closed_loop_us_per_arm_step": c / n,
-                                  "law_us_per_arm_step": law[0] / n, "closed_over_raw": c / r, "setup_s": setup_s}
+                                  "law_us_per_arm_step": law[0] / n, "closed_over_raw": c / r, "setup_s": setup_s,
+                                  "raw_timers_off_us_per_arm_step": untimed[0] / n,
+                                  "closed_over_raw_timers_off": c / untimed[0]}
         del sn
     lo, hi = str(min(sizes)), str(max(sizes))
     out["closed_us_per_arm_step_ratio_largest_to_smallest"] = (
@@ -450,15 +472,18 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
     jaco = _short(load_scenario("jaco"), 0.2 if quick else 1.0, **{"sim.log_every": 1})
     sj = setup(jaco)
     tau = run(sj).trajectory.tau  # the motion to replay
-    replay, held, closed, ticks = [], [], [], []
+    replay, quiet, held, closed, ticks = [], [], [], [], []
     for _ in range(repeats):
         replay.append(replay_us_per_step(sj, tau))
+        quiet.append(replay_us_per_step(sj, tau, timers=False))
         held.append(native_us_per_step(sj, len(tau)))
         ticks.append(law_us_per_tick(sj, len(tau)))
         closed.append(closed_us_per_step(sj))
     nj = jaco.network.n_agents
     out["jaco"] = {"n_agents": nj, "raw_us_per_arm_step": min(replay) / nj, "held_us_per_arm_step": min(held) / nj,
                    "closed_loop_us_per_arm_step": min(closed) / nj, "raw_over_closed": min(replay) / min(closed),
+                   "raw_timers_off_us_per_arm_step": min(quiet) / nj,
+                   "raw_timers_off_over_closed": min(quiet) / min(closed),
                    "profile_us_per_step": profile(min(replay), min(ticks), min(closed))}
     workers = _cpus()
     # issue 25's figure: at least 40 of the paper's 15 s runs (quick: a smoke test of short runs)

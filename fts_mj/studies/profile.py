@@ -264,12 +264,15 @@ def mujoco_profile(st, tau: np.ndarray, *, repeats: int = 3) -> dict:
     """MuJoCo's own step through the motion of the run of ``st`` whose delivered torques were
     ``tau`` (steps, N, dof) [N m], from the run's initial state [us per step]: ``mj_step`` and
     ``mj_step1`` + ``mj_step2`` called from compiled code (median per step, best of ``repeats``
-    runs, interleaved), and ``mj_step(m, d, nstep)`` called once from Python on the same
+    runs, interleaved; the split and ``mj_step_timers_off`` with MuJoCo's profiling timers off,
+    as a run steps, :func:`fts_mj.model.native.timers_off`), and ``mj_step(m, d, nstep)`` called once from Python on the same
     replay's first state and held torques (CPU time per step, best of ``repeats``: the
     benchmark's native figure)."""
+    import contextlib
+
     import mujoco
 
-    from fts_mj.model.native import addresses
+    from fts_mj.model.native import addresses, timers_off
     from fts_mj.studies.bench import native_us_per_step
 
     m, sc = st.plant.model, st.scene
@@ -280,13 +283,15 @@ def mujoco_profile(st, tau: np.ndarray, *, repeats: int = 3) -> dict:
     replay = _replay_loop(clk)
     d = mujoco.MjData(m)
     out = np.zeros(len(tau), dtype=np.int64)
-    best = {"mj_step": np.inf, "mj_step1_step2": np.inf, "mj_step_nstep_python": np.inf}
+    best = {"mj_step": np.inf, "mj_step_timers_off": np.inf, "mj_step1_step2": np.inf, "mj_step_nstep_python": np.inf}
     for _ in range(repeats):
-        for name in ("mj_step", "mj_step1_step2"):
+        for name in ("mj_step", "mj_step_timers_off", "mj_step1_step2"):
             mujoco.mj_resetData(m, d)
             d.qpos[sc.qpos_adr] = st.x_init
             d.qvel[sc.dof_adr] = st.xd_init
-            replay(*addresses(m, d), ctrl, d.ctrl, name != "mj_step", out)
+            # the split as a run steps it, MuJoCo's profiling timers off (simulation.run's timers_off)
+            with contextlib.nullcontext() if name == "mj_step" else timers_off():
+                replay(*addresses(m, d), ctrl, d.ctrl, name == "mj_step1_step2", out)
             best[name] = min(best[name], float(np.median(out)) / rate)
         c0 = time.process_time()
         native_us_per_step(st, len(tau))
@@ -401,6 +406,8 @@ def limit(mj: dict, law: dict, stages: dict) -> dict:
     sum of the halves' medians would understate a step whose cost varies with the motion); the
     tick is its median inside the run (the run's own deliveries and states). ``without_powers``:
     the bound if the tick's powers (:func:`law_profile`'s difference) cost nothing;
+    ``bound_timers_off``: the same against MuJoCo's step with its profiling timers off too (the
+    split is timed so, as a run steps);
     ``measured``: native over the instrumented run's median step, and ``loop_overhead_us`` what
     that step spends outside MuJoCo's halves and the law."""
     per_step = stages["per_step_us"]
@@ -410,6 +417,8 @@ def limit(mj: dict, law: dict, stages: dict) -> dict:
     powers = max(law["powers_us"], 0.0) / stages["physics_steps_per_tick"]
     return {"native_us": native, "split_us": split, "law_per_step_us": tick,
             "bound": native / (split + tick),
+            "native_timers_off_us": mj["mj_step_timers_off"],
+            "bound_timers_off": mj["mj_step_timers_off"] / (split + tick),
             "without_powers": native / (split + tick - powers),
             "measured": native / stages["step_us"],
             "loop_overhead_us": stages["step_us"] - per_step["mj_step1"] - per_step["mj_step2"] - per_step["law_tick"]}
