@@ -451,14 +451,15 @@ OPTIONAL = ("sense", "dynamics", "nominal", "printed", "aged", "implicit")
 
 
 def _specialize(fn, name: str, *, inner: bool = False, inline: bool = False, parallel: bool = False,
-                **globals_):
+                error_model: str = "python", **globals_):
     """An njit dispatcher of the Python function ``fn`` (or a dispatcher's ``py_func``) whose
     globals ``globals_`` are replaced (a stage by its :func:`_absent` stand-in, a callee by its own
     specialization). ``name`` is its qualname: numba's cache keys a file by qualname and line,
     not by the globals, so each specialization needs a name of its own. ``inner``: a stage
     the chunk calls, compiled without a Python entry point and not cached on its own;
     ``inline``: inlined into its caller's IR (as the paper's tick is); ``parallel``: its
-    ``prange`` loops on numba's threads."""
+    ``prange`` loops on numba's threads; ``error_model``: numba's (an inlined function takes
+    its caller's)."""
     import types
 
     f = getattr(fn, "py_func", fn)
@@ -474,8 +475,8 @@ def _specialize(fn, name: str, *, inner: bool = False, inline: bool = False, par
     if inline:
         return njit(inline="always")(copy)
     if inner:  # called from compiled code only: no Python entry point to build (nor to cache)
-        return njit(no_cpython_wrapper=True, no_cfunc_wrapper=True)(copy)
-    return njit(cache=True, parallel=parallel)(copy)
+        return njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, error_model=error_model)(copy)
+    return njit(cache=True, parallel=parallel, error_model=error_model)(copy)
 
 
 _CHUNKS: dict = {}
@@ -520,7 +521,14 @@ def chunk_for(stages: frozenset = frozenset(), law=None, *, threaded: bool = Fal
     # every stage the chunk calls is its own copy without a Python entry point (numba builds,
     # optimizes and links a wrapper for each dispatcher otherwise: about a quarter of the
     # compile); the chunk, cached on disk, holds their machine code
-    inner = lambda fn, **g: _specialize(fn, name(fn.py_func.__name__), inner=True, **g)  # noqa: E731
+    # numba's "python" error model checks every float division for a zero divisor, to raise
+    # ZeroDivisionError; "numpy" gives IEEE's inf or NaN, which the step's divergence check stops
+    # at. The paper's chunk takes "numpy": the same numbers bit for bit (no division of the
+    # step by zero happens in a sound run), and 8-12 % less CPU per step of the paper's scene,
+    # measured side by side against the "python" chunk. A plug-in law's chunk keeps "python", so
+    # that a law dividing by zero fails as it does on the Python runtime.
+    em = "numpy" if law is None else "python"
+    inner = lambda fn, **g: _specialize(fn, name(fn.py_func.__name__), inner=True, error_model=em, **g)  # noqa: E731
     off = lambda *fns: {f.py_func.__name__: _absent(f) for f in fns}  # noqa: E731
     if law is not None:
         from fts_mj.control.plugin import log_extras
@@ -529,7 +537,7 @@ def chunk_for(stages: frozenset = frozenset(), law=None, *, threaded: bool = Fal
     else:
         solver = {} if on("implicit") else off(compiled._implicit_agent)
         if threaded:  # a call: the threaded loops cannot be inlined into the serial chunk
-            kernel = _specialize(compiled.tick, name("tick_parallel"), parallel=True, **solver)
+            kernel = _specialize(compiled.tick, name("tick_parallel"), parallel=True, error_model=em, **solver)
             stage = inner(law_tick, tick=kernel)
         else:  # inlined into the chunk, as the kernel and law_tick are
             kernel = _specialize(compiled.tick, name("tick"), inline=True, **solver)
@@ -537,7 +545,7 @@ def chunk_for(stages: frozenset = frozenset(), law=None, *, threaded: bool = Fal
         log = inner(law_log)
     dyn = inner(dynamics, **({} if on("nominal") else off(dynamics_terms))) if on("dynamics") else _absent(dynamics)
     disp = _specialize(
-        _chunk, name("_chunk"),
+        _chunk, name("_chunk"), error_model=em,
         law_tick=stage, law_log=log,
         log_step=inner(log_step, **({} if on("aged") else off(ages))),
         physics_first=inner(physics_first, **({} if on("printed") else off(printed_gravity))),

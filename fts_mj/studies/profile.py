@@ -169,7 +169,8 @@ def instrumented_chunk(buf: np.ndarray, clock=clock):
         log_step=_timed(fused.log_step, s["log"], 11, a, rows, result=False, clock=clock),
         law_log=_timed(fused.law_log, s["log"], 2, a, rows, result=False, clock=clock),
     )
-    return njit(_with_globals(fused._chunk, "chunk_timed", **g))
+    # numba's error model as the paper's production chunk has it (fts_mj.fused.chunk_for)
+    return njit(_with_globals(fused._chunk, "chunk_timed", **g), error_model="numpy")
 
 
 def _median_us(col: np.ndarray, rate: float) -> float:
