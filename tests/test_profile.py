@@ -61,8 +61,9 @@ def test_limit_arithmetic():
     stages = {"per_step_us": {"mj_step1": 2.0, "mj_step2": 1.0, "law_tick": 0.75}, "physics_steps_per_tick": 2,
               "step_us": 5.0}
     law = {"tick_us": 1.5, "powers_us": 1.0}
-    got = P.limit({"mj_step": 3.3, "mj_step1_step2": 3.1}, law, stages)
+    got = P.limit({"mj_step": 3.3, "mj_step_timers_off": 2.9, "mj_step1_step2": 3.1}, law, stages)
     assert got["bound"] == pytest.approx(3.3 / (3.1 + 0.75))
+    assert got["bound_timers_off"] == pytest.approx(2.9 / (3.1 + 0.75))
     assert got["without_powers"] == pytest.approx(3.3 / (3.1 + 0.75 - 0.5))
     assert got["measured"] == pytest.approx(3.3 / 5.0)
     assert got["loop_overhead_us"] == pytest.approx(5.0 - 3.0 - 0.75)
