@@ -10,6 +10,22 @@ import numpy as np
 
 from fts_mj.atomic import atomic_path
 
+# zlib's level 1: the paper's run's arrays (7.6 MB) in 0.26 s of CPU instead of level 6's
+# 0.48 s (numpy's savez_compressed), for a file 2 % larger (3.83 MB against 3.76 MB)
+NPZ_LEVEL = 1
+
+
+def write_npz(fh, arrays: dict[str, np.ndarray], *, level: int = NPZ_LEVEL) -> None:
+    """Write ``arrays`` (name -> array) into the open binary file ``fh`` as an ``.npz``
+    archive, each one ``NAME.npy`` deflated at zlib ``level``: what ``np.savez_compressed``
+    writes (``np.load`` reads either), at a level of our choosing."""
+    import zipfile
+
+    with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+
 
 @dataclass
 class Trajectory:
@@ -118,7 +134,7 @@ class Trajectory:
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
                 if suffix == ".npz":
-                    np.savez_compressed(fh, **self.arrays())
+                    write_npz(fh, self.arrays())
                 else:
                     fh.write(self.to_csv().encode())
 

@@ -47,6 +47,11 @@ def new_figure(**kwargs):
     return Figure(**kwargs)
 
 
+# zlib's level for PNG files: level 1 writes the same pixels as PIL's default 6 in about two
+# thirds of the time, into files about 17 % larger (the paper's figures: 84-91 kB against 70-78 kB)
+PNG_LEVEL = 1
+
+
 def save_figure(fig, path, *, formats=("png",), dpi: int | None = DEFAULT_DPI) -> list[Path]:
     """Write ``fig`` once per format, at ``path`` with that suffix (``fig4.png``, ``fig4.pdf``);
     each file appears complete or not at all. Returns the paths written."""
@@ -56,8 +61,9 @@ def save_figure(fig, path, *, formats=("png",), dpi: int | None = DEFAULT_DPI) -
     written = []
     for fmt in formats:
         target = path.with_suffix("." + fmt)
+        extra = {"pil_kwargs": {"compress_level": PNG_LEVEL}} if fmt == "png" else {}
         with atomic_path(target) as tmp:
-            fig.savefig(tmp, format=fmt, dpi=dpi)
+            fig.savefig(tmp, format=fmt, dpi=dpi, **extra)
         written.append(target)
     return written
 

@@ -121,12 +121,17 @@ def velocity_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: i
     return _maybe_save(fig, path, formats, dpi)
 
 
-def paper_figures(traj, rest_intervals, out_dir, *, formats=("png",), dpi: int = DEFAULT_DPI) -> list[Path]:
-    """Write fig3_estimator, fig4_position, fig5_velocity in each of ``formats``; return their paths."""
+def paper_figures(traj, rest_intervals, out_dir, *, formats=("png",), dpi: int = DEFAULT_DPI,
+                  only=None) -> list[Path]:
+    """Write fig3_estimator, fig4_position, fig5_velocity (``only``: those of these names) in
+    each of ``formats``; return their paths."""
+    from fts_mj.runfolder import FIGURES
+
     out = Path(out_dir)
     written = []
-    for make, stem in ((estimator_figure, "fig3_estimator"), (position_figure, "fig4_position"),
-                       (velocity_figure, "fig5_velocity")):
+    for make, stem in zip((estimator_figure, position_figure, velocity_figure), FIGURES):
+        if only is not None and stem not in only:
+            continue
         # a vector file can be zoomed into: its lines keep every sample
         fig = make(traj, rest_intervals, dpi=dpi if set(formats) <= {"png"} else None)
         written += save_figure(fig, out / f"{stem}.png", formats=formats, dpi=dpi)

@@ -217,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     verbose = sum(a in ("-v", "--verbose") for a in argv) + 2 * sum(a == "-vv" for a in argv)
     argv = [a for a in argv if a not in ("--debug", "-q", "--quiet", "-v", "-vv", "--verbose")]
     command = next((a for a in argv if a in COMMANDS), None)  # for the messages, until parsed
+    early = None  # what the command started before the heavy imports (start_early), ended below
     try:
         with deferred():
             from fts_mj.errors import FtsMjError
@@ -226,6 +227,10 @@ def main(argv: list[str] | None = None) -> int:
             parser = build_parser(None if helping else command)
             args = parser.parse_args(argv)
             command = args.command
+            # a command may start work that overlaps the imports below (run: the process that
+            # draws its figures imports matplotlib meanwhile); it is given args.early
+            start = getattr(importlib.import_module(COMMANDS[command]), "start_early", None)
+            early = args.early = start(args) if start is not None else None
             for module in PRELOAD.get(command, ()):
                 importlib.import_module(module)
             interrupts.release()  # the hold of the process's first import ends with this block
@@ -262,6 +267,9 @@ def main(argv: list[str] | None = None) -> int:
         prog = f"fts-mj {command}" if command else "fts-mj"
         print(f"{prog}: {'terminated' if status != 130 else 'interrupted'}", file=sys.stderr)
         return status
+    finally:
+        if early is not None:
+            early.close()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,7 +8,6 @@ from pathlib import Path
 from fts_mj.cli import add_figure_args, add_scenario_args, scenario_from_args
 
 
-
 def add_parser(sub, name):
     """The `fts-mj run` subcommand's arguments."""
     p = sub.add_parser(name, help="simulate a scenario (default: the paper's) and write its outputs")
@@ -22,6 +21,17 @@ def add_parser(sub, name):
                    help="also write trajectory.csv: one row per logged step, columns t, x[i][j], ... (1-based)")
     add_figure_args(p, dpi=120)
     p.set_defaults(func=main)
+
+
+def start_early(args):
+    """Started by :func:`fts_mj.cli.main` before the run's heavy imports: the process that draws
+    the figures (:class:`~fts_mj.analysis.figure_worker.FigureWorker`), whose own import of
+    matplotlib then overlaps them and the run; None with --no-figures or where it cannot start."""
+    if args.no_figures:
+        return None
+    from fts_mj.analysis.figure_worker import FigureWorker
+
+    return FigureWorker.start()
 
 
 class _Progress:
@@ -52,6 +62,7 @@ def main(args) -> int:
     from fts_mj.studies.sweep import code_fingerprint
 
     handle_sigterm()
+    worker = getattr(args, "early", None)  # the figure worker, or None (start_early)
     scenario = scenario_from_args(args)
     out = Path(args.out)
     # the files this command line writes: a folder holding them all, of this scenario and this
@@ -77,13 +88,13 @@ def main(args) -> int:
                 print(f"the run in {out} is kept (the new one {how})", file=sys.stderr)
             elif partial is not None:
                 write_outputs(folder.staging, partial, figures=not args.no_figures, csv=args.csv,
-                              formats=args.figure_formats, dpi=args.dpi)
+                              formats=args.figure_formats, dpi=args.dpi, worker=worker)
                 folder.publish()
                 print(f"partial trajectory saved in {out} (marked incomplete in metrics.json)", file=sys.stderr)
             raise
         bar.close()
         write_outputs(folder.staging, result, figures=not args.no_figures, csv=args.csv,
-                      formats=args.figure_formats, dpi=args.dpi)
+                      formats=args.figure_formats, dpi=args.dpi, worker=worker)
         print(summarize(result.metrics))
         if not args.no_video:  # after the run: rendering replays the logged trajectory
             from fts_mj.media.render import RenderError

@@ -1,0 +1,189 @@
+"""A fast warm `fts-mj run`: the figures drawn in a process forked before the run's imports,
+the same files as drawn in the process itself; the trajectory and PNG files written at a
+cheaper zlib level, the same arrays and pixels.
+
+The worker starts only in a fresh process (one that has not imported matplotlib and runs no
+other thread), so its checks run in a subprocess; the in-process path is what this process
+draws."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import blank_trajectory
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# a fresh process: start the worker before anything heavy, then hand it a trajectory
+PROBE = r"""
+import json, os, sys, warnings
+from fts_mj.analysis.figure_worker import FigureWorker
+w = FigureWorker.start()
+assert w is not None, "the worker did not start in a fresh process"
+import numpy as np
+from fts_mj.trajectory import Trajectory
+traj = Trajectory.load(sys.argv[1])
+rest = json.loads(sys.argv[2])
+if sys.argv[4] == "kill":  # the worker dies before its job: the figures are drawn here
+    os.kill(w.pid, 9)
+    os.waitpid(w.pid, 0)
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    try:
+        w.submit(traj, rest, sys.argv[3])
+        paths = [str(p) for p in w.result()]
+        error = None
+    except Exception as exc:
+        paths, error = [], f"{type(exc).__name__}: {exc}"
+    finally:
+        w.close()
+print(json.dumps({"paths": paths, "error": error, "warnings": [str(c.message) for c in caught],
+                  "matplotlib_here": "matplotlib" in sys.modules}))
+"""
+
+
+def _probe(npz: Path, rest, out, mode: str = "") -> dict:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", PROBE, str(npz), json.dumps(rest), str(out), mode], env=env,
+                          capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """A 3 s paper run's trajectory file and rest intervals."""
+    import fts_mj
+
+    r = fts_mj.simulate(fts_mj.load_scenario().replace({"sim.t_final": 3.0, "schedule.clip_to_run": True}))
+    path = tmp_path_factory.mktemp("run") / "trajectory.npz"
+    r.trajectory.save(path)
+    return path, r.metrics["rest_intervals"]
+
+
+def test_the_worker_writes_the_bytes_drawn_in_process(short_run, tmp_path):
+    """The worker's three PNG files are byte for byte those paper_figures writes here, and the
+    process that handed the job over never imported matplotlib (the worker drew them)."""
+    from fts_mj.analysis.plots import paper_figures
+    from fts_mj.runfolder import FIGURES
+    from fts_mj.trajectory import Trajectory
+
+    npz, rest = short_run
+    got = _probe(npz, rest, tmp_path / "worker")
+    assert got["error"] is None and not got["matplotlib_here"] and got["warnings"] == []
+    assert [Path(p).name for p in got["paths"]] == [f"{f}.png" for f in FIGURES]
+    here = paper_figures(Trajectory.load(npz), rest, tmp_path / "here")
+    for a, b in zip(got["paths"], here):
+        assert Path(a).read_bytes() == b.read_bytes(), f"{Path(a).name} differs"
+    assert sorted(p.name for p in (tmp_path / "worker").iterdir()) == sorted(Path(p).name for p in got["paths"])
+
+
+def test_an_error_in_the_worker_is_raised_by_the_run(short_run, tmp_path):
+    """A folder that cannot be written (its parent is a file): the run gets the worker's error,
+    in one line naming it, and nothing is written."""
+    npz, rest = short_run
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    got = _probe(npz, rest, blocker / "out")
+    assert got["paths"] == [] and got["error"] is not None
+    assert "Not a directory" in got["error"] or "NotADirectoryError" in got["error"], got["error"]
+    assert blocker.read_text() == "not a folder"
+
+
+def test_a_dead_worker_leaves_the_figures_to_the_run(short_run, tmp_path):
+    """The worker killed before its job: result() warns and draws them in the run's process."""
+    npz, rest = short_run
+    got = _probe(npz, rest, tmp_path / "out", "kill")
+    assert got["error"] is None and len(got["paths"]) == 3 and all(Path(p).stat().st_size > 0 for p in got["paths"])
+    assert any("figure worker ended" in w for w in got["warnings"]) and got["matplotlib_here"]
+
+
+def test_no_worker_where_matplotlib_is_loaded_or_threads_run():
+    """In this process (pytest has imported matplotlib through the tests) no worker is forked:
+    the figures are drawn here."""
+    import matplotlib  # noqa: F401
+
+    from fts_mj.analysis.figure_worker import FigureWorker
+
+    assert FigureWorker.start() is None
+
+
+def test_the_cli_run_draws_through_the_worker_and_leaves_no_process(tmp_path):
+    """`fts-mj run` in a fresh process: its figures are the files paper_figures draws from its
+    trajectory, and when it returns no process it forked is left (none in its process group
+    or the worker's)."""
+    from fts_mj.analysis.plots import paper_figures
+    from fts_mj.trajectory import Trajectory
+
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    script = ("import os, sys, json\nfrom fts_mj.analysis import figure_worker as fw\nstarted = []\n"
+              "orig = fw.FigureWorker.start.__func__\n"
+              "def start(cls):\n    w = orig(cls)\n    started.append(None if w is None else w.pid)\n    return w\n"
+              "fw.FigureWorker.start = classmethod(start)\nfrom fts_mj.cli import main\n"
+              "rc = main(sys.argv[1:])\nprint(json.dumps({'rc': rc, 'worker': started}))\n")
+    done = subprocess.run([sys.executable, "-c", script, "-q", "run", "--no-video", "--set", "sim.t_final=3",
+                           "--set", "schedule.clip_to_run=true", "--out", str(out)], env=env, capture_output=True,
+                          text=True, timeout=600, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    (pid,) = got["worker"]
+    assert got["rc"] == 0 and pid is not None
+    with pytest.raises(ProcessLookupError):
+        os.killpg(pid, 0)  # the worker's group (it and its helpers) is gone
+    m = json.loads((out / "metrics.json").read_text())
+    here = paper_figures(Trajectory.load(out / "trajectory.npz"), m["rest_intervals"], tmp_path / "here")
+    for b in here:
+        assert (out / b.name).read_bytes() == b.read_bytes(), f"{b.name} differs"
+
+
+def test_trajectory_npz_is_deflated_and_reads_back_exactly(tmp_path):
+    """trajectory.npz at zlib level 1: every array back bit for bit, through np.load as through
+    Trajectory.load, each member deflated (the file smaller than its arrays)."""
+    from fts_mj.trajectory import Trajectory
+
+    rng = np.random.default_rng(5)
+    traj = blank_trajectory(4000, 4)
+    traj.t[:] = np.arange(4000) * 1e-3
+    traj.x[:] = np.cumsum(rng.normal(size=traj.x.shape), axis=0)
+    traj.delivered[:] = rng.random(traj.delivered.shape) < 0.5
+    path = tmp_path / "trajectory.npz"
+    traj.save(path)
+    back = Trajectory.load(path)
+    arrays = traj.arrays()
+    with np.load(path) as z:
+        assert sorted(z.files) == sorted(arrays)
+        for k, v in arrays.items():
+            assert z[k].dtype == np.asarray(v).dtype
+            np.testing.assert_array_equal(z[k], v)
+            np.testing.assert_array_equal(getattr(back, k), v)
+    with zipfile.ZipFile(path) as zf:
+        assert {i.compress_type for i in zf.infolist()} == {zipfile.ZIP_DEFLATED}
+    assert path.stat().st_size < 0.8 * sum(np.asarray(v).nbytes for v in arrays.values())
+
+
+def test_png_written_at_the_cheap_level_has_the_same_pixels(tmp_path):
+    """save_figure's PNG (zlib level 1) holds the pixels of matplotlib's own PNG (level 6)."""
+    import PIL.Image
+
+    from fts_mj.analysis.figures import new_figure, save_figure
+
+    fig = new_figure(figsize=(4, 3))
+    ax = fig.subplots()
+    ax.plot(np.linspace(0, 1, 200), np.sin(np.linspace(0, 9, 200)), label="arm 1")
+    ax.set_ylabel(r"$x_i$ [rad]")
+    ax.legend()
+    (ours,) = save_figure(fig, tmp_path / "ours.png", dpi=120)
+    fig.savefig(tmp_path / "mpl.png", format="png", dpi=120)
+    a = np.asarray(PIL.Image.open(ours))
+    b = np.asarray(PIL.Image.open(tmp_path / "mpl.png"))
+    assert a.shape == b.shape and np.array_equal(a, b)
+    with PIL.Image.open(ours) as im:
+        assert im.format == "PNG"
