@@ -226,7 +226,9 @@ def test_a_full_disk_is_one_line_naming_the_file(tmp_path, capsys, monkeypatch):
     def full(*a, **k):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(np, "savez_compressed", full)
+    import fts_mj.trajectory
+
+    monkeypatch.setattr(fts_mj.trajectory, "write_npz", full)  # what Trajectory.save writes the archive with
     assert main(["run", "--out", str(out), *SHORT, "--set", "gains.k1=9", "--force"]) == 2
     line = one_line(capsys.readouterr().err)
     assert line == f"fts-mj run: error: cannot write {str(out / 'trajectory.npz')!r}: No space left on device"
