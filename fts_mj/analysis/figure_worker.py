@@ -10,8 +10,8 @@ one writer (a file appears complete or not at all), while the run writes its oth
 The files are the bytes the run writes when it draws them itself: the same function on the
 same data (``tests/test_warm_run.py`` compares them).
 
-It starts only on Linux (``os.fork``) in a process that has not imported matplotlib and runs
-no other thread: the command line's. A fork of a process whose threads run (a notebook, a
+It starts only on Linux (``os.fork``), where this process may use two cores or more, in a
+process that has not imported matplotlib and runs no other thread: the command line's. A fork of a process whose threads run (a notebook, a
 test runner) could inherit a lock one of them holds, and where matplotlib is imported
 already there is nothing to overlap; :meth:`FigureWorker.start` returns None there, and the
 figures are drawn in the process itself (:func:`~fts_mj.outputs.write_outputs` without a
@@ -90,33 +90,30 @@ def _in_child(body) -> None:
 
 
 def _split(job: tuple, stems: tuple[str, ...], upstream) -> tuple:
-    """Draw every one of ``stems``: the first here, each other in a process of its own when
-    this process may use more than one core; a helper that dies unreported has its figure
-    drawn here instead. Returns what :func:`_draw` returns, for all of them in order."""
+    """Draw every one of ``stems``: the first here, each other in a process of its own (the
+    worker runs only where two cores or more are usable, :meth:`FigureWorker.start`); a helper
+    that dies unreported has its figure drawn here instead. Returns what :func:`_draw`
+    returns, for all of them in order. ``upstream``: the worker's pipe to the run, which a
+    helper closes."""
     from multiprocessing.connection import Pipe
 
-    from fts_mj.workers import usable_cores
-
     helpers = []
-    if usable_cores() > 1:
-        me = os.getpid()
-        for stem in stems[1:]:
-            reader, writer = Pipe(duplex=False)
-            pid = os.fork()
-            if pid == 0:
-                reader.close()
+    me = os.getpid()
+    for stem in stems[1:]:
+        reader, writer = Pipe(duplex=False)
+        pid = os.fork()
+        if pid == 0:
+            reader.close()
 
-                def one(stem=stem, writer=writer):
-                    upstream.close()  # the run's end of the pipe stays the worker's alone
-                    _die_with_parent(me)
-                    writer.send(_draw(job, (stem,)))
+            def one(stem=stem, writer=writer):
+                upstream.close()  # the run's end of the pipe stays the worker's alone
+                _die_with_parent(me)
+                writer.send(_draw(job, (stem,)))
 
-                _in_child(one)
-            writer.close()
-            helpers.append((stem, pid, reader))
-        mine = stems[:1]
-    else:
-        mine = stems
+            _in_child(one)
+        writer.close()
+        helpers.append((stem, pid, reader))
+    mine = stems[:1]
     results = {stem: _draw(job, (stem,)) for stem in mine}
     for stem, pid, reader in helpers:
         try:
@@ -188,7 +185,11 @@ class FigureWorker:
         """Fork the worker now; None where that would not pay or not be safe (module docstring)."""
         import threading
 
+        from fts_mj.workers import usable_cores
+
         if not sys.platform.startswith("linux") or "matplotlib" in sys.modules or threading.active_count() > 1:
+            return None
+        if usable_cores() < 2:  # one core: nothing would run beside the run, the fork would only cost
             return None
         from multiprocessing.connection import Pipe
 
