@@ -3,8 +3,13 @@ time, phase by phase, in this process: wall and CPU seconds [s] of the imports, 
 (scene, graph, schedule, theory), numba's compile or cache load, the loop, the metrics, the
 trajectory file and each of the three figures.
 
-    python scripts/first_run_profile.py [--figures-only] [--repeats 3]
+    python scripts/first_run_profile.py [--in-process] [--repeats 3]
     NUMBA_CACHE_DIR=$(mktemp -d) python scripts/first_run_profile.py   # cold: numba compiles
+
+As the CLI does, the figures are drawn by a worker forked first of all
+(:mod:`fts_mj.analysis.figure_worker`): its phase is the wait for them once the trajectory
+file is written, and the worker's own CPU seconds are not in this process's. With
+``--in-process`` they are drawn here, each figure's build and draw timed apart.
 
 Prints one JSON object. CPU seconds hold on a loaded machine where wall seconds do not: quote
 both, with the load average it prints. For a function-level view of one phase:
@@ -31,10 +36,18 @@ def _lap(phases: dict, name: str, t: list) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=1, help="figures drawn this many times; the best is kept")
+    ap.add_argument("--repeats", type=int, default=1, help="with --in-process: figures drawn this many times; the "
+                    "best is kept")
+    ap.add_argument("--in-process", action="store_true", help="draw the figures in this process, not in the worker")
     a = ap.parse_args()
     phases: dict = {}
     t = list(T0)
+    worker = None
+    if not a.in_process:
+        from fts_mj.analysis.figure_worker import FigureWorker
+
+        worker = FigureWorker.start()
+        _lap(phases, "fork the figure worker", t)
     import numpy  # noqa: F401
 
     _lap(phases, "import numpy", t)
@@ -68,8 +81,19 @@ def main() -> None:
                         constraint_peak=r.constraint_peak)
     _lap(phases, "metrics", t)
     with tempfile.TemporaryDirectory() as tmp:
+        if worker is not None:  # first, as fts_mj.outputs.write_outputs does: it draws while the rest is written
+            worker.submit(r.trajectory, m["rest_intervals"], tmp, dpi=120)
         r.trajectory.save(Path(tmp) / "trajectory.npz")
         _lap(phases, "trajectory.npz", t)
+        if worker is not None:
+            worker.result()
+            _lap(phases, "figures: the wait for the worker after trajectory.npz", t)
+            worker.close()
+            total = {"wall_s": time.perf_counter() - T0[0], "cpu_s": time.process_time() - T0[1]}
+            print(json.dumps({"numba_cache": os.environ.get("NUMBA_CACHE_DIR"), "load_average": os.getloadavg()[0],
+                              "cpus": os.cpu_count(), "figures": "worker", "phases": phases,
+                              "total_in_this_process": total}, indent=1))
+            return
         import matplotlib  # noqa: F401
         from matplotlib.figure import Figure  # noqa: F401
 
@@ -96,7 +120,8 @@ def main() -> None:
     total = {"wall_s": time.perf_counter() - T0[0], "cpu_s": time.process_time() - T0[1]}
     del simulate
     print(json.dumps({"numba_cache": os.environ.get("NUMBA_CACHE_DIR"), "load_average": os.getloadavg()[0],
-                      "cpus": os.cpu_count(), "phases": phases, "total_in_this_process": total}, indent=1))
+                      "cpus": os.cpu_count(), "figures": "in-process", "phases": phases,
+                      "total_in_this_process": total}, indent=1))
 
 
 if __name__ == "__main__":

@@ -219,3 +219,17 @@ def test_numba_finds_blas_without_importing_scipy_linalg():
     got = json.loads(done.stdout.strip().splitlines()[-1])
     assert got == {"scipy_linalg_before": False, "have_blas": True, "blas_ok": True, "bound": True,
                    "solve": [1.0, 0.5]}
+
+
+def test_the_warm_phase_table_is_the_bench_objects():
+    """docs/results/performance.md's phase table: one row per stored phase, as stored, the
+    run's process in all last; a bench object without the profile says so."""
+    from fts_mj.studies import numbers as N
+
+    prof = {"load_average": 0.5, "cpus": 2, "phases": {"import numpy": {"wall_s": 0.123, "cpu_s": 0.111},
+                                                       "loop (Run.wall_time_s)": {"wall_s": 0.3}},
+            "total_in_this_process": {"wall_s": 2.5, "cpu_s": 2.25}}
+    text = N.SPANS["bench_first_run_phases"].make(N.Ctx(bench={"first_run": {"warm_phases": prof}}))
+    assert text.splitlines()[2:] == ["| import numpy | 0.12 | 0.11 |", "| loop (Run.wall_time_s) | 0.30 |  |",
+                                     "| **the run's process in all** (load average 0.5 on 2 cores) | **2.50** | 2.25 |"]
+    assert "no profile" in N.SPANS["bench_first_run_phases"].make(N.Ctx(bench={}))

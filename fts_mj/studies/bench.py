@@ -211,13 +211,29 @@ def _timed_subprocess(argv: list[str], env: dict) -> tuple[float, float]:
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
+def warm_phases(env: dict) -> dict | None:
+    """The phases of a warm ``fts-mj run --no-video`` in a fresh process (``env``: its
+    environment, the numba cache filled): ``scripts/first_run_profile.py``'s object, phase ->
+    {"wall_s", "cpu_s"} [s] of the run's own process (the figures drawn by the worker, as the
+    CLI draws them); None where the script is not there (an installed package)."""
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent.parent / "scripts" / "first_run_profile.py"
+    if not script.is_file():
+        return None
+    done = subprocess.run([sys.executable, str(script)], check=True, capture_output=True, text=True, env=env)
+    return json.loads(done.stdout)
+
+
 def first_run(*, repeats: int = 1) -> dict:
     """The README's first command without its video, ``fts-mj run --no-video``, end to end in a
     fresh process: cold (a new, empty ``NUMBA_CACHE_DIR``: numba then reads no ``__pycache__``
     entry and compiles everything, as on a fresh install), then warm (the same cache, a second
     process), and ``fts-mj warmup`` on another empty cache. Wall and CPU seconds [s] of each
-    process, and the run's own ``compile_s`` and ``wall_time_s`` from its metrics.json; each
-    figure the best of ``repeats`` (cold and warm interleaved)."""
+    process (CPU: the run's and every process it forked, the figure worker's included), and the
+    run's own ``compile_s`` and ``wall_time_s`` from its metrics.json; each figure the best of
+    ``repeats`` (cold and warm interleaved). ``warm_phases``: where the warm run's time goes
+    (:func:`warm_phases`, the repeat with the least wall time in all)."""
     import os
     import tempfile
     from pathlib import Path
@@ -240,6 +256,11 @@ def first_run(*, repeats: int = 1) -> dict:
                 keep(f"{phase}_cpu_s", cpu)
                 keep(f"{phase}_compile_s", m["compile_s"])
                 keep(f"{phase}_loop_s", m["wall_time_s"])
+                if phase == "warm":
+                    prof = warm_phases(env)
+                    if prof is not None and ("warm_phases" not in best or prof["total_in_this_process"]["wall_s"]
+                                             < best["warm_phases"]["total_in_this_process"]["wall_s"]):
+                        best["warm_phases"] = prof
             env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp, f"warmup{r}"))}
             wall, cpu = _timed_subprocess([sys.executable, "-m", "fts_mj", "-q", "warmup"], env)
             keep("warmup_s", wall)

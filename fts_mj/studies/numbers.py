@@ -967,6 +967,23 @@ def _(c):
     return "\n".join(L)
 
 
+@span("bench_first_run_phases", "bench", Tol("timing", abs_floor=0.05))
+def _(c):
+    """Where a warm `fts-mj run --no-video` goes (`fts-mj bench --first-run`'s warm_phases, from
+    scripts/first_run_profile.py): each phase's wall and CPU seconds in the run's own process, the
+    figures drawn by the worker as the CLI draws them (their row is the wait for it)."""
+    prof = (c.bench.get("first_run") or {}).get("warm_phases")
+    if prof is None:  # an older bench object, or a benchmark run from an installed package (no script)
+        return "(this benchmark object has no profile of the warm run: `fts-mj bench --first-run` from a checkout)"
+    rows = [(name, p["wall_s"], p.get("cpu_s")) for name, p in prof["phases"].items()]
+    total = prof["total_in_this_process"]
+    L = ["| phase | wall [s] | CPU [s] |", "|---|---|---|"]
+    L += [f"| {n} | {w:.2f} | {'' if cpu is None else f'{cpu:.2f}'} |" for n, w, cpu in rows]
+    L.append(f"| **the run's process in all** (load average {prof['load_average']:.1f} on {prof['cpus']} cores) | "
+             f"**{total['wall_s']:.2f}** | {total['cpu_s']:.2f} |")
+    return "\n".join(L)
+
+
 # "the rest" is closed loop - MuJoCo's step - the law, each measured on its own: a difference of
 # three noisy timings, so it is checked to 0.5 µs rather than to a factor of itself
 def _present(rows) -> list:
