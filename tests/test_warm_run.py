@@ -233,3 +233,72 @@ def test_the_warm_phase_table_is_the_bench_objects():
     assert text.splitlines()[2:] == ["| import numpy | 0.12 | 0.11 |", "| loop (Run.wall_time_s) | 0.30 |  |",
                                      "| **the run's process in all** (load average 0.5 on 2 cores) | **2.50** | 2.25 |"]
     assert "no profile" in N.SPANS["bench_first_run_phases"].make(N.Ctx(bench={}))
+
+
+# a run whose figures stall in the worker (a marker file once drawing has begun), to be interrupted
+STALLED = r"""
+import pathlib, sys, time
+import fts_mj.analysis.plots as plots
+def stalled(*a, **k):
+    pathlib.Path(sys.argv[1]).touch()
+    time.sleep(120)
+plots.paper_figures = stalled
+from fts_mj.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def _session(sid: int) -> list[int]:
+    """Live processes of session ``sid`` (the worker and its helpers have groups of their own, not sessions)."""
+    pids = []
+    for d in os.listdir("/proc"):
+        try:
+            fields = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[3]) == sid and fields[0] != "Z":
+            pids.append(int(d))
+    return pids
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_run_interrupted_while_its_worker_draws_ends_it_and_keeps_the_old_run(tmp_path, sig):
+    """Ctrl-C (or SIGTERM) to the run while the worker's processes draw: the run says so in one
+    line and exits 130 (143), the folder keeps the run it held (no staging folder, no part file),
+    and none of the processes it forked is left."""
+    import signal
+    import time
+
+    out, marker = tmp_path / "run", tmp_path / "drawing"
+    short = ["--no-video", "--set", "sim.t_final=0.2", "--set", "schedule.clip_to_run=true"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    first = subprocess.run([sys.executable, "-m", "fts_mj", "-q", "run", *short, "--no-figures", "--out", str(out)],
+                           env=env, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert first.returncode == 0, first.stderr
+    before = sorted(p.name for p in out.iterdir())
+    p = subprocess.Popen([sys.executable, "-c", STALLED, str(marker), "-q", "run", *short, "--set", "gains.k1=9",
+                          "--force", "--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True, cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 300
+        while not marker.exists():
+            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read() if p.poll() is not None else ""
+            time.sleep(0.02)
+        deadline = time.monotonic() + 10
+        while len(_session(p.pid)) < 4 and time.monotonic() < deadline:  # the run, the worker, its two helpers
+            time.sleep(0.02)
+        assert len(_session(p.pid)) == 4
+        p.send_signal(getattr(signal, sig))
+        err = p.communicate(timeout=60)[1]
+        deadline = time.monotonic() + 10
+        while _session(p.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _session(p.pid) == [], "processes left"
+    finally:
+        if _session(p.pid):
+            for pid in _session(p.pid):
+                os.kill(pid, signal.SIGKILL)
+    assert p.returncode == (130 if sig == "SIGINT" else 143), err
+    assert err.strip().splitlines()[-1] == f"fts-mj run: {'interrupted' if sig == 'SIGINT' else 'terminated'}", err
+    assert sorted(p.name for p in out.iterdir()) == before
+    assert not list(out.rglob("*.part")) and not list(out.glob(".staging-*"))

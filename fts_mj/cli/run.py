@@ -1,6 +1,7 @@
 """fts-mj run: simulate a scenario and write its trajectory, metrics, figures."""
 from __future__ import annotations
 
+import contextlib
 import sys
 import warnings
 from pathlib import Path
@@ -71,8 +72,11 @@ def main(args) -> int:
               *([] if args.no_figures else [f"{f}.{fmt}" for f in FIGURES for fmt in args.figure_formats]),
               *(["trajectory.csv"] if args.csv else []), *([] if args.no_video else ["sync.mp4"])]
     # locked for the whole run; outputs built in a staging folder and moved in as one set,
-    # so a failed or interrupted run (or --force) never loses the run the folder held
-    with RunFolder(out, scenario.to_toml(), force=args.force, code=code_fingerprint()) as folder:
+    # so a failed or interrupted run (or --force) never loses the run the folder held. The
+    # figure worker is ended first on the way out (the inner context), so that none of its
+    # processes still writes into the staging folder when the run folder removes it
+    with RunFolder(out, scenario.to_toml(), force=args.force, code=code_fingerprint()) as folder, \
+            (worker if worker is not None else contextlib.nullcontext()):
         if not args.force and folder.complete_as(wanted):
             print(f"{out}/ already complete: the same scenario, made by the same code, with every output asked for; "
                   "nothing recomputed (--force recomputes)")
