@@ -262,7 +262,9 @@ def no_work(monkeypatch):
     def refuse(*a, **k):
         raise AssertionError("--help ran the work")
 
-    for mod, name in ((fts_mj.simulation, "run"), (fts_mj.api, "simulate"), (fts_mj, "simulate"), (fts_mj.studies.sweep, "run_sweep"),
+    # the package's lazy fts_mj.simulate before fts_mj.api's: read after it, it would resolve to
+    # (and be restored as) the refusing stand-in, for every later test in this process
+    for mod, name in ((fts_mj.simulation, "run"), (fts_mj, "simulate"), (fts_mj.api, "simulate"), (fts_mj.studies.sweep, "run_sweep"),
                       (fts_mj.studies.dynamics, "compute_report")):
         monkeypatch.setattr(mod, name, refuse)
 
