@@ -49,8 +49,12 @@ print(json.dumps({"paths": paths, "error": error, "warnings": [str(c.message) fo
 """
 
 
+# the worker whatever the machine's load (the tests run beside each other): FTS_MJ_FIGURE_WORKER=on
+ON = {"PYTHONPATH": str(ROOT), "FTS_MJ_FIGURE_WORKER": "on"}
+
+
 def _probe(npz: Path, rest, out, mode: str = "") -> dict:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, **ON}
     done = subprocess.run([sys.executable, "-c", PROBE, str(npz), json.dumps(rest), str(out), mode], env=env,
                           capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert done.returncode == 0, done.stderr
@@ -105,14 +109,45 @@ def test_a_dead_worker_leaves_the_figures_to_the_run(short_run, tmp_path):
     assert any("figure worker ended" in w for w in got["warnings"]) and got["matplotlib_here"]
 
 
-def test_no_worker_where_matplotlib_is_loaded_or_threads_run():
-    """In this process (pytest has imported matplotlib through the tests) no worker is forked:
-    the figures are drawn here."""
+def test_no_worker_where_matplotlib_is_loaded_or_threads_run(monkeypatch):
+    """In this process (pytest has imported matplotlib through the tests) no worker is forked,
+    even with FTS_MJ_FIGURE_WORKER=on: the figures are drawn here. A value other than auto, on,
+    off is refused in one line."""
     import matplotlib  # noqa: F401
 
     from fts_mj.analysis.figure_worker import FigureWorker
+    from fts_mj.errors import OutputError
 
+    monkeypatch.setenv("FTS_MJ_FIGURE_WORKER", "on")
     assert FigureWorker.start() is None
+    monkeypatch.setenv("FTS_MJ_FIGURE_WORKER", "sometimes")
+    with pytest.raises(OutputError, match="FTS_MJ_FIGURE_WORKER='sometimes': give auto"):
+        FigureWorker.start()
+
+
+WHEN = r"""
+import json, os, sys
+from fts_mj.analysis import figure_worker as fw
+os.getloadavg = lambda: (float(sys.argv[1]), 0.0, 0.0)
+import fts_mj.workers
+fts_mj.workers.usable_cores = lambda: 2
+w = fw.FigureWorker.start()
+print(json.dumps(w is not None))
+if w is not None:
+    w.close()
+"""
+
+
+@pytest.mark.parametrize("setting, load, started", [("auto", 0.3, True), ("auto", 1.5, False), ("on", 3.0, True),
+                                                     ("off", 0.0, False)])
+def test_the_worker_starts_where_a_core_is_free_or_where_told(setting, load, started):
+    """auto: on two cores, only while the load average leaves one free; on: whatever the load;
+    off: never (a fresh process each)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "FTS_MJ_FIGURE_WORKER": setting}
+    done = subprocess.run([sys.executable, "-c", WHEN, str(load)], env=env, capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.strip().splitlines()[-1]) is started
 
 
 def test_the_cli_run_draws_through_the_worker_and_leaves_no_process(tmp_path):
@@ -123,7 +158,7 @@ def test_the_cli_run_draws_through_the_worker_and_leaves_no_process(tmp_path):
     from fts_mj.trajectory import Trajectory
 
     out = tmp_path / "run"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, **ON}
     script = ("import os, sys, json\nfrom fts_mj.analysis import figure_worker as fw\nstarted = []\n"
               "orig = fw.FigureWorker.start.__func__\n"
               "def start(cls):\n    w = orig(cls)\n    started.append(None if w is None else w.pid)\n    return w\n"
@@ -271,7 +306,7 @@ def test_a_run_interrupted_while_its_worker_draws_ends_it_and_keeps_the_old_run(
 
     out, marker = tmp_path / "run", tmp_path / "drawing"
     short = ["--no-video", "--set", "sim.t_final=0.2", "--set", "schedule.clip_to_run=true"]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, **ON}
     first = subprocess.run([sys.executable, "-m", "fts_mj", "-q", "run", *short, "--no-figures", "--out", str(out)],
                            env=env, capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert first.returncode == 0, first.stderr

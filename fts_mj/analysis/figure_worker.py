@@ -10,8 +10,9 @@ one writer (a file appears complete or not at all), while the run writes its oth
 The files are the bytes the run writes when it draws them itself: the same function on the
 same data (``tests/test_warm_run.py`` compares them).
 
-It starts only on Linux (``os.fork``), where this process may use two cores or more, in a
-process that has not imported matplotlib and runs no other thread: the command line's. A fork of a process whose threads run (a notebook, a
+It starts only on Linux (``os.fork``), where this process may use two cores or more and one
+of them is free (:data:`SETTING`: ``FTS_MJ_FIGURE_WORKER`` = auto, on or off), in a process
+that has not imported matplotlib and runs no other thread: the command line's. A fork of a process whose threads run (a notebook, a
 test runner) could inherit a lock one of them holds, and where matplotlib is imported
 already there is nothing to overlap; :meth:`FigureWorker.start` returns None there, and the
 figures are drawn in the process itself (:func:`~fts_mj.outputs.write_outputs` without a
@@ -26,6 +27,14 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+
+
+# the environment variable that chooses: "auto" (the default) starts the worker only while a
+# core is free for it (the 1-minute load average at most the usable cores less one): on a
+# machine whose cores other jobs hold, the worker's processes only share the run's core, and
+# measured there they cost the run about a second more than drawing in its own process;
+# "on" starts it wherever it can run at all, "off" never
+SETTING = "FTS_MJ_FIGURE_WORKER"
 
 
 def _die_with_parent(parent: int) -> None:
@@ -182,14 +191,25 @@ class FigureWorker:
 
     @classmethod
     def start(cls) -> "FigureWorker | None":
-        """Fork the worker now; None where that would not pay or not be safe (module docstring)."""
+        """Fork the worker now; None where that would not pay or not be safe (module docstring),
+        or where ``FTS_MJ_FIGURE_WORKER`` says so (:data:`SETTING`)."""
         import threading
 
         from fts_mj.workers import usable_cores
 
+        setting = os.environ.get(SETTING, "auto").strip().lower()
+        if setting not in ("auto", "on", "off"):
+            from fts_mj.errors import OutputError
+
+            raise OutputError(f"{SETTING}={os.environ[SETTING]!r}: give auto (the default), on or off")
+        if setting == "off":
+            return None
         if not sys.platform.startswith("linux") or "matplotlib" in sys.modules or threading.active_count() > 1:
             return None
-        if usable_cores() < 2:  # one core: nothing would run beside the run, the fork would only cost
+        cores = usable_cores()
+        if cores < 2:  # one core: nothing would run beside the run, the fork would only cost
+            return None
+        if setting == "auto" and os.getloadavg()[0] > cores - 1:  # no core free for it now (see SETTING)
             return None
         from multiprocessing.connection import Pipe
 
