@@ -1,12 +1,12 @@
 """fts-mj run: simulate a scenario and write its trajectory, metrics, figures."""
 from __future__ import annotations
 
+import contextlib
 import sys
 import warnings
 from pathlib import Path
 
 from fts_mj.cli import add_figure_args, add_scenario_args, scenario_from_args
-
 
 
 def add_parser(sub, name):
@@ -22,6 +22,17 @@ def add_parser(sub, name):
                    help="also write trajectory.csv: one row per logged step, columns t, x[i][j], ... (1-based)")
     add_figure_args(p, dpi=120)
     p.set_defaults(func=main)
+
+
+def start_early(args):
+    """Started by :func:`fts_mj.cli.main` before the run's heavy imports: the process that draws
+    the figures (:class:`~fts_mj.analysis.figure_worker.FigureWorker`), whose own import of
+    matplotlib then overlaps them and the run; None with --no-figures or where it cannot start."""
+    if args.no_figures:
+        return None
+    from fts_mj.analysis.figure_worker import FigureWorker
+
+    return FigureWorker.start()
 
 
 class _Progress:
@@ -52,6 +63,7 @@ def main(args) -> int:
     from fts_mj.studies.sweep import code_fingerprint
 
     handle_sigterm()
+    worker = getattr(args, "early", None)  # the figure worker, or None (start_early)
     scenario = scenario_from_args(args)
     out = Path(args.out)
     # the files this command line writes: a folder holding them all, of this scenario and this
@@ -60,8 +72,11 @@ def main(args) -> int:
               *([] if args.no_figures else [f"{f}.{fmt}" for f in FIGURES for fmt in args.figure_formats]),
               *(["trajectory.csv"] if args.csv else []), *([] if args.no_video else ["sync.mp4"])]
     # locked for the whole run; outputs built in a staging folder and moved in as one set,
-    # so a failed or interrupted run (or --force) never loses the run the folder held
-    with RunFolder(out, scenario.to_toml(), force=args.force, code=code_fingerprint()) as folder:
+    # so a failed or interrupted run (or --force) never loses the run the folder held. The
+    # figure worker is ended first on the way out (the inner context), so that none of its
+    # processes still writes into the staging folder when the run folder removes it
+    with RunFolder(out, scenario.to_toml(), force=args.force, code=code_fingerprint()) as folder, \
+            (worker if worker is not None else contextlib.nullcontext()):
         if not args.force and folder.complete_as(wanted):
             print(f"{out}/ already complete: the same scenario, made by the same code, with every output asked for; "
                   "nothing recomputed (--force recomputes)")
@@ -77,13 +92,13 @@ def main(args) -> int:
                 print(f"the run in {out} is kept (the new one {how})", file=sys.stderr)
             elif partial is not None:
                 write_outputs(folder.staging, partial, figures=not args.no_figures, csv=args.csv,
-                              formats=args.figure_formats, dpi=args.dpi)
+                              formats=args.figure_formats, dpi=args.dpi, worker=worker)
                 folder.publish()
                 print(f"partial trajectory saved in {out} (marked incomplete in metrics.json)", file=sys.stderr)
             raise
         bar.close()
         write_outputs(folder.staging, result, figures=not args.no_figures, csv=args.csv,
-                      formats=args.figure_formats, dpi=args.dpi)
+                      formats=args.figure_formats, dpi=args.dpi, worker=worker)
         print(summarize(result.metrics))
         if not args.no_video:  # after the run: rendering replays the logged trajectory
             from fts_mj.media.render import RenderError
