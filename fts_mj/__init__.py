@@ -41,12 +41,6 @@ from fts_mj.media import glbackend as _glbackend  # noqa: E402
 
 _glbackend.choose()
 
-# numba's first compiled call checks for BLAS by importing all of scipy.linalg (0.3 s); the
-# finder installed here gives it the one extension module it needs (fts_mj/numba_blas.py)
-from fts_mj import numba_blas as _numba_blas  # noqa: E402
-
-_numba_blas.install()
-
 from fts_mj.errors import DivergenceError, FtsMjError, GraphError, ModelError, OutputError, ScenarioError, ScheduleError, TheoryWarning, ReferencePathWarning  # noqa: E402
 from fts_mj.version import __version__  # noqa: E402
 

@@ -224,38 +224,6 @@ def test_png_written_at_the_cheap_level_has_the_same_pixels(tmp_path):
         assert im.format == "PNG"
 
 
-BLAS_PROBE = r"""
-import json, sys
-import numpy as np
-import fts_mj
-from fts_mj.control.sig import sig  # a compiled function of the package: numba's first load
-sig(np.array([0.5, -2.0]), 0.5, 0.0)
-import numba.np.arraymath
-before = "scipy.linalg" in sys.modules
-from numba import njit
-dot = njit(lambda a, b: np.dot(a, b))  # a BLAS call numba compiles
-a = np.arange(9.0).reshape(3, 3)
-blas_ok = bool(np.allclose(dot(a, a), a @ a))
-import scipy.linalg
-print(json.dumps({"scipy_linalg_before": before, "have_blas": numba.np.arraymath._HAVE_BLAS, "blas_ok": blas_ok,
-                  "bound": scipy.linalg.cython_blas is sys.modules["scipy.linalg.cython_blas"],
-                  "solve": scipy.linalg.solve([[2.0, 0.0], [0.0, 4.0]], [2.0, 2.0]).tolist()}))
-"""
-
-
-def test_numba_finds_blas_without_importing_scipy_linalg():
-    """In a fresh process, the package's first compiled call leaves scipy.linalg unimported, and
-    numba still has BLAS (a compiled np.dot is right); scipy.linalg imported afterwards is whole
-    (its cython_blas attribute bound, its solvers working)."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    done = subprocess.run([sys.executable, "-c", BLAS_PROBE], env=env, capture_output=True, text=True, timeout=600,
-                          cwd=ROOT)
-    assert done.returncode == 0, done.stderr
-    got = json.loads(done.stdout.strip().splitlines()[-1])
-    assert got == {"scipy_linalg_before": False, "have_blas": True, "blas_ok": True, "bound": True,
-                   "solve": [1.0, 0.5]}
-
-
 def test_the_warm_phase_table_is_the_bench_objects():
     """docs/results/performance.md's phase table: one row per stored phase, as stored, the
     run's process in all last; a bench object without the profile says so."""
