@@ -762,7 +762,7 @@ def scenario_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Sc
         if section not in SECTIONS:
             raise ScenarioError(_unknown(section, list(SECTIONS), "section"))
         cls = SECTIONS[section]
-        hints = typing.get_type_hints(cls)
+        hints = _hints(cls)
         kwargs = {}
         words = {f.name: f.metadata.get("none") for f in fields(cls)}
         for key, value in values.items():
@@ -819,7 +819,7 @@ def schema() -> list[dict[str, Any]]:
     paper = load_scenario().to_dict()  # what a key left out of a file takes
     out = []
     for section, cls in SECTIONS.items():
-        hints = typing.get_type_hints(cls)
+        hints = _hints(cls)
         for f in fields(cls):
             m = f.metadata
             default = paper[section][f.name]
@@ -920,6 +920,13 @@ def _plain(value: Any) -> Any:
     return value
 
 
+@functools.cache
+def _hints(cls) -> dict[str, Any]:
+    """The resolved annotations of a schema section's class (``typing.get_type_hints``: it
+    compiles each string annotation again on every call, half of validating a scenario)."""
+    return typing.get_type_hints(cls)
+
+
 def _type_name(tp: Any, none: str | None = None) -> str:
     origin = typing.get_origin(tp)
     if origin is Literal:
@@ -974,7 +981,10 @@ def _convert(value: Any, tp: Any, key: str, *, none: str | None = None) -> Any:
     """Convert a TOML value to the annotated type, or raise naming the key and the type.
     ``none`` is the key's TOML word for None (e.g. "off")."""
     origin = typing.get_origin(tp)
-    bad = ScenarioError(f"scenario key '{key}' must be {_type_name(tp, none)}, got {value!r}")
+    # the message is made only when raised: words for the type cost more than the conversion
+    def bad() -> ScenarioError:
+        return ScenarioError(f"scenario key '{key}' must be {_type_name(tp, none)}, got {value!r}")
+
     if tp is LinkIntervals:
         return _link_intervals(value, key)
     if origin in (typing.Union, types.UnionType):
@@ -987,14 +997,14 @@ def _convert(value: Any, tp: Any, key: str, *, none: str | None = None) -> Any:
                 return _convert(value, arg, key)
             except ScenarioError:
                 pass
-        raise bad
+        raise bad()
     if origin is Literal:
         if value in typing.get_args(tp):
             return value
-        raise bad
+        raise bad()
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
-            raise bad
+            raise bad()
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
@@ -1002,31 +1012,31 @@ def _convert(value: Any, tp: Any, key: str, *, none: str | None = None) -> Any:
             if "edges[" in key:  # the one fixed-length list a user writes by hand most
                 raise ScenarioError(f"scenario key '{key}' = {value!r}: an edge is a pair [i, j] of followers, "
                                     f"got {len(value)} numbers")
-            raise bad
+            raise bad()
         return tuple(_convert(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise bad
+            raise bad()
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
                 return int(value)
-            raise bad
+            raise bad()
         return value
     if tp is str:
         if not isinstance(value, str):
-            raise bad
+            raise bad()
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise bad
+            raise bad()
         return value
     if tp is Table:
         if not isinstance(value, Mapping):
-            raise bad
+            raise bad()
         return Table(value)
-    raise bad  # pragma: no cover - an annotation this converter does not know
+    raise bad()  # pragma: no cover - an annotation this converter does not know
 
 
 # -- range checks (types are already right here) -----------------------------------------
@@ -1058,7 +1068,7 @@ def _paper_values() -> dict[str, Any]:
     out = {}
     for section, values in _read_toml(PAPER_SCENARIO).items():
         cls = SECTIONS[section]
-        hints = typing.get_type_hints(cls)
+        hints = _hints(cls)
         words = {f.name: f.metadata.get("none") for f in fields(cls)}
         for name, value in values.items():
             out[f"{section}.{name}"] = _convert(value, hints[name], f"{section}.{name}", none=words[name])
