@@ -138,6 +138,63 @@ def test_nothing_moving_is_drawn_outside_the_moving_rectangle(run, spare):
         assert d[~outside].max() > 0  # something was drawn
 
 
+@pytest.fixture(scope="module")
+def clip(run):
+    """Ten frames a second of the 1 s run, and a tuned renderer fitted to them."""
+    s, traj, _ = run
+    states = frame_states(s, traj, frame_times(0.0, 1.0, fps=10, speed=1.0), links=graph_links(traj))
+    with SceneRenderer(s, links=graph_links(traj), width=W, height=H, fit=states) as r:
+        yield states, r
+
+
+def test_the_rectangle_fitted_to_a_clip(clip, renderers):
+    """A renderer told the clip's states draws only the part of the frame their arms, ghosts and
+    links reach: a rectangle inside the one any pose can reach, much smaller (measured: 0.58 of
+    its pixels, here and over the paper's 15 s), and the frames are the unfitted renderer's to
+    3 levels (the background's tiles are drawn through a smaller buffer: measured 1 level
+    there, 3 at most where an edge is anti-aliased) and the reference's within the tolerance.
+    Outside the fitted rectangle, frames drawn in full equal the baked background to the last
+    bit: whatever moves in the clip stays inside it (a rectangle fitted to the capsules'
+    centres, not their ends, fails this)."""
+    states, fitted = clip
+    tuned, reference = renderers
+    assert fitted.fitted and fitted.outside_frames == 0
+    (l, t, r, b), (L, T, R, B) = fitted.backdrop_rect, tuned.backdrop_rect
+    assert L <= l < r <= R and T <= t < b <= B
+    assert (r - l) * (b - t) < 0.65 * (R - L) * (B - T)
+    outside = np.ones((H, W), bool)
+    outside[t:b, l:r] = False
+    for state in states[::3]:
+        frame = fitted.render(state)
+        assert np.abs(frame.astype(int) - tuned.render(state)).max() <= 3, state.t
+        assert same_picture(frame, reference.render(state)), state.t
+    assert fitted.outside_frames == 0
+    with SceneRenderer(fitted.scenario, links=fitted.links, width=W, height=H, fit=states) as spare:
+        for state in states:  # a renderer of its own: whole frames change later ones (see spare)
+            full = spare.render_scene(state, backdrop=False)
+            assert np.abs(full.astype(int) - spare.backdrop)[outside].max() == 0, state.t
+
+
+def test_a_pose_outside_the_fitted_rectangle_is_drawn_whole(run, renderers):
+    """A renderer fitted to one frame draws other poses (the first joints at eight angles,
+    every link delivering) in full, as the background was baked, where they reach outside its
+    rectangle: the pictures are the reference's, not arms cut off at the rectangle's edge
+    (without that check: PSNR 34.6 dB, blocks off by 92 levels, measured)."""
+    s, traj, states = run
+    _, reference = renderers
+    with SceneRenderer(s, links=graph_links(traj), width=W, height=H, fit=[states[0]]) as fitted:
+        assert fitted.fitted
+        for k in range(8):
+            angles = np.zeros((s.network.n_agents, 2))
+            angles[:, 0] = 2 * np.pi * k / 8
+            state = dataclasses.replace(states[0], x=angles, x0=angles[0], links=np.ones_like(states[0].links))
+            assert same_picture(fitted.render(state), reference.render(state)), k
+        assert fitted.outside_frames >= 3  # measured: 5 of the 8
+        drawn = fitted.outside_frames
+        fitted.render(states[0])  # the pose it was fitted to: drawn in the rectangle
+        assert fitted.outside_frames == drawn
+
+
 def test_the_measure_sees_visible_changes(run, renderers):
     """The tolerance is not vacuous: each change a viewer would notice fails it."""
     tuned, _ = renderers
@@ -183,8 +240,9 @@ def test_the_video_is_the_same_every_time(tmp_path, run):
     size = {"width": 160, "height": 120}
     for name in ("a", "b"):
         write_video(s, traj, tmp_path / f"{name}.mp4", fps=10, t_end=1.0, progress=False, **size)
-    with SceneRenderer(s, links=graph_links(traj), **size) as r:
-        states = frame_states(s, traj, frame_times(0.0, 1.0, fps=10, speed=1.0), links=r.links)
+    states = frame_states(s, traj, frame_times(0.0, 1.0, fps=10, speed=1.0), links=graph_links(traj))
+    # fitted to the clip's states, as write_video's renderer is (test_the_rectangle_fitted_to_a_clip)
+    with SceneRenderer(s, links=graph_links(traj), fit=states, **size) as r:
         encode((r.render(st) for st in states), tmp_path / "c.mp4", fps=10, progress=False, overlap=False, **size)
     a, b, c = (decoded(tmp_path / f"{name}.mp4") for name in "abc")
     assert a.shape == (10, 120, 160, 3)

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import math
 import os
+import dataclasses
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -326,7 +328,8 @@ class SceneRenderer:
     tests' tolerance."""
 
     def __init__(self, scenario, *, links: list[tuple[int, int]], width: int = 640, height: int = 480,
-                 samples: int | None = None, camera: str = "front", reference: bool = False):
+                 samples: int | None = None, camera: str = "front", reference: bool = False,
+                 fit: Sequence[FrameState] | None = None):
         import mujoco
 
         check_size(width, height)
@@ -364,6 +367,17 @@ class SceneRenderer:
         self.cam_pos = self.data.cam_xpos[self.cam_id].copy()
         self.cam_mat = self.data.cam_xmat[self.cam_id].reshape(3, 3).copy()
         self.reference = reference
+        self.option = mujoco.MjvOption()
+        self.ghost_option = mujoco.MjvOption()
+        self.ghost_option.geomgroup[:] = 1
+        self.pert = mujoco.MjvPerturb()
+        self.camera = mujoco.MjvCamera()
+        self.camera.type, self.camera.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, self.cam_id
+        self.last_boxes: dict[str, tuple[int, int, int, int]] = {}
+        # called with a stage's name as each stage of a frame ends (fts_mj.media.profile); None: no marks
+        self.mark = None
+        # frames drawn whole because something in them reached outside the moving rectangle
+        self.outside_frames = 0
         # the planes made finite, with the pose an infinite one needs in the scene for the haze
         self.haze_planes: list[int] = []
         if not reference:  # before the GL context: MuJoCo builds its meshes from the model then
@@ -373,7 +387,7 @@ class SceneRenderer:
             # a sphere's stacks span 180 degrees, its slices 360: half as many for the same gap;
             # even, because each half sphere of a capsule takes half of them
             q.numstacks = int(min(max(4, 2 * math.ceil(q.numslices / 4)), q.numstacks))
-            self._place_backdrop()
+            self._place_backdrop(fit)
             # the off-screen buffer holds the moving rectangle only: llvmpipe clears, multisamples,
             # resolves and reads every pixel of it each frame (the view is the whole frame's)
             left, top, right, bottom = self.backdrop_rect
@@ -381,18 +395,12 @@ class SceneRenderer:
             self.renderer = open_renderer(m, right - left, bottom - top)
         else:
             self.renderer = open_renderer(m, width, height)
-        self.option = mujoco.MjvOption()
-        self.ghost_option = mujoco.MjvOption()
-        self.ghost_option.geomgroup[:] = 1
-        self.pert = mujoco.MjvPerturb()
-        self.last_boxes: dict[str, tuple[int, int, int, int]] = {}
-        # called with a stage's name as each stage of a frame ends (fts_mj.media.profile); None: no marks
-        self.mark = None
+        self.scene = self.renderer.scene  # where the frame's geoms go (see fitted_rect)
         if not reference:
             self._bake_backdrop()
 
     # ---- the baked background -----------------------------------------------------------------
-    def _place_backdrop(self) -> None:
+    def _place_backdrop(self, fit=None) -> None:
         """Where the backdrop goes (before the GL context: the texture's scale is a material's).
 
         Nothing in the background moves, and the camera is fixed: the sky, the haze and a floor
@@ -412,10 +420,15 @@ class SceneRenderer:
         # a finite plane with texuniform maps x [m] from its edge to texrepeat * x / 2 repeats:
         # one texel per pixel of the frame, the rectangle's corner on the texture's first texel
         m.mat_texrepeat[self.backdrop_mat] = 2.0 / (np.array([self.width, self.height]) * self.metres_per_px)
-        self.backdrop_rect = self.moving_rect()
         self.hidden_planes = [g for g in self.haze_planes if self._clear_of(g)]
         for g in self.hidden_planes:
             m.geom_group[g] = BAKED_GROUP
+        self.backdrop_rect = self.moving_rect()
+        self.fitted = False
+        if fit is not None and self._backdrop_unlit():
+            rect = self.fitted_rect(fit)
+            if rect is not None:
+                self.backdrop_rect, self.fitted = rect, True
 
     def _fattest(self) -> float:
         """[m] the largest radius of anything drawn around an arm: its round geoms (the ghost's
@@ -444,6 +457,92 @@ class SceneRenderer:
         depth = (pts - self.cam_pos) @ -self.cam_mat[:, 2]
         if (depth <= 0.01).any():
             return 0, 0, self.width, self.height
+        uv = self.project(pts)
+        lo = np.clip(np.floor(uv.min(axis=0)).astype(int) - MOVING_MARGIN_PX, 0, [self.width - 1, self.height - 1])
+        hi = np.clip(np.ceil(uv.max(axis=0)).astype(int) + MOVING_MARGIN_PX, lo + 1, [self.width, self.height])
+        return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+
+    def _backdrop_unlit(self) -> bool:
+        """Whether nothing of the background can show a moving thing's shadow or reflection:
+        every geom of the world body but the arms' mounts (group 1) is a plane the backdrop
+        stands in for (:data:`BAKED_GROUP`, not drawn). Only then may the moving rectangle be
+        fitted to the arms' poses (:meth:`fitted_rect`); a floor the arms stand on is drawn."""
+        m = self.model
+        static = np.nonzero((m.geom_bodyid == 0) & (m.geom_group != 1))[0]
+        return all(int(m.geom_group[g]) == BAKED_GROUP for g in static)
+
+    def fitted_rect(self, states: Sequence[FrameState]) -> tuple[int, int, int, int] | None:
+        """(left, top, right, bottom) [px]: the part of the frame the moving geoms of
+        ``states`` reach (:meth:`moving_box` of each frame's scene, built without drawing it),
+        or None when some frame cannot be bounded. For a clip known in advance: the arms of the
+        paper's run stay within a third of their reach (measured: 55 % of the pixels of
+        :meth:`moving_rect`), and llvmpipe's work per frame goes with the pixels drawn."""
+        import mujoco
+
+        states = list(states)
+        if not states:
+            return None
+        self.scene, boxes = mujoco.MjvScene(self.model, maxgeom=10000), []
+        # where the links lie does not depend on the state; how thick they are does: they are
+        # bounded once, every link delivering (the thickest), and each frame's arms and ghost
+        widest = dataclasses.replace(states[0], links=np.ones(len(self.links), bool), ages=None)
+        try:
+            for k, state in enumerate([widest, *states]):
+                self._build_scene(state, baked=True, network=k == 0)
+                boxes.append(self.moving_box())
+                if boxes[-1] is None:
+                    return None
+        finally:
+            del self.scene
+        b = np.array(boxes)
+        return int(b[:, 0].min()), int(b[:, 1].min()), int(b[:, 2].max()), int(b[:, 3].max())
+
+    def moving_box(self) -> tuple[int, int, int, int] | None:
+        """(left, top, right, bottom) [px, right and bottom exclusive] around every geom now in
+        the scene but the background's (static geoms outside group 1, which the backdrop holds):
+        each geom's bounding sphere (its type's, a mesh's ``geom_rbound``; a capsule's or a
+        cylinder's, two spheres of its radius at its ends) projected through the corners of its cube, widened by MOVING_MARGIN_PX for the anti-aliasing. None when a geom
+        cannot be bounded (a plane, a line...) or lies behind the camera."""
+        import mujoco
+
+        m, scn = self.model, self.scene
+        T = mujoco.mjtGeom
+        sphere, capsule, cylinder, ellipsoid, box, mesh = (int(t) for t in (
+            T.mjGEOM_SPHERE, T.mjGEOM_CAPSULE, T.mjGEOM_CYLINDER, T.mjGEOM_ELLIPSOID, T.mjGEOM_BOX, T.mjGEOM_MESH))
+        geom_obj = int(mujoco.mjtObj.mjOBJ_GEOM)
+        bodies, groups = m.geom_bodyid, m.geom_group
+        centres, radii = [], []
+        for g in scn.geoms[:scn.ngeom]:  # plain floats: numpy's scalars cost more than the geoms
+            gtype, objid = g.type, g.objid
+            own = g.objtype == geom_obj and objid >= 0
+            if own and bodies[objid] == 0 and groups[objid] != 1:
+                continue  # the background's: baked into the backdrop
+            size, pos = g.size.tolist(), g.pos.tolist()
+            if gtype == capsule or gtype == cylinder:  # two spheres of its radius at its ends hold it
+                mat = g.mat.tolist()
+                h = size[2]
+                for sign in (h, -h):
+                    centres.append([pos[0] + sign * mat[0][2], pos[1] + sign * mat[1][2], pos[2] + sign * mat[2][2]])
+                    radii.append(size[0])
+                continue
+            if gtype == sphere:
+                r = size[0]
+            elif gtype == ellipsoid:
+                r = max(size)
+            elif gtype == box:
+                r = math.sqrt(size[0] ** 2 + size[1] ** 2 + size[2] ** 2)
+            elif gtype == mesh and own:
+                r = float(m.geom_rbound[objid])
+            else:
+                return None
+            centres.append(pos)
+            radii.append(r)
+        if not centres:
+            return 0, 0, 1, 1
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+        pts = (np.array(centres)[:, None, :] + np.array(radii)[:, None, None] * corners).reshape(-1, 3)
+        if ((pts - self.cam_pos) @ -self.cam_mat[:, 2] <= 0.01).any():
+            return None
         uv = self.project(pts)
         lo = np.clip(np.floor(uv.min(axis=0)).astype(int) - MOVING_MARGIN_PX, 0, [self.width - 1, self.height - 1])
         hi = np.clip(np.ceil(uv.max(axis=0)).astype(int) + MOVING_MARGIN_PX, lo + 1, [self.width, self.height])
@@ -644,7 +743,7 @@ class SceneRenderer:
     def _add_geom(self, gtype, rgba, *, size=(0, 0, 0), pos=(0, 0, 0), connect=None, width=0.0):
         import mujoco
 
-        scn = self.renderer.scene
+        scn = self.scene
         if scn.ngeom >= scn.maxgeom:
             raise RenderError(f"the render scene is full ({scn.maxgeom} geoms)")
         g = scn.geoms[scn.ngeom]
@@ -661,7 +760,7 @@ class SceneRenderer:
         for i in range(self.n_agents):
             self.ghost.qpos[self.qpos_adr[i]] = x0
         mujoco.mj_forward(self.model, self.ghost)
-        scn = self.renderer.scene
+        scn = self.scene
         first = scn.ngeom
         mujoco.mjv_addGeoms(self.model, self.ghost, self.ghost_option, self.pert,
                             mujoco.mjtCatBit.mjCAT_DYNAMIC, scn)
@@ -731,14 +830,37 @@ class SceneRenderer:
         x = np.asarray(state.x, dtype=float)
         if x.shape != (self.n_agents, self.dof):
             raise RenderError(f"a frame needs joint angles of shape ({self.n_agents}, {self.dof}), got {x.shape}")
+        baked = backdrop and not self.reference
+        layers = {"arms": arms, "ghost": ghost, "network": network, "ghost_rgba": ghost_rgba}
+        self._build_scene(state, baked=baked, **layers)
+        if baked:
+            box, (left, top, right, bottom) = self.moving_box(), self.backdrop_rect
+            if box is None or box[0] < left or box[1] < top or box[2] > right or box[3] > bottom:
+                # something reaches outside the rectangle drawn (a pose the rectangle was not
+                # fitted to): this frame is drawn whole, as the background was
+                self.outside_frames += 1
+                baked = False
+                self._build_scene(state, baked=False, **layers)
+        if baked:  # last of the opaque geoms: the depth test has already rejected what is in front of it
+            self._add_backdrop()
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0 if baked else 1
+        if self.mark:
+            self.mark("scene")
+        return self._draw(baked)
+
+    def _build_scene(self, state: FrameState, *, baked: bool, arms: bool = True, ghost: bool = True,
+                     network: bool = True, ghost_rgba=GHOST_RGBA) -> None:
+        """``self.scene``: the geoms of ``state`` (the backdrop not yet added), the background's
+        planes left out when ``baked`` (the backdrop stands in for them)."""
+        import mujoco
+
         for i in range(self.n_agents):
-            self.data.qpos[self.qpos_adr[i]] = x[i]
+            self.data.qpos[self.qpos_adr[i]] = state.x[i]
         mujoco.mj_forward(self.model, self.data)
         self.option.geomgroup[1] = 1 if arms else 0  # group 1: the arms' links and mounts
-        baked = backdrop and not self.reference
         self.option.geomgroup[BAKED_GROUP] = 0 if baked else 1
-        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0 if baked else 1
-        self.renderer.update_scene(self.data, camera=self.cam_id, scene_option=self.option)
+        mujoco.mjv_updateScene(self.model, self.data, self.option, None, self.camera,
+                               int(mujoco.mjtCatBit.mjCAT_ALL), self.scene)
         if not baked:
             self._add_haze_planes()
         if ghost:
@@ -747,11 +869,6 @@ class SceneRenderer:
             self._add_network(np.asarray(state.links, dtype=bool), state.ages)
         if arms and state.saturated is not None:
             self._add_saturation(np.asarray(state.saturated, dtype=bool))
-        if baked:  # last of the opaque geoms: the depth test has already rejected what is in front of it
-            self._add_backdrop()
-        if self.mark:
-            self.mark("scene")
-        return self._draw(baked)
 
     def _draw(self, baked: bool = False) -> np.ndarray:
         """``Renderer.render()``, but waiting for the rasteriser without holding the GIL.

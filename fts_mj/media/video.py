@@ -132,12 +132,13 @@ def frame_states(scenario, traj, times, *, links) -> list[FrameState]:
 _worker: SceneRenderer | None = None
 
 
-def _init_worker(scenario, links, width, height, samples, reference=False):
+def _init_worker(scenario, links, width, height, samples, reference=False, fit=None):
     global _worker
     # one rasteriser thread per process: the processes are the parallelism (Mesa's llvmpipe
     # would otherwise start one thread per core in each of them)
     os.environ.setdefault("LP_NUM_THREADS", "1")
-    _worker = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples, reference=reference)
+    _worker = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples, reference=reference,
+                            fit=fit)
 
 
 def _render_in_worker(state):
@@ -171,7 +172,8 @@ def _frames(scenario, links, states, width, height, samples, workers, renderer=N
         # end them) whose finalizer could hang the exit: held back until pool is assigned
         with deferred():
             pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker,
-                                                initargs=(scenario, links, width, height, samples, reference))
+                                                initargs=(scenario, links, width, height, samples, reference,
+                                                          states))
         yield from pool.imap(_render_in_worker, states, chunksize=4)
     finally:
         if pool is not None:
@@ -376,10 +378,11 @@ def write_video(scenario, traj, out, *, fps: float = 30, width: int = 1280, heig
     workers = capped_workers(workers, len(times))
     wall = time.perf_counter()
     links = graph_links(traj)
+    states = frame_states(scenario, traj, times, links=links)
+    # the renderer draws only the part of the frame these states' arms reach (fit)
     renderer = SceneRenderer(scenario, links=links, width=width, height=height, samples=samples,
-                             reference=reference) if workers <= 1 else None
+                             reference=reference, fit=states) if workers <= 1 else None
     try:
-        states = frame_states(scenario, traj, times, links=links)
         # one process: the GL work here, the HUD and the hand-over to ffmpeg in the feed thread
         split = renderer is not None and not reference
         finish = (lambda item: _with_hud(renderer, *item)) if split else None
@@ -402,8 +405,9 @@ def snapshot(scenario, traj, t: float, out, *, width: int = 1280, height: int = 
     lo, hi = run_span(traj)
     if not lo <= t <= hi:  # t = hi shows the last logged state, as a video's last frame does
         raise RenderError(f"--t {t:g} is outside the run [{lo:g}, {hi:g}] s")
-    with SceneRenderer(scenario, links=graph_links(traj), width=width, height=height, samples=samples) as r:
-        state = frame_states(scenario, traj, [t], links=r.links)[0]
+    links = graph_links(traj)
+    state = frame_states(scenario, traj, [t], links=links)[0]
+    with SceneRenderer(scenario, links=links, width=width, height=height, samples=samples, fit=[state]) as r:
         frame = r.render(state)
     with atomic_path(out) as tmp:
         iio.imwrite(tmp, frame, extension=".png")
