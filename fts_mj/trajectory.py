@@ -229,14 +229,29 @@ class Trajectory:
     @property
     def position_error(self) -> np.ndarray:
         """(steps,) max over agents and joints of |x_i - x0| [rad]."""
-        return np.abs(self.x - self.x0[:, None, :]).max(axis=(1, 2))
+        return self.position_error_from(0)
 
     @property
     def velocity_error(self) -> np.ndarray:
         """(steps,) max over agents and joints of |ẋ_i - ẋ0| [rad/s]."""
-        return np.abs(self.xd - self.xd0[:, None, :]).max(axis=(1, 2))
+        return self.velocity_error_from(0)
 
     @property
     def estimator_error(self) -> np.ndarray:
         """(steps,) max over agents and joints of |v̂_i - ẋ0| [rad/s]."""
-        return np.abs(self.vhat - self.xd0[:, None, :]).max(axis=(1, 2))
+        return _largest_gap(self.vhat, self.xd0)
+
+    def position_error_from(self, row: int) -> np.ndarray:
+        """(steps - row,) :attr:`position_error` of the rows from ``row`` on (a run's tail
+        without the whole run's)."""
+        return _largest_gap(self.x[row:], self.x0[row:])
+
+    def velocity_error_from(self, row: int) -> np.ndarray:
+        """(steps - row,) :attr:`velocity_error` of the rows from ``row`` on."""
+        return _largest_gap(self.xd[row:], self.xd0[row:])
+
+
+def _largest_gap(a: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """(steps,) max over agents and joints of |a - ref| for a (steps, N, dof), ref (steps, dof).
+    One reduction over each row's N x dof values: numpy reduces two axes at once slower."""
+    return np.abs(a - ref[:, None, :]).reshape(len(a), a.shape[1] * a.shape[2]).max(axis=1)

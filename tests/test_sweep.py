@@ -149,3 +149,66 @@ def test_a_far_off_bound_does_not_squash_the_measured_settling_times(tmp_path):
     assert lo == pytest.approx(5.2 / 1.6) and hi == pytest.approx(1.6 * 15.0)
     labels = [line.get_label() for line in ax.get_lines()]
     assert "bound (26), scenario's l1, l2 (off the axis, up to 1565 s)" in labels
+
+
+def test_the_tail_figures_are_the_whole_runs_over_its_last_seconds(short):
+    """run_one's tail figures, computed on the tail's rows alone, are the whole run's error and
+    torque arrays taken over the rows of its last ``tail`` seconds, to the last bit."""
+    import numpy as np
+
+    from fts_mj.api import simulate
+    from fts_mj.studies.sweep import run_one
+
+    traj = simulate(short).trajectory
+    for tail in (0.25, 0.5):
+        rec = run_one(short.to_toml(), tail)
+        win = traj.t >= traj.t[-1] - tail
+        assert 0 < win.sum() < len(traj)
+        m = rec["metrics"]
+        assert m["tail_position_error"] == float(traj.position_error[win].max())
+        assert m["tail_velocity_error"] == float(traj.velocity_error[win].max())
+        assert m["tail_max_abs_torque"] == float(np.abs(traj.tau[win]).max())
+    first = len(traj) // 3
+    assert np.array_equal(traj.position_error_from(first), traj.position_error[first:])
+    assert np.array_equal(traj.velocity_error_from(first), traj.velocity_error[first:])
+    assert np.array_equal(traj.position_error, np.abs(traj.x - traj.x0[:, None, :]).max(axis=(1, 2)))
+
+
+class _Inline:
+    """A backend that runs each submitted run at once in this process and notes how many of
+    its futures were unfinished business of the sweep (submitted, not yet collected)."""
+
+    attributes = False
+
+    def __init__(self, workers):
+        self.workers, self.outstanding, self.most = workers, set(), 0
+
+    def submit(self, fn, *args):
+        from concurrent.futures import Future
+
+        fut = Future()
+        fut.set_result(fn(*args))
+        self.outstanding.add(fut)
+        self.most = max(self.most, len(self.outstanding))
+        return fut
+
+    def wait_any(self, futures):
+        done = {next(iter(futures))}  # one at a time: the sweep refills before the next
+        self.outstanding -= done
+        return done
+
+    def lost(self, fut):
+        return None
+
+
+def test_a_sweep_keeps_a_run_queued_behind_each_running_one(short, tmp_path):
+    """A worker that finishes a run finds its next one waiting: the sweep hands the pool two
+    runs per worker (QUEUED_PER_WORKER), not one, so no worker waits for this process to write
+    a record and send the next run."""
+    from fts_mj.studies.sweep import QUEUED_PER_WORKER
+
+    specs = plan(short, [parse_vary("gains.k1=6,7,8,9,10,11")])
+    backend = _Inline(2)
+    res = run_sweep(specs, tmp_path / "s", backend=backend, progress=False, tail=0.1)
+    assert res.computed == 6
+    assert QUEUED_PER_WORKER == 2 and backend.most == 4

@@ -211,12 +211,13 @@ def scenario_key(toml: str) -> str:
     return _key_and_inputs(toml)[0]
 
 
-def _key_and_inputs(toml: str) -> tuple[str, dict[str, str]]:
+def _key_and_inputs(toml: str, data: dict | None = None) -> tuple[str, dict[str, str]]:
+    """The run key of ``toml`` and the external files it covers; ``data``: the TOML already parsed."""
     from fts_mj.scenario import tomllib
     from fts_mj.studies.inputs import external_inputs
 
     try:
-        inputs = external_inputs(tomllib.loads(toml))
+        inputs = external_inputs(tomllib.loads(toml) if data is None else data)
     except tomllib.TOMLDecodeError:  # not a scenario: keyed on its text, refused when it runs
         inputs = {}
     text = toml + "".join(f"\n# input {path} sha256 {digest}" for path, digest in inputs.items())
@@ -308,13 +309,17 @@ def run_one(toml: str, tail: float, keep: bool = False) -> dict:
     from fts_mj.model.scene import keep_scenes
 
     keep_scenes()  # a worker composes and compiles each distinct scene once (theory: analyse keeps its reports)
-    key, inputs = _key_and_inputs(toml)
+    try:
+        data = tomllib.loads(toml)
+    except tomllib.TOMLDecodeError:
+        data = None  # keyed on its text; refused below, with the parser's message
+    key, inputs = _key_and_inputs(toml, data)
     # what the key covers besides the scenario and the package, and what it does not
     record: dict[str, Any] = {"key": key, "tail_s": tail, "error": None, "code": code_fingerprint(),
                               "inputs": inputs, "inputs_not_covered": NOT_COVERED}
     metrics: dict[str, Any] = {}
     scenario = traj = None
-    data = tomllib.loads(toml)
+    data = tomllib.loads(toml) if data is None else data
     record["seed"] = data.get("sim", {}).get("seed")
     caught: list = []
     try:
@@ -337,10 +342,10 @@ def run_one(toml: str, tail: float, keep: bool = False) -> dict:
         record["error"] = f"the run's code called sys.exit({exc.code!r}); the run did not finish"
     if traj is not None and len(traj) and record["error"] is None:
         # residual chattering: the largest errors and torque over the last ``tail`` seconds
-        win = traj.t >= traj.t[-1] - tail
-        metrics["tail_position_error"] = float(traj.position_error[win].max())
-        metrics["tail_velocity_error"] = float(traj.velocity_error[win].max())
-        metrics["tail_max_abs_torque"] = float(np.abs(traj.tau[win]).max())
+        first = int(np.searchsorted(traj.t, traj.t[-1] - tail, side="left"))  # rows with t >= t_end - tail
+        metrics["tail_position_error"] = float(traj.position_error_from(first).max())
+        metrics["tail_velocity_error"] = float(traj.velocity_error_from(first).max())
+        metrics["tail_max_abs_torque"] = float(np.abs(traj.tau[first:]).max())
         metrics["rms_torque"] = float(np.sqrt(np.mean(traj.tau ** 2)))  # effort over the run, joints and arms
     try:
         if scenario is not None:
@@ -582,6 +587,9 @@ def counted_notes(records: dict[str, dict], notes_of, total: int) -> list[str]:
     return [f"{first[k]} (in {len(runs[k])} of {total} runs)" for k in sorted(first, key=first.get)]
 
 
+QUEUED_PER_WORKER = 2  # runs handed to the pool per worker at once: the one it runs and the next
+
+
 def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = None, tail: float = 3.0,
               progress: bool = True, backend=None, keep=frozenset(), verbose: bool = False) -> SweepResult:
     """Compute the runs of ``specs`` not already in ``out/runs``; write results and plots.
@@ -645,10 +653,13 @@ def run_sweep(specs: list[RunSpec], out, *, dask=None, workers: int | None = Non
                 if suspects and not in_flight:
                     spec = suspects.pop(0)
                     in_flight[backend.submit(run_one, spec.toml, tail, spec.key in keep)] = spec
-                while not suspects and pending and len(in_flight) < backend.workers:
+                # a run queued behind each running one: a worker that finishes starts its next
+                # run at once, not after this process has written the record and sent another
+                while not suspects and pending and len(in_flight) < QUEUED_PER_WORKER * backend.workers:
                     spec = pending.pop(0)
                     in_flight[backend.submit(run_one, spec.toml, tail, spec.key in keep)] = spec
-                bar.set_postfix_str(f"running {len(in_flight)}, left {len(pending) + len(suspects)}")
+                running = min(len(in_flight), backend.workers)
+                bar.set_postfix_str(f"running {running}, left {len(pending) + len(suspects) + len(in_flight) - running}")
                 alone = len(in_flight) == 1
                 dead = []
 
