@@ -315,6 +315,14 @@ def slices_for(radius_px: float, most: int) -> int:
     return int(min(max(n, MIN_SLICES), most))
 
 
+def _pose_key(state: FrameState) -> tuple:
+    """What of a state decides where its geoms are: the arms', the leader's and the saturation
+    markers' poses (the links lie where they lie; their state only changes their colour and
+    a width at most the delivering one's, which :meth:`SceneRenderer.fitted_rect` bounds)."""
+    sat = None if state.saturated is None else np.asarray(state.saturated, bool).tobytes()
+    return np.asarray(state.x, float).tobytes(), np.asarray(state.x0, float).tobytes(), sat
+
+
 class SceneRenderer:
     """Renders :class:`FrameState` s of one scenario at one size; reuse it for every frame.
 
@@ -424,7 +432,7 @@ class SceneRenderer:
         for g in self.hidden_planes:
             m.geom_group[g] = BAKED_GROUP
         self.backdrop_rect = self.moving_rect()
-        self.fitted = False
+        self.fitted, self.fitted_poses = False, set()
         if fit is not None and self._backdrop_unlit():
             rect = self.fitted_rect(fit)
             if rect is not None:
@@ -494,6 +502,7 @@ class SceneRenderer:
                     return None
         finally:
             del self.scene
+        self.fitted_poses = {_pose_key(s) for s in states}  # frames of these poses need no check
         b = np.array(boxes)
         return int(b[:, 0].min()), int(b[:, 1].min()), int(b[:, 2].max()), int(b[:, 3].max())
 
@@ -833,7 +842,7 @@ class SceneRenderer:
         baked = backdrop and not self.reference
         layers = {"arms": arms, "ghost": ghost, "network": network, "ghost_rgba": ghost_rgba}
         self._build_scene(state, baked=baked, **layers)
-        if baked:
+        if baked and self.fitted and _pose_key(state) not in self.fitted_poses:
             box, (left, top, right, bottom) = self.moving_box(), self.backdrop_rect
             if box is None or box[0] < left or box[1] < top or box[2] > right or box[3] > bottom:
                 # something reaches outside the rectangle drawn (a pose the rectangle was not
