@@ -50,7 +50,7 @@ def profile_frames(scenario, traj, *, width: int = 640, height: int = 480, frame
     spent = dict.fromkeys(STAGES, 0.0)
     clock = time.thread_time
     with SceneRenderer(scenario, links=graph_links(traj), width=width, height=height, samples=samples,
-                       reference=reference) as r:
+                       reference=reference, fit=states) as r:  # fitted to its frames, as a video's is
         for s in states[:2]:  # the first frames compile llvmpipe's shaders
             r.render(s)
         last = [clock()]

@@ -27,7 +27,11 @@ from fts_mj.atomic import atomic_path
 from fts_mj.media.render import FrameState, RenderError, SceneRenderer, check_size, graph_links
 
 CRF = 23  # x264 constant rate factor: its default quality; flat shaded scenes compress well
-PRESET = "veryfast"  # x264 speed/size trade-off: encoding must not be the bottleneck on 2 cores
+# x264 speed/size trade-off: encoding shares the 2 cores with rendering. superfast against
+# veryfast on 150 frames of the paper's video at 640x480: 6.4 vs 8.3 ms of CPU a frame, the
+# decoded frames as close to the rendered ones or closer (PSNR 37.3 vs 35.9 dB, worst 8x8 block
+# 46.6 vs 50.7 levels), the file 2.6 times larger (262 vs 102 kB: flat shading compresses well)
+PRESET = "superfast"
 
 
 @dataclass(frozen=True)
