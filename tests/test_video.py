@@ -353,3 +353,24 @@ def test_a_row_of_jacos_is_framed_large_with_its_links_apart_and_the_leader_abov
                 if other != ab:
                     dense = np.concatenate([np.linspace(p0, p1, 20) for p0, p1 in zip(q[:-1], q[1:])])
                     assert np.linalg.norm(dense - middle, axis=1).min() > 10.0, (ab, other)
+
+
+def test_a_label_is_its_box_then_its_text():
+    """draw_label's one pass gives the pixels of the box blended, then the text blended on
+    it (fill_rect, draw_text), to the last bit, on a random frame, clipped at every edge."""
+    from fts_mj.media.overlay import atlas, draw_text, fill_rect
+
+    g = atlas(14)
+    rng = np.random.default_rng(0)
+    base = rng.integers(0, 256, (60, 90, 3), dtype=np.uint8)
+    for x, y in ((5, 7), (-6, -4), (60, 45), (-200, 0)):
+        for opacity in (0.45, 1.0):
+            one, two = base.copy(), base.copy()
+            box = draw_label(one, "arm 3: 1.2e-03", x, y, g, color=(20, 60, 150), background=(255, 255, 255),
+                             opacity=opacity, pad=3)
+            w, h = g.advance * 14, g.height
+            fill_rect(two, x, y, w + 6, h + 6, (255, 255, 255), opacity)
+            draw_text(two, "arm 3: 1.2e-03", x + 3, y + 3, g, (20, 60, 150))
+            assert box == (x, y, w + 6, h + 6)
+            assert np.array_equal(one, two), (x, y, opacity)
+            assert not np.array_equal(one, base) or x < -100

@@ -87,8 +87,19 @@ def draw_text(frame: np.ndarray, text: str, x: int, y: int, glyphs: GlyphAtlas, 
 
 def draw_label(frame: np.ndarray, text: str, x: int, y: int, glyphs: GlyphAtlas, *, color=(255, 255, 255),
                background=(0, 0, 0), opacity: float = 0.6, pad: int = 4) -> tuple[int, int, int, int]:
-    """Text on a filled box; return the box (x, y, w, h)."""
+    """Text on a filled box; return the box (x, y, w, h). The pixels of :func:`fill_rect` of
+    the box, then :func:`draw_text` of the text (each blend rounded to whole levels), in one
+    pass over the box: every label of every frame's HUD comes here."""
     w, h = text_size(text, glyphs)
-    fill_rect(frame, x, y, w + 2 * pad, h + 2 * pad, background, opacity)
-    draw_text(frame, text, x + pad, y + pad, glyphs, color)
-    return x, y, w + 2 * pad, h + 2 * pad
+    bw, bh = w + 2 * pad, h + 2 * pad
+    fh, fw = frame.shape[:2]
+    x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + bw, fw), min(y + bh, fh)
+    if x1 > x0 and y1 > y0:
+        region = frame[y0:y1, x0:x1].astype(np.float32)
+        region += np.float32(opacity) * (np.asarray(background, dtype=np.float32) - region)
+        np.rint(region, out=region)  # the box's blend, rounded as fill_rect's result is
+        alpha = np.zeros((bh, bw), dtype=np.float32)
+        alpha[pad:pad + h, pad:pad + w] = glyphs.mask(text)
+        region += alpha[y0 - y:y1 - y, x0 - x:x1 - x, None] * (np.asarray(color, dtype=np.float32) - region)
+        frame[y0:y1, x0:x1] = np.rint(region).astype(np.uint8)
+    return x, y, bw, bh
