@@ -195,6 +195,23 @@ def test_a_pose_outside_the_fitted_rectangle_is_drawn_whole(run, renderers):
         assert fitted.outside_frames == drawn
 
 
+def test_the_geoms_a_frame_adds_are_never_taken_for_the_models(run):
+    """mjv_initGeom keeps a slot's object type and id: a link or the leader marker written over
+    a slot that held the floor (a geom of the background) would be left out of the moving
+    geoms' bound, and the rectangle would cut it off. The renderer marks its own geoms as
+    decor: the bound holds the leader marker whatever the slots held before."""
+    import mujoco
+
+    s, traj, states = run
+    with SceneRenderer(s, links=graph_links(traj), width=W, height=H, fit=[states[0]]) as r:
+        for g in r.scene.geoms[:100]:
+            g.objtype, g.objid = int(mujoco.mjtObj.mjOBJ_GEOM), 0  # the floor: the backdrop holds it
+        r._build_scene(states[0], baked=True)
+        left, top, right, bottom = r.moving_box()
+        u, v = r.project(r.leader_pos)[0]
+        assert left < u < right and top < v < bottom
+
+
 def test_the_measure_sees_visible_changes(run, renderers):
     """The tolerance is not vacuous: each change a viewer would notice fails it."""
     tuned, _ = renderers

@@ -758,6 +758,9 @@ class SceneRenderer:
         g = scn.geoms[scn.ngeom]
         mujoco.mjv_initGeom(g, gtype, np.asarray(size, float), np.asarray(pos, float),
                             np.eye(3).ravel(), np.asarray(rgba, np.float32))
+        # mjv_initGeom leaves these as the slot had them (a model geom of an earlier scene, or
+        # uninitialised memory): moving_box reads them to tell the background's geoms apart
+        g.objtype, g.objid, g.category = int(mujoco.mjtObj.mjOBJ_UNKNOWN), -1, int(mujoco.mjtCatBit.mjCAT_DECOR)
         if connect is not None:
             mujoco.mjv_connector(g, gtype, width, np.asarray(connect[0], float), np.asarray(connect[1], float))
         scn.ngeom += 1
