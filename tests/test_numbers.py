@@ -207,7 +207,9 @@ def test_the_bench_table_leaves_out_missing_rows_and_lists_new_figures(bench):
     assert "Jaco" not in text and "peak memory" not in text
     assert "| `render.frames_per_s.hd` | 12.3 |  |" in text and "| `envs_steps_per_s` | 9.88e4 |  |" in text
     assert "text is not a figure" not in text
-    assert len(text.splitlines()) == len(full.splitlines()) - 3 + 3  # two Jaco rows and memory out, three figures in
+    jaco_rows = sum("Jaco" in row for row in full.splitlines())
+    assert jaco_rows >= 2
+    assert len(text.splitlines()) == len(full.splitlines()) - jaco_rows - 1 + 3  # the Jaco rows and memory out, three figures in
     profile = N.SPANS["bench_profile"].make(N.Ctx(bench=lacking)).splitlines()
     assert len(profile) == 2 + 2 and not any("Jaco" in row for row in profile)  # the paper's scene and the ring
 

@@ -234,8 +234,11 @@ WRITING_CALLS = {"write_text", "write_bytes", "savez", "savez_compressed", "save
                  "write_frames", "replace", "rename", "move", "copy", "copyfile", "copy2", "tofile",
                  "export_with_assets", "fdopen", "mkstemp"}
 # the writer itself; run folders moving the old set aside (never over a file) and the manifest;
-# Pinocchio's private temporary file (mkstemp: created exclusively, it replaces nothing)
-ALLOWED = {("atomic.py", None), ("runfolder.py", "publish"), ("model/oracle.py", "load_pinocchio")}
+# Pinocchio's private temporary file (mkstemp: created exclusively, it replaces nothing); the npz
+# writer, which opens members of the archive in the file its one caller (Trajectory.save) opened
+# inside ``with atomic_path(...)``
+ALLOWED = {("atomic.py", None), ("runfolder.py", "publish"), ("model/oracle.py", "load_pinocchio"),
+           ("trajectory.py", "write_npz")}
 
 
 def _writes_outside_the_writer(path: Path) -> list[str]:
