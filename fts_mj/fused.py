@@ -41,7 +41,7 @@ import numpy as np
 from numba import njit
 
 from fts_mj.control.compiled import _IMPLICIT, threaded, tick
-from fts_mj.model.native import as_ptr, dynamics_terms, mj_step1, mj_step2
+from fts_mj.model.native import as_ptr, dynamics_terms, dynamics_terms_posed, mj_step1, mj_step2
 from fts_mj.model.plant import printed_gravity
 from fts_mj.model.sensors import SensorModel, SensorState, sense
 from fts_mj.network.delivery import ages, deliver
@@ -197,7 +197,13 @@ class Nominal(NamedTuple):
     """The nominal dynamics source (``controller.model = "nominal"``): a second MjData of the
     unperturbed arms, its addresses ``m``, ``d`` (0 when the run has none), the views the stage
     writes the law's state into (``qpos``, ``qvel``) and reads M's h from (``bias``,
-    ``passive``, ``subtract_passive``), and the arms' indices in it ``qidx``, ``didx`` (N, dof)."""
+    ``passive``, ``subtract_passive``), and the arms' indices in it ``qidx``, ``didx`` (N, dof).
+    With ``posed`` (the law reads the plant's own state, and the two models' poses agree:
+    :meth:`~fts_mj.model.plant.NominalModel.pose_map`), the body and joint poses are copied from
+    the plant's MjData, which ``mj_step1`` has just posed at that state, instead of computed
+    again: ``pose_from``/``pose_to`` the plant's and the copy's (``xpos``, ``xquat``, ``xmat``,
+    ``xipos``, ``ximat``) per body and (``xanchor``, ``xaxis``) per joint, ``bmap``/``jmap`` the
+    plant's body and joint of each of the copy's."""
 
     m: int
     d: int
@@ -208,6 +214,11 @@ class Nominal(NamedTuple):
     subtract_passive: bool
     qidx: np.ndarray
     didx: np.ndarray
+    posed: bool
+    pose_from: tuple
+    pose_to: tuple
+    bmap: np.ndarray
+    jmap: np.ndarray
 
 
 @njit(cache=True)
@@ -235,7 +246,16 @@ def dynamics(true, lsrc, plant_h, nom, nominal, sensed):
         for c in range(dof):
             nom.qpos[nom.qidx[i, c]] = lx[i * dof + c]
             nom.qvel[nom.didx[i, c]] = lv[i * dof + c]
-    dynamics_terms(nom.m, nom.d, nom.bias)
+    if nom.posed:  # the plant's poses at this very state: the same numbers mj_kinematics would give
+        for q in range(7):
+            src, dst = nom.pose_from[q], nom.pose_to[q]
+            at = nom.bmap if q < 5 else nom.jmap
+            for b in range(at.shape[0]):
+                for c in range(dst.shape[1]):
+                    dst[b, c] = src[at[b], c]
+        dynamics_terms_posed(nom.m, nom.d, nom.bias, nom.subtract_passive)
+    else:
+        dynamics_terms(nom.m, nom.d, nom.bias, nom.subtract_passive)
     for i in range(n):
         for c in range(dof):
             a = nom.didx[i, c]
@@ -543,7 +563,8 @@ def chunk_for(stages: frozenset = frozenset(), law=None, *, threaded: bool = Fal
             kernel = _specialize(compiled.tick, name("tick"), inline=True, **solver)
             stage = _specialize(law_tick, name("law_tick"), inline=True, tick=kernel)
         log = inner(law_log)
-    dyn = inner(dynamics, **({} if on("nominal") else off(dynamics_terms))) if on("dynamics") else _absent(dynamics)
+    dyn = inner(dynamics, **({} if on("nominal") else off(dynamics_terms, dynamics_terms_posed))) \
+        if on("dynamics") else _absent(dynamics)
     disp = _specialize(
         _chunk, name("_chunk"), error_model=em,
         law_tick=stage, law_log=log,
@@ -605,16 +626,24 @@ class FusedLoop:
         n, dof = self.src[4].shape
         no = np.zeros(1)
         nidx = np.zeros((n, dof), dtype=np.int64)
-        self.nom_views = dict(qpos=no, qvel=no, bias=no, passive=no, subtract_passive=False, qidx=nidx, didx=nidx)
+        none = np.zeros((1, 1))
+        self.nom_views = dict(qpos=no, qvel=no, bias=no, passive=no, subtract_passive=False, qidx=nidx, didx=nidx,
+                              posed=False, pose_from=(none,) * 7, pose_to=(none,) * 7,
+                              bmap=np.zeros(0, dtype=np.int64), jmap=np.zeros(0, dtype=np.int64))
         self.nominal = model
         Mv, Midx = d.M, self.src[6]
         if model is not None:  # a second MjData: the law's M, h are the nominal arms' at the law's state
             c = model.copy
             nd = c.data
-            self.nom_views = dict(qpos=nd.qpos, qvel=nd.qvel, bias=nd.qfrc_bias, passive=nd.qfrc_passive,
+            self.nom_views.update(qpos=nd.qpos, qvel=nd.qvel, bias=nd.qfrc_bias, passive=nd.qfrc_passive,
                                   subtract_passive=bool(c._passive),
                                   qidx=np.ascontiguousarray(c.scene.qpos_adr, dtype=np.int64),
                                   didx=np.ascontiguousarray(c.scene.dof_adr, dtype=np.int64))
+            maps = model.pose_map(plant) if sensors is None else None  # measured states: poses of their own
+            if maps is not None:
+                poses = ("xpos", "xquat", "xmat", "xipos", "ximat", "xanchor", "xaxis")
+                self.nom_views.update(posed=True, pose_from=tuple(getattr(d, f) for f in poses),
+                                      pose_to=tuple(getattr(nd, f) for f in poses), bmap=maps[0], jmap=maps[1])
             Mv, Midx = nd.M, np.ascontiguousarray(c.scene.M_index, dtype=np.int64)
         st_ = sensors.state if sensors is not None else SensorState(
             np.zeros(n * dof), np.zeros(n * dof), np.zeros((n, dof)), np.zeros((n, dof)), np.zeros(1, dtype=np.int64))

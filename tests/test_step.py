@@ -197,6 +197,66 @@ def test_dynamics_terms_are_bitwise_mj_step1s(name):
         for d in (a, b):
             d.qpos[:], d.qvel[:] = q, v
         mujoco.mj_step1(m, a)
-        dynamics_terms(*addresses(m, b), b.qfrc_bias)
+        dynamics_terms(*addresses(m, b), b.qfrc_bias, True)
         for f in ("M", "qfrc_bias", "qfrc_passive"):
             np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+
+
+@pytest.mark.parametrize("name", ["paper", "jaco"])
+def test_nominal_poses_copied_from_the_plant_are_its_own_kinematics(name):
+    """The nominal copy's body and joint poses, copied from the plant through pose_map after the
+    plant's mj_step1, equal the copy's own mj_kinematics at that state bit for bit (payload,
+    mass scale: the plant has extra bodies), and then dynamics_terms_posed gives dynamics_terms's
+    M and qfrc_bias exactly. A copy whose frames differ, or a fluid, gets no map (poses computed)."""
+    import mujoco
+
+    from fts_mj.model.native import addresses, dynamics_terms, dynamics_terms_posed
+    from fts_mj.simulation import setup
+
+    sc = fts_mj.load_scenario(name).replace({"controller.model": "nominal", "plant.payload": 0.4,
+                                             "plant.mass_scale": 1.2})
+    st = setup(sc)
+    plant, nom = st.plant, st.model.copy
+    bmap, jmap = st.model.pose_map(plant)
+    assert plant.model.nbody > nom.model.nbody  # the payload bodies
+    m, a = nom.model, nom.data
+    b = mujoco.MjData(m)
+    rng = np.random.default_rng(7)
+    poses = ("xpos", "xquat", "xmat", "xipos", "ximat", "xanchor", "xaxis")
+    for _ in range(10):
+        q = rng.normal(size=plant._qpos.shape)
+        v = rng.normal(size=plant._qpos.shape)
+        plant.data.qpos[plant._qpos], plant.data.qvel[plant._dof] = q, v
+        mujoco.mj_step1(plant.model, plant.data)
+        for d in (a, b):
+            d.qpos[nom._qpos], d.qvel[nom._dof] = q, v
+        for f in poses:
+            at = bmap if f.startswith(("xpos", "xquat", "xmat", "xipos", "ximat")) else jmap
+            getattr(a, f)[:] = getattr(plant.data, f)[at]
+        dynamics_terms_posed(*addresses(m, a), a.qfrc_bias, True)
+        dynamics_terms(*addresses(m, b), b.qfrc_bias, True)
+        for f in poses + ("M", "qfrc_bias", "qfrc_passive"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert st.model.pose_map(plant) is not None
+    m.body_pos[2, 0] += 1e-12  # the copy's frames no longer the plant's: no map
+    assert st.model.pose_map(plant) is None
+    m.body_pos[2, 0] -= 1e-12
+    m.opt.density = 1.2  # a fluid: mj_passive would read geom poses
+    assert st.model.pose_map(plant) is None
+
+
+def test_the_fused_nominal_stage_copies_the_plants_poses_and_not_when_sensed(paper, monkeypatch):
+    """The fused loop asks for the pose map when the law reads the plant's own state (and gets
+    one on the paper's arms with a payload), and not when it reads measured states (the sensors'
+    x is not the plant's); both runs bitwise their Python loop's (tests/test_fused.py)."""
+    from fts_mj.model.plant import NominalModel
+    from fts_mj.simulation import run, setup
+
+    asked = []
+    real = NominalModel.pose_map
+    monkeypatch.setattr(NominalModel, "pose_map", lambda self, plant: asked.append(real(self, plant)) or asked[-1])
+    base = {"controller.model": "nominal", "plant.payload": 0.5, "sim.t_final": 0.01, "schedule.clip_to_run": True}
+    for over, maps in (({}, 1), ({"sensor.position_noise": 1e-4}, 0)):
+        asked.clear()
+        r = run(setup(paper.replace({**base, **over})), loop="fused")
+        assert r.loop == "fused" and len(asked) == maps and all(a is not None for a in asked), over

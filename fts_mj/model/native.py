@@ -76,19 +76,32 @@ def as_ptr(typingctx, address):
 
 
 @njit(cache=True)
-def dynamics_terms(ma, da, bias):
+def dynamics_terms(ma, da, bias, passive):
     """M (``d.M``), ``qfrc_passive`` and ``qfrc_bias`` of the MjData at address ``da`` at its
     qpos, qvel: the part of ``mj_step1`` a controller's model needs (kinematics, CoM positions,
     the inertia, CoM velocities, passive forces, RNE without acceleration), the same functions
     in the same order, without collision, constraints or sensors. ``bias``: that MjData's
-    ``qfrc_bias`` view (nv,), written in place. Callable from Python and from compiled code."""
+    ``qfrc_bias`` view (nv,), written in place; ``passive``: compute ``qfrc_passive`` too (only
+    where h subtracts it: it is not an input of M or qfrc_bias). Callable from Python and from
+    compiled code."""
+    _mj_kinematics(as_ptr(ma), as_ptr(da))
+    dynamics_terms_posed(ma, da, bias, passive)
+
+
+@njit(cache=True)
+def dynamics_terms_posed(ma, da, bias, passive):
+    """:func:`dynamics_terms` after ``mj_kinematics``: for an MjData whose body and joint poses
+    (``xpos``, ``xquat``, ``xmat``, ``xipos``, ``ximat``, ``xanchor``, ``xaxis``) are already
+    those of its qpos (copied from a model of the same kinematic tree at the same state:
+    :meth:`fts_mj.model.plant.NominalModel.pose_map`). The rest of :func:`dynamics_terms`, the
+    same functions in the same order; ``bias`` as there."""
     m = as_ptr(ma)
     d = as_ptr(da)
-    _mj_kinematics(m, d)
     _mj_comPos(m, d)
     _mj_makeM(m, d)
     _mj_comVel(m, d)
-    _mj_passive(m, d)
+    if passive:  # qfrc_passive only where h subtracts it (it is not an input of M or qfrc_bias)
+        _mj_passive(m, d)
     _mj_rne(m, d, 0, as_ptr(bias.ctypes.data))
 
 

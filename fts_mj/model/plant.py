@@ -223,6 +223,56 @@ class NominalModel:
         self.copy = MujocoPlant(scene, gravity=gravity, paper=paper, compensate=compensate)
         self.n_agents = scene.n_agents
 
+    def pose_map(self, plant: "MujocoPlant") -> tuple[np.ndarray, np.ndarray] | None:
+        """(body map (nbody,), joint map (njnt,)) [int64 indices into ``plant``'s bodies and
+        joints], when this copy's body and joint poses at a state equal ``plant``'s at the same
+        state, so that they can be copied from the plant instead of computed again
+        (``mj_kinematics``, a third of :func:`~fts_mj.model.native.dynamics_terms` for the paper's
+        arms); else None.
+
+        They are equal when every body and joint of the copy is the plant's of the same name, with
+        the same parent, joint type, qpos address and local frames (``body_pos``, ``body_quat``,
+        ``body_ipos``, ``body_iquat``, ``jnt_pos``, ``jnt_axis``, ``qpos0``), bit for bit: then
+        ``mj_kinematics`` does the same arithmetic on the same numbers. The plant's extra bodies
+        (a payload) hang below and change no pose above them. Not with mocap bodies or sleeping
+        (their poses are not the state's), nor with a fluid (``mj_passive`` would read geom
+        poses, which are not copied)."""
+        mj = self.copy._mj
+        a, b = self.copy.model, plant.model
+        if a.nmocap or b.nmocap or a.opt.density or a.opt.viscosity or a.opt.enableflags & mj.mjtEnableBit.mjENBL_SLEEP:
+            return None
+
+        def index(m, kind) -> dict[str, int]:
+            n = m.nbody if kind == mj.mjtObj.mjOBJ_BODY else m.njnt
+            return {mj.mj_id2name(m, kind, i) or f"#{i}": i for i in range(n)}
+
+        same = lambda x, y: x.shape == y.shape and x.tobytes() == y.tobytes()  # noqa: E731 (bitwise)
+        bodies, joints = index(b, mj.mjtObj.mjOBJ_BODY), index(b, mj.mjtObj.mjOBJ_JOINT)
+        bmap = np.zeros(a.nbody, dtype=np.int64)
+        for i in range(1, a.nbody):
+            j = bodies.get(mj.mj_id2name(a, mj.mjtObj.mjOBJ_BODY, i) or "")
+            if j is None or bmap[a.body_parentid[i]] != b.body_parentid[j] or a.body_jntnum[i] != b.body_jntnum[j]:
+                return None
+            if not all(same(getattr(a, f)[i], getattr(b, f)[j]) for f in ("body_pos", "body_quat", "body_ipos",
+                                                                            "body_iquat")):
+                return None
+            bmap[i] = j
+        jmap = np.zeros(a.njnt, dtype=np.int64)
+        for i in range(a.njnt):
+            j = joints.get(mj.mj_id2name(a, mj.mjtObj.mjOBJ_JOINT, i) or "")
+            if j is None or bmap[a.jnt_bodyid[i]] != b.jnt_bodyid[j] or a.jnt_type[i] != b.jnt_type[j]:
+                return None
+            qa, qb = a.jnt_qposadr[i], b.jnt_qposadr[j]
+            width = {0: 7, 1: 4}.get(int(a.jnt_type[i]), 1)
+            if not (same(a.jnt_pos[i], b.jnt_pos[j]) and same(a.jnt_axis[i], b.jnt_axis[j])
+                    and same(a.qpos0[qa:qa + width], b.qpos0[qb:qb + width])):
+                return None
+            mine = self.copy._qpos.ravel() == qa  # its place among the arms' joints: the stage writes its qpos
+            if not mine.any() or not np.array_equal(mine, plant._qpos.ravel() == qb):
+                return None
+            jmap[i] = j
+        return bmap, jmap
+
     def dynamics(self, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """M (N, dof, dof) [kg m^2] and h (N, dof) [N m] of the nominal arms at x, x' (N, dof).
 
@@ -238,7 +288,7 @@ class NominalModel:
         else:
             from fts_mj.model.native import addresses, dynamics_terms
 
-            dynamics_terms(*addresses(c.model, d), d.qfrc_bias)
+            dynamics_terms(*addresses(c.model, d), d.qfrc_bias, c._passive)
             if c._passive:
                 np.subtract(d.qfrc_bias, d.qfrc_passive, out=c._h)
         return c.dynamics()
