@@ -217,7 +217,8 @@ class MeiRenMa(ArrayLaw):
     @staticmethod
     def torque(me, mem, inbox, p):
         """τ_i = M_i (ẍ_ri − k s_i) + h_i [N m]; then one Euler step of the estimator. Written per
-        joint (compiled, every temporary array is an allocation; this way a tick has two)."""
+        joint (compiled, every temporary array is an allocation; this way a tick has two, and
+        M_i w is summed in column order, without a BLAS call)."""
         m = inbox[0]
         dof = me.x.shape[0]
         w = np.empty(dof)  # ẍ_ri − k s_i
@@ -235,4 +236,10 @@ class MeiRenMa(ArrayLaw):
             mem[M_S, c] = me.xd[c] - mem[M_XR_DOT, c]
             w[c] = (vhat_rate - p.alpha * ev) - p.k * mem[M_S, c]
             mem[M_VHAT, c] = mem[M_VHAT, c] + me.dt * vhat_rate
-        return me.M @ w + me.h
+        tau = np.empty(dof)
+        for r in range(dof):  # M_i w + h_i: a small matrix product through BLAS costs more than the tick's law
+            t = me.M[r, 0] * w[0]
+            for c in range(1, dof):
+                t += me.M[r, c] * w[c]
+            tau[r] = t + me.h[r]
+        return tau
