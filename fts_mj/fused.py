@@ -543,11 +543,13 @@ def chunk_for(stages: frozenset = frozenset(), law=None, *, threaded: bool = Fal
     # compile); the chunk, cached on disk, holds their machine code
     # numba's "python" error model checks every float division for a zero divisor, to raise
     # ZeroDivisionError; "numpy" gives IEEE's inf or NaN, which the step's divergence check stops
-    # at. The paper's chunk takes "numpy": the same numbers bit for bit (no division of the
-    # step by zero happens in a sound run), and 8-12 % less CPU per step of the paper's scene,
-    # measured side by side against the "python" chunk. A plug-in law's chunk keeps "python", so
-    # that a law dividing by zero fails as it does on the Python runtime.
-    em = "numpy" if law is None else "python"
+    # at. Every chunk takes "numpy": the same numbers bit for bit (no division of the step by
+    # zero happens in a sound run), and 8-12 % less CPU per step of the paper's scene, measured
+    # side by side against the "python" chunk (a plug-in law's chunk: up to a quarter). A
+    # plug-in law's stage is a call, compiled with "python" on its own (its cached dispatcher),
+    # so that a law dividing by zero fails as it does on the Python runtime: an inlined stage
+    # would take the chunk's model.
+    em = "numpy"
     inner = lambda fn, **g: _specialize(fn, name(fn.py_func.__name__), inner=True, error_model=em, **g)  # noqa: E731
     off = lambda *fns: {f.py_func.__name__: _absent(f) for f in fns}  # noqa: E731
     if law is not None:

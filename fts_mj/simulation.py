@@ -583,7 +583,7 @@ def _fused(st: Setup, loop: str, p: Parts, *, compiled, lead, refused: str | Non
                       compiled.work[TAU])
         plugin = None
     else:  # a compiled plug-in law: its stage in the chunk (fts_mj.fused.chunk_for)
-        law, plugin = compiled.part, (compiled.law.inline_stage, compiled.law.digest)
+        law, plugin = compiled.part, (compiled.law.stage, compiled.law.digest)
     return FusedLoop(st, cfg=p.cfg, wire=p.wire, dl=p.dl, law=law, out=p.out, act=p.act, lead=lead,
                      sensors=p.sensors, model=model, plugin=plugin), None
 

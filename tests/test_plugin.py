@@ -161,3 +161,36 @@ def test_a_compiled_law_is_cached_per_law_file(paper, tmp_path):
     path.write_text(path.read_text().replace("kp = 20.0", "kp = 20.0  # edited"))
     path.write_text(path.read_text() + "\n# edited\n")
     assert _digest(resolve_law(f"{path}:PDConsensus")) != here
+
+
+DIVIDES = textwrap.dedent('''
+    from fts_mj.control.law import ArrayLaw, Exchange
+
+    class DivZero(ArrayLaw):
+        exchanges = (Exchange("G", payload=("x",)),)
+
+        @staticmethod
+        def send(k, me, mem, inbox, p, out):
+            out[0] = me.x
+
+        @staticmethod
+        def torque(me, mem, inbox, p):
+            tau = me.h.copy()
+            if me.t >= 0.01 and me.id == 3:
+                tau[0] = tau[0] / (me.x[0] - me.x[0])  # a float division by zero
+            return tau
+''')
+
+
+def test_a_compiled_law_dividing_by_zero_stops_the_run_where_it_divided(paper, tmp_path):
+    """The law's stage is compiled with numba's "python" error model, apart from the chunk
+    (which takes "numpy"): a float division by zero in the law's code raises ZeroDivisionError
+    at that tick, and the run stops there with a one-line LawError, instead of running on with
+    an inf torque clipped or caught later."""
+    path = tmp_path / "divides.py"
+    path.write_text(DIVIDES)
+    s = paper.replace({"controller.law": f"{path}:DivZero", "sim.t_final": 0.1, "schedule.clip_to_run": True})
+    r = _run(s)
+    assert r.loop == "fused" and not r.complete
+    assert "DivZero's compiled code raised at t = 0.0100 s: ZeroDivisionError" in str(r.error), r.error
+    assert r.steps_done == 10

@@ -357,15 +357,14 @@ _STAGES: dict[tuple, object] = {}
 
 
 def _specialize(fn, digest: str, **law_globals):
-    """(a copy of the template ``fn`` whose globals name the law's functions, compiled by numba
-    and cached on disk under the law's digest; the same copy inlined into its caller's IR: the
-    fused chunk's law stage, which so passes no bundle of some forty arrays by value per tick)."""
+    """A copy of the template ``fn`` whose globals name the law's functions; compiled by numba
+    and cached on disk under the law's digest."""
     g = dict(fn.__globals__)
     g.update(law_globals)
     copy = types.FunctionType(fn.__code__, g, fn.__name__)
     copy.__qualname__ = f"{fn.__qualname__}_{digest}"
     copy.__doc__ = fn.__doc__
-    return njit(cache=True)(copy), njit(inline="always")(copy)
+    return njit(cache=True)(copy)
 
 
 def _jit(fn):
@@ -382,7 +381,7 @@ class CompiledLaw:
     def __init__(self, cls, p, spec: str):
         self.cls, self.p, self.where = cls, p, f"controller.law = {spec!r}"
         self.refused: str | None = None
-        self.stage = self.inline_stage = None
+        self.stage = None
         self.digest = _digest(cls)
         bad = [k for k, v in vars(p).items() if isinstance(v, (str, tuple, list)) or v is None]
         if bad:
@@ -400,7 +399,7 @@ class CompiledLaw:
                                        LEAD=_jit(lead) if lead is not None else _jit(_no_lead),
                                        PARAMS=params_type(cls, p), NX=len(cls.exchanges),
                                        HAS_LEAD=lead is not None)
-        self.stage, self.inline_stage = _STAGES[key]  # Python's entry (the Python loop, check()); the chunk's
+        self.stage = _STAGES[key]
 
     def part(self, graph, estimator_graph, vhat0: np.ndarray, dt: float, *, depth: int, rows: int, tick_log,
              scenario) -> PlugIn:
