@@ -40,11 +40,73 @@ def parse_dpi(text: str) -> int:
 
 
 def new_figure(**kwargs):
-    """A Figure with constrained layout, outside pyplot (see the module's docstring)."""
+    """A Figure with constrained layout (``layout=None``: none), outside pyplot (see the
+    module's docstring)."""
     from matplotlib.figure import Figure
 
     kwargs.setdefault("layout", "constrained")
     return Figure(**kwargs)
+
+
+def grid_layout(fig, grid, renderer, *, passes: int = 2) -> None:
+    """Place the axes of ``grid`` (an array (rows, cols) of Axes, one per cell of one GridSpec
+    that fills ``fig``; hidden ones keep no room) where matplotlib's constrained layout puts
+    them, without a layout engine: each cell's margins are what its axes' decorations (tick
+    labels, axis labels, title, legend) take beyond the axes, measured with ``renderer``
+    (the canvas the figure is drawn on, at the dpi it is written at), plus constrained
+    layout's pads (``figure.constrained_layout.w_pad``/``h_pad`` [in], ``wspace``/``hspace``
+    [fraction of the figure]); the inner cells are equal and the columns and rows touch, so
+    the margins fix the rest. The suptitle, if any, sits above the grid. ``passes``: how
+    often to measure and place (constrained layout does it twice: the first placement can
+    change the tick labels).
+
+    Why: constrained layout measures every decoration twice, then the figure is drawn once
+    more without rendering before it is drawn; a grid of equal cells needs none of its
+    solver, and a figure placed here is drawn once (about half the cost of writing it)."""
+    import matplotlib as mpl
+    import numpy as np
+
+    rows, cols = grid.shape
+    width, height = fig.get_size_inches()
+    w_pad = mpl.rcParams["figure.constrained_layout.w_pad"] / width  # [fraction of the figure]
+    h_pad = mpl.rcParams["figure.constrained_layout.h_pad"] / height
+    wspace = mpl.rcParams["figure.constrained_layout.wspace"] / 2 / cols
+    hspace = mpl.rcParams["figure.constrained_layout.hspace"] / 2 / rows
+    # the outer ("cb") margins: a pad, or half the space between cells where that is more
+    left_cb = np.array([wspace if (c > 0 and wspace > w_pad) else w_pad for c in range(cols)])
+    right_cb = np.array([wspace if (c < cols - 1 and wspace > w_pad) else w_pad for c in range(cols)])
+    top_cb = np.array([hspace if (r > 0 and hspace > h_pad) else h_pad for r in range(rows)])
+    bottom_cb = np.array([hspace if (r < rows - 1 and hspace > h_pad) else h_pad for r in range(rows)])
+    to_fig = fig.transFigure.inverted()
+    sup = fig._suptitle
+    for _ in range(passes):
+        left, right, bottom, top = np.zeros(cols), np.zeros(cols), np.zeros(rows), np.zeros(rows)
+        for (r, c), ax in np.ndenumerate(grid):
+            tight = ax.get_tightbbox(renderer, for_layout_only=True) if ax.get_visible() else None
+            if tight is None:
+                continue
+            pos, bb = ax.get_position(original=True), tight.transformed(to_fig)
+            left[c] = max(left[c], pos.x0 - bb.x0)
+            right[c] = max(right[c], bb.x1 - pos.x1)
+            bottom[r] = max(bottom[r], pos.y0 - bb.y0)
+            top[r] = max(top[r], bb.y1 - pos.y1)
+        fig_top = 0.0
+        if sup is not None and sup.get_text():
+            sup.set_position((sup.get_position()[0], 1 - h_pad))
+            fig_top = sup.get_tightbbox(renderer).transformed(to_fig).height + 2 * h_pad
+        lm, rm = left + left_cb, right + right_cb
+        tm, bm = top + top_cb, bottom + bottom_cb
+        w = (1 - (lm + rm).sum()) / cols  # every cell's inner width
+        h = (1 - fig_top - (tm + bm).sum()) / rows
+        if w <= 0 or h <= 0:
+            return  # decorations larger than the figure: leave the axes where they are
+        x0 = np.concatenate([[0.0], np.cumsum(lm + w + rm)[:-1]]) + lm
+        y1 = 1 - fig_top - np.concatenate([[0.0], np.cumsum(tm + h + bm)[:-1]]) - tm
+        for (r, c), ax in np.ndenumerate(grid):
+            ax.set_position(mpl.transforms.Bbox.from_bounds(x0[c], y1[r] - h, w, h))
+        if sup is not None and sup.get_text():
+            sup.set_position((sup.get_position()[0], 1 - fig_top + h_pad))
+            sup.set_verticalalignment("bottom")
 
 
 # zlib's level for PNG files: level 1 writes the same pixels as PIL's default 6 in about two

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fts_mj.analysis.figures import DEFAULT_DPI, new_figure, outside_legend, save_figure
+from fts_mj.analysis.figures import DEFAULT_DPI, grid_layout, new_figure, outside_legend, save_figure
 
 def joint_label(j: int) -> str:
     """Axis label of joint j (0-based): "joint 1 ($q_1$)"."""
@@ -52,18 +52,36 @@ def envelope(t: np.ndarray, y: np.ndarray, columns: int | None) -> tuple[np.ndar
     return t[idx], y[idx]
 
 
+def _canvas(figsize, dpi, reuse=None):
+    """A Figure without a layout engine on an Agg canvas at ``dpi``: ``reuse`` (a figure of
+    this module, cleared) where given. One canvas keeps one renderer, whose caches of text
+    metrics and parsed mathtext then serve every figure drawn on it."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    if reuse is not None:
+        reuse.clear()
+        reuse.set_size_inches(figsize)
+        fig = reuse
+    else:
+        fig = new_figure(figsize=figsize, layout=None)
+        FigureCanvasAgg(fig)
+    fig.set_dpi(dpi)
+    return fig
+
+
 def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = False,
-            leader_label: str = "leader $x_0$", dpi: int | None = DEFAULT_DPI):
+            leader_label: str = "leader $x_0$", dpi: int | None = DEFAULT_DPI, reuse=None):
     # wider for the legend beside the axes (it covers no data), and more so for many arms
     extra = 1.6 * max(1, -(-(traj.n_agents + 2) // 12))
     dof = values.shape[2]
     rows, cols = panel_grid(dof)
     width = 8 * (1 + 0.6 * (cols - 1)) + extra  # [in]
-    fig = new_figure(figsize=(width, 6 * max(1.0, rows / 2.5)))
+    fig = _canvas((width, 6 * max(1.0, rows / 2.5)), DEFAULT_DPI if dpi is None else dpi, reuse)
     # a line has no more pixel columns than the figure at the dpi it is written at: each line
     # drawn as its envelope per column (envelope) looks the same and costs a fraction
     columns = None if dpi is None else int(width * dpi)
-    grid = np.atleast_1d(fig.subplots(rows, cols, sharex=True, squeeze=False).ravel())
+    cells = fig.subplots(rows, cols, sharex=True, squeeze=False)
+    grid = cells.ravel()
     for ax in grid[dof:]:  # an odd dof leaves one cell empty
         ax.set_visible(False)
     axes = grid[:dof]
@@ -89,6 +107,12 @@ def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = 
     for ax in grid[max(0, dof - cols):dof]:  # the bottom panel of each column
         ax.set_xlabel("time $t$ [s]")
         ax.xaxis.set_tick_params(labelbottom=True)
+    # where constrained layout would put the panels, measured once at the dpi the figure is
+    # written at (grid_layout: no layout engine, so the figure is drawn once, not twice)
+    grid_layout(fig, cells, fig.canvas.get_renderer())
+    import matplotlib
+
+    fig.set_dpi(matplotlib.rcParams["figure.dpi"])  # shown as any figure; placed for, and written at, ``dpi``
     return fig
 
 
@@ -98,42 +122,51 @@ def _maybe_save(fig, path, formats, dpi):
     return fig
 
 
+def _paper(stem: str, traj, rest_intervals, *, dpi: int | None, reuse=None):
+    """The paper's figure ``stem`` (one of fts_mj.runfolder.FIGURES) of ``traj``, drawn on ``reuse`` where given."""
+    if stem == "fig3_estimator":
+        return _figure(traj, rest_intervals, traj.vhat - traj.xd0[:, None, :], None, r"$|\hat v_i - \dot x_0|$ [rad/s]",
+                       "Fig. 3: velocity-estimator error (log scale)", log=True, dpi=dpi, reuse=reuse)
+    if stem == "fig4_position":
+        return _figure(traj, rest_intervals, traj.x, traj.x0, r"$x_i$ [rad]", "Fig. 4: positions and the leader",
+                       dpi=dpi, reuse=reuse)
+    return _figure(traj, rest_intervals, traj.xd, traj.xd0, r"$\dot x_i$ [rad/s]", "Fig. 5: velocities and the leader",
+                   leader_label=r"leader $\dot x_0$", dpi=dpi, reuse=reuse)
+
+
 def estimator_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: int = DEFAULT_DPI):
     """Fig. 3: |v̂_i - ẋ_0| per arm and joint [rad/s], log scale; rest intervals shaded. ``dpi``: the
     resolution it is written at, which also sets how many points of each line are drawn
-    (:func:`envelope`, one pair per pixel column; None: every sample)."""
-    est = traj.vhat - traj.xd0[:, None, :]
-    fig = _figure(traj, rest_intervals, est, None, r"$|\hat v_i - \dot x_0|$ [rad/s]",
-                  "Fig. 3: velocity-estimator error (log scale)", log=True, dpi=dpi)
-    return _maybe_save(fig, path, formats, dpi)
+    (:func:`envelope`, one pair per pixel column; None: every sample) and the text sizes its
+    panels are placed for."""
+    return _maybe_save(_paper("fig3_estimator", traj, rest_intervals, dpi=dpi), path, formats, dpi)
 
 
 def position_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: int = DEFAULT_DPI):
     """Fig. 4: joint angles x_i [rad] and the leader's x_0."""
-    fig = _figure(traj, rest_intervals, traj.x, traj.x0, r"$x_i$ [rad]", "Fig. 4: positions and the leader", dpi=dpi)
-    return _maybe_save(fig, path, formats, dpi)
+    return _maybe_save(_paper("fig4_position", traj, rest_intervals, dpi=dpi), path, formats, dpi)
 
 
 def velocity_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: int = DEFAULT_DPI):
     """Fig. 5: joint velocities ẋ_i [rad/s] and the leader's ẋ_0."""
-    fig = _figure(traj, rest_intervals, traj.xd, traj.xd0, r"$\dot x_i$ [rad/s]", "Fig. 5: velocities and the leader",
-                  leader_label=r"leader $\dot x_0$", dpi=dpi)
-    return _maybe_save(fig, path, formats, dpi)
+    return _maybe_save(_paper("fig5_velocity", traj, rest_intervals, dpi=dpi), path, formats, dpi)
 
 
 def paper_figures(traj, rest_intervals, out_dir, *, formats=("png",), dpi: int = DEFAULT_DPI,
                   only=None) -> list[Path]:
     """Write fig3_estimator, fig4_position, fig5_velocity (``only``: those of these names) in
-    each of ``formats``; return their paths."""
+    each of ``formats``; return their paths. They are drawn one after the other on one
+    figure and canvas (the same pixels as each drawn on its own: ``tests/test_figure_layout.py``)."""
     from fts_mj.runfolder import FIGURES
 
     out = Path(out_dir)
     written = []
-    for make, stem in zip((estimator_figure, position_figure, velocity_figure), FIGURES):
+    fig = None
+    for stem in FIGURES:
         if only is not None and stem not in only:
             continue
         # a vector file can be zoomed into: its lines keep every sample
-        fig = make(traj, rest_intervals, dpi=dpi if set(formats) <= {"png"} else None)
+        fig = _paper(stem, traj, rest_intervals, dpi=dpi if set(formats) <= {"png"} else None, reuse=fig)
         written += save_figure(fig, out / f"{stem}.png", formats=formats, dpi=dpi)
     return written
 
