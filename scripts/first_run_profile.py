@@ -9,7 +9,8 @@ trajectory file and each of the three figures.
 As the CLI does, the figures are drawn by a worker forked first of all
 (:mod:`fts_mj.analysis.figure_worker`): its phase is the wait for them once the trajectory
 file is written, and the worker's own CPU seconds are not in this process's. With
-``--in-process`` they are drawn here, each figure's build and draw timed apart.
+``--in-process`` they are drawn here, as the run draws them without a worker
+(:func:`fts_mj.analysis.plots.paper_figures`, after matplotlib's import, timed apart).
 
 Prints one JSON object. CPU seconds hold on a loaded machine where wall seconds do not: quote
 both, with the load average it prints. For a function-level view of one phase:
@@ -98,25 +99,18 @@ def main() -> None:
         from matplotlib.figure import Figure  # noqa: F401
 
         _lap(phases, "import matplotlib", t)
-        from fts_mj.analysis.figures import save_figure
-        from fts_mj.analysis.plots import estimator_figure, position_figure, velocity_figure
+        from fts_mj.analysis.plots import paper_figures
 
-        for make, stem in ((estimator_figure, "fig3_estimator"), (position_figure, "fig4_position"),
-                           (velocity_figure, "fig5_velocity")):
-            best = None
-            for _ in range(a.repeats):
-                t1 = [time.perf_counter(), time.process_time()]
-                fig = make(r.trajectory, m["rest_intervals"])
-                built = {}
-                _lap(built, "build", t1)
-                save_figure(fig, Path(tmp) / f"{stem}.png", dpi=120)
-                _lap(built, "save", t1)
-                if best is None or built["save"]["wall_s"] + built["build"]["wall_s"] < \
-                        best["save"]["wall_s"] + best["build"]["wall_s"]:
-                    best = built
-            phases[f"{stem}: build"] = best["build"]
-            phases[f"{stem}: draw and write png"] = best["save"]
-            t[:] = [time.perf_counter(), time.process_time()]
+        best = None
+        for _ in range(a.repeats):  # as the run draws them: the three on one canvas
+            t1 = [time.perf_counter(), time.process_time()]
+            paper_figures(r.trajectory, m["rest_intervals"], tmp, dpi=120)
+            drawn = {}
+            _lap(drawn, "figures", t1)
+            if best is None or drawn["figures"]["wall_s"] < best["wall_s"]:
+                best = drawn["figures"]
+        phases["figures: the three drawn and written (paper_figures)"] = best
+        t[:] = [time.perf_counter(), time.process_time()]
     total = {"wall_s": time.perf_counter() - T0[0], "cpu_s": time.process_time() - T0[1]}
     del simulate
     print(json.dumps({"numba_cache": os.environ.get("NUMBA_CACHE_DIR"), "load_average": os.getloadavg()[0],
