@@ -2,7 +2,8 @@
 constrained layout puts them: the same pixels as the figures constrained layout draws (what
 main drew before), for the paper's two joints, for a 7-DoF arm (a 4 x 2 grid with one cell
 hidden and a suptitle) and for a team whose legend takes two columns; and paper_figures,
-which draws the three on one canvas, writes each as drawn on its own."""
+which draws the three on one canvas, writes each as drawn on its own; and the mathtext the
+figure worker parses ahead is all the figures parse."""
 from __future__ import annotations
 
 import numpy as np
@@ -93,3 +94,25 @@ def test_a_public_figure_keeps_matplotlibs_default_dpi():
 
     fig = position_figure(_trajectory(2, 2), [(1.0, 2.0)])
     assert fig.dpi == matplotlib.rcParams["figure.dpi"] and fig.get_layout_engine() is None
+
+
+def test_text_parsed_ahead_leaves_the_figures_nothing_to_parse():
+    """After prepare_text (what the figure worker does while it waits), drawing the paper's
+    three figures of a run, a log axis over six decades included, parses no mathtext string:
+    every one was parsed ahead, for the font and dpi it is drawn at. The pixels are those of
+    figures drawn without it."""
+    from matplotlib.mathtext import MathTextParser
+
+    from fts_mj.analysis import plots
+
+    traj, rest = _trajectory(4, 2), [(2.0, 3.5)]
+    plain = [_pixels(plots._paper(stem, traj, rest, dpi=120), 120) for stem in plots.PAPER_TEXT]
+    MathTextParser._parse_cached.cache_clear()  # what drawing them parsed is forgotten
+    assert plots.prepare_text(120) > 30
+    before = MathTextParser._parse_cached.cache_info()
+    figs = [plots._paper(stem, traj, rest, dpi=120) for stem in plots.PAPER_TEXT]
+    drawn = [_pixels(f, 120) for f in figs]
+    after = MathTextParser._parse_cached.cache_info()
+    assert after.misses == before.misses and after.hits > before.hits
+    for a, b in zip(plain, drawn):
+        np.testing.assert_array_equal(a, b)

@@ -141,17 +141,12 @@ def _split(job: tuple, stems: tuple[str, ...], upstream) -> tuple:
 def _warm_up() -> None:
     """Load, once and before the helpers are forked, what each of them would otherwise load
     again for its first figure: the fonts, and matplotlib's mathtext parser (a pyparsing
-    grammar, built on first use), by drawing a small figure with a mathtext label on a log axis."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    grammar, built on first use) with every mathtext string the paper's figures show whatever
+    the run already parsed (:func:`fts_mj.analysis.plots.prepare_text`: the labels, the log
+    axis's tick labels), which the helpers' canvases share."""
+    from fts_mj.analysis.plots import prepare_text
 
-    fig = Figure(figsize=(2.0, 2.0), dpi=120)
-    ax = fig.add_subplot()
-    ax.set_yscale("log")
-    ax.set_ylim(1e-3, 1e1)
-    ax.set_ylabel(r"$|\hat v_i - \dot x_0|$ [rad/s]")
-    ax.set_title("Fig.")
-    FigureCanvasAgg(fig).draw()
+    prepare_text()
 
 
 def _serve(conn, parent: int) -> None:

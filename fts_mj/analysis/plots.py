@@ -66,11 +66,60 @@ def _canvas(figsize, dpi, reuse=None):
         fig = new_figure(figsize=figsize, layout=None)
         FigureCanvasAgg(fig)
     fig.set_dpi(dpi)
+    renderer = fig.canvas.get_renderer()
+    if not _MATHTEXT:  # the first canvas's parser, of the kind its renderer uses, serves every canvas
+        _MATHTEXT.append(renderer.mathtext_parser)
+    renderer.mathtext_parser = _MATHTEXT[0]
     return fig
 
 
+# One mathtext parser for every canvas of this module. matplotlib caches a parse by the parser
+# as well as by string, font and dpi, and each renderer has a parser of its own: with one, a
+# string parsed for one figure (or ahead, prepare_text) is not parsed again for the next (a
+# parse costs about as much as drawing a panel's lines)
+_MATHTEXT: list = []
+
+
+# what the paper's figures say, by file stem: the y label (above each panel's joint_label),
+# the title, the leader's legend entry (None: no leader line), and whether the axis is log
+PAPER_TEXT = {
+    "fig3_estimator": (r"$|\hat v_i - \dot x_0|$ [rad/s]", "Fig. 3: velocity-estimator error (log scale)", None, True),
+    "fig4_position": (r"$x_i$ [rad]", "Fig. 4: positions and the leader", "leader $x_0$", False),
+    "fig5_velocity": (r"$\dot x_i$ [rad/s]", "Fig. 5: velocities and the leader", r"leader $\dot x_0$", False),
+}
+TIME_LABEL = "time $t$ [s]"
+
+
+def prepare_text(dpi: int = DEFAULT_DPI, *, dof: int = 7, decades: tuple[int, int] = (-20, 4)) -> int:
+    """Parse ahead, for this module's canvases at ``dpi``, every mathtext string the paper's
+    figures show whatever the run: the y labels of joints 1..``dof``, the time axis's label,
+    the leader's legend entries, and the log axis's tick labels 10^k for k in
+    ``decades`` (lo, hi), each with the font it is drawn in. What a process that will draw
+    the figures can do while it waits for them (the figure worker). Returns how many strings
+    it parsed."""
+    from fts_mj.analysis.figures import outside_legend
+
+    fig = _canvas((4.0, 3.0), dpi)
+    ax = fig.subplots()
+    ax.plot([1.0, 2.0], [1.0, 10.0], label="arm 1")
+    ax.set_yscale("log")
+    legend = outside_legend(ax)
+    tick = ax.yaxis.get_major_ticks()[0].label1.get_fontproperties()
+    label = ax.yaxis.label.get_fontproperties()
+    entry = legend.get_texts()[0].get_fontproperties()
+    ticks = ax.yaxis.get_major_formatter().format_ticks(10.0 ** np.arange(decades[0], decades[1] + 1))
+    lines = [(t, tick) for t in ticks]
+    lines += [(text, label) for text in (TIME_LABEL, *(y for y, *_ in PAPER_TEXT.values()),
+                                         *(joint_label(j) for j in range(dof)))]
+    lines += [(lead, entry) for _, _, lead, _ in PAPER_TEXT.values() if lead is not None]
+    parser = fig.canvas.get_renderer().mathtext_parser
+    for text, prop in lines:
+        parser.parse(text, dpi, prop)
+    return len(lines)
+
+
 def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = False,
-            leader_label: str = "leader $x_0$", dpi: int | None = DEFAULT_DPI, reuse=None):
+            leader_label: str | None = None, dpi: int | None = DEFAULT_DPI, reuse=None):
     # wider for the legend beside the axes (it covers no data), and more so for many arms
     extra = 1.6 * max(1, -(-(traj.n_agents + 2) // 12))
     dof = values.shape[2]
@@ -105,7 +154,7 @@ def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = 
         fig.suptitle(title)
     outside_legend(axes[legend_at])  # beside the top-right panel, clear of every curve
     for ax in grid[max(0, dof - cols):dof]:  # the bottom panel of each column
-        ax.set_xlabel("time $t$ [s]")
+        ax.set_xlabel(TIME_LABEL)
         ax.xaxis.set_tick_params(labelbottom=True)
     # where constrained layout would put the panels, measured once at the dpi the figure is
     # written at (grid_layout: no layout engine, so the figure is drawn once, not twice)
@@ -123,15 +172,12 @@ def _maybe_save(fig, path, formats, dpi):
 
 
 def _paper(stem: str, traj, rest_intervals, *, dpi: int | None, reuse=None):
-    """The paper's figure ``stem`` (one of fts_mj.runfolder.FIGURES) of ``traj``, drawn on ``reuse`` where given."""
-    if stem == "fig3_estimator":
-        return _figure(traj, rest_intervals, traj.vhat - traj.xd0[:, None, :], None, r"$|\hat v_i - \dot x_0|$ [rad/s]",
-                       "Fig. 3: velocity-estimator error (log scale)", log=True, dpi=dpi, reuse=reuse)
-    if stem == "fig4_position":
-        return _figure(traj, rest_intervals, traj.x, traj.x0, r"$x_i$ [rad]", "Fig. 4: positions and the leader",
-                       dpi=dpi, reuse=reuse)
-    return _figure(traj, rest_intervals, traj.xd, traj.xd0, r"$\dot x_i$ [rad/s]", "Fig. 5: velocities and the leader",
-                   leader_label=r"leader $\dot x_0$", dpi=dpi, reuse=reuse)
+    """The paper's figure ``stem`` (a key of :data:`PAPER_TEXT`) of ``traj``, drawn on ``reuse`` where given."""
+    ylabel, title, leader_label, log = PAPER_TEXT[stem]
+    values, leader = {"fig3_estimator": (traj.vhat - traj.xd0[:, None, :], None), "fig4_position": (traj.x, traj.x0),
+                      "fig5_velocity": (traj.xd, traj.xd0)}[stem]
+    return _figure(traj, rest_intervals, values, leader, ylabel, title, log=log, leader_label=leader_label, dpi=dpi,
+                   reuse=reuse)
 
 
 def estimator_figure(traj, rest_intervals, path=None, *, formats=("png",), dpi: int = DEFAULT_DPI):
