@@ -48,7 +48,7 @@ def new_figure(**kwargs):
     return Figure(**kwargs)
 
 
-def grid_layout(fig, grid, renderer, *, passes: int = 2) -> None:
+def grid_layout(fig, grid, renderer, *, suptitle=None, passes: int = 2) -> None:
     """Place the axes of ``grid`` (an array (rows, cols) of Axes, one per cell of one GridSpec
     that fills ``fig``; hidden ones keep no room) where matplotlib's constrained layout puts
     them, without a layout engine: each cell's margins are what its axes' decorations (tick
@@ -56,7 +56,8 @@ def grid_layout(fig, grid, renderer, *, passes: int = 2) -> None:
     (the canvas the figure is drawn on, at the dpi it is written at), plus constrained
     layout's pads (``figure.constrained_layout.w_pad``/``h_pad`` [in], ``wspace``/``hspace``
     [fraction of the figure]); the inner cells are equal and the columns and rows touch, so
-    the margins fix the rest. The suptitle, if any, sits above the grid. ``passes``: how
+    the margins fix the rest. ``suptitle``: the figure's suptitle (a Text), placed above the
+grid as constrained layout places it. ``passes``: how
     often to measure and place (constrained layout does it twice: the first placement can
     change the tick labels).
 
@@ -78,7 +79,7 @@ def grid_layout(fig, grid, renderer, *, passes: int = 2) -> None:
     top_cb = np.array([hspace if (r > 0 and hspace > h_pad) else h_pad for r in range(rows)])
     bottom_cb = np.array([hspace if (r < rows - 1 and hspace > h_pad) else h_pad for r in range(rows)])
     to_fig = fig.transFigure.inverted()
-    sup = fig._suptitle
+    sup = suptitle
     for _ in range(passes):
         left, right, bottom, top = np.zeros(cols), np.zeros(cols), np.zeros(rows), np.zeros(rows)
         for (r, c), ax in np.ndenumerate(grid):

@@ -148,20 +148,21 @@ def _figure(traj, rest, values, leader, ylabel: str, title: str, *, log: bool = 
             ax.set_yscale("log")
         ax.set_ylabel(f"{ylabel}\n{joint_label(j)}")
         ax.grid(alpha=0.3)
+    suptitle = None
     if cols == 1:
         axes[0].set_title(title)
     else:
-        fig.suptitle(title)
+        suptitle = fig.suptitle(title)
     outside_legend(axes[legend_at])  # beside the top-right panel, clear of every curve
     for ax in grid[max(0, dof - cols):dof]:  # the bottom panel of each column
         ax.set_xlabel(TIME_LABEL)
         ax.xaxis.set_tick_params(labelbottom=True)
     # where constrained layout would put the panels, measured once at the dpi the figure is
     # written at (grid_layout: no layout engine, so the figure is drawn once, not twice)
-    grid_layout(fig, cells, fig.canvas.get_renderer())
-    import matplotlib
+    grid_layout(fig, cells, fig.canvas.get_renderer(), suptitle=suptitle)
+    from matplotlib import rcParams
 
-    fig.set_dpi(matplotlib.rcParams["figure.dpi"])  # shown as any figure; placed for, and written at, ``dpi``
+    fig.set_dpi(rcParams["figure.dpi"])  # shown as any figure; placed for, and written at, ``dpi``
     return fig
 
 
