@@ -17,14 +17,15 @@ import types
 import numpy as np
 from numba import njit, prange
 
-from fts_mj.control.implicit import solve as _solve
+from fts_mj.control.implicit import solve_warm as _solve
 from fts_mj.control.params import Discretization, LawParams, PhiDot
 from fts_mj.control.sig import chord, floor_slope, sig_dsig1, sigc1
 from fts_mj.network.delivery import RS, RV, RVH, RX, new_delivery, new_ring
 
-# rows of the work array (10, N, dof)
-VHAT, PREV_PHI, PHI, PHI_DOT, S, PSI, TAU, VHAT_NEXT, VHAT_RATE, BRACKET = range(10)
-WORK_ROWS = 10
+# rows of the work array (16, N, dof); ROOTS on: the implicit law's last two roots of each of its
+# three equations (estimator, virtual error, position; older first), its solver's warm starts
+VHAT, PREV_PHI, PHI, PHI_DOT, S, PSI, TAU, VHAT_NEXT, VHAT_RATE, BRACKET, ROOTS = range(11)
+WORK_ROWS = ROOTS + 6
 # rows of the per-link scratch (5, dof, E + N): sig and dsig of x_i - x_j, sig of s_i - s_j per
 # link of G, and the implicit solver's weights and offsets (agent i's at g_start[i] + i on)
 SX, DSX, SS, CW, CO = range(5)
@@ -371,9 +372,11 @@ def _implicit_agent(i, net, dlv, ring, P, work):
     """Agent i's part of exchange 2 under ``controller.discretization = "implicit"``: v̂⁺ from
     (19), s⁺ from (17)-(18) and x⁺ from (16), each by backward Euler with the neighbours held
     (docs/discretization.md); writes v̂⁺, d v̂/dt, ψ(s⁺), Δφ/dt and the bracket of (25) into
-    ``work``. ``net``, ``dlv`` (the Delivery), ``ring`` as :func:`tick` (this tick's payloads
-    already in the ring, sig(x_i - x_j) in the scratch's SX row); the equations' weights and
-    offsets go to agent i's part of the scratch (rows CW, CO from g_start[i] + i)."""
+    ``work``, and each equation's root to its warm starts (rows ROOTS on, see
+    :func:`~fts_mj.control.implicit.solve_warm`). ``net``, ``dlv`` (the Delivery), ``ring`` as
+    :func:`tick` (this tick's payloads already in the ring, sig(x_i - x_j) in the scratch's SX
+    row); the equations' weights and offsets go to agent i's part of the scratch (rows CW, CO
+    from g_start[i] + i)."""
     g_send, g_w, g_start, b_send, b_w, b_start, g_twin, scr = net
     mask, bmask, smask, gslot, sslot, bslot = dlv.mask, dlv.bmask, dlv.smask, dlv.gslot, dlv.sslot, dlv.bslot
     R = ring[dlv.slot[0]]
@@ -400,7 +403,7 @@ def _implicit_agent(i, net, dlv, ring, P, work):
         if bsum > 0.0:
             cw[0] = dt * y1 * bsum
             co[0] = 0.0
-            sz = sigc1(_solve(1.0, cw, co, 1, u, dle, z), u, dle, cdle)
+            sz = sigc1(_solve(1.0, cw, co, 1, u, dle, z, work[ROOTS:ROOTS + 2, i, c]), u, dle, cdle)
         work[VHAT_RATE, i, c] = -y1 * sz
         dvh = -dt * y1 * sz
         work[VHAT_NEXT, i, c] = vh + dvh
@@ -418,7 +421,7 @@ def _implicit_agent(i, net, dlv, ring, P, work):
                 asum += w
                 rhs += dt * k3 * w * o
                 m += 1
-        ds = _solve(1.0 + dt * (a_ + y + k3 * asum), cw, co, m, alpha, dl, rhs)
+        ds = _solve(1.0 + dt * (a_ + y + k3 * asum), cw, co, m, alpha, dl, rhs, work[ROOTS + 2:ROOTS + 4, i, c])
         psi = 0.0
         for e in range(g_start[i], g_start[i + 1]):
             w = g_w[e] * smask[e]
@@ -448,7 +451,7 @@ def _implicit_agent(i, net, dlv, ring, P, work):
                 acc += w * (k2 * sx + dt * k1 * dv)
                 m += 1
         rhs = dt * acc
-        eta = _solve(1.0 + dt * k1 * asum, cw, co, m, alpha, dl, rhs)
+        eta = _solve(1.0 + dt * k1 * asum, cw, co, m, alpha, dl, rhs, work[ROOTS + 4:ROOTS + 6, i, c])
         phi1 = 0.0
         m = 0
         for e in range(g_start[i], g_start[i + 1]):

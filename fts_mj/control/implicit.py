@@ -39,6 +39,7 @@ from fts_mj.control.sig import sig1 as _sig
 TOL_REL = 1e-14  # relative tolerance on the root of (*)
 TOL_ABS = 1e-30  # absolute floor (in the unknown's unit: rad/s or rad), far below rounding of any state
 MAX_ITER = 300  # bisection alone from a bracket of width 1e3 to TOL_ABS takes ~110 halvings
+WARM_STEPS = 6  # Newton steps from a guess before solve_from_counted falls back to the bracket
 
 
 @njit(cache=True, inline="always")
@@ -132,11 +133,18 @@ def solve_counted(lin, c, o, n, p, delta, rhs):
         return lo, 0
     if ghi == 0.0:
         return hi, 0
-    # Newton from the end with the smaller residual, safeguarded by the bracket: a step that
-    # leaves it, or one after a step that did not halve |residual|, is replaced by bisection
+    # Newton from the end with the smaller residual, safeguarded by the bracket
     w = lo if -glo < ghi else hi
     g, d, m = _evaluate(w, lin, c, o, n, p, delta, rhs)
-    it = 1
+    return _refine(lo, glo, hi, ghi, w, g, d, m, 1, lin, c, o, n, p, delta, rhs)
+
+
+@njit(cache=True, inline="always")
+def _refine(lo, glo, hi, ghi, w, g, d, m, it, lin, c, o, n, p, delta, rhs):
+    """(w, it): the safeguarded Newton iteration inside the bracket [lo, hi] (glo < 0 < ghi its
+    residuals) from the point w of the bracket, (g, d, m) its :func:`_evaluate`, ``it``
+    evaluations made so far. A Newton step that leaves the bracket, or one after a step that did
+    not halve |residual|, is replaced by bisection; it stops when the bracket is within tol."""
     bisect = False
     while it < MAX_ITER:
         tol = TOL_REL * m / lin + TOL_ABS
@@ -161,22 +169,103 @@ def solve_counted(lin, c, o, n, p, delta, rhs):
         if gn == 0.0:
             return wn, it
         if gn < 0.0:
-            lo = wn
+            lo, glo = wn, gn
         else:
-            hi = wn
+            hi, ghi = wn, gn
         bisect = (not probing) and abs(gn) > 0.5 * abs(g)
         w, g, d, m = wn, gn, dn, mn
     # a last Newton step inside the closed bracket takes w from within tol of the root to
-    # within rounding of it, so that two callers that sum the same terms in different orders
-    # get the same root to far better than tol
+    # within rounding of it, so that two callers that sum the same terms in different orders,
+    # or start from different guesses, get the same root to far better than tol. From the last
+    # point; where that step leaves the bracket (the last point was a probe a hair past the
+    # root, its residual rounding), from the bracket's other end with the same slope (it
+    # barely changes across a bracket of width tol)
     if np.isfinite(d) and d > 0.0:
         wp = w - g / d
         if lo <= wp <= hi:
-            w = wp
+            return wp, it
+        wp = (hi - ghi / d) if w == lo else (lo - glo / d)
+        if lo <= wp <= hi:
+            return wp, it
     return w, it
+
+
+@njit(cache=True)
+def solve_from_counted(lin, c, o, n, p, delta, rhs, guess):
+    """(w, evaluations): the root of (*) (arguments as :func:`solve_counted`) by Newton from
+    ``guess`` (a float in the unknown's unit), within :func:`tolerance` as :func:`solve_counted`.
+
+    No bracket from the offsets (n evaluations of n powers each): plain Newton steps from the
+    guess, a step of at most tol replaced by a probe one tol beyond (as :func:`_refine` does),
+    until two points straddle the root; from there the safeguarded iteration of
+    :func:`_refine`. A guess from which :data:`WARM_STEPS` steps do not straddle the root (an
+    infinite slope at an offset, a slow approach along a kink) falls back to
+    :func:`solve_counted` from scratch, its evaluations added, so that any guess gives a root
+    within tol; a good one (the root moves little between ticks) saves about half the
+    evaluations."""
+    if n == 0:
+        return rhs / lin, 0
+    if not np.isfinite(guess):
+        return solve_counted(lin, c, o, n, p, delta, rhs)
+    w = guess
+    g, d, m = _evaluate(w, lin, c, o, n, p, delta, rhs)
+    it = 1
+    if not np.isfinite(g):  # a guess so far out that a term overflows
+        w, cold = solve_counted(lin, c, o, n, p, delta, rhs)
+        return w, it + cold
+    if g == 0.0:
+        return w, it
+    lo, glo, hi, ghi = -np.inf, -np.inf, np.inf, np.inf
+    if g < 0.0:
+        lo, glo = w, g
+    else:
+        hi, ghi = w, g
+    for _ in range(WARM_STEPS):
+        if not (np.isfinite(d) and d > 0.0):
+            break
+        tol = TOL_REL * m / lin + TOL_ABS
+        dx = g / d
+        wn = w - dx if abs(dx) > tol else (w - tol if g > 0.0 else w + tol)
+        if not np.isfinite(wn):
+            break
+        gn, dn, mn = _evaluate(wn, lin, c, o, n, p, delta, rhs)
+        it += 1
+        if gn == 0.0:
+            return wn, it
+        # f is increasing: the new point moves the bound on its side (Newton can overshoot)
+        if gn < 0.0:
+            if wn > lo:
+                lo, glo = wn, gn
+        elif wn < hi:
+            hi, ghi = wn, gn
+        w, g, d, m = wn, gn, dn, mn
+        if lo > -np.inf and hi < np.inf:
+            return _refine(lo, glo, hi, ghi, w, g, d, m, it, lin, c, o, n, p, delta, rhs)
+    w, cold = solve_counted(lin, c, o, n, p, delta, rhs)
+    return w, it + cold
 
 
 @njit(cache=True, inline="always")
 def solve(lin, c, o, n, p, delta, rhs):
     """The root w of (*), within :func:`tolerance` (see the module docstring for the arguments)."""
     return solve_counted(lin, c, o, n, p, delta, rhs)[0]
+
+
+@njit(cache=True, inline="always")
+def solve_warm(lin, c, o, n, p, delta, rhs, roots):
+    """The root w of (*) within :func:`tolerance`, Newton started from the root of the same
+    equation two solves before (:func:`solve_from_counted`); the one solver of both the per-agent
+    reference and the compiled kernel.
+
+    ``roots`` (2,): the equation's last two roots, older first (zeros before any), shifted here
+    (w appended) whenever there are terms (n > 0). Two solves back and not one: on the paper's
+    implicit run the increments (the unknowns) alternate in sign from tick to tick, each about
+    equal to the one two ticks before, so the last root is a guess as bad as 2 |w| while the
+    one before is within a few 1e-4 of w; a smooth sequence of roots is served about as well
+    by either."""
+    if n == 0:
+        return rhs / lin
+    w = solve_from_counted(lin, c, o, n, p, delta, rhs, roots[0])[0]
+    roots[0] = roots[1]
+    roots[1] = w
+    return w

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fts_mj.control.implicit import solve
+from fts_mj.control.implicit import solve_warm
 from fts_mj.control.params import Discretization, LawParams, PhiDot
 from fts_mj.control.sig import dsig, sig
 from fts_mj.network.gate import Message
@@ -60,6 +60,9 @@ class FollowerAgent:
         self.phi_dot = np.zeros(k)
         self.s = np.zeros(k)
         self.psi = np.zeros(k)
+        # the implicit law's last two roots of each equation (estimator, s, x) per joint, older
+        # first: its solver's warm starts, as the kernel's work rows ROOTS on
+        self._roots = np.zeros((3, k, 2))
 
     def virtual_error(self, x: np.ndarray, xd: np.ndarray, inbox: list[Message]) -> np.ndarray:
         """phi_i (16), phi_i' and s_i (18) from the delivered state messages."""
@@ -131,16 +134,16 @@ class FollowerAgent:
         for c in range(self.dof):
             rate = 0.0
             if self._est_weight > 0.0:
-                W = solve(1.0, one * (dt * law.y1 * self._est_weight), np.zeros(1), 1, law.u,
-                          law.estimator_sig_delta, self._est_sum[c])
+                W = solve_warm(1.0, one * (dt * law.y1 * self._est_weight), np.zeros(1), 1, law.u,
+                               law.estimator_sig_delta, self._est_sum[c], self._roots[0, c])
                 rate = -law.y1 * sig(W, law.u, law.estimator_sig_delta)
             dvh = dt * rate
             vnext[c] = self.vhat[c] + dvh
             # s⁺ - s_i, with offsets s_j - s_i
             o_s = s_j[:, c] - self.s[c]
             rhs = -dvh - dt * (law.a + law.y) * self.s[c] + dt * law.k3 * float(np.sum(a_s * o_s))
-            ds = solve(1.0 + dt * (law.a + law.y + law.k3 * a_s.sum()), dt * law.k4 * a_s, o_s, len(a_s),
-                       law.alpha, law.sig_delta, rhs)
+            ds = solve_warm(1.0 + dt * (law.a + law.y + law.k3 * a_s.sum()), dt * law.k4 * a_s, o_s, len(a_s),
+                            law.alpha, law.sig_delta, rhs, self._roots[1, c])
             psi[c] = -np.sum(a_s * (law.k3 * (ds - o_s) + law.k4 * sig(ds - o_s, law.alpha, law.sig_delta)))
             # eta = x⁺ - x_i - dt x'_i, with offsets x_j + dt x'_j - (x_i + dt x'_i)
             dx = np.array([self._x[c] - xj[c] for _, xj, _ in self._neighbours])
@@ -148,8 +151,8 @@ class FollowerAgent:
             o_x = dt * dv - dx
             # dt (ds + dv̂ - phi_i + k1 sum_j a_ij o_j) with the O(1) k1 (x_j - x_i) parts cancelled
             rhs = dt * (ds + dvh + float(np.sum(a_x * (law.k2 * sig(dx, law.alpha, law.sig_delta) + dt * law.k1 * dv))))
-            eta = solve(1.0 + dt * law.k1 * a_x.sum(), dt * law.k2 * a_x, o_x, len(a_x), law.alpha,
-                        law.sig_delta, rhs)
+            eta = solve_warm(1.0 + dt * law.k1 * a_x.sum(), dt * law.k2 * a_x, o_x, len(a_x), law.alpha,
+                             law.sig_delta, rhs, self._roots[2, c])
             phi_next[c] = -np.sum(a_x * (law.k1 * (eta - o_x) + law.k2 * sig(eta - o_x, law.alpha, law.sig_delta)))
             v[c] = eta / (dt * dt)
         self.psi = psi
