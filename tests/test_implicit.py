@@ -5,7 +5,7 @@ import pytest
 
 import fts_mj
 from fts_mj.control import implicit
-from fts_mj.control.implicit import residual, solve, solve_counted, tolerance
+from fts_mj.control.implicit import residual, solve, solve_counted, solve_from_counted, solve_warm, tolerance
 from fts_mj.control.sig import sig as sig_ufunc
 from fts_mj.errors import ScenarioError
 
@@ -40,6 +40,58 @@ def test_solver_meets_its_tolerance_at_random_points():
         assert residual(w - tol, lin, c, o, n, p, delta, rhs) <= 0.0 <= residual(w + tol, lin, c, o, n, p, delta, rhs)
         worst = max(worst, iterations)
     assert worst < implicit.MAX_ITER  # never stopped by the iteration cap
+
+
+def _within_tol(w, lin, c, o, n, p, delta, rhs):
+    tol = tolerance(w, lin, c, o, n, p, delta, rhs)
+    return residual(w - tol, lin, c, o, n, p, delta, rhs) <= 0.0 <= residual(w + tol, lin, c, o, n, p, delta, rhs)
+
+
+def test_warm_started_solver_meets_its_tolerance_from_any_guess():
+    """At 5000 random equations (as above, plus exponents 0.01 and 0.999), from guesses near the
+    root, far from it (1e8 away), at an offset (an infinite slope), at zero, at a huge value
+    (a term overflows) and not finite: the warm-started root is within tol, as the cold one."""
+    rng = np.random.default_rng(21)
+    for k in range(5000):
+        lin, c, o, n, p, delta, rhs = _random_equation(rng)
+        if k % 5 == 0:
+            p = (0.01, 0.999)[k % 2]
+        if n == 0:
+            continue
+        w0 = solve(lin, c, o, n, p, delta, rhs)
+        for guess in (w0, w0 * (1 + 1e-3), w0 + 1e-9, w0 - 1e8, w0 + 1e8, o[0], o[n - 1], 0.0, 1e300, np.nan, np.inf):
+            w, _ = solve_from_counted(lin, c, o, n, p, delta, rhs, guess)
+            assert _within_tol(w, lin, c, o, n, p, delta, rhs), (lin, c[:n], o[:n], p, delta, rhs, guess, w)
+
+
+def test_warm_start_near_the_root_saves_evaluations():
+    """From a guess within 1e-3 (relative) of the root, the warm-started solve needs at most
+    2/3 of the evaluations of the cold one with its bracket (n residuals at the offsets, plus one
+    where the root lies beyond them), averaged over 3000 random equations with terms."""
+    rng = np.random.default_rng(4)
+    warm = cold = 0
+    for _ in range(3000):
+        lin, c, o, n, p, delta, rhs = _random_equation(rng)
+        if n == 0:
+            continue
+        w0, it = solve_counted(lin, c, o, n, p, delta, rhs)
+        cold += it + n
+        warm += solve_from_counted(lin, c, o, n, p, delta, rhs, w0 * (1 + 1e-3 * rng.uniform(-1, 1)))[1]
+    assert warm <= 2 / 3 * cold, (warm, cold)  # measured: 0.58
+
+
+def test_solve_warm_keeps_the_last_two_roots():
+    """solve_warm starts from roots[0] (two solves back) and shifts the new root in; an
+    equation without terms (a rest) leaves the history alone."""
+    c, o = np.array([0.5, 0.2]), np.array([0.1, -0.3])
+    roots = np.zeros(2)
+    ws = [solve_warm(1.0, c, o, 2, 0.3, 0.0, rhs, roots) for rhs in (1.0, 2.0)]
+    np.testing.assert_array_equal(roots, ws)
+    assert solve_warm(2.0, c, o, 0, 0.3, 0.0, 3.0, roots) == 1.5
+    np.testing.assert_array_equal(roots, ws)
+    w3 = solve_warm(1.0, c, o, 2, 0.3, 0.0, 3.0, roots)
+    np.testing.assert_array_equal(roots, [ws[1], w3])
+    assert _within_tol(w3, 1.0, c, o, 2, 0.3, 0.0, 3.0)
 
 
 def test_solver_is_exact_on_closed_forms():

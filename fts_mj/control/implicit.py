@@ -201,13 +201,20 @@ def solve_from_counted(lin, c, o, n, p, delta, rhs, guess):
     :func:`_refine`. A guess from which :data:`WARM_STEPS` steps do not straddle the root (an
     infinite slope at an offset, a slow approach along a kink) falls back to
     :func:`solve_counted` from scratch, its evaluations added, so that any guess gives a root
-    within tol; a good one (the root moves little between ticks) saves about half the
-    evaluations."""
+    within tol; a good one (the root moves little between ticks) saves the bracket's n
+    residuals and some Newton steps besides."""
     if n == 0:
         return rhs / lin, 0
     if not np.isfinite(guess):
         return solve_counted(lin, c, o, n, p, delta, rhs)
-    w = guess
+    # the root lies in [L, U]: above every offset each term is positive, so lin w < rhs there
+    # (and the mirror image below); guess and steps are kept inside, so that a bracket found
+    # from a wild guess is no wider than the offsets' own (bisection from 1e300 would not end)
+    L = U = rhs / lin
+    for k in range(n):
+        L = min(L, o[k])
+        U = max(U, o[k])
+    w = min(max(guess, L), U)
     g, d, m = _evaluate(w, lin, c, o, n, p, delta, rhs)
     it = 1
     if not np.isfinite(g):  # a guess so far out that a term overflows
@@ -228,6 +235,7 @@ def solve_from_counted(lin, c, o, n, p, delta, rhs, guess):
         wn = w - dx if abs(dx) > tol else (w - tol if g > 0.0 else w + tol)
         if not np.isfinite(wn):
             break
+        wn = min(max(wn, L), U)
         gn, dn, mn = _evaluate(wn, lin, c, o, n, p, delta, rhs)
         it += 1
         if gn == 0.0:
