@@ -41,6 +41,7 @@ import numpy as np
 from numba import njit
 
 from fts_mj.control.compiled import _IMPLICIT, threaded, tick
+from fts_mj.jitcache import source_digest
 from fts_mj.model.native import as_ptr, dynamics_terms, dynamics_terms_posed, mj_step1, mj_step2
 from fts_mj.model.plant import printed_gravity
 from fts_mj.model.sensors import SensorModel, SensorState, sense
@@ -431,25 +432,10 @@ def _chunk(k0, k1, cfg, mj, srcs, wire, dl, lead, law, out, act, sens):
     return DONE, k1 - 1
 
 
-def _callees_digest() -> str:
-    """A digest of the modules whose compiled functions the chunk calls. numba's disk cache
-    checks the caller's own file only: a chunk compiled with an older ``tick`` inlined would
-    be loaded again after ``tick`` changed. The digest in the cached function's name gives
-    each version of the callees a cache entry of its own."""
-    import hashlib
-    from pathlib import Path
-
-    from fts_mj.control import compiled, implicit, params, plugin, sig
-    from fts_mj.model import native, plant, sensors
-    from fts_mj.network import delivery
-
-    h = hashlib.sha256()
-    for mod in (compiled, params, sig, implicit, native, delivery, sensors, plant, plugin):
-        h.update(Path(mod.__file__).read_bytes())
-    return h.hexdigest()[:12]
-
-
-_digest = _callees_digest()
+# the package's source digest (fts_mj.jitcache) in each chunk's cached name: besides the cache's
+# own stamp, it gives each version of the source a cache entry of its own, so that two
+# checkouts sharing NUMBA_CACHE_DIR do not overwrite each other's chunks
+_digest = source_digest()[:12]
 
 _ABSENT: dict = {}  # arity -> the no-op stand-in
 
@@ -521,7 +507,7 @@ def chunk_for(stages: frozenset = frozenset(), law=None, *, threaded: bool = Fal
       (:func:`fts_mj.control.compiled.threaded` chooses; bitwise the serial one's numbers).
 
     One dispatcher per combination and process; numba's disk cache keeps each one's machine
-    code under a name holding the callees' digest (and the plug-in law's)."""
+    code under a name holding the package's source digest (and the plug-in law's)."""
     stages = frozenset(stages)
     bad = stages - set(OPTIONAL)
     if bad:

@@ -19,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from fts_mj.fused import _callees_digest, actuate, log_step, physics_first, physics_second, row_of
+from fts_mj.jitcache import source_digest
+from fts_mj.fused import actuate, log_step, physics_first, physics_second, row_of
 from fts_mj.envs.rewards import tracking_reward
 from fts_mj.model.native import as_ptr
 from fts_mj.model.sensors import sense
@@ -164,19 +165,7 @@ def _advance(start, k, tau, base, run, t0, lead, noise, view, obs, reward):
     return status, k
 
 
-# numba's disk cache checks this file only: the digest of the fused stages and their callees in
-# the cached function's name gives each version of them a cache entry of its own (as fused.py does)
-def _digest() -> str:
-    import hashlib
-    from pathlib import Path
-
-    from fts_mj import fused
-
-    from fts_mj.envs import rewards
-
-    own = Path(fused.__file__).read_bytes() + Path(rewards.__file__).read_bytes()
-    return hashlib.sha256(own + _callees_digest().encode()).hexdigest()[:12]
-
-
-_advance.__qualname__ = f"_advance_{_digest()}"
+# the package's source digest in the cached function's name (as fused.py's chunks have it): a
+# cache entry per version of the source (fts_mj.jitcache stamps the cache with it as well)
+_advance.__qualname__ = f"_advance_{source_digest()[:12]}"
 advance = njit(cache=True)(_advance)
