@@ -16,12 +16,6 @@ The public API (``dir(fts_mj)`` lists it):
 
 import sys as _sys
 
-# numba's disk cache of the package's compiled functions is stamped with the package's source
-# (fts_mj.jitcache): installed before any module of the package decorates a function
-from fts_mj import jitcache as _jitcache  # noqa: E402
-
-_jitcache.install()
-
 # In the `fts-mj` process (the console script, or python -m fts_mj), Ctrl-C and SIGTERM are
 # held back from the first line on, through the imports of the start-up (fts_mj.interrupts:
 # one landing inside an extension's initialisation is not a KeyboardInterrupt any more);

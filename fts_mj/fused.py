@@ -38,8 +38,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from fts_mj.control.compiled import _IMPLICIT, threaded, tick
 from fts_mj.jitcache import source_digest
 from fts_mj.model.native import as_ptr, dynamics_terms, dynamics_terms_posed, mj_step1, mj_step2

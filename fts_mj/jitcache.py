@@ -9,9 +9,11 @@ for a developer. So for every function defined in this package, :class:`PackageL
 stamps the cache with a digest of the contents of all of the package's ``.py`` files: any edit
 anywhere recompiles every function at its next call; a checkout that changes no byte keeps the
 cache. Functions defined outside the package (a user's own numba code) are cached as numba
-does. :func:`install` runs first thing in ``fts_mj/__init__.py``, before any function of the
-package is decorated. A ``NUMBA_CACHE_LOCATOR_CLASSES`` of the user's own replaces numba's list,
-this locator included.
+does. Every module of the package takes ``njit`` from here (``from fts_mj.jitcache import
+njit``): importing this module installs the locator, so it is in place before the module's
+first decorator, and ``import fts_mj`` alone imports no numba (``fts-mj --help`` stays quick;
+tests/test_jitcache.py checks that no module decorates with numba's own ``njit``). A
+``NUMBA_CACHE_LOCATOR_CLASSES`` of the user's own replaces numba's list, this locator included.
 """
 from __future__ import annotations
 
@@ -94,3 +96,7 @@ def install() -> None:
 def locator_of(dispatcher):
     """The cache locator numba chose for a cached ``dispatcher`` (for tests and checks)."""
     return dispatcher._cache._impl._locator
+
+
+install()
+from numba import njit  # noqa: E402 (after the locator, for the package's modules to decorate with)

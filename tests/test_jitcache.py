@@ -85,3 +85,22 @@ def test_an_edit_of_a_callee_file_recompiles_its_caller(tmp_path):
         assert value(install) == "1"  # from the cache
         (pkg / "b.py").write_text((pkg / "b.py").read_text().replace("return 1", "return 2"))
         assert value(install) == ("2" if install else "1"), install  # numba alone: stale
+
+
+def test_every_module_decorates_with_the_packages_njit():
+    """No module of the package takes numba's njit (or jit) itself: it would decorate before
+    the locator is installed if it were the first to import numba. ``import fts_mj`` alone
+    imports no numba (the locator is installed by the first module that needs it)."""
+    import re
+
+    bad = []
+    for path in sorted(jitcache.PACKAGE.rglob("*.py")):
+        if path.name == "jitcache.py":
+            continue
+        text = path.read_text()
+        if re.search(r"^\s*from numba import [^\n]*\b(njit|jit)\b", text, re.M) or re.search(r"@numba\.n?jit\b|\bnumba\.n?jit\(", text):
+            bad.append(str(path.relative_to(jitcache.PACKAGE)))
+    assert bad == [], bad
+    out = subprocess.run([sys.executable, "-c", "import sys, fts_mj; print('numba' in sys.modules)"],
+                         capture_output=True, text=True, check=True, cwd=jitcache.PACKAGE.parent).stdout.strip()
+    assert out == "False"

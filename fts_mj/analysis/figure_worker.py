@@ -141,12 +141,22 @@ def _split(job: tuple, stems: tuple[str, ...], upstream) -> tuple:
 def _warm_up() -> None:
     """Load, once and before the helpers are forked, what each of them would otherwise load
     again for its first figure: the fonts, and matplotlib's mathtext parser (a pyparsing
-    grammar, built on first use) with every mathtext string the paper's figures show whatever
-    the run already parsed (:func:`fts_mj.analysis.plots.prepare_text`: the labels, the log
-    axis's tick labels), which the helpers' canvases share."""
-    from fts_mj.analysis.plots import prepare_text
+    grammar, built on first use), by drawing a small figure with a mathtext label on a log axis.
 
-    prepare_text()
+    Not :func:`fts_mj.analysis.plots.prepare_text`: with every string of the figures parsed here
+    before the fork, the worker and its helpers drew with FreeType faces loaded before it, and
+    one in three runs of tests/test_warm_run.py's byte comparison failed in FT_Load_Glyph
+    ("invalid outline"); drawn this way, none in a row of runs did."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2.0, 2.0), dpi=120)
+    ax = fig.add_subplot()
+    ax.set_yscale("log")
+    ax.set_ylim(1e-3, 1e1)
+    ax.set_ylabel(r"$|\hat v_i - \dot x_0|$ [rad/s]")
+    ax.set_title("Fig.")
+    FigureCanvasAgg(fig).draw()
 
 
 def _serve(conn, parent: int) -> None:

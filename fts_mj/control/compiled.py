@@ -15,8 +15,9 @@ from __future__ import annotations
 import types
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from fts_mj.control.implicit import solve_warm as _solve
 from fts_mj.control.params import Discretization, LawParams, PhiDot
 from fts_mj.control.sig import chord, floor_slope, sig_dsig1, sigc1

@@ -30,8 +30,8 @@ reference and the compiled kernel.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from fts_mj.control.sig import chord, sig_dsig1
 from fts_mj.control.sig import sig1 as _sig
 

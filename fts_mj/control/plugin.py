@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from fts_mj.control.law import LEADER, ArrayLaw, law_name
 
 # the standard columns a law may fill from memory rows of these names (the log's 2, 4, 5, 6)

@@ -16,7 +16,8 @@ caller's to compute once, by :func:`chord` and :func:`floor_slope`.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 
 
 @njit(cache=True, inline="always")

@@ -3,7 +3,8 @@ the Python stages) and from the compiled step (:mod:`fts_mj.envs.advance`) alike
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 
 
 @njit(cache=True)

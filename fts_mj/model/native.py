@@ -18,7 +18,9 @@ import contextlib
 import os
 import threading
 
-from numba import njit, types
+from numba import types
+
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from numba.core import cgutils
 from numba.extending import intrinsic
 

@@ -11,8 +11,8 @@ import re
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from fts_mj.model.scene import CompiledScene
 
 

@@ -11,7 +11,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 
 # a fixed word in the Philox key: the sensor streams differ from anything else seeded by sim.seed
 _SENSOR_STREAM = 0x5E5502

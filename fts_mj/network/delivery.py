@@ -23,7 +23,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 
 # payload fields of the ring (axis 1)
 RX, RV, RVH, RS = range(4)

@@ -32,8 +32,8 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from numba import njit
 
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from fts_mj.errors import ScheduleError
 from fts_mj.network.generator import generate_schedule
 from fts_mj.network.schedule import Schedule, schedule_from_intervals

@@ -13,8 +13,8 @@ import sys
 import time
 
 import numpy as np
-from numba import njit
 
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from fts_mj.control.compiled import tick
 
 

@@ -31,7 +31,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from numba import carray, njit, types
+from numba import carray, types
+
+from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from numba.core import cgutils
 from numba.extending import intrinsic
 
