@@ -39,9 +39,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from fts_mj.control.compiled import _IMPLICIT, threaded, tick
-from fts_mj.jitcache import source_digest
+from fts_mj.jitcache import njit, source_digest  # numba's njit, its cache stamped with the package's source
 from fts_mj.model.native import as_ptr, dynamics_terms, dynamics_terms_posed, mj_step1, mj_step2
 from fts_mj.model.plant import printed_gravity
 from fts_mj.model.sensors import SensorModel, SensorState, sense

@@ -18,8 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
-from fts_mj.jitcache import source_digest
+from fts_mj.jitcache import njit, source_digest  # numba's njit, its cache stamped with the package's source
 from fts_mj.fused import actuate, log_step, physics_first, physics_second, row_of
 from fts_mj.envs.rewards import tracking_reward
 from fts_mj.model.native import as_ptr

@@ -242,9 +242,9 @@ class NominalModel:
         if a.nmocap or b.nmocap or a.opt.density or a.opt.viscosity or a.opt.enableflags & mj.mjtEnableBit.mjENBL_SLEEP:
             return None
 
-        def index(m, kind) -> dict[str, int]:
+        def index(m, kind) -> dict[str, int]:  # the named ones: an unnamed body or joint of the copy gets no map
             n = m.nbody if kind == mj.mjtObj.mjOBJ_BODY else m.njnt
-            return {mj.mj_id2name(m, kind, i) or f"#{i}": i for i in range(n)}
+            return {name: i for i in range(n) if (name := mj.mj_id2name(m, kind, i))}
 
         same = lambda x, y: x.shape == y.shape and x.tobytes() == y.tobytes()  # noqa: E731 (bitwise)
         bodies, joints = index(b, mj.mjtObj.mjOBJ_BODY), index(b, mj.mjtObj.mjOBJ_JOINT)
