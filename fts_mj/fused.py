@@ -221,6 +221,16 @@ class Nominal(NamedTuple):
     jmap: np.ndarray
 
 
+@njit(cache=True, inline="always")
+def _rows(src, dst, at):
+    """dst[b] = src[at[b]] for every row b of ``dst`` (2d arrays of equal width, ``at`` int64)."""
+    w = dst.shape[1]
+    for b in range(at.shape[0]):
+        a = at[b]
+        for c in range(w):
+            dst[b, c] = src[a, c]
+
+
 @njit(cache=True)
 def dynamics(true, lsrc, plant_h, nom, nominal, sensed):
     """The dynamics-source stage at a control tick, when the law does not read the plant's
@@ -247,12 +257,18 @@ def dynamics(true, lsrc, plant_h, nom, nominal, sensed):
             nom.qpos[nom.qidx[i, c]] = lx[i * dof + c]
             nom.qvel[nom.didx[i, c]] = lv[i * dof + c]
     if nom.posed:  # the plant's poses at this very state: the same numbers mj_kinematics would give
-        for q in range(7):
-            src, dst = nom.pose_from[q], nom.pose_to[q]
-            at = nom.bmap if q < 5 else nom.jmap
-            for b in range(at.shape[0]):
-                for c in range(dst.shape[1]):
-                    dst[b, c] = src[at[b], c]
+        # each field by name, not by a loop over the tuples: numba indexes a tuple of arrays at a
+        # run-time index by copying out an array struct per access, which cost 1.9 us of the
+        # copy's 2.5 us per tick (the paper's arms with a payload), measured alone
+        xpos, xquat, xmat, xipos, ximat, xanchor, xaxis = nom.pose_from
+        ypos, yquat, ymat, yipos, yimat, yanchor, yaxis = nom.pose_to
+        _rows(xpos, ypos, nom.bmap)
+        _rows(xquat, yquat, nom.bmap)
+        _rows(xmat, ymat, nom.bmap)
+        _rows(xipos, yipos, nom.bmap)
+        _rows(ximat, yimat, nom.bmap)
+        _rows(xanchor, yanchor, nom.jmap)
+        _rows(xaxis, yaxis, nom.jmap)
         dynamics_terms_posed(nom.m, nom.d, nom.bias, nom.subtract_passive)
     else:
         dynamics_terms(nom.m, nom.d, nom.bias, nom.subtract_passive)

@@ -16,7 +16,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "fts_mj"
 # prefix that names it. A module may import from its own layer or any lower one.
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("base", ("fts_mj.errors", "fts_mj.atomic", "fts_mj.runfolder", "fts_mj.version", "fts_mj.interrupts", "fts_mj.workers",
-              "fts_mj.stl", "fts_mj.parts", "fts_mj.jitcache")),
+              "fts_mj.stl", "fts_mj.parts", "fts_mj.jitcache", "fts_mj.borrow")),
     ("network", ("fts_mj.network",)),
     ("scenario", ("fts_mj.scenario",)),
     ("model", ("fts_mj.model",)),

@@ -29,6 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fts_mj.borrow import borrowed  # views that count no references: the law's arrays
 from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
 from fts_mj.control.law import LEADER, ArrayLaw, law_name
 
@@ -211,42 +212,57 @@ HAS_LEAD = False
 
 @njit(cache=True, inline="always")
 def _inboxes(law, i):
-    """Follower i's inboxes of both exchanges (views of the part's inbox arrays)."""
-    return (Inbox(law.pay[0, i, :, :law.nf[0]], law.s_a[0, i], law.s_b[0, i], law.used[0, i], law.age[0, i],
-                  law.s_send[0, i]),
-            Inbox(law.pay[1, i, :, :law.nf[1]], law.s_a[1, i], law.s_b[1, i], law.used[1, i], law.age[1, i],
-                  law.s_send[1, i]))
+    """Follower i's inboxes of both exchanges (borrowed views of the part's inbox arrays)."""
+    return (Inbox(borrowed(law.pay[0, i, :, :law.nf[0]]), borrowed(law.s_a[0, i]), borrowed(law.s_b[0, i]),
+                  borrowed(law.used[0, i]), borrowed(law.age[0, i]), borrowed(law.s_send[0, i])),
+            Inbox(borrowed(law.pay[1, i, :, :law.nf[1]]), borrowed(law.s_a[1, i]), borrowed(law.s_b[1, i]),
+                  borrowed(law.used[1, i]), borrowed(law.age[1, i]), borrowed(law.s_send[1, i])))
+
+
+@njit(cache=True, inline="always")
+def _own(law, t, i):
+    """What follower i (0-based) knows of itself at t [s], as borrowed views (an :class:`Own`)."""
+    return Own(t, law.dt, i + 1, borrowed(law.x[i]), borrowed(law.xd[i]), borrowed(law.M[i]), borrowed(law.h[i]))
 
 
 @njit(cache=True, inline="always")
 def _fill_inbox(k, law, dl, t):
     """Exchange k's inboxes from the ring: per follower and slot, whether the link's data is in
     use (``dl``'s masks), its payload from the link's ring slot, and its age [s]."""
+    # every array taken out of its bundle once, before the loops: a bundle's field read inside
+    # a branch of the loop costs numba a reference count per read (this loop took 1.1 us per
+    # exchange of the paper's four arms that way, 0.1 us this way, measured alone)
     n, D = law.s_send.shape[1], law.s_send.shape[2]
     off, nf = law.off[k], law.nf[k]
+    gmask = dl.mask if k == 0 else dl.smask
+    gslot = dl.gslot if k == 0 else dl.sslot
+    bmask, bslot = dl.bmask, dl.bslot
+    ring, ring_t, pay, used, age = law.ring, law.ring_t, law.pay, law.used, law.age
+    s_e, s_eb, s_send = law.s_e, law.s_eb, law.s_send
+    dof = pay.shape[4]
     for i in range(n):
         for d in range(D):
-            e, eb = law.s_e[k, i, d], law.s_eb[k, i, d]
+            e, eb = s_e[k, i, d], s_eb[k, i, d]
             use = False
             slot = 0
             if e >= 0:
-                use = dl.mask[e] if k == 0 else dl.smask[e]
-                slot = dl.gslot[e] if k == 0 else dl.sslot[e]
+                use = gmask[e]
+                slot = gslot[e]
             elif eb >= 0:
-                use = dl.bmask[eb]
-                slot = dl.bslot[eb]
-            law.used[k, i, d] = use
+                use = bmask[eb]
+                slot = bslot[eb]
+            used[k, i, d] = use
             if use:
-                j = law.s_send[k, i, d]
-                law.age[k, i, d] = t - law.ring_t[slot]
+                j = s_send[k, i, d]
+                age[k, i, d] = t - ring_t[slot]
                 for f in range(nf):
-                    for c in range(law.pay.shape[4]):
-                        law.pay[k, i, d, f, c] = law.ring[slot, off + f, j, c]
+                    for c in range(dof):
+                        pay[k, i, d, f, c] = ring[slot, off + f, j, c]
             else:
-                law.age[k, i, d] = np.nan
+                age[k, i, d] = np.nan
                 for f in range(nf):
-                    for c in range(law.pay.shape[4]):
-                        law.pay[k, i, d, f, c] = 0.0
+                    for c in range(dof):
+                        pay[k, i, d, f, c] = 0.0
 
 
 def _stage(lsrc, dl, x0, xd0, law, t):
@@ -278,21 +294,19 @@ def _stage(lsrc, dl, x0, xd0, law, t):
         off, nf = law.off[k], law.nf[k]
         lead = R[off:off + nf, 0]
         if HAS_LEAD:
-            LEAD(k, t, x0, xd0, p, lead)
+            LEAD(k, t, borrowed(x0), borrowed(xd0), p, borrowed(lead))
         else:
             for f in range(nf):
                 src = law.lead_src[k, f]
                 for c in range(dof):
                     lead[f, c] = x0[c] if src == _LEAD_X else (xd0[c] if src == _LEAD_XD else 0.0)
         for i in range(n):
-            me = Own(t, law.dt, i + 1, law.x[i], law.xd[i], law.M[i], law.h[i])
-            SEND(k, me, law.mem[i], _inboxes(law, i), p, R[off:off + nf, i + 1])
+            SEND(k, _own(law, t, i), borrowed(law.mem[i]), _inboxes(law, i), p, borrowed(R[off:off + nf, i + 1]))
         _fill_inbox(k, law, dl, t)
     peak = 0.0
     finite = True
     for i in range(n):
-        me = Own(t, law.dt, i + 1, law.x[i], law.xd[i], law.M[i], law.h[i])
-        tau = TORQUE(me, law.mem[i], _inboxes(law, i), p)
+        tau = TORQUE(_own(law, t, i), borrowed(law.mem[i]), _inboxes(law, i), p)
         if tau.ndim != 1 or tau.shape[0] != dof:
             law.fail[0], law.fail[1], law.fail[2] = _BAD_SHAPE, i + 1, tau.size
             return np.nan
@@ -332,10 +346,16 @@ def _stage(lsrc, dl, x0, xd0, law, t):
     return peak if finite else np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def log_extras(row, law):
-    """The plug-in law's log stage: its logged memory rows of the last tick into row ``row``."""
-    law.extra_log[row] = law.extras
+    """The plug-in law's log stage: its logged memory rows of the last tick into row ``row``.
+    Inlined into the chunk, element by element: a call passing the part, or numba's slice copy,
+    cost more than the copy (0.5 us a logged step with the linear law, measured in the run)."""
+    src, dst = law.extras, law.extra_log
+    for i in range(src.shape[0]):
+        for q in range(src.shape[1]):
+            for c in range(src.shape[2]):
+                dst[row, i, q, c] = src[i, q, c]
 
 
 def _digest(cls) -> str:

@@ -143,11 +143,14 @@ def _with_globals(fn, name: str, **globals_):
     return copy
 
 
-def instrumented_chunk(buf: np.ndarray, clock=clock):
+def instrumented_chunk(buf: np.ndarray, clock=clock, plugin=None):
     """The fused chunk with each stage timed into ``buf`` ((steps + 2, _WIDTH) int64, zeroed: row
     0 the cursor, row 1 + k step k's ticks of ``clock`` per stage). Compiled for this buffer (its
-    address is a constant of the code): not cached, a few seconds."""
+    address is a constant of the code): not cached, a few seconds. ``plugin``: a compiled
+    plug-in law's (stage, digest) (:attr:`fts_mj.fused.FusedLoop.plugin`), whose stage and log
+    stage take the paper's law's places, as in its own chunk."""
     from fts_mj import fused
+    from fts_mj.control.plugin import log_extras
     from fts_mj.model import native
 
     a, rows = int(buf.ctypes.data), buf.shape[0]
@@ -166,10 +169,11 @@ def instrumented_chunk(buf: np.ndarray, clock=clock):
         sense=_timed(fused.sense, s["sources"], 5, a, rows, result=False, clock=clock),
         dynamics=_timed(fused.dynamics, s["sources"], 6, a, rows, result=False, clock=clock),
         deliver=_timed(fused.deliver, s["deliver"], 3, a, rows, result=False, clock=clock),
-        law_tick=_timed(fused.law_tick, s["law_tick"], 6, a, rows, clock=clock),
+        law_tick=_timed(fused.law_tick if plugin is None else plugin[0], s["law_tick"], 6, a, rows, clock=clock),
         actuate=_timed(fused.actuate, s["actuate"], 2, a, rows, clock=clock),
         log_step=_timed(fused.log_step, s["log"], 11, a, rows, result=False, clock=clock),
-        law_log=_timed(fused.law_log, s["log"], 2, a, rows, result=False, clock=clock),
+        law_log=_timed(fused.law_log if plugin is None else log_extras, s["log"], 2, a, rows, result=False,
+                       clock=clock),
     )
     # numba's error model as the paper's production chunk has it (fts_mj.fused.chunk_for)
     return njit(_with_globals(fused._chunk, "chunk_timed", **g), error_model="numpy")
@@ -196,7 +200,12 @@ def stage_profile(st, *, repeats: int = 3) -> dict:
     steps = int(round(st.scenario.sim.t_final / st.scenario.sim.dt))
     buf = np.zeros((steps + 2, _WIDTH), dtype=np.int64)
     clk, rate = timer(long_steps(st))
-    chunk = instrumented_chunk(buf, clk)
+    made: dict = {}
+
+    def chunk(stages=frozenset(), law=None, *, threaded=False):  # in fts_mj.fused.chunk_for's place
+        if "chunk" not in made:  # the run's law is known here: the paper's, or a plug-in's stage
+            made["chunk"] = instrumented_chunk(buf, clk, law)
+        return made["chunk"]
     threads = numba.get_num_threads()
     numba.set_num_threads(1)  # the serial chunk, the one the timers wrap (a team's threaded tick is apart)
     saved = fused.chunk_for
@@ -208,7 +217,7 @@ def stage_profile(st, *, repeats: int = 3) -> dict:
             c0 = time.process_time()
             r = run(st)
             plain = min(plain, (time.process_time() - c0) / r.steps_done * 1e6)
-            fused.chunk_for = lambda *a, **k: chunk  # the run's FusedLoop asks fused.chunk_for for its chunk
+            fused.chunk_for = chunk  # the run's FusedLoop asks fused.chunk_for for its chunk
             buf[:] = 0
             try:
                 r = run(st)

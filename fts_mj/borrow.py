@@ -1,0 +1,37 @@
+"""Borrowed views for compiled stages: an array view that counts no references.
+
+numba counts a reference to an array's memory each time compiled code reads an array field of
+a bundle (a named tuple) or makes a view of a counted array, and releases it after: each an
+atomic add in a function LLVM may not inline. Its pass that removes matched pairs does not see
+through branches, so a loop that reads a bundle's arrays inside an ``if`` pays a few of them
+per iteration. A law's loop over its inbox (``inbox[0].used[d]``, ``inbox[0].payload[d, f]``) is
+such a loop. The law's own code is the user's, so the stage hands it borrowed views instead:
+their meminfo is NULL, and numba's count of a NULL meminfo is a test and a return.
+
+A borrowed view must not outlive the array it views. That holds for a stage's views of its
+part: compiled code keeps no array past the call that made it, and the part lives for the
+whole run. It does not hold for an array a function allocates and returns, which must stay
+counted (never borrow what ``np.empty`` made).
+"""
+from __future__ import annotations
+
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+
+@intrinsic
+def borrowed(typingctx, arr):
+    """The array ``arr`` (any numba array type) as a view of the same memory, shape and
+    strides that holds no reference: its meminfo and parent are NULL (see the module's text
+    for when that is safe). Compiled code only; the type is ``arr``'s own."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        view = context.make_array(arr)(context, builder, value=args[0])
+        view.meminfo = cgutils.get_null_value(view.meminfo.type)
+        view.parent = cgutils.get_null_value(view.parent.type)
+        return view._getvalue()
+
+    return arr(arr), codegen
