@@ -20,18 +20,36 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 
-@intrinsic
-def borrowed(typingctx, arr):
-    """The array ``arr`` (any numba array type) as a view of the same memory, shape and
-    strides that holds no reference: its meminfo and parent are NULL (see the module's text
-    for when that is safe). Compiled code only; the type is ``arr``'s own."""
-    if not isinstance(arr, types.Array):
-        return None
-
-    def codegen(context, builder, signature, args):
-        view = context.make_array(arr)(context, builder, value=args[0])
+def _borrow(context, builder, ty, value):
+    """``value`` of numba type ``ty`` with the meminfo and parent of every array in it NULL
+    (arrays, and tuples and named tuples of them, nested; anything else as it is)."""
+    if isinstance(ty, types.Array):
+        view = context.make_array(ty)(context, builder, value=value)
         view.meminfo = cgutils.get_null_value(view.meminfo.type)
         view.parent = cgutils.get_null_value(view.parent.type)
         return view._getvalue()
+    if isinstance(ty, types.BaseTuple) and any(_holds_array(t) for t in ty.types):
+        items = [_borrow(context, builder, t, builder.extract_value(value, i)) for i, t in enumerate(ty.types)]
+        return context.make_tuple(builder, ty, items)
+    return value
 
-    return arr(arr), codegen
+
+def _holds_array(ty) -> bool:
+    if isinstance(ty, types.Array):
+        return True
+    return isinstance(ty, types.BaseTuple) and any(_holds_array(t) for t in ty.types)
+
+
+@intrinsic
+def borrowed(typingctx, value):
+    """``value`` (an array, or a tuple or named tuple holding arrays, nested) with every array
+    a view of the same memory, shape and strides that holds no reference: its meminfo and parent
+    NULL (see the module's text for when that is safe). Compiled code only; the type is
+    ``value``'s own."""
+    if not _holds_array(value):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return _borrow(context, builder, value, args[0])
+
+    return value(value), codegen

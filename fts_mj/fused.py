@@ -39,6 +39,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fts_mj.borrow import borrowed
 from fts_mj.control.compiled import _IMPLICIT, threaded, tick
 from fts_mj.jitcache import njit, source_digest  # numba's njit, its cache stamped with the package's source
 from fts_mj.model.native import as_ptr, dynamics_terms, dynamics_terms_posed, mj_step1, mj_step2
@@ -405,6 +406,10 @@ def _chunk(k0, k1, cfg, mj, srcs, wire, dl, lead, law, out, act, sens):
     ``mj_step2``; the constraint peak; MuJoCo's warning counters after each half step.
     ``srcs`` = (the plant's true state, what the law reads, both as the kernel's ``src``; the
     :class:`Nominal` source); ``sens`` = (noise of this chunk's ticks, SensorModel, SensorState)."""
+    # every array of the bundles as a borrowed view (fts_mj.borrow): the caller holds them for
+    # the whole chunk, and numba's reference counts of the bundles' arrays, at each stage's
+    # entry and each field read, took 9 % of the paper's run (perf: NRT_incref, NRT_decref)
+    mj, srcs, wire, dl, lead, law, out, act, sens = borrowed((mj, srcs, wire, dl, lead, law, out, act, sens))
     m = as_ptr(mj.m)
     d = as_ptr(mj.d)
     warn = mj.warn

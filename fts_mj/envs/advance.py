@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fts_mj.borrow import borrowed
 from fts_mj.jitcache import njit, source_digest  # numba's njit, its cache stamped with the package's source
 from fts_mj.fused import actuate, log_step, physics_first, physics_second, row_of
 from fts_mj.envs.rewards import tracking_reward
@@ -107,6 +108,9 @@ def _advance(start, k, tau, base, run, t0, lead, noise, view, obs, reward):
     not finite). The observation is gathered into ``obs`` in every case (:func:`gather`); with
     ``reward``, at a new tick, the default reward too (``obs[7]`` (N,),
     :func:`~fts_mj.envs.rewards.tracking_reward` at the tick's state and leader)."""
+    # borrowed views of the bundles' arrays (fts_mj.borrow), held by the caller for the call: no
+    # reference counts at each stage's entry and field read (as the fused chunk)
+    run, lead, noise, view, obs = borrowed((run, lead, noise, view, obs))
     cfg, mj, true, meas, wire, dl, out, act, tick_row = run[0], run[1], run[2], run[3], run[4], run[5], run[6], \
         run[7], run[8]
     m = as_ptr(mj.m)
