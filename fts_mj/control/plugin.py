@@ -220,7 +220,7 @@ def _inboxes(law, i):
 
 
 @njit(cache=True, inline="always")
-def _own(law, t, i):
+def _own_of(law, t, i):
     """What follower i (0-based) knows of itself at t [s], as borrowed views (an :class:`Own`)."""
     return Own(t, law.dt, i + 1, borrowed(law.x[i]), borrowed(law.xd[i]), borrowed(law.M[i]), borrowed(law.h[i]))
 
@@ -301,12 +301,12 @@ def _stage(lsrc, dl, x0, xd0, law, t):
                 for c in range(dof):
                     lead[f, c] = x0[c] if src == _LEAD_X else (xd0[c] if src == _LEAD_XD else 0.0)
         for i in range(n):
-            SEND(k, _own(law, t, i), borrowed(law.mem[i]), _inboxes(law, i), p, borrowed(R[off:off + nf, i + 1]))
+            SEND(k, _own_of(law, t, i), borrowed(law.mem[i]), _inboxes(law, i), p, borrowed(R[off:off + nf, i + 1]))
         _fill_inbox(k, law, dl, t)
     peak = 0.0
     finite = True
     for i in range(n):
-        tau = TORQUE(_own(law, t, i), borrowed(law.mem[i]), _inboxes(law, i), p)
+        tau = TORQUE(_own_of(law, t, i), borrowed(law.mem[i]), _inboxes(law, i), p)
         if tau.ndim != 1 or tau.shape[0] != dof:
             law.fail[0], law.fail[1], law.fail[2] = _BAD_SHAPE, i + 1, tau.size
             return np.nan
