@@ -506,6 +506,24 @@ def _specialize(fn, name: str, *, inner: bool = False, inline: bool = False, par
 
 
 _CHUNKS: dict = {}
+_PAPER_STAGES: dict = {}
+
+
+def paper_stage(implicit: bool):
+    """The paper's law stage as the serial chunk inlines it: :func:`law_tick` around the kernel
+    :func:`fts_mj.control.compiled.tick`, whose implicit solver is bound to a no-op unless
+    ``implicit`` (``controller.discretization = "implicit"``). Its arguments are
+    :func:`law_tick`'s. The profile and the benchmark time this one: the kernel with the solver
+    in it, even behind its untaken branch, costs an explicit tick more (its loops compile
+    worse)."""
+    if implicit not in _PAPER_STAGES:
+        from fts_mj.control import compiled
+
+        solver = {} if implicit else {compiled._implicit_agent.py_func.__name__: _absent(compiled._implicit_agent)}
+        tag = "implicit" if implicit else "explicit"
+        kernel = _specialize(compiled.tick, f"tick_{tag}", inline=True, **solver)
+        _PAPER_STAGES[implicit] = _specialize(law_tick, f"law_tick_{tag}", inline=True, tick=kernel)
+    return _PAPER_STAGES[implicit]
 
 
 def chunk_for(stages: frozenset = frozenset(), law=None, *, threaded: bool = False):
@@ -568,8 +586,7 @@ def chunk_for(stages: frozenset = frozenset(), law=None, *, threaded: bool = Fal
             kernel = _specialize(compiled.tick, name("tick_parallel"), parallel=True, error_model=em, **solver)
             stage = inner(law_tick, tick=kernel)
         else:  # inlined into the chunk, as the kernel and law_tick are
-            kernel = _specialize(compiled.tick, name("tick"), inline=True, **solver)
-            stage = _specialize(law_tick, name("law_tick"), inline=True, tick=kernel)
+            stage = paper_stage(on("implicit"))
         log = inner(law_log)
     dyn = inner(dynamics, **({} if on("nominal") else off(dynamics_terms, dynamics_terms_posed))) \
         if on("dynamics") else _absent(dynamics)

@@ -110,6 +110,27 @@ def test_one_chunk_for_serial_threaded_and_plugin_chunks():
         chunk_for(frozenset(), fake, threaded=True)
 
 
+def test_the_profile_and_the_bench_time_the_law_stage_the_chunk_inlines():
+    """The serial chunk's law stage is fts_mj.fused.paper_stage's, with the implicit solver only
+    in the implicit chunk, and the bench's law loop is built on that same stage: what they
+    report is the code the run runs."""
+    import inspect
+
+    from fts_mj import fused
+    from fts_mj.studies import bench
+
+    for implicit in (False, True):
+        chunk = chunk_for(frozenset({"implicit"}) if implicit else frozenset())
+        stage = fused.paper_stage(implicit)
+        assert chunk.py_func.__globals__["law_tick"] is stage
+        assert inspect.getclosurevars(bench._ticks(implicit).py_func).nonlocals["stage"] is stage
+    explicit = fused.paper_stage(False).py_func.__globals__["tick"].py_func.__globals__["_implicit_agent"]
+    implicit = fused.paper_stage(True).py_func.__globals__["tick"].py_func.__globals__["_implicit_agent"]
+    from fts_mj.control import compiled
+
+    assert implicit is compiled._implicit_agent and explicit is not compiled._implicit_agent
+
+
 def test_warmup_compiles_the_paper_path(capsys):
     from fts_mj.cli import main
 

@@ -15,7 +15,6 @@ import time
 import numpy as np
 
 from fts_mj.jitcache import njit  # numba's njit, its cache stamped with the package's source
-from fts_mj.control.compiled import tick
 
 
 def _short(scenario, t_final: float, **over):
@@ -75,10 +74,27 @@ def replay_us_per_step(st, tau: np.ndarray, *, timers: bool = True) -> float:
         return (time.perf_counter() - t0) / len(tau) * 1e6
 
 
-@njit  # not cached: numba's cache would not see a change of tick, which lives in another file
-def _ticks(count, src, net, dl, ring, x0, xd0, P, work, heard, log):
-    for _ in range(count):
-        tick(src, net, dl, ring, x0, xd0, P, work, heard, log, -1)
+_TICK_LOOPS: dict = {}
+
+
+def _ticks(implicit: bool):
+    """A compiled loop ``loop(count, *tick_args)`` that ticks the paper's law ``count`` times as
+    the serial chunk inlines it (:func:`fts_mj.fused.paper_stage`, its solver bound to a no-op
+    unless ``implicit``), under the chunk's error model: the same code the chunk runs (timed
+    in one process, numba's default model and the kernel with its solver inlined took 2.79 us
+    a tick where this took 2.15). Not cached on disk; one per process."""
+    if implicit not in _TICK_LOOPS:
+        from fts_mj.fused import paper_stage
+
+        stage = paper_stage(implicit)
+
+        @njit(error_model="numpy")  # the chunk's error model (fts_mj.fused.chunk_for)
+        def loop(count, src, net, dl, ring, x0, xd0, P, work, heard, log, law):
+            for _ in range(count):
+                stage(src, dl, x0, xd0, law, 0.0)
+
+        _TICK_LOOPS[implicit] = loop
+    return _TICK_LOOPS[implicit]
 
 
 def tick_args(st) -> tuple:
@@ -106,13 +122,21 @@ def tick_args(st) -> tuple:
 
 
 def law_us_per_tick(st, ticks: int) -> float:
-    """The control law alone: :func:`fts_mj.control.compiled.tick` called ``ticks`` times from
-    compiled code on the plant's buffers at the initial state, every link up [us/tick]. With
+    """The control law alone: the paper's law stage as the serial chunk inlines it
+    (:func:`fts_mj.fused.paper_stage`) called ``ticks`` times from compiled code on the plant's
+    buffers at the initial state, every link up [us/tick]. With
     :func:`native_us_per_step` it splits a closed-loop step into physics, law and the rest."""
+    from fts_mj.control.compiled import TAU
+    from fts_mj.control.params import Discretization
+    from fts_mj.fused import LawData
+
     args = tick_args(st)
-    _ticks(1, *args)
+    src, net, dl, ring, x0, xd0, P, work, heard, log = args
+    loop = _ticks(P.discretization == int(Discretization.IMPLICIT))
+    law = LawData(P, net, work, heard, ring, log, work[TAU])  # the part as the chunk passes it
+    loop(1, *args, law)
     t0 = time.perf_counter()
-    _ticks(ticks, *args)
+    loop(ticks, *args, law)
     return (time.perf_counter() - t0) / ticks * 1e6
 
 

@@ -143,12 +143,14 @@ def _with_globals(fn, name: str, **globals_):
     return copy
 
 
-def instrumented_chunk(buf: np.ndarray, clock=clock, plugin=None):
+def instrumented_chunk(buf: np.ndarray, clock=clock, plugin=None, *, implicit: bool = False):
     """The fused chunk with each stage timed into ``buf`` ((steps + 2, _WIDTH) int64, zeroed: row
     0 the cursor, row 1 + k step k's ticks of ``clock`` per stage). Compiled for this buffer (its
     address is a constant of the code): not cached, a few seconds. ``plugin``: a compiled
     plug-in law's (stage, digest) (:attr:`fts_mj.fused.FusedLoop.plugin`), whose stage and log
-    stage take the paper's law's places, as in its own chunk."""
+    stage take the paper's law's places, as in its own chunk; else the paper's law stage as the
+    serial chunk inlines it (:func:`fts_mj.fused.paper_stage`, with the implicit solver only when
+    ``implicit``)."""
     from fts_mj import fused
     from fts_mj.control.plugin import log_extras
     from fts_mj.model import native
@@ -169,7 +171,8 @@ def instrumented_chunk(buf: np.ndarray, clock=clock, plugin=None):
         sense=_timed(fused.sense, s["sources"], 5, a, rows, result=False, clock=clock),
         dynamics=_timed(fused.dynamics, s["sources"], 6, a, rows, result=False, clock=clock),
         deliver=_timed(fused.deliver, s["deliver"], 3, a, rows, result=False, clock=clock),
-        law_tick=_timed(fused.law_tick if plugin is None else plugin[0], s["law_tick"], 6, a, rows, clock=clock),
+        law_tick=_timed(fused.paper_stage(implicit) if plugin is None else plugin[0], s["law_tick"], 6, a, rows,
+                        clock=clock),
         actuate=_timed(fused.actuate, s["actuate"], 2, a, rows, clock=clock),
         log_step=_timed(fused.log_step, s["log"], 11, a, rows, result=False, clock=clock),
         law_log=_timed(fused.law_log if plugin is None else log_extras, s["log"], 2, a, rows, result=False,
@@ -204,7 +207,7 @@ def stage_profile(st, *, repeats: int = 3) -> dict:
 
     def chunk(stages=frozenset(), law=None, *, threaded=False):  # in fts_mj.fused.chunk_for's place
         if "chunk" not in made:  # the run's law is known here: the paper's, or a plug-in's stage
-            made["chunk"] = instrumented_chunk(buf, clk, law)
+            made["chunk"] = instrumented_chunk(buf, clk, law, implicit="implicit" in stages)
         return made["chunk"]
     threads = numba.get_num_threads()
     numba.set_num_threads(1)  # the serial chunk, the one the timers wrap (a team's threaded tick is apart)
@@ -322,21 +325,32 @@ def _sigc_linear(z, p, delta, cdelta):
     return z * p
 
 
-def _tick_variants():
+def _tick_variants(implicit: bool):
+    """The paper's kernel as the serial chunk inlines it (the implicit solver bound to a no-op
+    unless ``implicit``, as :func:`fts_mj.fused.paper_stage` binds it), and the same with its
+    powers replaced by a multiplication."""
     from fts_mj.control import compiled
+    from fts_mj.fused import _absent
 
     body = compiled._tick
     g = dict(body.__globals__)
     g.update(sig_dsig1=_sig_dsig_linear, sigc1=_sigc_linear)
+    if not implicit:
+        g["_implicit_agent"] = _absent(compiled._implicit_agent)
     import types as _types
 
-    fn = _types.FunctionType(body.__code__, g, "tick_without_powers")
-    fn.__qualname__ = "tick_without_powers"
-    return compiled.tick, njit(inline="always")(fn)
+    kernels = []
+    for name, globals_ in (("tick_as_the_chunk", {k: g[k] for k in ("_implicit_agent",)}), ("tick_without_powers", g)):
+        g2 = dict(body.__globals__)
+        g2.update(globals_)
+        fn = _types.FunctionType(body.__code__, g2, name)
+        fn.__qualname__ = name
+        kernels.append(njit(inline="always")(fn))
+    return tuple(kernels)
 
 
 def _tick_loop(kernel, clock=clock):
-    @njit
+    @njit(error_model="numpy")  # the chunk's error model (fts_mj.fused.chunk_for)
     def loop(count, src, net, dl, ring, x0, xd0, P, work, heard, log, out):
         for k in range(count):
             t0 = clock()
@@ -381,7 +395,9 @@ def law_profile(st, ticks: int = 2000, *, repeats: int = 3) -> dict:
     log = np.zeros((1, 7, n, dof))
     clk, rate = timer(long_steps(st))
     out = np.zeros(ticks, dtype=np.int64)
-    kernels = {name: _tick_loop(k, clk) for name, k in zip(("tick_us", "tick_without_powers_us"), _tick_variants())}
+    implicit = P.discretization == int(Discretization.IMPLICIT)
+    kernels = {name: _tick_loop(k, clk) for name, k in zip(("tick_us", "tick_without_powers_us"),
+                                                            _tick_variants(implicit))}
     best = {k: np.inf for k in kernels}
     for _ in range(repeats):
         for name, loop in kernels.items():
