@@ -326,27 +326,20 @@ def _sigc_linear(z, p, delta, cdelta):
 
 
 def _tick_variants(implicit: bool):
-    """The paper's kernel as the serial chunk inlines it (the implicit solver bound to a no-op
-    unless ``implicit``, as :func:`fts_mj.fused.paper_stage` binds it), and the same with its
-    powers replaced by a multiplication."""
-    from fts_mj.control import compiled
-    from fts_mj.fused import _absent
-
-    body = compiled._tick
-    g = dict(body.__globals__)
-    g.update(sig_dsig1=_sig_dsig_linear, sigc1=_sigc_linear)
-    if not implicit:
-        g["_implicit_agent"] = _absent(compiled._implicit_agent)
+    """The paper's kernel as the serial chunk inlines it (taken from
+    :func:`fts_mj.fused.paper_stage`, the implicit solver bound to a no-op unless ``implicit``),
+    and the same kernel with its powers replaced by a multiplication."""
     import types as _types
 
-    kernels = []
-    for name, globals_ in (("tick_as_the_chunk", {k: g[k] for k in ("_implicit_agent",)}), ("tick_without_powers", g)):
-        g2 = dict(body.__globals__)
-        g2.update(globals_)
-        fn = _types.FunctionType(body.__code__, g2, name)
-        fn.__qualname__ = name
-        kernels.append(njit(inline="always")(fn))
-    return tuple(kernels)
+    from fts_mj.fused import paper_stage
+
+    kernel = paper_stage(implicit).py_func.__globals__["tick"]  # the one the chunk inlines
+    body = kernel.py_func
+    g = dict(body.__globals__)
+    g.update(sig_dsig1=_sig_dsig_linear, sigc1=_sigc_linear)
+    fn = _types.FunctionType(body.__code__, g, "tick_without_powers")
+    fn.__qualname__ = "tick_without_powers"
+    return kernel, njit(inline="always")(fn)
 
 
 def _tick_loop(kernel, clock=clock):
