@@ -53,6 +53,14 @@ def _locator_class():
         def __init__(self, inner):
             self._inner = inner
 
+        def __getattr__(self, name):
+            # what numba reads of a locator beyond its methods (the function's ``_py_file``
+            # and ``_lineno``, for the warning that a function cannot be cached) is the inner
+            # locator's: without this, that warning was an AttributeError ending the run
+            if name == "_inner":  # not set yet (a copy being built): no recursion
+                raise AttributeError(name)
+            return getattr(self._inner, name)
+
         def ensure_cache_path(self):
             self._inner.ensure_cache_path()
 

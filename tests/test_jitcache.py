@@ -104,3 +104,23 @@ def test_every_module_decorates_with_the_packages_njit():
     out = subprocess.run([sys.executable, "-c", "import sys, fts_mj; print('numba' in sys.modules)"],
                          capture_output=True, text=True, check=True, cwd=jitcache.PACKAGE.parent).stdout.strip()
     assert out == "False"
+
+
+def test_a_function_numba_cannot_cache_is_warned_about_not_crashed():
+    """Where numba finds a compiled function it cannot cache (one holding dynamic globals, as
+    a build at NUMBA_OPT=0 does), it warns at the function's file and line, which it reads from
+    the locator. The package's locator answers for its inner one: the run goes on uncached,
+    with numba's warning, and does not end in an AttributeError (as it did)."""
+    from types import SimpleNamespace
+
+    from numba.core.errors import NumbaWarning
+
+    from fts_mj.control import sig
+
+    impl = sig._sig_flat._cache._impl
+    assert type(impl._locator).__name__ == "PackageLocator"
+    cres = SimpleNamespace(lifted=(), library=SimpleNamespace(has_dynamic_globals=True),
+                           fndesc=SimpleNamespace(qualname="fts_mj.control.sig._sig_flat"))
+    with pytest.warns(NumbaWarning, match="Cannot cache compiled function \"_sig_flat\""):
+        assert impl.check_cachable(cres) is False
+    assert impl._locator._py_file == sig.__file__
