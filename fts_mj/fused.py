@@ -288,11 +288,18 @@ def row_of(k, every, steps, rows):
 
 
 @njit(cache=True, inline="always")
-def _warned(warn, base):
-    s = 0
+def warning_count(warn):
+    """The sum of MuJoCo's warning counters ``warn`` (an int64: the base a step's halves compare
+    against)."""
+    s = np.int64(0)  # not the literal 0: see _chunk
     for w in range(warn.shape[0]):
         s += warn[w]
-    return s != base
+    return s
+
+
+@njit(cache=True, inline="always")
+def _warned(warn, base):
+    return warning_count(warn) != base
 
 
 @njit(cache=True, inline="always")
@@ -419,9 +426,9 @@ def _chunk(k0, k1, cfg, mj, srcs, wire, dl, lead, law, out, act, sens):
     true = (src[0], src[1], qidx, didx)
     meas = (sens[2].xm, sens[2].vm)
     tau_out = act.tau_out
-    base = 0
-    for w in range(warn.shape[0]):
-        base += warn[w]
+    # an int64 from the start: a sum begun at `base = 0` is typed Literal[int](0) at first, and
+    # numba compiled each physics half twice (once for the literal), 0.7 s of the cold compile
+    base = warning_count(warn)
     j = 0  # this chunk's control ticks so far: the row of its noise
     for k in range(k0, k1):
         if not physics_first(m, d, mj, src[0], qidx, didx, base):  # a bad position or velocity: state unusable

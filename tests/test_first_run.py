@@ -28,8 +28,9 @@ from fts_mj.simulation import run, setup
 over = json.loads(sys.argv[1])
 sc = fts_mj.load_scenario().replace({"sim.t_final": 0.05, "schedule.clip_to_run": True, **over})
 r = run(setup(sc))
-names = sorted({e.data["dispatcher"].py_func.__qualname__ for _, e in rec.buffer if e.is_start and "dispatcher" in e.data})
-print(json.dumps({"compiled": names, "compile_s": r.compile_s, "wall_time_s": r.wall_time_s, "loop": r.loop,
+every = [e.data["dispatcher"].py_func.__qualname__ for _, e in rec.buffer if e.is_start and "dispatcher" in e.data]
+names = sorted(set(every))
+print(json.dumps({"compiled": names, "times": {n: every.count(n) for n in names}, "compile_s": r.compile_s, "wall_time_s": r.wall_time_s, "loop": r.loop,
                   "stages": sorted(r.stages)}))
 """
 
@@ -52,6 +53,10 @@ def test_paper_run_compiles_only_its_stages_then_loads_from_cache(tmp_path):
     # ...nor numba's shape-mismatch message of an array-to-array assignment (string formatting)
     assert "raise_with_shape_context" not in compiled
     assert any(n.startswith("_chunk_") for n in cold["compiled"])
+    # each of the chunk's own stages is compiled once, for one signature (a sum begun at the
+    # literal 0 once had numba compile each physics half a second time, for Literal[int](0))
+    own = {n: c for n, c in cold["times"].items() if n.endswith("_plain")}
+    assert any(n.startswith("physics_first_") for n in own) and set(own.values()) == {1}, own
     # the compile is reported apart, and the loop's time does not hold it (0.05 s of physics)
     assert cold["compile_s"] > 1.0
     assert cold["wall_time_s"] < cold["compile_s"] / 4
