@@ -76,9 +76,12 @@ def _blocks():
         for k, m in enumerate(BLOCK.finditer(page.read_text(encoding="utf-8"))):
             lang, body = m.groups()
             first = body.splitlines()[0] if body.strip() else ""
-            out.append(pytest.param(page.relative_to(DOCS).as_posix(), lang, body,
-                                    id=f"{page.stem}-{k}",
-                                    marks=[pytest.mark.skip(reason=first.lstrip("# "))] if first.startswith((SKIP, LONG)) else []))
+            # a page's blocks share one worker (pytest-xdist's loadgroup): a later block may read
+            # what an earlier one wrote in that worker's folder
+            marks = [pytest.mark.xdist_group(f"docs-{page.stem}")]
+            if first.startswith((SKIP, LONG)):
+                marks.append(pytest.mark.skip(reason=first.lstrip("# ")))
+            out.append(pytest.param(page.relative_to(DOCS).as_posix(), lang, body, id=f"{page.stem}-{k}", marks=marks))
     return out
 
 
@@ -86,7 +89,7 @@ BLOCKS = _blocks()
 
 
 def test_few_blocks_are_left_out():
-    left = [b for b in BLOCKS if b.marks]
+    left = [b for b in BLOCKS if any(m.name == "skip" for m in b.marks)]
     assert len(left) <= 10 and len(left) < len(BLOCKS) / 3, [b.id for b in left]
 
 
