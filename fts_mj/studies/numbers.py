@@ -95,7 +95,7 @@ GROUPS = ("run", "theory", "dynamics", "dt", "video", "sweeps", "bench", "jaco",
 QUICK = ("run", "theory", "dynamics", "dt", "video", "jaco", "robustness", "chattering")
 # group -> the Ctx figures stored as its results file's data (what --from-data renders the spans from)
 STORED = {"video": ("videos", "video_profile"), "bench": ("bench", "batch_vs_pool", "bench_video"), "robustness": ("robustness", "robustness_variants"), "links": ("links",),
-          "compare": ("compare",), "chattering": ("chattering",), "profile": ("profile",)}
+          "compare": ("compare",), "chattering": ("chattering",), "profile": ("profile", "compile_profile")}
 
 # -- tolerances -------------------------------------------------------------------------------
 
@@ -341,6 +341,14 @@ class Ctx:
         from fts_mj.studies.profile import profile_cases
 
         return profile_cases(repeats=3)
+
+    @cached_property
+    def compile_profile(self) -> dict:
+        """Where a cold first run's compile goes (fts_mj.studies.compile_profile: the paper's chunk
+        compiled on an empty cache in a child process, at numba's default level and at NUMBA_OPT=0)."""
+        from fts_mj.studies.compile_profile import compile_profile
+
+        return compile_profile()
 
     @cached_property
     def batch_vs_pool(self) -> dict:
@@ -1082,6 +1090,26 @@ def _(c):
             f"{law['powers_per_tick']} fractional powers, {law['powers_us']:.3g} µs) against MuJoCo's whole step "
             f"{lim['native_us']:.3g} µs ⇒ closed / native ≤ {lim['bound']:.2f} (measured {lim['measured']:.2f}; "
             f"{lim['without_powers']:.2f} if the powers cost nothing)")
+
+
+@span("profile_compile_table", "profile", Tol("timing", abs_floor=0.5))
+def _(c):
+    """The cold compile of the paper's chunk [s], numba's passes over it grouped, at numba's
+    default optimization level and at NUMBA_OPT=0 (fts_mj/studies/compile_profile.py)."""
+    p = c.compile_profile
+    d, z = p["default"], p["opt0"]
+    rows = [("numba inlining the law's kernel into the chunk (`inline=\"always\"`)", "inline"),
+            ("type inference (it compiles the stages the chunk calls)", "typing"),
+            ("lowering: numba's LLVM IR, then LLVM's optimization and machine code", "lowering"),
+            ("numba's other passes (bytecode, SSA, rewrites)", "other")]
+    L = ["| the cold compile of the paper's chunk | default level [s] | `NUMBA_OPT=0` [s] |", "|---|---|---|"]
+    L += [f"| {label} | {d['phases'][k]:.1f} | {z['phases'][k]:.1f} |" for label, k in rows]
+    L.append(f"| of these, the {d['nested']} functions compiled while the chunk is (its stages, numba's helpers) | "
+             f"{d['nested_s']:.1f} | {z['nested_s']:.1f} |")
+    L.append(f"| of these, inside LLVM's own code (every function) | {d['llvm_s']:.1f} | {z['llvm_s']:.1f} |")
+    L.append(f"| **the run's `compile_s`** (load average {p['load_average']:.1f} on {p['cpus']} cores, numba "
+             f"{p['numba']}) | **{d['compile_s']:.1f}** | **{z['compile_s']:.1f}** |")
+    return "\n".join(L)
 
 
 # sweeps -----------------------------------------------------------------------------------------
