@@ -307,6 +307,8 @@ def test_a_mujoco_warning_ends_the_episode_on_both_paths(monkeypatch, capfd):
     gc.collect()
     for core in list(_ROUTER.users):  # the earlier tests' environments, reset and never closed
         core.close()
+    _ROUTER.uninstall()  # and those collected unclosed, which left the router installed: the baseline
+    assert mujoco.get_mju_user_warning() is not _ROUTER
     sc = PAPER.replace({"sim.max_torque": 1e300})
     before = mujoco.get_mju_user_warning()
     ends = []

@@ -92,11 +92,14 @@ class _Router:
             mujoco.set_mju_user_warning(self)
         self.users.add(user)
 
-    def uninstall(self, user) -> None:
-        """``user`` closed: the handler set before comes back when no other core needs this one."""
+    def uninstall(self, user=None) -> None:
+        """``user`` closed: the handler set before comes back when no other core needs this one.
+        Without a user: it comes back if no live core needs this one (a core dropped without
+        closing leaves the set when it is collected, and left the router installed)."""
         import mujoco
 
-        self.users.discard(user)
+        if user is not None:
+            self.users.discard(user)
         if not self.users and mujoco.get_mju_user_warning() is self:
             mujoco.set_mju_user_warning(self.previous)
             self.previous = None
