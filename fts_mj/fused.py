@@ -483,14 +483,15 @@ def _absent(stage):
 OPTIONAL = ("sense", "dynamics", "nominal", "printed", "aged", "implicit")
 
 
-def _specialize(fn, name: str, *, inner: bool = False, inline: bool = False, parallel: bool = False,
+def _specialize(fn, name: str, *, inner: bool = False, inline=False, parallel: bool = False,
                 error_model: str = "python", **globals_):
     """An njit dispatcher of the Python function ``fn`` (or a dispatcher's ``py_func``) whose
     globals ``globals_`` are replaced (a stage by its :func:`_absent` stand-in, a callee by its own
     specialization). ``name`` is its qualname: numba's cache keys a file by qualname and line,
     not by the globals, so each specialization needs a name of its own. ``inner``: a stage
     the chunk calls, compiled without a Python entry point and not cached on its own;
-    ``inline``: inlined into its caller's IR (as the paper's tick is); ``parallel``: its
+    ``inline``: inlined into its caller's IR (as the paper's tick is; a callable: numba's inline
+    cost model, :func:`_not_into`); ``parallel``: its
     ``prange`` loops on numba's threads; ``error_model``: numba's (an inlined function takes
     its caller's)."""
     import types
@@ -506,10 +507,24 @@ def _specialize(fn, name: str, *, inner: bool = False, inline: bool = False, par
     copy.__module__ = f.__module__
     copy.__doc__ = f.__doc__
     if inline:
-        return njit(inline="always")(copy)
+        return njit(inline=inline if callable(inline) else "always")(copy)
     if inner:  # called from compiled code only: no Python entry point to build (nor to cache)
         return njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, error_model=error_model)(copy)
     return njit(cache=True, parallel=parallel, error_model=error_model)(copy)
+
+
+def _not_into(name: str):
+    """numba's inline cost model (``inline=`` a callable of the call, the caller's IR and the
+    callee's) that inlines a function wherever it is called but into the function named
+    ``name``. The paper's kernel takes it for :func:`law_tick`: numba inlines the small law stage
+    into the chunk with the kernel still a call in it, then the kernel at that call, now the
+    chunk's; the chunk's code is the same. numba copies a callee's IR twice per inlined call, so
+    the kernel inlined into the stage first was copied twice there and twice more with the
+    stage. Consulting the model costs numba a parse of the kernel's bytecode at each of its two
+    calls, far less (the compile's profile: docs/results/performance.md)."""
+    def cost_model(expr, caller, callee) -> bool:
+        return caller.func_id.func_qualname != name
+    return cost_model
 
 
 _CHUNKS: dict = {}
@@ -528,7 +543,7 @@ def paper_stage(implicit: bool):
 
         solver = {} if implicit else {compiled._implicit_agent.py_func.__name__: _absent(compiled._implicit_agent)}
         tag = "implicit" if implicit else "explicit"
-        kernel = _specialize(compiled.tick, f"tick_{tag}", inline=True, **solver)
+        kernel = _specialize(compiled.tick, f"tick_{tag}", inline=_not_into(f"law_tick_{tag}"), **solver)
         _PAPER_STAGES[implicit] = _specialize(law_tick, f"law_tick_{tag}", inline=True, tick=kernel)
     return _PAPER_STAGES[implicit]
 

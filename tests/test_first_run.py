@@ -55,6 +55,8 @@ def test_paper_run_compiles_only_its_stages_then_loads_from_cache(tmp_path):
     assert any(n.startswith("_chunk_") for n in cold["compiled"])
     # each of the chunk's own stages is compiled once, for one signature (a sum begun at the
     # literal 0 once had numba compile each physics half a second time, for Literal[int](0))
+    # the law's kernel and stage are inlined into the chunk, not compiled as functions of their own
+    assert not any(n.startswith(("tick", "law_tick")) for n in cold["compiled"]), cold["compiled"]
     own = {n: c for n, c in cold["times"].items() if n.endswith("_plain")}
     assert any(n.startswith("physics_first_") for n in own) and set(own.values()) == {1}, own
     # the compile is reported apart, and the loop's time does not hold it (0.05 s of physics)
@@ -153,3 +155,19 @@ def test_a_command_imports_its_own_module_only():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT,
                          env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout.strip().splitlines()[-1]
     assert out == "['fts_mj.cli.keys']"
+
+
+def test_the_kernel_is_inlined_where_the_law_stage_lands_not_into_the_stage_first():
+    """numba's inline cost model of the paper's kernel (fts_mj.fused._not_into): the kernel is
+    not inlined into the law stage's own IR (the stage is inlined small, and the kernel once,
+    into the chunk), and is inlined into any other caller."""
+    from types import SimpleNamespace
+
+    from fts_mj import fused
+
+    for implicit, tag in ((False, "explicit"), (True, "implicit")):
+        kernel = fused.paper_stage(implicit).py_func.__globals__["tick"]
+        model = kernel.targetoptions["inline"]
+        ir_of = lambda name: SimpleNamespace(func_id=SimpleNamespace(func_qualname=name))  # noqa: E731
+        assert model(None, ir_of(f"law_tick_{tag}"), None) is False
+        assert model(None, ir_of("_chunk_0123_plain"), None) is True
