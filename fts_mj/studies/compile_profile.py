@@ -40,31 +40,37 @@ def timed(self, *a, **k):
         spent[0] += time.perf_counter() - t
 ffi._lib_fn_wrapper.__call__ = timed
 from numba.core import event
-rec = event.RecordingListener()
+
+class Chunk(event.Listener):
+    # the chunk's compile (its events enclose those of what it compiles), the compiles that are
+    # its direct children (a callee is compiled as its call is typed), and LLVM's seconds inside
+    def __init__(self):
+        self.open, self.dispatcher, self.nested, self.count, self.llvm = [], None, 0.0, 0, 0.0
+    def on_start(self, e):
+        self.open.append((e.data["dispatcher"], time.perf_counter(), spent[0]))
+    def on_end(self, e):
+        d, began, llvm = self.open.pop()
+        if d.py_func.__qualname__.startswith("_chunk_"):
+            self.dispatcher, self.llvm = d, spent[0] - llvm
+        elif self.open and self.open[-1][0].py_func.__qualname__.startswith("_chunk_"):
+            self.nested += time.perf_counter() - began
+            self.count += 1
+
+rec = Chunk()
 event.register("numba:compile", rec)
 import fts_mj
 from fts_mj.simulation import run, setup
 warnings.simplefilter("ignore")
-sc = fts_mj.load_scenario()
-sc = sc.replace({"sim.t_final": 10 * sc.sim.dt, "schedule.clip_to_run": True})
-st = setup(sc)
-llvm0 = spent[0]
+base = fts_mj.load_scenario()
+st = setup(base.replace({"sim.t_final": 10 * base.sim.dt, "schedule.clip_to_run": True}))
 r = run(st)
 assert r.loop == "fused", r.loop_note
-open_, chunk, nested, count = [], None, 0.0, 0
-for ts, e in rec.buffer:  # in order: a compile's events enclose those of what it compiles
-    if e.is_start:
-        open_.append(ts)
-        continue
-    began = open_.pop()
-    if e.data["dispatcher"].py_func.__qualname__.startswith("_chunk_"):
-        chunk = e.data["dispatcher"]
-    elif len(open_) == 1:  # compiled by the chunk's own passes (a callee is compiled as its call is typed)
-        nested += ts - began
-        count += 1
+# the compiled loop afterwards: 1 s of the paper's run, the chunk compiled already
+sec = run(setup(base.replace({"sim.t_final": 1.0, "schedule.clip_to_run": True})))
+chunk = rec.dispatcher
 times = chunk.get_metadata(chunk.signatures[0])["pipeline_times"]["nopython"]
-print(json.dumps({"compile_s": r.compile_s, "llvm_s": spent[0] - llvm0, "nested_s": nested,
-                  "nested": count,
+print(json.dumps({"compile_s": r.compile_s, "llvm_s": rec.llvm, "nested_s": rec.nested, "nested": rec.count,
+                  "step_us": sec.wall_time_s / sec.steps_done * 1e6,
                   "passes": {k: v.init + v.run + v.finalize for k, v in times.items()}}))
 """
 
@@ -91,17 +97,19 @@ def compile_profile() -> dict:
     """The cold compile of the paper's fused chunk, in seconds of wall time on this machine:
     ``default`` and ``opt0`` (``NUMBA_OPT=0``), each with ``compile_s`` (the run's own),
     ``chunk_s`` (numba's passes over the chunk, the compiles nested in them included),
-    ``phases`` (``inline``: numba's inlining of the ``inline="always"`` callees, the law's
-    kernel; ``typing``: type inference, which compiles the stages the chunk calls;
-    ``lowering``: numba's lowering to LLVM IR with LLVM's optimization and machine code;
-    ``other``), ``nested_s`` and ``nested`` (the seconds and number of the functions compiled inside the
-    chunk's passes: its stages, numba's own helpers), ``llvm_s`` (the whole compile's time
-    inside LLVM's own code);
-    with the load average and cores the machine had."""
-    out = {"default": _probe(None), "opt0": _probe(0)}
+    ``phases`` (``inline``: numba's inlining of the ``inline=`` callees, the law's kernel, which
+    runs numba's untyped pipeline on each callee and copies its IR; ``typing``: type inference,
+    which compiles the stages the chunk calls; ``lowering``: numba's lowering to LLVM IR with
+    LLVM's optimization and machine code; ``other``), ``nested_s`` and ``nested`` (the seconds
+    and number of the functions compiled as the chunk's direct callees: its stages),
+    ``llvm_s`` (the seconds inside LLVM's own code while the chunk compiles, its stages' too)
+    and ``step_us`` (the paper's closed-loop step afterwards [us], from 1 s of its run); with
+    the load average before the probes, the cores and numba's version."""
     import numba
 
-    out.update(load_average=os.getloadavg()[0], cpus=os.cpu_count(), numba=numba.__version__)
+    load = os.getloadavg()[0]  # before the probes, which load the machine themselves
+    out = {"default": _probe(None), "opt0": _probe(0)}
+    out.update(load_average=load, cpus=os.cpu_count(), numba=numba.__version__)
     return out
 
 

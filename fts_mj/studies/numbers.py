@@ -1098,17 +1098,18 @@ def _(c):
     default optimization level and at NUMBA_OPT=0 (fts_mj/studies/compile_profile.py)."""
     p = c.compile_profile
     d, z = p["default"], p["opt0"]
-    rows = [("numba inlining the law's kernel into the chunk (`inline=\"always\"`)", "inline"),
+    rows = [("numba inlining the law's kernel into the chunk (its untyped pipeline, and copies of its IR)", "inline"),
             ("type inference (it compiles the stages the chunk calls)", "typing"),
             ("lowering: numba's LLVM IR, then LLVM's optimization and machine code", "lowering"),
             ("numba's other passes (bytecode, SSA, rewrites)", "other")]
-    L = ["| the cold compile of the paper's chunk | default level [s] | `NUMBA_OPT=0` [s] |", "|---|---|---|"]
-    L += [f"| {label} | {d['phases'][k]:.1f} | {z['phases'][k]:.1f} |" for label, k in rows]
-    L.append(f"| of these, the {d['nested']} functions compiled while the chunk is (its stages, numba's helpers) | "
+    L = ["| the cold compile of the paper's chunk | default level | `NUMBA_OPT=0` |", "|---|---|---|"]
+    L += [f"| {label} [s] | {d['phases'][k]:.1f} | {z['phases'][k]:.1f} |" for label, k in rows]
+    L.append(f"| of these, the {d['nested']} stages compiled as the chunk is typed [s] | "
              f"{d['nested_s']:.1f} | {z['nested_s']:.1f} |")
-    L.append(f"| of these, inside LLVM's own code (every function) | {d['llvm_s']:.1f} | {z['llvm_s']:.1f} |")
-    L.append(f"| **the run's `compile_s`** (load average {p['load_average']:.1f} on {p['cpus']} cores, numba "
+    L.append(f"| of these, inside LLVM's own code [s] | {d['llvm_s']:.1f} | {z['llvm_s']:.1f} |")
+    L.append(f"| **the run's `compile_s`** [s] (load average {p['load_average']:.1f} on {p['cpus']} cores, numba "
              f"{p['numba']}) | **{d['compile_s']:.1f}** | **{z['compile_s']:.1f}** |")
+    L.append(f"| the paper's closed-loop step afterwards [µs] | {d['step_us']:.1f} | {z['step_us']:.1f} |")
     return "\n".join(L)
 
 
