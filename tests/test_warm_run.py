@@ -131,6 +131,7 @@ from fts_mj.analysis import figure_worker as fw
 os.getloadavg = lambda: (float(sys.argv[1]), 0.0, 0.0)
 import fts_mj.workers
 fts_mj.workers.usable_cores = lambda: 2
+fts_mj.workers.others_running = lambda: json.loads(sys.argv[2])
 w = fw.FigureWorker.start()
 print(json.dumps(w is not None))
 if w is not None:
@@ -138,14 +139,18 @@ if w is not None:
 """
 
 
-@pytest.mark.parametrize("setting, load, started", [("auto", 0.3, True), ("auto", 1.5, False), ("on", 3.0, True),
-                                                     ("off", 0.0, False)])
-def test_the_worker_starts_where_a_core_is_free_or_where_told(setting, load, started):
-    """auto: on two cores, only while the load average leaves one free; on: whatever the load;
-    off: never (a fresh process each)."""
+@pytest.mark.parametrize("setting, load, now, started", [
+    ("auto", 0.3, 1, True),  # the last minute left a core free
+    ("auto", 1.5, 1, False),  # another job holds the other core, over the minute and now
+    ("auto", 1.5, 0, True),  # the average still counts a job that has just ended (pip install): none runs now
+    ("auto", 1.5, None, False),  # no /proc/loadavg: the average alone
+    ("on", 3.0, 3, True), ("off", 0.0, 0, False)])
+def test_the_worker_starts_where_a_core_is_free_or_where_told(setting, load, now, started):
+    """auto: on two cores, only while the load average or the threads running now leave one
+    free; on: whatever the load; off: never (a fresh process each)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "FTS_MJ_FIGURE_WORKER": setting}
-    done = subprocess.run([sys.executable, "-c", WHEN, str(load)], env=env, capture_output=True, text=True,
-                          timeout=300, cwd=ROOT)
+    done = subprocess.run([sys.executable, "-c", WHEN, str(load), json.dumps(now)], env=env, capture_output=True,
+                          text=True, timeout=300, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout.strip().splitlines()[-1]) is started
 

@@ -30,11 +30,20 @@ from pathlib import Path
 
 
 # the environment variable that chooses: "auto" (the default) starts the worker only while a
-# core is free for it (the 1-minute load average at most the usable cores less one): on a
+# core is free for it (_core_free: the 1-minute load average at most the usable cores less one,
+# or the threads running right now leaving one): on a
 # machine whose cores other jobs hold, the worker's processes only share the run's core, and
 # measured there they cost the run about a second more than drawing in its own process;
 # "on" starts it wherever it can run at all, "off" never
 SETTING = "FTS_MJ_FIGURE_WORKER"
+
+
+def _core_free(cores: int, others: int | None) -> bool:
+    """Whether a core of ``cores`` is free for the worker beside the run: the 1-minute load
+    average leaves one, or the threads running right now (``others``, besides this one:
+    :func:`~fts_mj.workers.others_running`) do. Either will do: the average lags a minute
+    behind a job that has just ended, and a single moment can miss a job that is waiting."""
+    return os.getloadavg()[0] <= cores - 1 or (others is not None and others <= cores - 2)
 
 
 def _die_with_parent(parent: int) -> None:
@@ -200,7 +209,7 @@ class FigureWorker:
         or where ``FTS_MJ_FIGURE_WORKER`` says so (:data:`SETTING`)."""
         import threading
 
-        from fts_mj.workers import usable_cores
+        from fts_mj.workers import others_running, usable_cores
 
         setting = os.environ.get(SETTING, "auto").strip().lower()
         if setting not in ("auto", "on", "off"):
@@ -214,7 +223,7 @@ class FigureWorker:
         cores = usable_cores()
         if cores < 2:  # one core: nothing would run beside the run, the fork would only cost
             return None
-        if setting == "auto" and os.getloadavg()[0] > cores - 1:  # no core free for it now (see SETTING)
+        if setting == "auto" and not _core_free(cores, others_running()):  # none free for it now (see SETTING)
             return None
         from multiprocessing.connection import Pipe
 
