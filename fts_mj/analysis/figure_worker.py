@@ -38,12 +38,16 @@ from pathlib import Path
 SETTING = "FTS_MJ_FIGURE_WORKER"
 
 
-def _core_free(cores: int, others: int | None) -> bool:
+def _core_free(cores: int, others) -> bool:
     """Whether a core of ``cores`` is free for the worker beside the run: the 1-minute load
-    average leaves one, or the threads running right now (``others``, besides this one:
-    :func:`~fts_mj.workers.others_running`) do. Either will do: the average lags a minute
-    behind a job that has just ended, and a single moment can miss a job that is waiting."""
-    return os.getloadavg()[0] <= cores - 1 or (others is not None and others <= cores - 2)
+    average leaves one, or the threads running right now (``others()``, besides this one, or
+    None: :func:`~fts_mj.workers.others_running`, read only when the average says no) do.
+    Either will do: the average lags a minute behind a job that has just ended, and a single
+    moment can miss a job that is waiting."""
+    if os.getloadavg()[0] <= cores - 1:
+        return True
+    now = others()
+    return now is not None and now <= cores - 2
 
 
 def _die_with_parent(parent: int) -> None:
@@ -223,7 +227,7 @@ class FigureWorker:
         cores = usable_cores()
         if cores < 2:  # one core: nothing would run beside the run, the fork would only cost
             return None
-        if setting == "auto" and not _core_free(cores, others_running()):  # none free for it now (see SETTING)
+        if setting == "auto" and not _core_free(cores, others_running):  # none free for it now (see SETTING)
             return None
         from multiprocessing.connection import Pipe
 
