@@ -198,9 +198,9 @@ def _tick(src, net, dl, ring, x0, xd0, P, work, heard_prev, log, row):
 
 
 # the same body twice: serial (prange is range) and threaded, each cached under its own name.
-# The serial one is inlined into its callers (the fused chunk): passing the ~30 arrays of its
-# bundles through a call and counting their references cost about as much as the paper's
-# arithmetic. The threaded one cannot be (its loops would take the caller's serial flags).
+# The serial one is inlined into its callers (the fused chunk, by way of fts_mj.fused.paper_stage):
+# a call passes the ~30 arrays of its bundles field by field, and the inlined tick is the faster
+# step. The threaded one cannot be (its loops would take the caller's serial flags).
 tick = njit(cache=True, inline="always")(_tick)
 tick_parallel = njit(cache=True, parallel=True)(_renamed(_tick, "tick_parallel"))
 
