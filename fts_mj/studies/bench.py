@@ -140,34 +140,49 @@ def law_us_per_tick(st, ticks: int) -> float:
     return (time.perf_counter() - t0) / ticks * 1e6
 
 
-def closed_us_per_step(st, *, loop: str = "auto") -> float:
+def closed_us_per_step(st, *, loop: str = "auto", kernel: list | None = None) -> float:
     """The full closed loop of the set-up run ``st`` (controller, gate, logging, checks)
-    [us/step], loop only (no set-up); ``st`` is reused, so each repeat costs no compile."""
+    [us/step], loop only (no set-up); ``st`` is reused, so each repeat costs no compile.
+    ``kernel``: a list that receives the system CPU time of the whole run [us/step] (Linux's
+    own work for the process: chiefly zeroing the fresh pages the run's log is written into,
+    which a log larger than the allocator keeps for reuse takes anew on every run)."""
+    import resource
+
     from fts_mj.simulation import run
 
+    sys0 = resource.getrusage(resource.RUSAGE_SELF).ru_stime
     r = run(st, loop=loop)
+    if kernel is not None:
+        kernel.append((resource.getrusage(resource.RUSAGE_SELF).ru_stime - sys0) / r.steps_done * 1e6)
     return r.wall_time_s / r.steps_done * 1e6
 
 
 def side_by_side(st, steps: int, repeats: int, law: list | None = None,
-                 untimed: list | None = None) -> tuple[float, float]:
+                 untimed: list | None = None, kernel: list | None = None) -> tuple[float, float]:
     """(native, closed) [us/step]: the best of ``repeats`` interleaved measurements of each (the
     least disturbed by other processes on a shared machine). ``law``: a list that receives the
     best :func:`law_us_per_tick`, measured between them; ``untimed``: one that receives the best
     native figure with MuJoCo's profiling timers off (``native_us_per_step(timers=False)``: the
-    physics a run steps, which keeps them off), measured between them too."""
-    native, closed, ticks, quiet = [], [], [], []
+    physics a run steps, which keeps them off), measured between them too; ``kernel``: one that
+    receives the least system CPU time [us/step] of the closed runs (:func:`closed_us_per_step`),
+    after an untimed one (a team's first run also decides whether its tick takes threads, whose
+    start is system time outside the loop)."""
+    native, closed, ticks, quiet, sys = [], [], [], [], []
+    if kernel is not None:
+        closed_us_per_step(st)
     for _ in range(repeats):
         native.append(native_us_per_step(st, steps))
         if untimed is not None:
             quiet.append(native_us_per_step(st, steps, timers=False))
         if law is not None:
             ticks.append(law_us_per_tick(st, steps))
-        closed.append(closed_us_per_step(st))
+        closed.append(closed_us_per_step(st, kernel=sys))
     if law is not None:
         law.append(min(ticks))
     if untimed is not None:
         untimed.append(min(quiet))
+    if kernel is not None:
+        kernel.append(min(sys))
     return min(native), min(closed)
 
 
@@ -469,7 +484,7 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
     Every ratio is of two figures measured side by side in this process, interleaved, each the
     best of ``repeats``; scenes are set up once per size (composition is not timed)."""
     from fts_mj.scenario import load_scenario
-    from fts_mj.simulation import run, setup
+    from fts_mj.simulation import log_bytes, run, setup
     from fts_mj.api import simulate
 
     paper = load_scenario()
@@ -504,12 +519,25 @@ def run_benchmark(*, repeats: int = 3, sizes=(4, 16, 64, 256, 1024), scipy_timeo
         sn = setup(s)
         setup_s = time.perf_counter() - t0
         k = int(round(t_scale / paper.sim.dt))
-        law, untimed = [], []
-        r, c = side_by_side(sn, k, repeats, law, untimed)
+        law, untimed, kernel = [], [], []
+        r, c = side_by_side(sn, k, repeats, law, untimed, kernel)
         out["scaling"][str(n)] = {"raw_us_per_arm_step": r / n, "closed_loop_us_per_arm_step": c / n,
                                   "law_us_per_arm_step": law[0] / n, "closed_over_raw": c / r, "setup_s": setup_s,
                                   "raw_timers_off_us_per_arm_step": untimed[0] / n,
-                                  "closed_over_raw_timers_off": c / untimed[0]}
+                                  "closed_over_raw_timers_off": c / untimed[0],
+                                  # the run's log, 7 x dof floats per arm-step: its pages' zeroing
+                                  "closed_kernel_us_per_arm_step": kernel[0] / n,
+                                  "log_mb": log_bytes(s, n_links=len(sn.graph.edges.send) + len(sn.estimator_graph.edges.send),
+                                                      dof=sn.dof) / 1e6}
+        if n == max(sizes):  # the same loop on a run a fifth as long, whose smaller log the allocator recycles
+            short = setup(ring_scenario(paper, n, t_scale / 5))
+            closed_us_per_step(short)  # the first run's log is fresh memory: not timed
+            brief, brief_kernel = [], []
+            for _ in range(repeats):
+                brief.append(closed_us_per_step(short, kernel=brief_kernel))
+            out["scaling"][str(n)].update({"short_run_s": t_scale / 5, "closed_short_run_us_per_arm_step": min(brief) / n,
+                                           "closed_short_run_kernel_us_per_arm_step": min(brief_kernel) / n})
+            del short
         del sn
     lo, hi = str(min(sizes)), str(max(sizes))
     out["closed_us_per_arm_step_ratio_largest_to_smallest"] = (

@@ -910,6 +910,10 @@ def _bench_rows(b: dict, c) -> list:
         return [("first `fts-mj run --no-video`, empty numba cache: end to end (of which compiling)",
                  f"**{f['cold_s']:.1f} s** ({f['cold_compile_s']:.1f} s)", "≤ 10 s"),
                 ("the same, warm cache (second process)", f"**{f['warm_s']:.1f} s**", "≤ 3 s"),
+                # the floor no split of the warm run's work over the cores goes below
+                (f"its CPU time, its own process's and its figure worker's (/ the {b['machine']['cpus']} cores: "
+                 "the least wall time any split of that work could take)",
+                 f"{f['warm_cpu_s']:.1f} s ({f['warm_cpu_s'] / b['machine']['cpus']:.2f} s)", ""),
                 ("`fts-mj warmup`, empty cache", f"{f['warmup_s']:.1f} s", "")]
 
     return [
@@ -926,6 +930,12 @@ def _bench_rows(b: dict, c) -> list:
         lambda: (f"N = {ns[-1]}: closed loop / native, per arm-step", f"**{sc[ns[-1]]['closed_over_raw']:.2f}**", "≤ 1.3"),
         lambda: (f"N = {ns[-1]}: the same against MuJoCo with its profiling timers off too",
                  f"{sc[ns[-1]]['closed_over_raw_timers_off']:.2f}", ""),
+        lambda: (f"N = {ns[-1]}: of the closed loop's time, the kernel's (zeroing the fresh pages of the run's "
+                 f"{sc[ns[-1]]['log_mb']:.0f} MB log), µs per arm-step", f"{sc[ns[-1]]['closed_kernel_us_per_arm_step']:.2f}", ""),
+        lambda: (f"N = {ns[-1]}: the closed loop on a run of {sc[ns[-1]]['short_run_s']:g} s, whose log the allocator "
+                 "recycles from run to run: µs per arm-step (of which the kernel's)",
+                 f"{sc[ns[-1]]['closed_short_run_us_per_arm_step']:.2f} "
+                 f"({sc[ns[-1]]['closed_short_run_kernel_us_per_arm_step']:.2f})", ""),
         lambda: (f"N = {ns[-1]}: setting the run up (scene composed and compiled, graph, schedule)",
                  f"{sc[ns[-1]]['setup_s']:.1f} s", ""),
         lambda: (f"Jaco scene ({b['jaco']['n_agents']} arms): µs per arm-step, native replay of the same motion / closed loop",
@@ -934,7 +944,7 @@ def _bench_rows(b: dict, c) -> list:
         lambda: ("Jaco: the same against MuJoCo with its profiling timers off too",
                  f"{b['jaco']['raw_timers_off_over_closed']:.2f}", ""),
         sweep_row,
-        *(lambda r=r: first_run_rows()[r] for r in range(3)),
+        *(lambda r=r: first_run_rows()[r] for r in range(4)),
         scipy_row,
         lambda: ("the same with fts-mj", f"{b['fts_mj_s']:.2g} s", ""),
         lambda: ("scipy / fts-mj", f"**{b['scipy_over_fts_mj']:.0f}×**", "≥ 1000×"),
@@ -1066,7 +1076,8 @@ def _profile_row(label: str, target: str, p: dict) -> str:
     inverse = target == "closed / raw"
     rest = st["physics_first_rest"] + st["physics_second_rest"] + st["sources"] + st["actuate"]
     measured, bound = (1 / lim["measured"], 1 / lim["bound"]) if inverse else (lim["measured"], lim["bound"])
-    cells = [mj["mj_step"], st["mj_step1"] + st["mj_step2"], st["law_tick"], law["powers_us"] / hold, st["deliver"],
+    cells = [mj["mj_step"], mj["mj_step1_step2"], st["mj_step1"] + st["mj_step2"], st["law_tick"], law["powers_us"] / hold,
+             st["deliver"],
              st["log"], rest, st["loop"], p["stages"]["step_us"]]
     return (f"| {label} | " + " | ".join(f"{v / n:.3g}" for v in cells)
             + f" | {target} {measured:.2f} (bound {bound:.2f}) |")
@@ -1075,9 +1086,9 @@ def _profile_row(label: str, target: str, p: dict) -> str:
 @span("profile_table", "profile", Tol("timing", abs_floor=0.05))
 def _(c):
     """`fts-mj bench --profile`: per step [us] (the ring's per arm-step), each stage's median in the run."""
-    head = ("| scene | MuJoCo `mj_step` | `mj_step1` + `mj_step2` in the loop | the law's tick | of it, powers | channel "
-            "| log | physics halves' rest, actuator | loop | closed-loop step | measured (bound) |")
-    L = [head, "|" + "---|" * 11]
+    head = ("| scene | MuJoCo `mj_step` | `mj_step1` + `mj_step2` alone | the same in the loop | the law's tick "
+            "| of it, powers | channel | log | physics halves' rest, actuator | loop | closed-loop step | measured (bound) |")
+    L = [head, "|" + "---|" * 12]
     L += [_profile_row(label, target, c.profile[key]) for key, label, target in PROFILE_CASES if key in c.profile]
     return "\n".join(L)
 
@@ -1090,6 +1101,13 @@ def _(c):
             f"{law['powers_per_tick']} fractional powers, {law['powers_us']:.3g} µs) against MuJoCo's whole step "
             f"{lim['native_us']:.3g} µs ⇒ closed / native ≤ {lim['bound']:.2f} (measured {lim['measured']:.2f}; "
             f"{lim['without_powers']:.2f} if the powers cost nothing)")
+
+
+@span("profile_paper_limit_timers_off", "profile", Tol("timing", abs_floor=0.05))
+def _(c):
+    lim = c.profile["paper"]["limit"]
+    return (f"closed / native ≤ {lim['bound_timers_off']:.2f} against MuJoCo's step with its timers off "
+            f"({lim['native_timers_off_us']:.3g} µs)")
 
 
 @span("profile_compile_table", "profile", Tol("timing", abs_floor=0.5))
