@@ -364,7 +364,8 @@ def _pow_loop(z, p, out):
 
 def law_profile(st, ticks: int = 2000, *, repeats: int = 3) -> dict:
     """The law's kernel on the plant's state after the run of ``st`` (every link up), in a
-    compiled loop of ``ticks`` ticks, median per tick [us], best of ``repeats``: as it is
+    compiled loop of ``ticks`` ticks, median per tick [us], best of ``repeats`` (at least 7,
+    the two kernels interleaved): as it is
     (``tick_us``), with its fractional powers replaced by a multiplication
     (``tick_without_powers_us``), their difference (``powers_us``); ``powers_per_tick`` the
     powers it takes (the position and s differences per link and joint, a link whose reverse
@@ -392,7 +393,9 @@ def law_profile(st, ticks: int = 2000, *, repeats: int = 3) -> dict:
     kernels = {name: _tick_loop(k, clk) for name, k in zip(("tick_us", "tick_without_powers_us"),
                                                             _tick_variants(implicit))}
     best = {k: np.inf for k in kernels}
-    for _ in range(repeats):
+    # at least 7 interleaved rounds: the powers are a difference of two timings, and one of
+    # them taken in a slow stretch of a shared machine once read 0.21 us for 28 powers of ~45 ns each
+    for _ in range(max(repeats, 7)):
         for name, loop in kernels.items():
             work = c.work.copy()
             loop(ticks, (xs, vs, Ms, hs, qidx, didx, Midx), c.net, dl, c.ring, *lead, c.P, work,
