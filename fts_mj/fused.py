@@ -47,7 +47,20 @@ from fts_mj.model.plant import printed_gravity
 from fts_mj.model.sensors import SensorModel, SensorState, sense
 from fts_mj.network.delivery import ages, deliver
 
-CHUNK = 1000  # steps per compiled call: progress, warnings and Ctrl-C are handled between chunks
+CHUNK = 1000  # steps per compiled call at most: progress, warnings and Ctrl-C are handled between chunks
+# arm-steps per compiled call at most: a large team's chunk is shorter, so that Ctrl-C (seen
+# between calls, not inside compiled code) ends its run within about a tenth of a second, not
+# the seconds 1000 of its steps take (1024 arms: 48 steps). A call costs a few hundred us of
+# Python (the arguments' boxing, the chunk's leader series): a fraction of a per cent of a
+# chunk this long
+CHUNK_ARM_STEPS = 50_000
+
+
+def chunk_steps(n_agents: int) -> int:
+    """Steps per compiled call for a team of ``n_agents`` arms: :data:`CHUNK`, or fewer for a
+    large team (at most :data:`CHUNK_ARM_STEPS` arm-steps, at least one step). The numbers do
+    not depend on it: a run split into chunks of any length is bitwise the same."""
+    return max(1, min(CHUNK, CHUNK_ARM_STEPS // max(int(n_agents), 1)))
 
 _NO_SENSOR = SensorModel(0.0, 0.0, 0.0, False, 1.0, 0.0, False)
 
@@ -759,10 +772,11 @@ class FusedLoop:
         ``sim.max_torque`` at t [s]; ``progress(k, steps)`` every 1000 steps."""
         chunk = self.prepare()[0]
         mj, nom = self._parts
+        length = chunk_steps(self.src[4].shape[0])
         k0 = 0
         status, k = DONE, 0
         while k0 < self.steps:
-            k1 = min(k0 + CHUNK, self.steps)
+            k1 = min(k0 + length, self.steps)
             status, k = chunk(*self._args(k0, k1, mj, nom))
             if progress is not None:  # after each step k with k % 1000 == 0, as the Python loop calls it
                 for done in range(-(-k0 // 1000) * 1000, k + (status == DONE), 1000):

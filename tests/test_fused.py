@@ -126,6 +126,47 @@ def test_fused_runs_are_identical_run_to_run(paper):
         assert np.array_equal(getattr(a.trajectory, name), getattr(b.trajectory, name))
 
 
+@pytest.mark.parametrize("case", ["sensors_all", "delay_hold_loss", "zoh_limit_loss_log", "mei_ren_ma_delay_hold"])
+def test_a_run_in_short_chunks_is_bitwise_the_same(paper, case, monkeypatch):
+    """A large team's compiled calls are shorter (fused.chunk_steps). Chunks of 7 steps, which
+    split control ticks, the sensors' noise draws and the delays across calls, give every logged
+    array, the steps and the peaks bitwise as chunks of 1000 do, and the same progress calls."""
+    from fts_mj import fused
+
+    s = paper.replace({**SHORT, **CASES[case]})
+    seen = {1000: [], 7: []}
+    a = run(setup(s), loop="fused", progress=lambda k, n: seen[1000].append(k))
+    monkeypatch.setattr(fused, "CHUNK_ARM_STEPS", 7 * s.network.n_agents)
+    assert fused.chunk_steps(s.network.n_agents) == 7
+    b = run(setup(s), loop="fused", progress=lambda k, n: seen[7].append(k))
+    for name in ARRAYS:
+        u, v = getattr(a.trajectory, name, None), getattr(b.trajectory, name, None)
+        assert (u is None) == (v is None), name
+        if u is not None:
+            assert np.array_equal(u, v), f"{name} differs"
+    assert (a.steps_done, a.max_abs_torque) == (b.steps_done, b.max_abs_torque)
+    assert seen[1000] == seen[7]
+
+
+def test_a_divergence_in_a_short_chunk_stops_at_the_same_step(paper, monkeypatch):
+    from fts_mj import fused
+
+    s = paper.replace({"gains.k1": 1e4, "sim.dt": 0.01})
+    a = run(setup(s), loop="fused")
+    monkeypatch.setattr(fused, "CHUNK_ARM_STEPS", 3 * s.network.n_agents)
+    b = run(setup(s), loop="fused")
+    assert isinstance(a.error, DivergenceError) and str(a.error) == str(b.error) and a.steps_done == b.steps_done
+
+
+def test_a_large_team_is_stepped_in_short_chunks():
+    """Ctrl-C is seen between compiled calls: a call of 1024 arms is at most CHUNK_ARM_STEPS arm-steps."""
+    from fts_mj.fused import CHUNK, CHUNK_ARM_STEPS, chunk_steps
+
+    assert chunk_steps(4) == CHUNK
+    assert chunk_steps(1024) * 1024 <= CHUNK_ARM_STEPS and chunk_steps(1024) >= 1
+    assert chunk_steps(10 ** 9) == 1
+
+
 def test_paper_run_takes_the_fused_loop_and_says_so(paper):
     r = fts_mj.simulate(paper.replace(SHORT))
     assert r.metrics["loop"] == "fused"
