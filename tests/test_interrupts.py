@@ -104,3 +104,24 @@ def fts_mj_holding_here() -> bool:
     from fts_mj import interrupts
 
     return interrupts.holding()
+
+
+def test_ctrl_c_while_the_video_starts_ffmpeg_is_an_interruption(tmp_path):
+    """imageio-ffmpeg starts ffmpeg with a preexec_fn, so Python runs its at-fork hooks there,
+    and a KeyboardInterrupt raised in one of them is only printed ("Exception ignored"): the
+    video went on to the end with exit status 0. A SIGINT sent from an at-fork hook lands in
+    exactly that window; the video must end interrupted (130), no video written."""
+    run = tmp_path / "r"
+    subprocess.run([sys.executable, "-m", "fts_mj", "-q", "run", "--set", "sim.t_final=0.2", "--no-figures",
+                    "--no-video", "--out", str(run)], check=True, capture_output=True, cwd=REPO)
+    video = tmp_path / "v.mp4"
+    code = ("import os, signal, sys\n"
+            "os.register_at_fork(before=lambda: os.kill(os.getpid(), signal.SIGINT))\n"
+            "from fts_mj.cli import main\n"
+            f"sys.argv = ['fts-mj', 'video', '--from', {str(run)!r}, '--out', {str(video)!r}, '--workers', '1',"
+            " '--width', '160', '--height', '120']\n"
+            "sys.exit(main())\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert "Exception ignored" not in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert p.returncode == 130, p.stderr
+    assert not video.exists()
