@@ -124,4 +124,5 @@ def test_ctrl_c_while_the_video_starts_ffmpeg_is_an_interruption(tmp_path):
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=REPO)
     assert "Exception ignored" not in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert p.returncode == 130, p.stderr
+    assert p.stderr.strip().splitlines()[-1] == "fts-mj video: interrupted", p.stderr  # ffmpeg killed, said once
     assert not video.exists()

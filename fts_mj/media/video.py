@@ -304,13 +304,15 @@ def encode(frames, path, *, width: int, height: int, fps: float, total: int | No
                 str(tmp), (width, height), fps=fps, codec="libx264", quality=None, macro_block_size=2,
                 ffmpeg_log_level="error",
                 output_params=["-crf", str(CRF), "-preset", PRESET, "-movflags", "+faststart", "-f", "mp4"])
-            # starting ffmpeg forks (imageio-ffmpeg's Popen has a preexec_fn), and a Ctrl-C that
-            # lands in the fork's at-fork hooks (logging's) is only printed, "Exception ignored":
-            # the video went on to the end. Held back until ffmpeg has started, then raised here
-            with deferred():
-                writer.send(None)
-            feed = _Feed(writer, width * height * 3, lambda item: _contiguous(finish(item))) if overlap else None
+            feed = None
             try:
+                # starting ffmpeg forks (imageio-ffmpeg's Popen has a preexec_fn), and a Ctrl-C
+                # that lands in the fork's at-fork hooks (logging's) is only printed, "Exception
+                # ignored": the video went on to the end. Held back until ffmpeg has started,
+                # then raised here, where ffmpeg is killed as for any other interruption
+                with deferred():
+                    writer.send(None)
+                feed = _Feed(writer, width * height * 3, lambda item: _contiguous(finish(item))) if overlap else None
                 for item in frames:
                     if feed is None:
                         writer.send(_contiguous(finish(item)))
